@@ -1,0 +1,365 @@
+"""The documents agree with the code.
+
+* Every constant of the code that README.md or docs/*.md quotes is checked against the code:
+  a table of (document, pattern, value in the code).  The pattern must be found (a quote that
+  is reworded away fails here and must be re-pointed), and every match must agree.  Values
+  come from the named constants, function defaults (``inspect.signature``) and, for
+  thresholds written inline, the literal in the function's source.
+* Every relative link of README.md and docs/*.md resolves to a file (and an anchor into a
+  document to one of its headings).
+* The README's quick-start commands are what tools/dev.py and .ci/run run.
+"""
+
+import glob
+import importlib.util
+import inspect
+import json
+import math
+import os
+import re
+
+import pytest
+
+from dipcal import board, cli, simulate
+from dipcal.errors import DipcalError
+from dipcal.solver import core, exact, init, paper, quality
+from dipcal_device import config, logger, plans, sensors, still
+from dipcal_model import axes, calfile, logfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+DOCS = ["README.md"] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
+
+
+def _read(rel):
+    with open(os.path.join(ROOT, rel), encoding="utf-8") as fh:
+        return fh.read()
+
+
+def _flat(rel):
+    """The document with every run of white space made one space (quotes may wrap)."""
+    return re.sub(r"\s+", " ", _read(rel))
+
+
+# --- where the code's values come from -------------------------------------------------------
+
+def default(func, name):
+    return inspect.signature(func).parameters[name].default
+
+
+def literal(func, pattern):
+    """The number a regex with one group finds in the source of func (inline thresholds)."""
+    m = re.search(pattern, inspect.getsource(func))
+    assert m, "pattern %r not found in the source of %s: the code changed, re-point the check" % (
+        pattern, func.__qualname__)
+    return float(m.group(1))
+
+
+def _module(rel, name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, rel))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _test_ports():
+    return _module("tests/test_ports.py", "_dipcal_test_ports_for_docs")
+
+
+def _npm_version():
+    with open(os.path.join(ROOT, "tools", "node", "package.json")) as fh:
+        return json.load(fh)["dependencies"]["@micropython/micropython-webassembly-pyscript"]
+
+
+SESSION = logger.Session.__init__
+
+
+# --- how a quoted value is read ---------------------------------------------------------------
+
+def num(s):
+    return float(s.replace("\u2212", "-").replace(" ", "").replace(",", ""))
+
+
+def ticks(s):
+    """The `backticked` words of s, in order."""
+    return tuple(re.findall(r"`([^`]+)`", s))
+
+
+def alts(s):
+    """a\\|b\\|c (a table cell) or a|b|c -> ('a', 'b', 'c')."""
+    return tuple(x for x in s.replace("\\|", "|").split("|"))
+
+
+# (document, pattern with groups, the code's value(s), reader of a group)
+R, D, F, L, A, C, T = ("README.md", "docs/design.md", "docs/formats.md", "docs/logger.md",
+                       "docs/apply.md", "docs/conventions.md", "docs/testing.md")
+QUOTES = [
+    # exit codes (README)
+    (R, r"\| (\d+) \| an error, reported in one line", lambda: DipcalError("x").code, num),
+    (R, r"\| (\d+) \| bad usage", lambda: cli.EXIT_USAGE, num),
+    (R, r"\| (\d+) \| no board on the port", lambda: board.EXIT_NO_BOARD, num),
+    (R, r"\| (\d+) \| interrupted", lambda: cli.EXIT_INTERRUPTED, num),
+    (R, r"turns it through the (\d+) poses", lambda: len(plans.plan12().targets), num),
+    # the paper's gradient descent
+    (D, r"or ([\d ]+) iterations \(`paper.MAX_ITER`\)", lambda: paper.MAX_ITER, num),
+    (D, r"relative decrease over the last (\d+) iterations below (\d+)·([\de.-]+) \(([\de.-]+) per iteration",
+     lambda: (paper.WINDOW, paper.WINDOW, paper.FTOL, paper.FTOL), num),
+    (D, r"\|∇J\| ≤ ([\de.-]+) \(1 \+ J\)",
+     lambda: literal(paper.gradient_descent, r"<= ([\de.-]+) \* \(1\.0 \+ J\)"), num),
+    (D, r"Armijo backtracking along −∇J \(c = ([\de.-]+), halving", lambda: paper.ARMIJO_C, num),
+    # the exact solver
+    (D, r"(\d+) global unknowns", lambda: exact.NG, num),
+    (D, r"relative cost decrease is below ([\de.-]+) with a step below √([\de.-]+) = ([\de.-]+), "
+        r"when the step is below ([\de.-]+), when the gradient is below ([\de.-]+)·max\(1, cost\)",
+     lambda: (default(exact.solve, "ftol"), default(exact.solve, "xtol"), default(exact.solve, "xtol") ** 0.5,
+              default(exact.solve, "xtol"), literal(exact.fast_solve, r"gnorm <= ([\de.-]+) \* max")), num),
+    (D, r"less than rounding; at most (\d+) iterations",
+     lambda: (default(exact.solve, "max_iter")), num),
+    (D, r"floored at (\d+) % of that part", lambda: 100 * literal(core.fit, r"np\.maximum\(extra, ([\d.]+) \* prop\)"),
+     num),
+    # outliers
+    (D, r"more than (\d+) robust σ \(and ([\d.]+) %, ([\d.]+) %, ([\d.]+)°\) off",
+     lambda: (core.OUTLIER_Z,
+              100 * literal(quality.row_outliers, r'"gravity magnitude", ([\d.]+)'),
+              100 * literal(quality.row_outliers, r'"field magnitude", ([\d.]+)'),
+              literal(quality.row_outliers, r"math\.radians\(([\d.]+)\)")), num),
+    (D, r"at least half as far out as the worst",
+     lambda: literal(core.fit, r"sc >= ([\d.]+) \* top") == 0.5 or None, None),
+    (D, r"explains again \(within (\d+) σ\) come back", lambda: core.OUTLIER_Z_READMIT, num),
+    (D, r"until nothing changes \(at most (\d+) fits\)", lambda: core.MAX_PASSES, num),
+    # the history and the quality
+    (D, r"evenly subsampled to at most (\d+) points", lambda: core.HISTORY_POINTS, num),
+    (F, r"`cost_history` \(at most (\d+) points", lambda: core.HISTORY_POINTS, num),
+    (D, r"predicted RMS heading error over (\d+) test orientations \(tilt ≤ (\d+)°\)",
+     lambda: (default(quality.test_orientations, "k"), default(quality.test_orientations, "max_tilt_deg")), num),
+    (D, r"Verdict \*\*good\*\*: predicted heading error ≤ ([\d.]+)°, dip SE ≤ ([\d.]+)°, gravity coverage ≥ ([\d.]+)",
+     lambda: (literal(quality.assess, r"if h > ([\d.]+):"),
+              literal(quality.assess, r'q\["dip_se_deg"\] > ([\d.]+):'),
+              literal(quality.assess, r'q\["gravity_coverage"\] < ([\d.]+):')), num),
+    (D, r"≤ (\d+) % rows rejected, dip within (\d+)° of WMM",
+     lambda: (100 * literal(quality.assess, r"if rej > ([\d.]+):"),
+              literal(quality.assess, r'abs\(q\["dip_minus_expected_deg"\]\) > ([\d.]+):')), num),
+    (D, r"\*\*usable\*\*: heading ≤ (\d+)° and coverage ≥ ([\d.]+)",
+     lambda: (literal(quality.assess, r"elif h <= ([\d.]+) and"),
+              literal(quality.assess, r'elif h <= [\d.]+ and q\["gravity_coverage"\] >= ([\d.]+):')), num),
+    (D, r"Warnings when the dip is > (\d+)° or the field strength > (\d+) % from WMM",
+     lambda: (literal(quality.assess, r"abs\(dip_fit - dip_expected\) > ([\d.]+):"),
+              100 * literal(quality.assess, r"abs\(ratio - 1\.0\) > ([\d.]+):")), num),
+    # before the fine fit
+    (D, r"gravity must show ≥ (\d+) distinct directions", lambda: core.MIN_DISTINCT, num),
+    (D, r"leaves a row > (\d+) % off",
+     lambda: 100 * literal(init.robust_ellipsoid_fit, r"np\.max\(np\.abs\(r - med\)\) <= ([\d.]+)"), num),
+    # the simulator
+    (D, r"accel bias ±(\d+) mg, scale (\d+) %, cross-coupling ([\d.]+) %; mag hard iron ±([\d.]+) gauss, "
+        r"soft iron (\d+) %, scale (\d+) %, cross-coupling (\d+) %",
+     lambda: (1000 * literal(simulate.make_truth, r"ha = rng\.uniform\(-[\d.]+, ([\d.]+), 3\)"),
+              100 * literal(simulate.make_truth, r"Ta = np\.eye\(3\) \+ np\.diag\(rng\.normal\(0, ([\d.]+), 3\)\)"),
+              100 * literal(simulate.make_truth, r"off = rng\.normal\(0, ([\d.]+),"),
+              literal(simulate.make_truth, r"hm = rng\.uniform\(-[\d.]+, ([\d.]+), 3\)"),
+              100 * literal(simulate.make_truth, r"A = rng\.normal\(0, ([\d.]+),"),
+              100 * literal(simulate.make_truth, r"scale = np\.eye\(3\) \+ np\.diag\(rng\.normal\(0, ([\d.]+), 3\)\)"),
+              100 * literal(simulate.make_truth, r"np\.triu\(rng\.normal\(0, ([\d.]+),")), num),
+    (D, r"the die's X reflection, (\d+)–(\d+)° misalignment",
+     lambda: (literal(simulate.make_truth, r"rng\.uniform\(([\d.]+), [\d.]+\)\n"),
+              literal(simulate.make_truth, r"rng\.uniform\([\d.]+, ([\d.]+)\)\n")), num),
+    (D, r"\(accel ([\d.]+)–([\d.]+) mg, mag ([\d.]+)–([\d.]+) mgauss by range",
+     lambda: (1000 * min(simulate.NOISE_G.values()), 1000 * max(simulate.NOISE_G.values()),
+              1000 * min(simulate.NOISE_GAUSS.values()), 1000 * max(simulate.NOISE_GAUSS.values())), num),
+    (D, r"Disturbed poses: \+(\d+)–(\d+) % of the field in a random direction; moving: ([\d.]+)–([\d.]+) g extra",
+     lambda: (100 * literal(simulate.simulate, r"rng\.uniform\(([\d.]+), [\d.]+, len\(idx\)\)"),
+              100 * literal(simulate.simulate, r"rng\.uniform\([\d.]+, ([\d.]+), len\(idx\)\)"),
+              literal(simulate.simulate, r"rng\.uniform\(([\d.]+), [\d.]+, len\(km\)\)"),
+              literal(simulate.simulate, r"rng\.uniform\([\d.]+, ([\d.]+), len\(km\)\)")), num),
+    (D, r"Rows are pose means of N samples \(default (\d+)\)", lambda: default(simulate.simulate, "per_pose"), num),
+    (D, r"Each pose then gets ±(\d+)° hand placement error",
+     lambda: default(simulate.plan_orientations, "hand_error_deg"), num),
+    # conventions
+    (C, r"`diag\(([−\d, ]+)\)` on an LSM9DS1",
+     lambda: ",".join("%d" % axes.AXIS_MAPS["LSM9DS1"][i][i] for i in range(3))
+     if all(axes.AXIS_MAPS["LSM9DS1"][i][j] == 0 for i in range(3) for j in range(3) if i != j) else "not diagonal",
+     lambda s: s.replace("\u2212", "-").replace(" ", "")),
+    # formats
+    (F, r"`# (dipcal-log) (\d+)` is the format marker", lambda: (logfile.MARKER, logfile.VERSION), str),
+    (F, r"## Log: `(dipcal-log) (\d+)`", lambda: (logfile.MARKER, logfile.VERSION), str),
+    (F, r"## Calibration: `(dipcal-calibration)` version (\d+)", lambda: (calfile.FORMAT, calfile.VERSION), str),
+    (F, r"## Board file: `(dipcal-board)` version (\d+)", lambda: (config.FORMAT, config.VERSION), str),
+    (F, r"`accel_unit` is one of (.*?); `mag_unit`", lambda: logfile.ACCEL_UNITS, ticks),
+    (F, r"`mag_unit` one of (.*?); `gyro_unit`", lambda: logfile.MAG_UNITS, ticks),
+    (F, r"`gyro_unit` one of (.*?); an unknown unit", lambda: logfile.GYRO_UNITS, ticks),
+    (F, r"`ax,ay,az,mx,my,mz` are required", lambda: ",".join(logfile.REQUIRED) == "ax,ay,az,mx,my,mz" or None,
+     None),
+    (F, r"\| `units` \| `accel` ∈ (.*?); `mag` ∈ (.*?) \|", lambda: (calfile.ACCEL_UNITS, calfile.MAG_UNITS), ticks),
+    (F, r"orthonormal within ([\de.-]+), det \+1", lambda: calfile.R_TOL, num),
+    (F, r"refuses a board copy larger than (\d+) bytes", lambda: calfile.BOARD_MAX_BYTES, num),
+    (F, r"the keys (`format`.*?`field`); of `quality`",
+     lambda: tuple(sorted(calfile.BOARD_KEYS + ("T", "h"))), lambda s: tuple(sorted(ticks(s)))),
+    (F, r"of `quality` only (.*?); of `solver` only (`method`)",
+     lambda: (tuple(sorted(calfile.BOARD_QUALITY)), ("method",)), lambda s: tuple(sorted(ticks(s)))),
+    (F, r"`open` says how to open the sensor again \(keys (.*?);", lambda: tuple(sorted(config._OPEN_KEYS)),
+     lambda s: tuple(sorted(ticks(s)))),
+    (F, r"`DONE reason=([a-z_\\|]+) poses=", lambda: logger.REASONS, alts),
+    (F, r"`COVERAGE covered=\.\. total=(\d+)", lambda: len(plans.REFERENCE), num),
+    # the logger
+    (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (default(SESSION, "sample_ms"),
+                                                                 1000 / default(SESSION, "sample_ms")), num),
+    (L, r"still for (\d+) ms", lambda: default(SESSION, "still_ms"), num),
+    (L, r"up to (\d+) old logs", lambda: logger.MAX_OLD_LOGS, num),
+    (L, r"`field_h_gauss=([\d.]+)`", lambda: default(SESSION, "field_h_gauss"), num),
+    (L, r"`min_heading_deg=(\d+)`", lambda: default(SESSION, "min_heading_deg"), num),
+    (L, r"≥(\d+)° \(`min_angle_deg`\)", lambda: default(SESSION, "min_angle_deg"), num),
+    (L, r"within (\d+)° \(`match_deg`\)", lambda: default(SESSION, "match_deg"), num),
+    (L, r"stillness thresholds ×(\d+)", lambda: literal(SESSION, r"1\.0 if self\.guided else ([\d.]+)"), num),
+    (L, r"have a pose within (\d+)°, the largest gap", lambda: plans.COVER_DEG, num),
+    (L, r"how many of the (\d+) cube directions", lambda: len(plans.REFERENCE), num),
+    (L, r"at least (\d+) poses taken", lambda: default(SESSION, "min_poses"), num),
+    (L, r"blinks fast for ([\d.]+) s when a pose", lambda: literal(logger.Session, r"ticks_add\(now, (\d+)\)") / 1000,
+     num),
+    (L, r"must stay below \((\d+)·σ·tolerance\)²", lambda: still.K_VAR, num),
+    (L, r"\|mean\(ω\) − bias\| ≤ (\d+)·σ_g·√3·tolerance", lambda: still.K_RATE, num),
+    (L, r"must agree within (\d+) standard errors", lambda: still.K_DRIFT, num),
+    (L, r"accel (\d+) mg, mag (\d+) mgauss, gyro ([\d.]+) dps, giving limits of (\d+) mg, (\d+) mgauss, "
+        r"([\d.]+) dps sd and ([\d.]+) dps rate",
+     lambda: (1000 * sensors.NOISE_ACCEL_G, 1000 * sensors.NOISE_MAG_GAUSS, sensors.NOISE_GYRO_DPS,
+              1000 * still.K_VAR * sensors.NOISE_ACCEL_G, 1000 * still.K_VAR * sensors.NOISE_MAG_GAUSS,
+              still.K_VAR * sensors.NOISE_GYRO_DPS,
+              round(still.K_RATE * sensors.NOISE_GYRO_DPS * math.sqrt(3), 1)), num),
+    (L, r"which limit is exceeded every (\d+) s", lambda: default(SESSION, "remind_ms") / 1000, num),
+    (L, r"plus an (\d+) KB reserve", lambda: default(SESSION, "reserve_bytes") / 1024, num),
+    (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: default(SESSION, "max_bytes") / 1024, num),
+    # applying
+    (A, r"(\d+) per `apply`", lambda: literal(_module("tests/mp/test_apply.py", "_dipcal_test_apply_for_docs"),
+                                             r"per > (\d+) \* per_float"), num),
+    # tests
+    (T, r"once all together from `.py` source \(`-X heapsize=(\w+)`\)", lambda: _test_ports().SOURCE_HEAP, str),
+    (T, r"from `mpy-cross` bytecode on a small-board heap \(`-X heapsize=(\w+)`", lambda: _test_ports().MPY_HEAP, str),
+    (T, r"`@micropython/micropython-webassembly-pyscript@([\w.-]+)`", _npm_version, str),
+]
+
+
+def _agree(got, want, reader):
+    if reader is num:
+        return math.isclose(num(got), float(want), rel_tol=1e-9, abs_tol=1e-12)
+    if reader is str:
+        return got == str(want)
+    return reader(got) == want
+
+
+@pytest.mark.parametrize("doc,pattern,value,reader", QUOTES, ids=["%s:%d" % (q[0], i) for i, q in enumerate(QUOTES)])
+def test_quoted_constant_agrees_with_the_code(doc, pattern, value, reader):
+    matches = list(re.finditer(pattern, _flat(doc)))
+    assert matches, "%s no longer quotes %r: re-point this check to where it went" % (doc, pattern)
+    want = value()
+    if reader is None:      # a statement about the code, found in the text: want is True
+        assert want, "%s: %r no longer describes the code" % (doc, pattern)
+        return
+    groups_want = want if isinstance(want, tuple) and len(matches[0].groups()) > 1 else (want,)
+    for m in matches:
+        assert len(m.groups()) == len(groups_want), pattern
+        for got, w in zip(m.groups(), groups_want):
+            assert _agree(got, w, reader), "%s says %r where the code has %r (%s)" % (doc, got, w, pattern)
+
+
+def test_the_table_covers_every_document_that_quotes_constants():
+    quoted = {q[0] for q in QUOTES}
+    for doc in (R, D, F, L, A, C, T):
+        assert doc in quoted and os.path.exists(os.path.join(ROOT, doc)), doc
+
+
+def test_console_tags_are_the_loggers():
+    text = _read(F)
+    section = text[text.index("## Console line protocol"):]
+    rows = re.findall(r"^\| ((?:`[A-Z]+`(?:, )?)+) \|", section, re.M)
+    tags = [t for r in rows for t in ticks(r)]
+    assert sorted(tags) == sorted(logger.TAGS)
+
+
+def test_readme_command_table_is_the_cli():
+    text = _read(R)
+    section = text[text.index("## Commands"):text.index("### Exit codes")]
+    names = re.findall(r"^\| `([a-z-]+)[ `]", section, re.M)
+    assert sorted(names) == sorted(cli.COMMANDS), names
+
+
+def test_readme_exit_code_table_is_complete():
+    text = _read(R)
+    section = text[text.index("### Exit codes"):]
+    section = section[:section.index("\n## ")]
+    codes = sorted(int(c) for c in re.findall(r"^\| (\d+) \|", section, re.M))
+    assert codes == sorted({0, DipcalError("x").code, cli.EXIT_USAGE, board.EXIT_NO_BOARD, cli.EXIT_INTERRUPTED})
+
+
+def test_readme_has_export_and_live_sections():
+    text = _read(R)
+    for heading, command in (("## Export", "`dipcal export"), ("## Live view", "`dipcal live")):
+        assert heading + "\n" in text, heading
+        body = text[text.index(heading + "\n"):]
+        body = body[len(heading):body.index("\n## ", len(heading))]
+        assert command in body, (heading, command)
+
+
+# --- links --------------------------------------------------------------------------------------
+
+def _slug(heading):
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    s = heading.strip().lower()
+    s = re.sub(r"[^\w\- ]", "", s)
+    return s.replace(" ", "-")
+
+
+def _anchors(rel):
+    text = re.sub(r"```.*?```", "", _read(rel), flags=re.S)
+    return {_slug(h) for h in re.findall(r"^#{1,6} (.+)$", text, re.M)}
+
+
+def _links(rel):
+    text = re.sub(r"```.*?```", "", _read(rel), flags=re.S)    # not inside code blocks
+    text = re.sub(r"`[^`\n]*`", "", text)                      # nor inline code
+    return re.findall(r"\]\(([^)\s]+)\)", text)
+
+
+@pytest.mark.parametrize("doc", DOCS)
+def test_relative_links_resolve(doc):
+    bad = []
+    for target in _links(doc):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):          # http:, https:, mailto:
+            continue
+        path, _, anchor = target.partition("#")
+        dest = os.path.normpath(os.path.join(os.path.dirname(os.path.join(ROOT, doc)), path)) if path \
+            else os.path.join(ROOT, doc)
+        if not os.path.exists(dest):
+            bad.append("%s (no such file)" % target)
+        elif anchor and dest.endswith(".md") and anchor not in _anchors(os.path.relpath(dest, ROOT)):
+            bad.append("%s (no such heading)" % target)
+    assert not bad, "%s: broken links: %s" % (doc, ", ".join(bad))
+
+
+def test_docs_are_linked_from_the_readme():
+    linked = {os.path.normpath(t.partition("#")[0]) for t in _links(R)}
+    for doc in DOCS[1:]:
+        assert doc in linked, "%s is not linked from README.md" % doc
+
+
+# --- the quick start ----------------------------------------------------------------------------
+
+def _quick_start_commands():
+    text = _read(R)
+    section = text[text.index("## Quick start"):]
+    section = section[:section.index("\n## ")]
+    block = re.search(r"```sh\n(.*?)```", section, re.S).group(1)
+    return [line.split("#")[0].strip() for line in block.splitlines() if line.split("#")[0].strip()]
+
+
+def test_quick_start_commands_are_tools_dev():
+    cmds = _quick_start_commands()
+    assert cmds == ["python3 tools/dev.py demo", "python3 tools/dev.py test"], cmds
+    dev = _read("tools/dev.py")
+    for c in cmds:
+        sub = c.split()[-1]
+        assert 'cmd == "%s"' % sub in dev, "tools/dev.py has no %r command" % sub
+
+
+def test_ci_runs_the_readme_test_command_and_nothing_else():
+    test_cmd = [c for c in _quick_start_commands() if c.endswith(" test")][0]
+    lines = [ln.strip() for ln in _read(".ci/run").splitlines()]
+    runs = [ln for ln in lines if ln and not ln.startswith("#")
+            and not ln.startswith("set ") and not ln.startswith("cd ")]
+    assert runs == ["exec " + test_cmd], runs
