@@ -272,6 +272,16 @@ def test_console_tags_are_the_loggers():
     assert sorted(tags) == sorted(logger.TAGS)
 
 
+@pytest.mark.parametrize("doc", [R, L])
+def test_quoted_prompts_are_the_loggers(doc):
+    found = re.findall(r"pose (\d+)/(\d+): (.*?, hold still)", _flat(doc))
+    assert found, "%s quotes no prompt" % doc
+    for k, n, words in found:
+        plan = plans.get(n)
+        assert len(plan.targets) == int(n)
+        assert plan.targets[int(k) - 1].prompt(int(k), int(n)) == "pose %s/%s: %s" % (k, n, words)
+
+
 def test_readme_command_table_is_the_cli():
     text = _read(R)
     section = text[text.index("## Commands"):text.index("### Exit codes")]
