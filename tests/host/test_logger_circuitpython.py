@@ -1,4 +1,5 @@
-"""The logger with the real ``adafruit-circuitpython-lsm9ds1`` on the simulated bus (CPython).
+"""The logger with the real ``adafruit-circuitpython-lsm9ds1`` on the simulated bus (CPython),
+and dipcal's own reader through the same busio.I2C methods (CircuitPython's default path).
 
 ``sim_lsm9ds1.SimBus`` speaks the busio.I2C methods adafruit_bus_device's I2CDevice uses
 (try_lock, unlock, writeto, readfrom_into, writeto_then_readfrom); the library itself is
@@ -19,7 +20,8 @@ for p in ("shared_model", "device", "tests/mp"):
 adafruit_lsm9ds1 = pytest.importorskip("adafruit_lsm9ds1")
 
 import sim_lsm9ds1 as sim  # noqa: E402
-from dipcal_device import logger, plans, sensors  # noqa: E402
+from dipcal_device import drivers, logger, plans, sensors  # noqa: E402
+from dipcal_device.lsm9ds1reg import LSM9DS1  # noqa: E402
 from dipcal_model import logfile  # noqa: E402
 
 
@@ -31,7 +33,7 @@ def _board(motion, **kw):
 def test_adafruit_driver_on_sim_bus_configured_and_true_units():
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(3000)
     clock, chip, bus = _board(motion)
-    s = sensors.AdafruitLSM9DS1(bus)
+    s = drivers.AdafruitLSM9DS1(bus)
     # the library's own writes are there: soft resets, then its ranges
     assert (0x6B, 0x22, b"\x05") in bus.writes and (0x1E, 0x21, b"\x0c") in bus.writes
     # its defaults (+-2 g, +-4 gauss, 245 dps) kept; rates set by dipcal (the library leaves the
@@ -60,7 +62,7 @@ def test_adafruit_guided_session_file_and_parse(tmp_path):
     targets = plans.get("12").targets
     motion = sim.guided_motion(targets)
     clock, chip, bus = _board(motion, xg_address=0x6A, mag_address=0x1C)
-    s = sensors.AdafruitLSM9DS1(bus, mag_address=0x1C, xg_address=0x6A, accel_range_g=4)
+    s = drivers.AdafruitLSM9DS1(bus, mag_address=0x1C, xg_address=0x6A, accel_range_g=4)
     cap = sim.Capture()
     path = str(tmp_path / "log.csv")
     sess = logger.Session(s, plan="12", path=path, clock=clock, printer=cap)
@@ -84,7 +86,7 @@ def test_circuitpython_stream_route_when_drive_read_only(tmp_path):
     targets = plans.get("12").targets
     motion = sim.guided_motion(targets[:3])
     clock, chip, bus = _board(motion)
-    s = sensors.AdafruitLSM9DS1(bus)
+    s = drivers.AdafruitLSM9DS1(bus)
     cap = sim.Capture()
     sess = logger.Session(s, plan="12", out="auto", path=str(tmp_path / "no" / "such" / "log.csv"),
                           clock=clock, printer=cap, statvfs=lambda p: (4096, 4096, 1000, 900, 900, 0, 0, 0, 0, 255))
@@ -93,3 +95,55 @@ def test_circuitpython_stream_route_when_drive_read_only(tmp_path):
     assert res["poses"] == 3 and res["path"] is None
     log = logfile.parse([x + "\n" for x in cap.tagged("LOG")], "serial")
     assert len(log.rows) == 3 and log.meta["driver"] == "adafruit_lsm9ds1"
+
+
+def test_make_sensor_takes_the_adafruit_driver_when_asked():
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(1000)
+    clock, chip, bus = _board(motion)
+    s = sensors.make_sensor(i2c=bus, driver="adafruit_lsm9ds1", accel_range_g=8)
+    assert isinstance(s, drivers.AdafruitLSM9DS1) and s.meta["accel_range_g"] == 8
+    assert isinstance(s.lsm, adafruit_lsm9ds1.LSM9DS1_I2C)
+
+
+def test_own_reader_on_busio_agrees_with_the_adafruit_driver():
+    """The default path on CircuitPython: no adafruit_lsm9ds1, the same numbers."""
+    motion = sim.Motion(sim.orientation((0.2, 0.5, -0.8))).still(3000)
+    clock, chip, bus = _board(motion)
+    s = LSM9DS1(bus)
+    assert s.regs.__class__.__name__ == "MemRegs"  # SimBus has both; busio-only case below
+
+    class BusioOnly:
+        def __init__(self, b):
+            self.try_lock, self.unlock, self.writeto = b.try_lock, b.unlock, b.writeto
+            self.writeto_then_readfrom, self.readfrom_into = b.writeto_then_readfrom, b.readfrom_into
+
+    clock, chip, bus = _board(motion)
+    own = LSM9DS1(BusioOnly(bus), accel_range_g=2)
+    ada = drivers.AdafruitLSM9DS1(bus)
+    assert own.meta["accel_sensitivity_mg_lsb"] == ada.meta["accel_sensitivity_mg_lsb"] == 0.061
+    clock.sleep_ms(100)
+    a = [0.0] * 9
+    b = [0.0] * 9
+    own.read(a)
+    ada.read(b)
+    assert a == b
+
+
+def test_own_reader_guided_session_over_busio(tmp_path):
+    targets = plans.get("12").targets
+    motion = sim.guided_motion(targets)
+    clock, chip, bus = _board(motion)
+
+    class BusioOnly:
+        def __init__(self, b):
+            self.try_lock, self.unlock, self.writeto = b.try_lock, b.unlock, b.writeto
+            self.writeto_then_readfrom = b.writeto_then_readfrom
+
+    s = LSM9DS1(BusioOnly(bus))
+    path = str(tmp_path / "log.csv")
+    sess = logger.Session(s, plan="12", path=path, clock=clock, printer=sim.Capture())
+    res = sess.run(max_ms=motion.duration_ms + 3000)
+    assert res["reason"] == "complete" and res["poses"] == 12
+    with open(path) as fh:
+        log = logfile.parse(fh, path)
+    assert log.meta["driver"] == "dipcal lsm9ds1reg" and len(log.rows) == 12

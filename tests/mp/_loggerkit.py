@@ -1,8 +1,8 @@
 """Shared set-up of the logger tests: simulated boards, sessions, log checks (portable).
 
-The micropython-lib driver is used through ``sim_lsm9ds1.driver_class()``: the real
-``lsm9ds1`` module when it is importable, otherwise the interface-exact stand-in in
-sim_lsm9ds1.py.  Time is the simulator's fake clock: no test sleeps.
+The sensor is dipcal's own reader (``dipcal_device.lsm9ds1reg``) on the simulated bus, as
+``main_log`` builds it when no driver is given (micropython-lib's real driver is exercised
+in tests/host/test_real_driver.py).  Time is the simulator's fake clock: no test sleeps.
 """
 
 import math
@@ -10,10 +10,10 @@ import os
 import sys
 
 import sim_lsm9ds1 as sim
-from dipcal_device import logger, plans, sensors
+from dipcal_device import logger, plans
+from dipcal_device.lsm9ds1reg import LSM9DS1
 from dipcal_model import logfile
 
-DRIVER, REAL_DRIVER = sim.driver_class()
 MICROPYTHON = sys.implementation.name == "micropython"
 
 
@@ -22,13 +22,13 @@ def _board(motion, params=None, seed=1):
     return clock, chip, bus
 
 
-def _mip(bus, **kw):
-    return sensors.MipLSM9DS1(i2c=bus, driver_class=DRIVER, **kw)
+def _reader(bus, **kw):
+    return LSM9DS1(bus, **kw)
 
 
 def _session(motion, plan="12", sensor_kw=None, params=None, seed=1, **kw):
     clock, chip, bus = _board(motion, params, seed)
-    s = _mip(bus, **(sensor_kw or {}))
+    s = _reader(bus, **(sensor_kw or {}))
     cap = sim.Capture()
     d = sim.tmp_dir("log")
     kw.setdefault("path", d + "/log.csv")

@@ -1,10 +1,8 @@
 """Pose logger against the register-level LSM9DS1 simulator (pytest and MicroPython unix port).
 
-The micropython-lib driver is used through ``sim_lsm9ds1.driver_class()``: the real
-``lsm9ds1`` module when it is importable, otherwise the interface-exact stand-in in
-sim_lsm9ds1.py (micropython-lib publishes only on micropython.org, which this project's
-machines cannot reach; see that module's docstring).  Time is the simulator's fake clock:
-no test sleeps.
+The sensor is dipcal's own reader (``dipcal_device.lsm9ds1reg``; its register tests are in
+test_lsm9ds1reg.py, the micropython-lib driver's in tests/host/test_real_driver.py).  Time
+is the simulator's fake clock: no test sleeps.
 """
 
 import math
@@ -14,7 +12,7 @@ import sys
 import sim_lsm9ds1 as sim
 from dipcal_device import logger, plans, sensors
 from dipcal_model import logfile
-from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
+from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
 
 
 def test_guided12_session():
@@ -47,79 +45,6 @@ def test_guided12_session():
     assert cap.tagged("DONE")[0].startswith("reason=complete poses=12")
     assert cap.tagged("PROGRESS")[-1].startswith("done=12 total=12")
     assert res["late"] == 0
-
-
-def test_mag_odr_workaround_register_writes():
-    motion = sim.Motion(sim.orientation((0, 0, 1))).still(1000)
-    clock, chip, bus = _board(motion)
-    s = _mip(bus)
-    xg, mag = chip.xg_address, chip.mag_address
-    # the driver's own CTRL_REG1_M byte (constructed with magnet_odr=20 -> 0x50), then ours
-    w = bus.writes_to(mag, 0x20)
-    assert w[0] == 0x50 and w[-1] == 0x7C, [hex(x) for x in w]
-    assert bus.writes_to(mag, 0x23)[-1] == 0x0C      # Z axis ultra-high-performance too
-    assert bus.writes_to(mag, 0x22)[-1] == 0x00      # continuous conversion
-    assert bus.writes_to(xg, 0x23)[-1] & 0x02 == 0   # FIFO off
-    assert bus.writes_to(xg, 0x2E)[-1] == 0x00       # FIFO bypass
-    assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0
-    assert s.meta["mag_odr_hz"] == 80.0 and s.meta["mag_mode"] == "ultra-high-performance"
-    # the driver's default magnet_odr=80: MicroPython truncates to 0x40 (0.625 Hz), CPython raises
-    clock2, chip2, bus2 = _board(motion)
-    if MICROPYTHON:
-        imu = DRIVER(bus2)
-        assert bus2.writes_to(mag, 0x20)[0] == 0x40 and chip2.mag_odr() == 0.625
-        s2 = sensors.MipLSM9DS1(imu=imu)
-        assert chip2.m[0x20] == 0x7C and chip2.mag_odr() == 80.0
-        assert s2.meta["accel_odr_hz"] == 59.5  # the driver's 952 Hz rewritten
-    else:
-        try:
-            DRIVER(bus2)
-        except ValueError:
-            pass
-        else:
-            raise AssertionError("the driver's 0x40 | (80 << 2) should overflow a byte in CPython")
-
-
-def test_true_units_not_driver_sensitivities():
-    motion = sim.Motion(sim.orientation((0, 0, 1))).still(2000)
-    clock, chip, bus = _board(motion)
-    s = _mip(bus)
-    clock.sleep_ms(100)
-    out = [0.0] * 9
-    s.read(out)
-    # the chip's current output counts
-    def c16(regs, at):
-        v = regs[at] | (regs[at + 1] << 8)
-        return v - 65536 if v & 0x8000 else v
-    mc = [c16(chip.m, 0x28 + 2 * i) for i in range(3)]
-    gc_ = [c16(chip.xg, 0x18 + 2 * i) for i in range(3)]
-    for i in range(3):
-        assert abs(out[3 + i] - mc[i] * 0.00014) < 1e-7
-        assert abs(out[6 + i] - gc_[i] * 0.00875) < 1e-6
-    # the driver itself reads the same counts as x0.872 (gauss) and x0.853 (dps)
-    drv = s.imu
-    m_drv = drv.magnet()
-    g_drv = drv.gyro()
-    for i in range(3):
-        if abs(out[3 + i]) > 0.01:
-            assert abs(m_drv[i] / out[3 + i] - 0.122070 / 0.14) < 1e-3
-        if abs(out[6 + i]) > 0.1:
-            assert abs(g_drv[i] / out[6 + i] - (245 / 32.768) / 8.75) < 1e-3
-    # calibrate_magnet raises: the logger never calls it
-    try:
-        drv.calibrate_magnet((0.1, 0.1, 0.1))
-    except Exception:
-        pass
-    else:
-        raise AssertionError("calibrate_magnet unexpectedly worked")
-
-
-def test_2000dps_code_fixed():
-    motion = sim.Motion(sim.orientation((0, 0, 1))).still(500)
-    clock, chip, bus = _board(motion)
-    s = _mip(bus, gyro_scale=2000)
-    assert (chip.xg[0x10] >> 3) & 3 == 3 and s.meta["gyro_range_dps"] == 2000
-    assert s.meta["gyro_sensitivity_mdps_lsb"] == 70.0
 
 
 def _bumpy_motion():
@@ -163,7 +88,7 @@ def test_min_angle_and_repeat():
     m.still(2500)                                            # 35 deg: new
     m.still(2500)                                            # repeat requested here
     clock, chip, bus = _board(m)
-    s = _mip(bus)
+    s = _reader(bus)
     cap = sim.Capture()
     t_repeat = m.duration_ms - 2000
     console = sim.ScriptedConsole(clock, [(t_repeat, "r")])
@@ -215,7 +140,7 @@ def test_user_function_accel_only():
     targets = plans.get("12").targets
     motion = sim.guided_motion(targets[:3])
     clock, chip, bus = _board(motion)
-    hw = _mip(bus)
+    hw = _reader(bus)
     buf = [0.0] * 9
 
     def read():
@@ -245,7 +170,7 @@ def test_injected_truth_from_calibration():
     chip = sim.SimLSM9DS1(motion, model, clock)
     bus = sim.SimBus(chip, clock)
     cap = sim.Capture()
-    sess = logger.Session(_mip(bus), plan="12", path=sim.tmp_dir("cal") + "/log.csv", clock=clock,
+    sess = logger.Session(_reader(bus), plan="12", path=sim.tmp_dir("cal") + "/log.csv", clock=clock,
                           printer=cap)
     sess.run(max_ms=motion.duration_ms)
     log = _parse(sess.path)

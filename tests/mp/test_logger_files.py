@@ -2,11 +2,8 @@
 
 Same setup as test_logger.py (split so each module compiles in a small heap).
 
-The micropython-lib driver is used through ``sim_lsm9ds1.driver_class()``: the real
-``lsm9ds1`` module when it is importable, otherwise the interface-exact stand-in in
-sim_lsm9ds1.py (micropython-lib publishes only on micropython.org, which this project's
-machines cannot reach; see that module's docstring).  Time is the simulator's fake clock:
-no test sleeps.
+The sensor is dipcal's own reader (``dipcal_device.lsm9ds1reg``), as main_log builds it
+when no driver is given.  Time is the simulator's fake clock: no test sleeps.
 """
 
 import math
@@ -16,7 +13,7 @@ import sys
 import sim_lsm9ds1 as sim
 from dipcal_device import fs, logger, plans, sensors
 from dipcal_model import logfile
-from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
+from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
 
 
 def test_power_cut_truncated_then_append():
@@ -37,7 +34,7 @@ def test_power_cut_truncated_then_append():
     motion2 = sim.guided_motion(targets[6:])
     clock2, chip2, bus2 = _board(motion2, seed=2)
     cap2 = sim.Capture()
-    sess2 = logger.Session(_mip(bus2), plan="12", path=path, append=True, clock=clock2, printer=cap2)
+    sess2 = logger.Session(_reader(bus2), plan="12", path=path, append=True, clock=clock2, printer=cap2)
     res = sess2.run(max_ms=motion2.duration_ms + 3000)
     assert res["reason"] == "complete", (res, cap2.lines[-6:])
     assert res["new_poses"] == 6 and res["poses"] == 12
@@ -102,7 +99,7 @@ def test_stop_early_keeps_poses():
     clock, chip, bus = _board(motion)
     cap = sim.Capture()
     t_q = 3 * 4000 + 100  # after the third pose
-    sess = logger.Session(_mip(bus), plan="12", path=sim.tmp_dir("stop") + "/log.csv", clock=clock,
+    sess = logger.Session(_reader(bus), plan="12", path=sim.tmp_dir("stop") + "/log.csv", clock=clock,
                           printer=cap, console=sim.ScriptedConsole(clock, [(t_q, "q")]))
     res = sess.run()
     assert res["reason"] == "stopped" and res["poses"] == 3, res
@@ -160,7 +157,7 @@ def test_main_log_entry_point():
     motion = sim.guided_motion(plans.get("12").targets[:2])
     clock, chip, bus = _board(motion)
     cap = sim.Capture()
-    res = main_log.run(plan="12", i2c=bus, sensor_kw={"driver_class": DRIVER}, clock=clock,
+    res = main_log.run(plan="12", i2c=bus, clock=clock,
                        printer=cap, path=sim.tmp_dir("main") + "/log.csv", max_ms=motion.duration_ms,
                        console=False)
     assert res["poses"] == 2 and res["reason"] == "timeout"

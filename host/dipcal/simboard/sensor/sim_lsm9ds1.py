@@ -13,29 +13,19 @@
 * ``SimLSM9DS1``: the two I2C devices (accel/gyro 0x6B|0x6A, mag 0x1E|0x1C) with their
   register files, reset values, soft reset, WHO_AM_I, auto-increment (XG: IF_ADD_INC;
   mag: sub-address MSB on reads), FS and ODR bits used for the conversion and the sample
-  rate, FIFO_SRC.
+  rate, FIFO_SRC (unread samples while FIFO_EN and a FIFO mode are on, each accel read
+  takes one; 0 in bypass mode; the OUT registers always hold the newest sample).
 * ``SimBus``: one bus object speaking both machine.I2C (``readfrom_mem_into``,
   ``readfrom_mem``, ``writeto_mem``, ``scan``) and busio.I2C (``try_lock``, ``unlock``,
   ``writeto``, ``readfrom_into``, ``writeto_then_readfrom``); every register write is
   recorded in ``bus.writes`` as (address, register, bytes).
-* ``StandInLSM9DS1``: an interface-exact stand-in for micropython-lib's ``lsm9ds1.LSM9DS1``
-  (tests only; that driver is published on micropython.org's package index, not on PyPI
-  or npm, so it cannot be installed here at test time).  It makes the same bus transactions
-  byte for byte, including the defects: CTRL_REG1_M written as ``0x40 | (magnet_odr << 2)``
-  through a memoryview (MicroPython keeps the low byte, CPython raises ValueError),
-  sensitivities 32768/full-scale, 2000 dps written as FS code 0b10, FIFO left on, and a
-  ``calibrate_magnet`` that raises.  ``driver_class()`` returns the real ``lsm9ds1`` when it
-  is importable (e.g. installed with ``micropython -m mip install lsm9ds1``), else this.
+* The device side reads it with dipcal's own ``dipcal_device.lsm9ds1reg``; the tests run
+  micropython-lib's real driver on it too (tests/host/test_real_driver.py, which loads that
+  driver from ../shared/thirdparty when present; nothing of it is in this project).
 """
 
 import math
 import struct
-
-try:
-    from micropython import const
-except ImportError:
-    def const(x):
-        return x
 
 from dipcal_model.axes import axis_map
 
@@ -394,6 +384,7 @@ class SimLSM9DS1:
         self._m_idx = -1
         self.xg_samples = 0
         self.mag_samples = 0
+        self.fifo_level = 0
         self.reset_xg()
         self.reset_mag()
 
@@ -403,6 +394,7 @@ class SimLSM9DS1:
         self.xg[0x0F] = 0x68
         self.xg[0x22] = 0x04
         self._xg_idx = -1
+        self.fifo_level = 0
 
     def reset_mag(self):
         for i in range(128):
@@ -419,6 +411,9 @@ class SimLSM9DS1:
 
     def mag_odr(self):
         return _MAG_ODR[(self.m[0x20] >> 2) & 7]
+
+    def fifo_on(self):
+        return bool(self.xg[0x23] & 0x02) and (self.xg[0x2E] >> 5) != 0
 
     def mag_on(self):
         return (self.m[0x22] & 3) == 0
@@ -440,6 +435,10 @@ class SimLSM9DS1:
                     _put16(self.xg, 0x18 + 2 * i, _clamp16(gyr[i] * kg))
                 self.xg[0x17] = self.xg[0x27] = 0x03
                 self.xg_samples += 1
+                if self.fifo_on():
+                    self.fifo_level = min(32, self.fifo_level + 1)
+                else:
+                    self.fifo_level = 0
         if self.mag_on():
             odr = self.mag_odr()
             idx = int(t_ms * odr / 1000.0)
@@ -481,6 +480,11 @@ class SimLSM9DS1:
             r = reg & 0x7F
             inc = self.xg[0x22] & 0x04
             regs = self.xg
+            if not self.fifo_on():
+                self.fifo_level = 0
+            elif r == 0x28 and self.fifo_level:  # an accel read takes the oldest FIFO entry
+                self.fifo_level -= 1
+            self.xg[0x2F] = self.fifo_level | (0x40 if self.fifo_level >= 32 else 0)
         else:
             r = reg & 0x7F
             inc = reg & 0x80
@@ -607,118 +611,6 @@ class SimBus:
             if a == addr and r <= reg < r + len(data):
                 out.append(data[reg - r])
         return out
-
-
-# ---------------------------------------------------------------- micropython-lib stand-in
-_WHO_AM_I = const(0xF)
-_CTRL_REG1_G = const(0x10)
-_OUT_G = const(0x18)
-_CTRL_REG4_G = const(0x1E)
-_OUT_XL = const(0x28)
-_FIFO_CTRL_REG = const(0x2E)
-_FIFO_SRC = const(0x2F)
-_OFFSET_REG_X_M = const(0x05)
-_CTRL_REG1_M = const(0x20)
-_OUT_M = const(0x28)
-_ACCEL_SCALE = (2, 16, 4, 8)
-_GYRO_SCALE = (245, 500, 2000)
-_MAGNET_SCALE = (4, 8, 12, 16)
-_ODR_IMU = (0, 14.9, 59.5, 119, 238, 476, 952)
-_ODR_MAGNET = (0.625, 1.25, 2.5, 5, 10, 20, 40, 80)
-
-
-class StandInLSM9DS1:
-    """Same constructor, attributes, methods and bus transactions as micropython-lib's
-    lsm9ds1.LSM9DS1 v1.0.0 (read from its source; not a copy of it)."""
-
-    def __init__(self, bus, address_imu=0x6B, address_magnet=0x1E, gyro_odr=952, gyro_scale=245,
-                 accel_odr=952, accel_scale=4, magnet_odr=80, magnet_scale=4):
-        self.bus = bus
-        self.address_imu = address_imu
-        self.address_magnet = address_magnet
-        if gyro_odr not in _ODR_IMU:
-            raise ValueError("Invalid gyro sampling rate: %d" % gyro_odr)
-        if gyro_scale not in _GYRO_SCALE:
-            raise ValueError("Invalid gyro scaling: %d" % gyro_scale)
-        if accel_odr not in _ODR_IMU:
-            raise ValueError("Invalid accelerometer sampling rate: %d" % accel_odr)
-        if accel_scale not in _ACCEL_SCALE:
-            raise ValueError("Invalid accelerometer scaling: %d" % accel_scale)
-        if magnet_odr not in _ODR_MAGNET:
-            raise ValueError("Invalid magnet sampling rate: %d" % magnet_odr)
-        if magnet_scale not in _MAGNET_SCALE:
-            raise ValueError("Invalid magnet scaling: %d" % magnet_scale)
-        if (self.magent_id() != b"=") or (self.gyro_id() != b"h"):
-            raise OSError("Invalid LSM9DS1 device, using address {}/{}".format(address_imu, address_magnet))
-        mv = memoryview(bytearray(6))
-        mv[0] = (_ODR_IMU.index(gyro_odr) << 5) | ((_GYRO_SCALE.index(gyro_scale)) << 3)
-        mv[1:4] = b"\x00\x00\x00"
-        self.bus.writeto_mem(self.address_imu, _CTRL_REG1_G, mv[:5])
-        mv[0] = 0x38
-        mv[1] = 0x38
-        mv[2] = (_ODR_IMU.index(accel_odr) << 5) | ((_ACCEL_SCALE.index(accel_scale)) << 3)
-        mv[3] = 0x00
-        mv[4] = 0x4
-        mv[5] = 0x2
-        self.bus.writeto_mem(self.address_imu, _CTRL_REG4_G, mv)
-        self.bus.writeto_mem(self.address_imu, _FIFO_CTRL_REG, b"\x00")
-        self.bus.writeto_mem(self.address_imu, _FIFO_CTRL_REG, b"\xc0")
-        mv[0] = 0x40 | (magnet_odr << 2)  # the defect: overflows a byte for 80 Hz
-        mv[1] = _MAGNET_SCALE.index(magnet_scale) << 5
-        mv[2] = 0x00
-        mv[3] = 0x08
-        mv[4] = 0x00
-        self.bus.writeto_mem(self.address_magnet, _CTRL_REG1_M, mv[:5])
-        self.gyro_scale = 32768 / gyro_scale
-        self.accel_scale = 32768 / accel_scale
-        self.scale_factor_magnet = 32768 / ((_MAGNET_SCALE.index(magnet_scale) + 1) * 4)
-        import array
-        self.scratch_int = array.array("h", [0, 0, 0])
-
-    def calibrate_magnet(self, offset):
-        offset = [int(i * self.scale_factor_magnet) for i in offset]
-        self.bus.writeto_mem(self.address_magnet, _OFFSET_REG_X_M, struct.pack("<HHH", offset))
-
-    def gyro_id(self):
-        return self.bus.readfrom_mem(self.address_imu, _WHO_AM_I, 1)
-
-    def magent_id(self):
-        return self.bus.readfrom_mem(self.address_magnet, _WHO_AM_I, 1)
-
-    def magnet(self):
-        mv = memoryview(self.scratch_int)
-        f = self.scale_factor_magnet
-        self.bus.readfrom_mem_into(self.address_magnet, _OUT_M | 0x80, mv)
-        return (mv[0] / f, mv[1] / f, mv[2] / f)
-
-    def gyro(self):
-        mv = memoryview(self.scratch_int)
-        f = self.gyro_scale
-        self.bus.readfrom_mem_into(self.address_imu, _OUT_G | 0x80, mv)
-        return (mv[0] / f, mv[1] / f, mv[2] / f)
-
-    def accel(self):
-        mv = memoryview(self.scratch_int)
-        f = self.accel_scale
-        self.bus.readfrom_mem_into(self.address_imu, _OUT_XL | 0x80, mv)
-        return (mv[0] / f, mv[1] / f, mv[2] / f)
-
-    def iter_accel_gyro(self):
-        while True:
-            fifo_state = int.from_bytes(self.bus.readfrom_mem(self.address_imu, _FIFO_SRC, 1), "big")
-            if fifo_state & 0x3F:
-                yield self.gyro(), self.accel()
-            else:
-                break
-
-
-def driver_class():
-    """(class, is_real): micropython-lib's lsm9ds1.LSM9DS1 if importable, else the stand-in."""
-    try:
-        import lsm9ds1
-        return lsm9ds1.LSM9DS1, True
-    except ImportError:
-        return StandInLSM9DS1, False
 
 
 # ---------------------------------------------------------------- sessions

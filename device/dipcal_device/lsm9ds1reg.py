@@ -1,0 +1,335 @@
+"""dipcal's own register-level LSM9DS1 reader (MicroPython machine.I2C or CircuitPython busio.I2C).
+
+No driver package is needed: the reader checks both WHO_AM_I registers (accel/gyro 0x68,
+magnetometer 0x3D), resets both dies, writes the logger's configuration, reads every
+register back, and converts raw counts with the datasheet sensitivities (DocID025715
+Table 3: accel 0.061/0.122/0.244/0.732 mg/LSB for +-2/4/8/16 g, mag 0.14/0.29/0.43/0.58
+mgauss/LSB for +-4/8/12/16 gauss, gyro 8.75/17.5/70 mdps/LSB for 245/500/2000 dps).
+Reads go through one preallocated 6-byte buffer with ``readfrom_mem_into``
+(``writeto_then_readfrom`` on busio).
+
+Example::
+
+    from machine import I2C, Pin
+    from dipcal_device.lsm9ds1reg import LSM9DS1
+    imu = LSM9DS1(I2C(0, scl=Pin(5), sda=Pin(4)))   # CircuitPython: LSM9DS1(board.I2C())
+    print(imu.accel(), imu.magnet(), imu.gyro())    # g, gauss, dps (die axes)
+    out = [0.0] * 9
+    imu.read(out)                                   # the logger's interface, no allocation
+
+The object is also the logger's sensor adapter (``read(out)``, ``has_gyro``, ``meta``,
+``noise``, ``mag_per_gauss``; see ``dipcal_device.sensors``).
+"""
+
+import math
+
+try:
+    from micropython import const
+except ImportError:
+    def const(x):
+        return x
+
+# --- registers (datasheet DocID025715, Tables 21 and 22) ---
+_WHO_AM_I = const(0x0F)
+_CTRL_REG1_G = const(0x10)
+_CTRL_REG4 = const(0x1E)
+_CTRL_REG5_XL = const(0x1F)
+_CTRL_REG6_XL = const(0x20)
+_CTRL_REG8 = const(0x22)
+_CTRL_REG9 = const(0x23)
+_FIFO_CTRL = const(0x2E)
+_OUT_G = const(0x18)
+_OUT_XL = const(0x28)
+_CTRL_REG1_M = const(0x20)
+_CTRL_REG2_M = const(0x21)
+_CTRL_REG3_M = const(0x22)
+_CTRL_REG4_M = const(0x23)
+_CTRL_REG5_M = const(0x24)
+_OUT_M = const(0x28)
+_AUTO_INC = const(0x80)   # sub-address MSB: multi-byte read (needed by the magnetometer)
+_XG_ID = const(0x68)
+_MAG_ID = const(0x3D)
+_SW_RESET = const(0x05)   # CTRL_REG8: IF_ADD_INC | SW_RESET
+_SOFT_RST = const(0x04)   # CTRL_REG2_M: SOFT_RST
+
+# ODR code (bits 7:5 of CTRL_REG1_G / CTRL_REG6_XL) -> Hz; 0 = power down
+ODR_XG_HZ = (0.0, 14.9, 59.5, 119.0, 238.0, 476.0, 952.0)
+# DO code (bits 4:2 of CTRL_REG1_M) -> Hz
+ODR_MAG_HZ = (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0, 80.0)
+MAG_MODES = ("low-power", "medium-performance", "high-performance", "ultra-high-performance")
+# FS code -> (full scale, datasheet sensitivity)
+ACCEL_FS = ((2, 0.061), (16, 0.732), (4, 0.122), (8, 0.244))          # g, mg/LSB
+GYRO_FS = ((245, 8.75), (500, 17.5), (None, None), (2000, 70.0))      # dps, mdps/LSB
+MAG_FS = ((4, 0.14), (8, 0.29), (12, 0.43), (16, 0.58))               # gauss, mgauss/LSB
+
+# Assumed per-axis RMS noise at the rates configured here (accel/gyro 59.5 Hz, mag 80 Hz in
+# ultra-high-performance mode).  Typical, conservative values for tabletop use; pass noise=
+# to override with what your board shows (the logger prints the limiting sd when never still).
+NOISE_ACCEL_G = 0.003
+NOISE_MAG_GAUSS = 0.003
+NOISE_GYRO_DPS = 0.2
+
+
+def _code_of(table, value, what):
+    vals = []
+    for i in range(len(table)):
+        t = table[i]
+        v = t[0] if isinstance(t, tuple) else t
+        if v is None:
+            continue
+        if abs(v - value) < 1e-6 * max(1.0, abs(value)):
+            return i
+        vals.append(str(v))
+    raise ValueError("%s %r is not one of %s" % (what, value, ", ".join(vals)))
+
+
+def _quant_noise(noise, lsb):
+    # noise and quantisation (uniform, lsb^2/12) add in quadrature
+    return math.sqrt(noise * noise + lsb * lsb / 12.0)
+
+
+class MemRegs:
+    """Register access through a machine.I2C-style bus (writeto_mem / readfrom_mem_into)."""
+
+    def __init__(self, i2c):
+        self.i2c = i2c
+        self._b1 = bytearray(1)
+
+    def write(self, addr, reg, val):
+        self._b1[0] = val & 0xFF
+        self.i2c.writeto_mem(addr, reg, self._b1)
+
+    def read(self, addr, reg):
+        self.i2c.readfrom_mem_into(addr, reg, self._b1)
+        return self._b1[0]
+
+    def read_into(self, addr, reg, buf):
+        self.i2c.readfrom_mem_into(addr, reg, buf)
+
+
+class BusioRegs:
+    """Register access through a busio.I2C-style bus (try_lock / writeto / writeto_then_readfrom)."""
+
+    def __init__(self, i2c):
+        self.i2c = i2c
+        self._out = bytearray(2)
+        self._b1 = bytearray(1)
+
+    def _lock(self):
+        while not self.i2c.try_lock():
+            pass
+
+    def write(self, addr, reg, val):
+        self._out[0] = reg
+        self._out[1] = val & 0xFF
+        self._lock()
+        try:
+            self.i2c.writeto(addr, self._out)
+        finally:
+            self.i2c.unlock()
+
+    def read(self, addr, reg):
+        self.read_into(addr, reg, self._b1)
+        return self._b1[0]
+
+    def read_into(self, addr, reg, buf):
+        self._out[0] = reg
+        self._lock()
+        try:
+            self.i2c.writeto_then_readfrom(addr, self._out, buf, out_end=1)
+        finally:
+            self.i2c.unlock()
+
+
+def regs_for(i2c):
+    """MemRegs for a machine.I2C, BusioRegs for a busio.I2C."""
+    if hasattr(i2c, "readfrom_mem_into"):
+        return MemRegs(i2c)
+    if hasattr(i2c, "writeto_then_readfrom"):
+        return BusioRegs(i2c)
+    raise TypeError("%r is not an I2C bus (needs readfrom_mem_into or writeto_then_readfrom)" % (i2c,))
+
+
+def check_ids(regs, addr_xg, addr_mag):
+    """OSError naming what answered when either WHO_AM_I is not the LSM9DS1's."""
+    try:
+        xg = regs.read(addr_xg, _WHO_AM_I)
+        mag = regs.read(addr_mag, _WHO_AM_I)
+    except OSError as e:
+        raise OSError("no LSM9DS1 answers at 0x%02x/0x%02x (%s); check wiring, power and the "
+                      "addresses (0x6B or 0x6A, 0x1E or 0x1C)" % (addr_xg, addr_mag, e))
+    if xg != _XG_ID or mag != _MAG_ID:
+        raise OSError("no LSM9DS1 at 0x%02x/0x%02x: WHO_AM_I reads 0x%02x/0x%02x, not 0x68/0x3d; "
+                      "check wiring and addresses" % (addr_xg, addr_mag, xg, mag))
+
+
+def reset(regs, addr_xg, addr_mag):
+    """Software reset of both dies (registers to their datasheet defaults)."""
+    regs.write(addr_xg, _CTRL_REG8, _SW_RESET)
+    regs.write(addr_mag, _CTRL_REG2_M, _SOFT_RST)
+    import time
+    sleep_ms = getattr(time, "sleep_ms", None)
+    if sleep_ms is not None:
+        sleep_ms(2)
+    else:
+        time.sleep(0.002)
+
+
+def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode=3,
+              accel_range_g=None, gyro_range_dps=None, mag_range_gauss=None):
+    """Write the logger's configuration, read it back and return the settings as configured.
+
+    Ranges left as None keep what is set (fixing an invalid gyro code 0b10 to 2000 dps).
+    Raises OSError if a register does not read back as written (wiring, wrong address).
+    """
+    check_ids(regs, addr_xg, addr_mag)
+    odr = _code_of(ODR_XG_HZ, xg_odr_hz, "accel/gyro data rate (Hz)")
+    if odr == 0:
+        raise ValueError("accel/gyro data rate 0 is power-down; choose 14.9 .. 952 Hz")
+    do = _code_of(ODR_MAG_HZ, mag_odr_hz, "magnetometer data rate (Hz)")
+    if mag_mode < 0 or mag_mode > 3:
+        raise ValueError("mag_mode must be 0..3 (%s)" % ", ".join(MAG_MODES))
+    fs_g = (regs.read(addr_xg, _CTRL_REG1_G) >> 3) & 3
+    if gyro_range_dps is not None:
+        fs_g = _code_of(GYRO_FS, gyro_range_dps, "gyro range (dps)")
+    elif fs_g == 2:
+        fs_g = 3  # micropython-lib writes 0b10 for 2000 dps
+    fs_a = (regs.read(addr_xg, _CTRL_REG6_XL) >> 3) & 3
+    if accel_range_g is not None:
+        fs_a = _code_of(ACCEL_FS, accel_range_g, "accel range (g)")
+    fs_m = (regs.read(addr_mag, _CTRL_REG2_M) >> 5) & 3
+    if mag_range_gauss is not None:
+        fs_m = _code_of(MAG_FS, mag_range_gauss, "mag range (gauss)")
+    plan = (
+        (addr_xg, _CTRL_REG8, 0x44),              # BDU, register auto-increment
+        (addr_xg, _FIFO_CTRL, 0x00),              # FIFO bypass: OUT registers hold the newest sample
+        (addr_xg, _CTRL_REG9, regs.read(addr_xg, _CTRL_REG9) & ~0x02 & 0xFF),  # FIFO_EN off
+        (addr_xg, _CTRL_REG4, 0x38),              # gyro X, Y, Z on
+        (addr_xg, _CTRL_REG5_XL, 0x38),           # accel X, Y, Z on, no decimation
+        (addr_xg, _CTRL_REG1_G, (odr << 5) | (fs_g << 3)),
+        (addr_xg, _CTRL_REG6_XL, (odr << 5) | (fs_a << 3)),
+        (addr_mag, _CTRL_REG1_M, (mag_mode << 5) | (do << 2)),
+        (addr_mag, _CTRL_REG2_M, fs_m << 5),
+        (addr_mag, _CTRL_REG3_M, 0x00),           # continuous conversion
+        (addr_mag, _CTRL_REG4_M, mag_mode << 2),  # Z axis in the same mode as X/Y
+        (addr_mag, _CTRL_REG5_M, 0x40),           # BDU
+    )
+    for addr, reg, val in plan:
+        regs.write(addr, reg, val)
+    for addr, reg, val in plan:
+        back = regs.read(addr, reg)
+        if back != val:
+            raise OSError("LSM9DS1 register 0x%02x at 0x%02x reads 0x%02x after writing 0x%02x"
+                          % (reg, addr, back, val))
+    # Settings as read back from the chip
+    g1 = regs.read(addr_xg, _CTRL_REG1_G)
+    a6 = regs.read(addr_xg, _CTRL_REG6_XL)
+    m1 = regs.read(addr_mag, _CTRL_REG1_M)
+    m2 = regs.read(addr_mag, _CTRL_REG2_M)
+    ar, asens = ACCEL_FS[(a6 >> 3) & 3]
+    gr, gsens = GYRO_FS[(g1 >> 3) & 3]
+    mr, msens = MAG_FS[(m2 >> 5) & 3]
+    return {
+        "accel_range_g": ar, "accel_sensitivity_mg_lsb": asens,
+        "accel_odr_hz": ODR_XG_HZ[(g1 >> 5) & 7],
+        "gyro_range_dps": gr, "gyro_sensitivity_mdps_lsb": gsens,
+        "gyro_odr_hz": ODR_XG_HZ[(g1 >> 5) & 7],
+        "mag_range_gauss": mr, "mag_sensitivity_mgauss_lsb": msens,
+        "mag_odr_hz": ODR_MAG_HZ[(m1 >> 2) & 7], "mag_mode": MAG_MODES[(m1 >> 5) & 3],
+        "regs": "CTRL_REG1_G=0x%02x CTRL_REG6_XL=0x%02x CTRL_REG1_M=0x%02x CTRL_REG2_M=0x%02x"
+                % (g1, a6, m1, m2),
+    }
+
+
+class LSM9DS1:
+    """The LSM9DS1 on ``i2c`` (machine.I2C or busio.I2C), configured for the logger.
+
+    Ranges: ``accel_range_g`` 2|4|8|16, ``gyro_range_dps`` 245|500|2000, ``mag_range_gauss``
+    4|8|12|16; rates: accel/gyro ``xg_odr_hz`` 14.9..952, magnetometer ``mag_odr_hz``
+    0.625..80 (ultra-high-performance mode).  ``counts=True`` logs raw counts (sensitivities
+    recorded in ``meta``) instead of g / gauss / dps.  ``noise`` overrides the assumed RMS
+    noise per axis ({"accel": .., "mag": .., "gyro": ..} in the logged units).
+    """
+
+    has_gyro = True
+    driver = "dipcal lsm9ds1reg"
+
+    def __init__(self, i2c, xg_address=0x6B, mag_address=0x1E, accel_range_g=4, gyro_range_dps=245,
+                 mag_range_gauss=4, xg_odr_hz=59.5, mag_odr_hz=80.0, counts=False, noise=None):
+        regs = regs_for(i2c)
+        check_ids(regs, xg_address, mag_address)
+        reset(regs, xg_address, mag_address)
+        self._setup(regs, xg_address, mag_address, counts, noise, xg_odr_hz, mag_odr_hz,
+                    accel_range_g, gyro_range_dps, mag_range_gauss)
+
+    def _setup(self, regs, addr_xg, addr_mag, counts, noise, xg_odr_hz, mag_odr_hz,
+               accel_range_g, gyro_range_dps, mag_range_gauss):
+        self.regs = regs
+        self.addr_xg = addr_xg
+        self.addr_mag = addr_mag
+        self._buf = bytearray(6)
+        cfg = configure(regs, addr_xg, addr_mag, xg_odr_hz, mag_odr_hz, 3,
+                        accel_range_g, gyro_range_dps, mag_range_gauss)
+        self.settings = cfg
+        a_lsb = cfg["accel_sensitivity_mg_lsb"] * 0.001   # g per count
+        m_lsb = cfg["mag_sensitivity_mgauss_lsb"] * 0.001  # gauss per count
+        g_lsb = cfg["gyro_sensitivity_mdps_lsb"] * 0.001   # dps per count
+        self._g = (a_lsb, m_lsb, g_lsb)                    # for accel(), magnet(), gyro()
+        if counts:
+            self._ka, self._km, self._kg = 1.0, 1.0, 1.0
+            units = ("counts", "counts", "counts")
+            self.mag_per_gauss = 1.0 / m_lsb
+            na, nm, ng = NOISE_ACCEL_G / a_lsb, NOISE_MAG_GAUSS / m_lsb, NOISE_GYRO_DPS / g_lsb
+            qa, qm, qg = 1.0, 1.0, 1.0
+        else:
+            self._ka, self._km, self._kg = a_lsb, m_lsb, g_lsb
+            units = ("g", "gauss", "dps")
+            self.mag_per_gauss = 1.0
+            na, nm, ng = NOISE_ACCEL_G, NOISE_MAG_GAUSS, NOISE_GYRO_DPS
+            qa, qm, qg = a_lsb, m_lsb, g_lsb
+        if noise:
+            na = noise.get("accel", na)
+            nm = noise.get("mag", nm)
+            ng = noise.get("gyro", ng)
+        self.noise = {"accel": _quant_noise(na, qa), "mag": _quant_noise(nm, qm),
+                      "gyro": _quant_noise(ng, qg)}
+        meta = {"sensor": "LSM9DS1", "driver": self.driver,
+                "accel_unit": units[0], "mag_unit": units[1], "gyro_unit": units[2],
+                "axes": "raw die axes (LSM9DS1 mag X is opposite accel X; not remapped)",
+                "i2c_addresses": "xg=0x%02x mag=0x%02x" % (addr_xg, addr_mag)}
+        for k in cfg:
+            meta[k] = cfg[k]
+        self.meta = meta
+
+    def _read3(self, addr, reg, out, i, k):
+        buf = self._buf
+        self.regs.read_into(addr, reg, buf)
+        for j in (0, 2, 4):
+            v = buf[j] | (buf[j + 1] << 8)
+            if v & 0x8000:
+                v -= 0x10000
+            out[i] = v * k
+            i += 1
+
+    def read(self, out):
+        """out[0:3] accel, out[3:6] mag, out[6:9] gyro, in the logged units."""
+        self._read3(self.addr_xg, _OUT_XL | _AUTO_INC, out, 0, self._ka)
+        self._read3(self.addr_mag, _OUT_M | _AUTO_INC, out, 3, self._km)
+        self._read3(self.addr_xg, _OUT_G | _AUTO_INC, out, 6, self._kg)
+
+    def _vec(self, addr, reg, k):
+        v = [0.0, 0.0, 0.0]
+        self._read3(addr, reg | _AUTO_INC, v, 0, k)
+        return (v[0], v[1], v[2])
+
+    def accel(self):
+        """(x, y, z) in g."""
+        return self._vec(self.addr_xg, _OUT_XL, self._g[0])
+
+    def magnet(self):
+        """(x, y, z) in gauss (magnetometer die axes)."""
+        return self._vec(self.addr_mag, _OUT_M, self._g[1])
+
+    def gyro(self):
+        """(x, y, z) in dps."""
+        return self._vec(self.addr_xg, _OUT_G, self._g[2])

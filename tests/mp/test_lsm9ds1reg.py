@@ -1,0 +1,152 @@
+"""dipcal's own LSM9DS1 reader on the register-level simulator (pytest and MicroPython unix port)."""
+
+import sim_lsm9ds1 as sim
+from dipcal_device import lsm9ds1reg, sensors
+from dipcal_device.lsm9ds1reg import LSM9DS1
+from _mptest import raises
+
+
+def _board(ms=1000, **kw):
+    motion = sim.Motion(sim.orientation((0.3, -0.2, 0.93))).still(ms)
+    return sim.make_board(motion, **kw)
+
+
+def _c16(regs, at):
+    v = regs[at] | (regs[at + 1] << 8)
+    return v - 65536 if v & 0x8000 else v
+
+
+class _BusioOnly:
+    """The simulated bus seen through busio.I2C's methods only (as on CircuitPython)."""
+
+    def __init__(self, bus):
+        self.b = bus
+
+    def try_lock(self):
+        return self.b.try_lock()
+
+    def unlock(self):
+        self.b.unlock()
+
+    def writeto(self, addr, buf, start=0, end=None):
+        self.b.writeto(addr, buf, start, end)
+
+    def writeto_then_readfrom(self, addr, out_buffer, in_buffer, out_start=0, out_end=None,
+                              in_start=0, in_end=None):
+        self.b.writeto_then_readfrom(addr, out_buffer, in_buffer, out_start, out_end, in_start, in_end)
+
+
+def test_resets_then_writes_and_reads_back_the_logger_settings():
+    clock, chip, bus = _board()
+    s = LSM9DS1(bus)
+    xg, mag = chip.xg_address, chip.mag_address
+    assert bus.writes_to(xg, 0x22)[0] == 0x05        # SW_RESET (with IF_ADD_INC) first
+    assert bus.writes_to(mag, 0x21)[0] == 0x04       # SOFT_RST
+    assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0       # UHP, 80 Hz
+    assert chip.m[0x23] == 0x0C and chip.m[0x22] == 0x00 and chip.m[0x24] == 0x40
+    assert chip.xg[0x10] == 0x40 and chip.xg[0x20] == 0x50 and chip.xg_odr() == 59.5  # 59.5 Hz, 245 dps, 4 g
+    assert chip.xg[0x23] & 0x02 == 0 and chip.xg[0x2E] == 0x00   # FIFO off, bypass
+    assert chip.xg[0x22] == 0x44                                 # BDU, auto-increment
+    m = s.meta
+    assert m["driver"] == "dipcal lsm9ds1reg" and m["sensor"] == "LSM9DS1"
+    assert m["accel_range_g"] == 4 and m["accel_sensitivity_mg_lsb"] == 0.122
+    assert m["mag_range_gauss"] == 4 and m["mag_sensitivity_mgauss_lsb"] == 0.14
+    assert m["gyro_range_dps"] == 245 and m["gyro_sensitivity_mdps_lsb"] == 8.75
+    assert m["mag_odr_hz"] == 80.0 and m["accel_odr_hz"] == 59.5
+    assert m["mag_mode"] == "ultra-high-performance"
+    assert s.has_gyro and s.mag_per_gauss == 1.0
+
+
+def test_datasheet_sensitivities_at_every_range():
+    for a_g, m_g, g_dps, ka, km, kg in ((2, 4, 245, 0.061, 0.14, 8.75), (4, 8, 500, 0.122, 0.29, 17.5),
+                                          (8, 12, 2000, 0.244, 0.43, 70.0), (16, 16, 245, 0.732, 0.58, 8.75)):
+        clock, chip, bus = _board()
+        s = LSM9DS1(bus, accel_range_g=a_g, mag_range_gauss=m_g, gyro_range_dps=g_dps)
+        clock.sleep_ms(100)
+        out = [0.0] * 9
+        s.read(out)
+        for i in range(3):
+            assert abs(out[i] - _c16(chip.xg, 0x28 + 2 * i) * ka * 0.001) < 1e-9, (a_g, i)
+            assert abs(out[3 + i] - _c16(chip.m, 0x28 + 2 * i) * km * 0.001) < 1e-9, (m_g, i)
+            assert abs(out[6 + i] - _c16(chip.xg, 0x18 + 2 * i) * kg * 0.001) < 1e-9, (g_dps, i)
+        assert s.meta["accel_range_g"] == a_g and s.meta["mag_range_gauss"] == m_g
+        assert s.meta["gyro_range_dps"] == g_dps
+        # and the values are the simulated truth within noise and quantisation
+        acc, mag = chip.model.expected(sim.orientation((0.3, -0.2, 0.93)))
+        for i in range(3):
+            assert abs(out[i] - acc[i]) < 0.02 and abs(out[3 + i] - mag[i]) < 0.03
+
+
+def test_accel_magnet_gyro_tuples_match_read():
+    clock, chip, bus = _board()
+    s = LSM9DS1(bus)
+    clock.sleep_ms(50)
+    out = [0.0] * 9
+    s.read(out)
+    a, m, g = s.accel(), s.magnet(), s.gyro()
+    assert isinstance(a, tuple) and len(a) == 3
+    assert list(a) + list(m) + list(g) == out
+
+
+def test_counts_mode():
+    clock, chip, bus = _board()
+    s = LSM9DS1(bus, counts=True)
+    out = [0.0] * 9
+    s.read(out)
+    assert out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28)
+    assert s.meta["mag_unit"] == "counts" and abs(s.mag_per_gauss - 1 / 0.00014) < 1e-6
+    assert s.noise["mag"] > 20  # 0.003 gauss in 0.14 mgauss counts
+
+
+def test_busio_bus_gives_the_same_readings():
+    clock, chip, bus = _board()
+    s1 = LSM9DS1(bus)
+    clock2, chip2, bus2 = _board()
+    s2 = LSM9DS1(_BusioOnly(bus2))
+    assert isinstance(s2.regs, lsm9ds1reg.BusioRegs) and isinstance(s1.regs, lsm9ds1reg.MemRegs)
+    assert s1.meta == s2.meta
+    assert chip2.m[0x20] == 0x7C and chip2.xg[0x2E] == 0
+    clock.sleep_ms(40)
+    clock2.sleep_ms(40)
+    o1 = [0.0] * 9
+    o2 = [0.0] * 9
+    s1.read(o1)
+    s2.read(o2)
+    assert o1 == o2
+
+
+def test_other_addresses():
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(500)
+    clock, chip, bus = sim.make_board(motion, xg_address=0x6A, mag_address=0x1C)
+    e = raises(OSError, LSM9DS1, bus)
+    assert "0x6b/0x1e" in str(e) and "0x6A" in str(e), e
+    s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C
+
+
+def test_who_am_i_mismatch_is_refused_before_any_write():
+    clock, chip, bus = _board()
+    chip.m[0x0F] = 0x3C   # another chip
+    e = raises(OSError, LSM9DS1, bus)
+    assert "WHO_AM_I reads 0x68/0x3c" in str(e), e
+    assert bus.writes == []
+
+
+def test_bad_settings_name_the_choices():
+    clock, chip, bus = _board()
+    e = raises(ValueError, LSM9DS1, bus, accel_range_g=3)
+    assert "accel range (g) 3 is not one of 2, 16, 4, 8" in str(e), e
+    e = raises(ValueError, LSM9DS1, bus, mag_odr_hz=100)
+    assert "0.625" in str(e) and "80" in str(e), e
+    e = raises(ValueError, LSM9DS1, bus, gyro_range_dps=1000)
+    assert "245, 500, 2000" in str(e), e
+    e = raises(TypeError, LSM9DS1, object())
+    assert "not an I2C bus" in str(e)
+
+
+def test_make_sensor_defaults_to_the_own_reader():
+    clock, chip, bus = _board()
+    s = sensors.make_sensor(i2c=bus, accel_range_g=8)
+    assert isinstance(s, LSM9DS1) and type(s) is LSM9DS1 and s.meta["accel_range_g"] == 8
+    e = raises(ValueError, sensors.make_sensor, i2c=bus, driver="lsm9ds2")
+    assert "dipcal, lsm9ds1, adafruit_lsm9ds1" in str(e)
