@@ -109,8 +109,8 @@ def main():
     targets = plans.get("12").targets
     motion = sim.guided_motion(targets)
     clock, chip, bus = sim.make_board(motion)
-    drv, real = sim.driver_class()
-    hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+    from dipcal_device.lsm9ds1reg import LSM9DS1
+    hw = LSM9DS1(bus)
     out = [0.0] * 9
     n = 500
     t0 = _us()
@@ -122,15 +122,15 @@ def main():
 
     # --- 3. full guided 12-pose session on the simulated chip, heap probed at every 50th loop
     clock, chip, bus = sim.make_board(motion)
-    hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+    hw = LSM9DS1(bus)
     b0 = _alloc()
     sess = logger.Session(hw, plan="12", out="file", path=d + "/bench_log12.csv", clock=clock,
                           printer=lambda s: None, heap_probe=True)
     b1 = _alloc()
     s = sess.run(max_ms=motion.duration_ms + 3000)
     b2 = _alloc()
-    print("guided 12-pose session (%s driver): %s, %d poses, %d loops at %d ms/sample, late %d"
-          % ("real lsm9ds1" if real else "stand-in lsm9ds1", s["reason"], s["poses"], s["loops"],
+    print("guided 12-pose session (%s reader): %s, %d poses, %d loops at %d ms/sample, late %d"
+          % (hw.meta["driver"], s["reason"], s["poses"], s["loops"],
              sess.sample_ms, s["late"]))
     print("full step, simulated chip: mean %d us, max %d us (max: a pose, or a gc pause)"
           % (s["loop_us_mean"], s["loop_us_max"]))

@@ -4,8 +4,9 @@ Usage: python3 tools/make_package_json.py [--check]
 
 ``mpremote mip install ./package.json`` (or ``github:OWNER/dipcal``) then copies every
 listed file to the board's ``lib``.  ``--check`` exits 1 when package.json is stale
-(the test suite runs it).  Drivers are not listed as deps: MicroPython users install
-``lsm9ds1`` with mip, CircuitPython users ``adafruit_lsm9ds1`` with circup.
+(the test suite runs it).  No driver is a dependency: ``dipcal_device.lsm9ds1reg`` reads
+the LSM9DS1 itself (micropython-lib's ``lsm9ds1`` or ``adafruit_lsm9ds1`` can be used
+instead, through ``dipcal_device.drivers``, by those who have them).
 """
 
 import json

@@ -24,4 +24,4 @@ def test_bench_apply_runs_in_micropython():
 def test_bench_logger_runs_a_whole_session():
     r = _run([os.path.join(BIN, "micropython"), "-X", "heapsize=512K", "tools/bench_logger.py"])
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "guided 12-pose session (stand-in lsm9ds1 driver): complete, 12 poses" in r.stdout
+    assert "guided 12-pose session (dipcal lsm9ds1reg reader): complete, 12 poses" in r.stdout

@@ -1,6 +1,7 @@
 """`dipcal install` and `dipcal pull` against a real mpremote session on the unix port."""
 
 import os
+import sys
 
 from conftest import run_dipcal
 
@@ -18,16 +19,17 @@ def test_install_puts_every_board_file_and_reports_the_driver(board):
                 with open(os.path.join(base, name), "rb") as a, open(got, "rb") as b:
                     assert a.read() == b.read(), name
     assert "imports on the board" in r.stdout
-    assert "driver lsm9ds1 is missing: run `mpremote mip install lsm9ds1`" in r.stdout
+    assert "sensor: dipcal's own LSM9DS1 reader (dipcal_device.lsm9ds1reg), no driver to install" in r.stdout
+    assert "driver" not in r.stdout.replace("no driver to install", "")
 
 
-def test_install_finds_a_present_driver(board):
+def test_install_reports_a_driver_already_there(board):
     os.makedirs(os.path.join(board.flash, "lib"))
     with open(os.path.join(board.flash, "lib", "lsm9ds1.py"), "w") as fh:
         fh.write("class LSM9DS1:\n    pass\n")
     r = run_dipcal("install", "--port", board.port)
     assert r.returncode == 0, r.stderr
-    assert "driver lsm9ds1: present" in r.stdout
+    assert "driver lsm9ds1 is also present (dipcal record --driver lsm9ds1 uses it instead)" in r.stdout
 
 
 def test_install_circuitpy_drive(tmp_path):
@@ -38,10 +40,11 @@ def test_install_circuitpy_drive(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (drive / "lib" / "dipcal_device" / "apply.py").is_file()
     assert (drive / "lib" / "dipcal_model" / "calfile.py").is_file()
-    assert "driver adafruit_lsm9ds1 is missing: run `circup install adafruit_lsm9ds1`" in r.stdout
-    (drive / "lib" / "adafruit_lsm9ds1.mpy").write_bytes(b"M\x06")
+    assert (drive / "lib" / "dipcal_device" / "lsm9ds1reg.py").is_file()
+    assert "no driver to install" in r.stdout and "adafruit_lsm9ds1" not in r.stdout
+    (drive / "lib" / "adafruit_lsm9ds1.mpy").write_bytes(b"C\x06")
     r = run_dipcal("install", "--circuitpy", drive)
-    assert "driver adafruit_lsm9ds1: present" in r.stdout
+    assert "driver adafruit_lsm9ds1 is also present" in r.stdout
 
 
 def test_install_refuses_a_folder_that_is_not_circuitpy(tmp_path):
@@ -131,8 +134,77 @@ def test_install_mpy_replaces_the_sources_and_back(board):
     assert "apply.py" in names and "apply.mpy" not in names, names
 
 
-def test_install_mpy_is_refused_for_circuitpy(tmp_path):
+def _circuitpy(tmp_path, version="9.2.1"):
     drive = tmp_path / "CIRCUITPY"
     (drive / "lib").mkdir(parents=True)
+    if version:
+        (drive / "boot_out.txt").write_text("Adafruit CircuitPython %s on 2024-11-20; Arduino Nano 33 BLE "
+                                            "with nRF52840\nBoard ID:arduino_nano_33_ble\n" % version)
+    return drive
+
+
+def test_install_mpy_for_circuitpy_refuses_micropythons_compiler(tmp_path):
+    """PyPI's mpy-cross writes MicroPython's 'M' format; CircuitPython 9 reads only 'C' v6."""
+    drive = _circuitpy(tmp_path)
     r = run_dipcal("install", "--circuitpy", drive, "--mpy")
-    assert r.returncode == 1 and "CircuitPython reads its own .mpy" in r.stderr
+    assert r.returncode == 1
+    err = r.stderr.strip()
+    assert err.count("\n") == 0, err
+    assert "CircuitPython 9.2.1 reads CircuitPython .mpy v6 files" in err, err
+    assert "writes MicroPython .mpy v6" in err and "incompatible .mpy file" in err, err
+    assert "mpy-cross-multi 2.0.0" in err and "--mpy-cross EXE" in err, err
+    assert not (drive / "lib" / "dipcal_device").exists()   # nothing half-installed
+
+
+def test_install_mpy_for_circuitpy_needs_its_version(tmp_path):
+    drive = _circuitpy(tmp_path, version=None)
+    r = run_dipcal("install", "--circuitpy", drive, "--mpy")
+    assert r.returncode == 1 and "has no boot_out.txt" in r.stderr
+    drive = _circuitpy(tmp_path / "b", version="11.0.0")
+    r = run_dipcal("install", "--circuitpy", drive, "--mpy")
+    assert r.returncode == 1 and "which .mpy format CircuitPython 11.0.0 reads" in r.stderr
+
+
+def test_no_registry_compiler_writes_circuitpythons_format(tmp_path):
+    """Every target of mpy-cross-multi (the registry's multi-version compiler) writes 'M'."""
+    import shutil
+    import subprocess
+    import pytest
+    exe = shutil.which("mpy-cross-multi", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.fail("mpy-cross-multi missing: pip install -e .[test]")
+    src = tmp_path / "x.py"
+    src.write_text("x = 1\n")
+    for mp in ("1.12", "1.19", "1.20", "1.22", "1.23"):
+        out = tmp_path / ("x%s.mpy" % mp)
+        r = subprocess.run([exe, "--micropython", mp, "-o", str(out), str(src)], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert out.read_bytes()[:1] == b"M", mp
+
+
+def test_install_mpy_for_circuitpy_with_a_compiler_that_writes_its_format(tmp_path):
+    """CircuitPython's own mpy-cross is not in any registry, so this stand-in (a script that
+    writes a 'C' v6 header) shows the install path once the probe accepts a compiler."""
+    drive = _circuitpy(tmp_path)
+    (drive / "lib" / "dipcal_device").mkdir()
+    (drive / "lib" / "dipcal_device" / "apply.py").write_text("# an older install\n")
+    fake = tmp_path / "cp-mpy-cross"
+    fake.write_text("#!%s\nimport sys\nargs = sys.argv[1:]\nout = args[args.index('-o') + 1]\n"
+                    "open(out, 'wb').write(b'C\\x06\\x00\\x1f' + open(args[-1], 'rb').read())\n"
+                    % sys.executable)
+    fake.chmod(0o755)
+    r = run_dipcal("install", "--circuitpy", drive, "--mpy", "--mpy-cross", fake)
+    assert r.returncode == 0, r.stderr
+    assert ".mpy files into" in r.stdout
+    pkg = drive / "lib" / "dipcal_device"
+    names = sorted(os.listdir(pkg))
+    assert "apply.mpy" in names and "apply.py" not in names, names
+    assert (pkg / "apply.mpy").read_bytes()[:2] == b"C\x06"
+    assert not [n for n in names if n.endswith(".tmp")]
+
+
+def test_install_mpy_cross_needs_mpy(tmp_path):
+    drive = _circuitpy(tmp_path)
+    r = run_dipcal("install", "--circuitpy", drive, "--mpy-cross", "/bin/true")
+    assert r.returncode == 1 and "--mpy-cross is used with --mpy" in r.stderr

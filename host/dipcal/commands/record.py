@@ -24,6 +24,9 @@ def add_arguments(p):
     p.add_argument("--sda", type=int, help="I2C SDA pin")
     p.add_argument("--i2c-id", type=int, default=0, help="I2C bus number (default 0)")
     p.add_argument("--still-ms", type=int, default=1000, help="how long a pose must be still (ms)")
+    p.add_argument("--driver", choices=("dipcal", "lsm9ds1", "adafruit_lsm9ds1"), default=None,
+                   help="read the LSM9DS1 with dipcal's own reader (default) or with this driver, "
+                        "if it is on the board (remembered for push's self-check)")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
 
 
@@ -127,6 +130,8 @@ def _session_code(args):
         if args.scl is None or args.sda is None:
             raise DipcalError("give both --scl and --sda, or neither")
         kw += ["scl=%d" % args.scl, "sda=%d" % args.sda]
+    if getattr(args, "driver", None) not in (None, "dipcal"):
+        kw.append("sensor_kw={'driver': %r}" % args.driver)
     return ("from dipcal_device import main_log\n"
             "main_log.run(%s)\n" % ", ".join(kw))
 
@@ -153,8 +158,8 @@ def run(args):
         have = b.exec("try:\n import dipcal_device.main_log\n print(1)\nexcept ImportError as e:\n print(e)\n",
                       what="looking for the logger").strip()
         if have != "1":
-            raise DipcalError("the board cannot import the logger (%s); run `dipcal install` (and "
-                              "`mpremote mip install lsm9ds1`) first" % have)
+            raise DipcalError("the board cannot import the logger (%s); run `dipcal install` first"
+                              % have)
         tmp = args.output + ".part"
         try:
             out = open(tmp, "w", encoding="utf-8")
