@@ -19,9 +19,9 @@
   ``readfrom_mem``, ``writeto_mem``, ``scan``) and busio.I2C (``try_lock``, ``unlock``,
   ``writeto``, ``readfrom_into``, ``writeto_then_readfrom``); every register write is
   recorded in ``bus.writes`` as (address, register, bytes).
-* The device side reads it with dipcal's own ``dipcal_device.lsm9ds1reg``; the tests run
-  micropython-lib's real driver on it too (tests/host/test_real_driver.py, which loads that
-  driver from ../shared/thirdparty when present; nothing of it is in this project).
+* The device side reads it with dipcal's own ``dipcal_device.lsm9ds1reg``; the tests also
+  run micropython-lib's real driver on it (tests/host/test_real_driver.py; no code of that
+  driver is in this project).
 """
 
 import math
@@ -385,6 +385,7 @@ class SimLSM9DS1:
         self.xg_samples = 0
         self.mag_samples = 0
         self.fifo_level = 0
+        self._fifo_idx = -1
         self.reset_xg()
         self.reset_mag()
 
@@ -395,6 +396,7 @@ class SimLSM9DS1:
         self.xg[0x22] = 0x04
         self._xg_idx = -1
         self.fifo_level = 0
+        self._fifo_idx = -1
 
     def reset_mag(self):
         for i in range(128):
@@ -411,6 +413,17 @@ class SimLSM9DS1:
 
     def mag_odr(self):
         return _MAG_ODR[(self.m[0x20] >> 2) & 7]
+
+    def _fifo_sync(self, idx):
+        """FIFO level: samples taken since the FIFO was switched on, at most 32."""
+        if self.fifo_on():
+            if self._fifo_idx < 0:
+                self._fifo_idx = idx
+            self.fifo_level = min(32, self.fifo_level + max(0, idx - self._fifo_idx))
+            self._fifo_idx = idx
+        else:
+            self.fifo_level = 0
+            self._fifo_idx = -1
 
     def fifo_on(self):
         return bool(self.xg[0x23] & 0x02) and (self.xg[0x2E] >> 5) != 0
@@ -435,10 +448,7 @@ class SimLSM9DS1:
                     _put16(self.xg, 0x18 + 2 * i, _clamp16(gyr[i] * kg))
                 self.xg[0x17] = self.xg[0x27] = 0x03
                 self.xg_samples += 1
-                if self.fifo_on():
-                    self.fifo_level = min(32, self.fifo_level + 1)
-                else:
-                    self.fifo_level = 0
+            self._fifo_sync(idx)
         if self.mag_on():
             odr = self.mag_odr()
             idx = int(t_ms * odr / 1000.0)
@@ -464,6 +474,8 @@ class SimLSM9DS1:
                     self.xg[0x22] = (b & ~0x01) & 0xFF
                 if inc:
                     r = (r + 1) & 0x7F
+            odr = self.xg_odr()
+            self._fifo_sync(int(self.clock.t_us / 1000.0 * odr / 1000.0) if odr else 0)
         else:
             r = reg & 0x7F
             for b in data:  # mag writes observed to auto-increment
