@@ -9,7 +9,8 @@ Every sensor has the same small interface used by ``dipcal_device.logger``::
     sensor.mag_per_gauss  # logged mag units per gauss (1 for gauss, 100 for uT, 1/LSB for counts)
 
 * ``make_sensor()``: the LSM9DS1 through ``dipcal_device.lsm9ds1reg`` (no driver package
-  needed) on machine.I2C or, on CircuitPython, board.I2C();
+  needed) on machine.I2C or, on CircuitPython, board.I2C() (or the internal SCL1/SDA1 bus
+  of boards such as the Arduino Nano 33 BLE Sense, see ``dipcal_device.cpbus``);
   ``make_sensor(driver="lsm9ds1")`` / ``driver="adafruit_lsm9ds1"`` uses that driver through
   its adapter in ``dipcal_device.drivers`` (imported only then).
 * ``FunctionSensor``: any other IMU.
@@ -18,6 +19,7 @@ Examples::
 
     from dipcal_device import sensors
     s = sensors.make_sensor(scl=5, sda=4)                     # machine.I2C(0, scl=Pin(5), sda=Pin(4))
+    s = sensors.make_sensor()                                 # CircuitPython: board.I2C(), else SCL1/SDA1
     s = sensors.make_sensor(i2c=my_i2c, accel_range_g=8)      # any machine.I2C or busio.I2C
     s = sensors.FunctionSensor(lambda: (imu.accel(), imu.mag()), accel_unit="g", mag_unit="uT")
 """
@@ -101,8 +103,8 @@ class FunctionSensor:
 
 
 def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
-    """The LSM9DS1 on this board's I2C: ``i2c`` if given, else board.I2C() on CircuitPython,
-    else machine.I2C(i2c_id[, scl, sda]).  ``driver`` None or "dipcal": dipcal's own reader
+    """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
+    ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).  ``driver`` None or "dipcal": dipcal's own reader
     (``lsm9ds1reg.LSM9DS1``, keywords accel_range_g, gyro_range_dps, mag_range_gauss,
     xg_odr_hz, mag_odr_hz, xg_address, mag_address, counts, noise); "lsm9ds1": the
     micropython-lib driver, "adafruit_lsm9ds1": Adafruit's (keywords of their adapters in
@@ -113,7 +115,10 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
         import sys
         if sys.implementation.name == "circuitpython":
             import board
-            i2c = board.I2C()
+            import busio
+            import digitalio
+            from dipcal_device.cpbus import circuitpython_i2c
+            i2c = circuitpython_i2c(board, busio, digitalio, scl, sda, freq)
         else:
             from machine import I2C, Pin
             if scl is not None and sda is not None:

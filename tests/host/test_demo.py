@@ -25,6 +25,7 @@ def test_demo_calibrates_the_simulated_board(tmp_path):
     with open(folder / "poses.csv") as fh:
         log = logfile.parse(fh, "poses.csv")
     assert len(log.rows) == 12 and log.meta["sensor"] == "LSM9DS1" and not log.problems
+    assert log.meta["driver"] == "dipcal lsm9ds1reg"   # the own reader: no driver on the board
     for name in ("index.html", "accel_norm.png", "mag_norm.png", "dip.png", "coverage.png", "residuals.png"):
         assert (folder / "report" / name).stat().st_size > 0, name
     # The board holds exactly the fitted calibration (less the solver's records), and its
@@ -33,7 +34,7 @@ def test_demo_calibrates_the_simulated_board(tmp_path):
     assert (folder / "board-flash" / "calibration.json").read_text() == calfile.dumps(calfile.board_copy(local))
     check = re.search(r"\|f\| = ([\d.]+)\s+\|m\| = ([\d.]+)", r.stdout)
     assert check and abs(float(check.group(1)) - 1) < 0.01 and abs(float(check.group(2)) - 1) < 0.01
-    assert "driver lsm9ds1: present" in r.stdout and "12/12 poses" in r.stdout
+    assert "no driver to install" in r.stdout and "12/12 poses" in r.stdout
     assert "misalignment R  fit" in r.stdout and "mag   h (gauss)  fit" in r.stdout
 
 

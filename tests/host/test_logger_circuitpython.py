@@ -147,3 +147,94 @@ def test_own_reader_guided_session_over_busio(tmp_path):
     with open(path) as fh:
         log = logfile.parse(fh, path)
     assert log.meta["driver"] == "dipcal lsm9ds1reg" and len(log.rows) == 12
+
+
+# --- finding the bus on CircuitPython: a simulated board module (the real ``board``, ``busio``
+# and ``digitalio`` exist only in CircuitPython firmware; their API is checked against
+# circuitpython-stubs in test_circuitpython_stubs.py).
+class _Pin:
+    def __init__(self, name):
+        self.name = name
+
+
+class _NanoBoard:
+    """The Arduino Nano 33 BLE Sense as CircuitPython shows it: nothing on the header pins
+    (board.I2C() finds no pull-ups), the LSM9DS1 on the internal SCL1/SDA1 bus, powered
+    through VDD_ENV with pull-ups on R_PULLUP."""
+
+    def __init__(self, bus, header_bus=None):
+        for n in ("SCL", "SDA", "SCL1", "SDA1", "VDD_ENV", "R_PULLUP"):
+            setattr(self, n, _Pin(n))
+        self.high = []
+        self._bus = bus
+        self._header = header_bus
+        outer = self
+
+        class busio:
+            @staticmethod
+            def I2C(scl, sda, frequency=100000):
+                if (scl.name, sda.name) == ("SCL1", "SDA1"):
+                    if outer.high != ["VDD_ENV", "R_PULLUP"]:
+                        raise RuntimeError("No pull up found on SDA or SCL; check your wiring")
+                    return outer._bus
+                if (scl.name, sda.name) == ("SCL", "SDA") and outer._header is not None:
+                    return outer._header
+                raise RuntimeError("No pull up found on SDA or SCL; check your wiring")
+
+        class digitalio:
+            class DigitalInOut:
+                def __init__(self, pin):
+                    self.pin = pin
+
+                def switch_to_output(self, value=False):
+                    if value:
+                        outer.high.append(self.pin.name)
+
+        self.busio, self.digitalio = busio, digitalio
+
+    def I2C(self):
+        return self.busio.I2C(self.SCL, self.SDA)
+
+
+@pytest.fixture
+def cpbus():
+    from dipcal_device import cpbus as mod
+    mod._cp.clear()
+    yield mod
+    mod._cp.clear()
+
+
+def test_nano33_internal_bus_is_found_and_powered(cpbus):
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(1000)
+    clock, chip, bus = _board(motion)
+    board = _NanoBoard(bus)
+    i2c = cpbus.circuitpython_i2c(board, board.busio, board.digitalio)
+    assert i2c is bus and board.high == ["VDD_ENV", "R_PULLUP"]
+    s = LSM9DS1(i2c)
+    assert s.meta["mag_odr_hz"] == 80.0
+    # a second make_sensor (the self-check) reuses the bus and the pins it already holds
+    assert cpbus.circuitpython_i2c(board, board.busio, board.digitalio) is bus
+    assert board.high == ["VDD_ENV", "R_PULLUP"]
+
+
+def test_lsm9ds1_on_the_header_bus_is_used_as_it_is(cpbus):
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(1000)
+    clock, chip, bus = _board(motion)
+    clock2, chip2, other = _board(motion)
+    board = _NanoBoard(other, header_bus=bus)
+    assert cpbus.circuitpython_i2c(board, board.busio, board.digitalio) is bus
+    assert board.high == []
+
+
+def test_pins_by_name_and_what_is_refused(cpbus):
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(1000)
+    clock, chip, bus = _board(motion)
+    board = _NanoBoard(bus, header_bus=bus)
+    assert cpbus.circuitpython_i2c(board, board.busio, board.digitalio, scl="SCL", sda="SDA") is bus
+    cpbus._cp.clear()
+    with pytest.raises(ValueError, match="board.SCL9 does not exist"):
+        cpbus.circuitpython_i2c(board, board.busio, board.digitalio, scl="SCL9", sda="SDA")
+    with pytest.raises(ValueError, match="give pin names"):
+        cpbus.circuitpython_i2c(board, board.busio, board.digitalio, scl=5, sda=4)
+    with pytest.raises(ValueError, match="both scl and sda"):
+        cpbus.circuitpython_i2c(board, board.busio, board.digitalio, scl="SCL")
