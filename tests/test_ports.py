@@ -147,3 +147,29 @@ def test_mpy_cross_compiles(src, tmp_path):
     r = _run(cmd + ["-o", out, src])
     assert r.returncode == 0, "mpy-cross failed for %s:\n%s%s" % (src, r.stdout, r.stderr)
     assert out.exists() and out.stat().st_size > 0
+
+
+def test_default_sensor_path_imports_no_driver_adapter(tmp_path):
+    """main_log + make_sensor on MicroPython: dipcal's own reader only (the adapters for the
+    upstream drivers and the CircuitPython bus finder stay unimported: heap for the logger)."""
+    mp = _tool("micropython")
+    if mp is None:
+        pytest.fail("micropython not found next to %s (pip install -e .[test])" % sys.executable)
+    code = ("import sys\n"
+            "for p in %r:\n    sys.path.insert(0, p)\n"
+            "import sim_lsm9ds1 as sim\n"
+            "from dipcal_device import main_log\n"
+            "clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0, 0, 1))).still(500))\n"
+            "s = main_log.make_sensor(i2c=bus)\n"
+            "print(type(s).__name__, s.meta['driver'])\n"
+            "print(sorted(m for m in sys.modules if m.startswith('dipcal_device')))\n"
+            "print('lsm9ds1' in sys.modules)\n"
+            % [str(ROOT / "device"), str(ROOT / "shared_model"), str(ROOT / "host/dipcal/simboard/sensor")])
+    r = _run([mp, "-X", "heapsize=256K", "-c", code], )
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0] == "LSM9DS1 dipcal lsm9ds1reg", lines
+    mods = lines[1]
+    assert "dipcal_device.lsm9ds1reg" in mods and "dipcal_device.sensors" in mods, mods
+    assert "dipcal_device.drivers" not in mods and "dipcal_device.cpbus" not in mods, mods
+    assert lines[2] == "False"

@@ -21,6 +21,15 @@ def test_bench_apply_runs_in_micropython():
         assert re.search(op + r"\s+[\d.]+\s+[\d.]+\n", r.stdout), (op, r.stdout)
 
 
+def test_bench_apply_help_and_bad_options_run_nothing():
+    r = _run([sys.executable, "tools/bench_apply.py", "--help"])
+    assert r.returncode == 0 and "--heap SIZE" in r.stdout and "us/sample" not in r.stdout, r.stdout
+    r = _run([sys.executable, "tools/bench_apply.py", "--n", "ten"])
+    assert r.returncode == 2 and "--n: 'ten' is not a whole number" in r.stderr and not r.stdout
+    r = _run([os.path.join(BIN, "micropython"), "tools/bench_apply.py", "--nope"])
+    assert r.returncode == 2 and "unrecognized or incomplete argument --nope" in r.stdout
+
+
 def test_bench_logger_runs_a_whole_session():
     r = _run([os.path.join(BIN, "micropython"), "-X", "heapsize=512K", "tools/bench_logger.py"])
     assert r.returncode == 0, r.stdout + r.stderr
