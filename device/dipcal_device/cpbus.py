@@ -1,4 +1,5 @@
-"""CircuitPython: the busio.I2C bus the LSM9DS1 is on (used by ``sensors.make_sensor``).
+"""CircuitPython: the busio.I2C bus the LSM9DS1 is on (used by ``sensors.make_sensor``), and
+register access through busio.I2C (``BusioRegs``, used by ``lsm9ds1reg`` for such a bus).
 
 Example::
 
@@ -6,6 +7,40 @@ Example::
     from dipcal_device.cpbus import circuitpython_i2c
     i2c = circuitpython_i2c(board, busio, digitalio)        # or scl="SCL1", sda="SDA1"
 """
+
+class BusioRegs:
+    """Register access through a busio.I2C-style bus (try_lock / writeto / writeto_then_readfrom)."""
+
+    def __init__(self, i2c):
+        self.i2c = i2c
+        self._out = bytearray(2)
+        self._b1 = bytearray(1)
+
+    def _lock(self):
+        while not self.i2c.try_lock():
+            pass
+
+    def write(self, addr, reg, val):
+        self._out[0] = reg
+        self._out[1] = val & 0xFF
+        self._lock()
+        try:
+            self.i2c.writeto(addr, self._out)
+        finally:
+            self.i2c.unlock()
+
+    def read(self, addr, reg):
+        self.read_into(addr, reg, self._b1)
+        return self._b1[0]
+
+    def read_into(self, addr, reg, buf):
+        self._out[0] = reg
+        self._lock()
+        try:
+            self.i2c.writeto_then_readfrom(addr, self._out, buf, out_end=1)
+        finally:
+            self.i2c.unlock()
+
 
 _XG_ADDRESSES = (0x6B, 0x6A)
 POWER_PINS = ("VDD_ENV", "R_PULLUP")  # Arduino Nano 33 BLE (Sense): sensor supply, I2C pull-ups

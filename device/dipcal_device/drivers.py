@@ -30,7 +30,7 @@ Example::
     main_log.run(sensor=drivers.AdafruitLSM9DS1(board.I2C()))
 """
 
-from dipcal_device.lsm9ds1reg import LSM9DS1, BusioRegs, MemRegs
+from dipcal_device.lsm9ds1reg import LSM9DS1, MemRegs
 
 
 class MipLSM9DS1(LSM9DS1):
@@ -89,6 +89,7 @@ class AdafruitLSM9DS1(LSM9DS1):
                                   "dipcal's own reader: leave out driver=)")
             lsm = adafruit_lsm9ds1.LSM9DS1_I2C(i2c, mag_address=mag_address, xg_address=xg_address)
         self.lsm = lsm
+        from dipcal_device.cpbus import BusioRegs
         self._setup(BusioRegs(i2c), xg_address, mag_address, counts, noise,
                     xg_odr_hz, mag_odr_hz, accel_range_g, gyro_range_dps, mag_range_gauss)
 

@@ -107,45 +107,12 @@ class MemRegs:
         self.i2c.readfrom_mem_into(addr, reg, buf)
 
 
-class BusioRegs:
-    """Register access through a busio.I2C-style bus (try_lock / writeto / writeto_then_readfrom)."""
-
-    def __init__(self, i2c):
-        self.i2c = i2c
-        self._out = bytearray(2)
-        self._b1 = bytearray(1)
-
-    def _lock(self):
-        while not self.i2c.try_lock():
-            pass
-
-    def write(self, addr, reg, val):
-        self._out[0] = reg
-        self._out[1] = val & 0xFF
-        self._lock()
-        try:
-            self.i2c.writeto(addr, self._out)
-        finally:
-            self.i2c.unlock()
-
-    def read(self, addr, reg):
-        self.read_into(addr, reg, self._b1)
-        return self._b1[0]
-
-    def read_into(self, addr, reg, buf):
-        self._out[0] = reg
-        self._lock()
-        try:
-            self.i2c.writeto_then_readfrom(addr, self._out, buf, out_end=1)
-        finally:
-            self.i2c.unlock()
-
-
 def regs_for(i2c):
-    """MemRegs for a machine.I2C, BusioRegs for a busio.I2C."""
+    """MemRegs for a machine.I2C, ``cpbus.BusioRegs`` for a busio.I2C."""
     if hasattr(i2c, "readfrom_mem_into"):
         return MemRegs(i2c)
     if hasattr(i2c, "writeto_then_readfrom"):
+        from dipcal_device.cpbus import BusioRegs
         return BusioRegs(i2c)
     raise TypeError("%r is not an I2C bus (needs readfrom_mem_into or writeto_then_readfrom)" % (i2c,))
 

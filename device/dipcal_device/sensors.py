@@ -26,8 +26,11 @@ Examples::
 
 import math
 
-from dipcal_device.lsm9ds1reg import NOISE_ACCEL_G, NOISE_GYRO_DPS, NOISE_MAG_GAUSS
-
+# Default RMS noise per axis of a FunctionSensor (typical MEMS parts on a table; say noise=
+# for yours).  The LSM9DS1 reader has its own, in lsm9ds1reg.
+NOISE_ACCEL_G = 0.003
+NOISE_MAG_GAUSS = 0.003
+NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
 

@@ -12,7 +12,7 @@ must exist there:
 * names asked for by feature detection (``hasattr(X, "n")``, ``getattr(X, "n", d)``);
 * keyword arguments of calls into those modules (``busio.I2C(.., frequency=..)``);
 * methods and keywords called on objects of known CircuitPython classes (``BUS_OBJECTS``:
-  the busio.I2C in ``lsm9ds1reg.BusioRegs`` and ``cpbus``, the digitalio.DigitalInOut in
+  the busio.I2C in ``cpbus.BusioRegs`` and ``cpbus._answers``, the digitalio.DigitalInOut in
   ``cpbus``);
 * the ``board`` pins the code looks for exist on the Arduino Nano 33 BLE (the LSM9DS1
   board; ``board_definitions/arduino_nano_33_ble`` in the stubs).
@@ -37,7 +37,7 @@ LSM9DS1_BOARD = "arduino_nano_33_ble"
 MODULE_PARAMS = {"cpbus.py": ("board", "busio", "digitalio")}
 # (module file, class or function, receiver expression) -> the CircuitPython class it is
 BUS_OBJECTS = {
-    ("lsm9ds1reg.py", "BusioRegs", "self.i2c"): ("busio", "I2C"),
+    ("cpbus.py", "BusioRegs", "self.i2c"): ("busio", "I2C"),
     ("cpbus.py", "_answers", "i2c"): ("busio", "I2C"),
     ("cpbus.py", "circuitpython_i2c", "p"): ("digitalio", "DigitalInOut"),
 }

@@ -103,7 +103,7 @@ def test_busio_bus_gives_the_same_readings():
     s1 = LSM9DS1(bus)
     clock2, chip2, bus2 = _board()
     s2 = LSM9DS1(_BusioOnly(bus2))
-    assert isinstance(s2.regs, lsm9ds1reg.BusioRegs) and isinstance(s1.regs, lsm9ds1reg.MemRegs)
+    assert type(s2.regs).__name__ == "BusioRegs" and isinstance(s1.regs, lsm9ds1reg.MemRegs)
     assert s1.meta == s2.meta
     assert chip2.m[0x20] == 0x7C and chip2.xg[0x2E] == 0
     clock.sleep_ms(40)
