@@ -1,14 +1,16 @@
 """Entry point: log calibration poses on the board with one call.
 
-MicroPython (micropython-lib driver: ``mpremote mip install lsm9ds1``)::
+MicroPython (no driver needed: dipcal_device.lsm9ds1reg reads the LSM9DS1)::
 
     from dipcal_device import main_log
     main_log.run(plan="12", scl=5, sda=4)          # or i2c=machine.I2C(...)
 
-CircuitPython (``circup install adafruit_lsm9ds1``)::
+CircuitPython::
 
     from dipcal_device import main_log
-    main_log.run(plan="12")                        # board.I2C(); streams if CIRCUITPY is read-only
+    main_log.run(plan="12")                        # board.I2C() or SCL1/SDA1; streams if CIRCUITPY is read-only
+
+A driver you have instead: ``sensor_kw={"driver": "lsm9ds1"}`` (or "adafruit_lsm9ds1").
 
 Any other IMU: ``main_log.run(sensor=sensors.FunctionSensor(fn, ...))``.
 Every other keyword goes to ``logger.Session`` (out, path, still_ms, led, append, raw, ...).

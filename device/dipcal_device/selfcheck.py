@@ -90,7 +90,7 @@ def run_board(cal_path="calibration.json", n=16):
         from dipcal_device import config
         sensor = config.open_sensor()
     except ImportError as e:
-        why = "no sensor configured (%s)" % e
+        why = "sensor not available (%s)" % e   # e.g. a driver named in dipcal_board.json is gone
     except (OSError, ValueError, TypeError) as e:
         why = "sensor not available (%s)" % e
     if sensor is None and why:

@@ -211,6 +211,7 @@ def test_whole_session_with_the_real_driver_as_accurate_as_the_default_path(tmp_
             assert out["board_json"]["open"]["sensor_kw"] == {"driver": "lsm9ds1"}
         else:
             assert meta["driver"] == "dipcal lsm9ds1reg"
+            assert "also present" not in out["install"]   # the simulated firmware has no driver
             assert "sensor_kw" not in out["board_json"]["open"] or not out["board_json"]["open"]["sensor_kw"]
         assert meta["mag_odr_hz"] == "80.0" and meta["accel_sensitivity_mg_lsb"] == "0.122"
         results[label] = simulate.evaluate(fitted, truth)
