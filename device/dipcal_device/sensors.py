@@ -136,3 +136,12 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
         return AdafruitLSM9DS1(i2c, **sensor_kw)
     from dipcal_device.lsm9ds1reg import LSM9DS1
     return LSM9DS1(i2c, **sensor_kw)
+
+
+def __getattr__(name):
+    # The driver adapters live in dipcal_device.drivers, imported only when asked for:
+    # sensors.MipLSM9DS1 / sensors.AdafruitLSM9DS1 keep working (module __getattr__).
+    if name in ("MipLSM9DS1", "AdafruitLSM9DS1"):
+        from dipcal_device import drivers
+        return getattr(drivers, name)
+    raise AttributeError("module 'dipcal_device.sensors' has no attribute %r" % name)

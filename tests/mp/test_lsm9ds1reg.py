@@ -150,3 +150,10 @@ def test_make_sensor_defaults_to_the_own_reader():
     assert isinstance(s, LSM9DS1) and type(s) is LSM9DS1 and s.meta["accel_range_g"] == 8
     e = raises(ValueError, sensors.make_sensor, i2c=bus, driver="lsm9ds2")
     assert "dipcal, lsm9ds1, adafruit_lsm9ds1" in str(e)
+
+
+def test_the_adapter_names_of_sensors_still_reach_the_drivers():
+    from dipcal_device import drivers
+    assert sensors.MipLSM9DS1 is drivers.MipLSM9DS1
+    assert sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1
+    raises(AttributeError, getattr, sensors, "NoSuchSensor")
