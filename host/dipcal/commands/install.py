@@ -116,7 +116,11 @@ def _describe(header):
 def circuitpy_compiler(path, exe=None):
     """The mpy-cross whose output this CIRCUITPY drive's CircuitPython reads, or a DipcalError
     saying why there is none."""
-    ver = circuitpython_version(path)
+    return circuitpython_compiler(circuitpython_version(path), exe)
+
+
+def circuitpython_compiler(ver, exe=None):
+    """The mpy-cross whose output CircuitPython ``ver`` (major, minor, micro) reads."""
     want = CIRCUITPY_MPY.get(ver[0])
     vs = "%d.%d.%d" % ver
     if want is None:
@@ -226,13 +230,25 @@ def compile_mpy(files, exe, dest):
 
 def install_board(b, say=print, mpy=False, mpy_cross=None):
     lib = board_lib(b)
+    kind = "circuitpython" if b.eval("__import__('sys').implementation.name",
+                                     what="asking the firmware") == "circuitpython" else "micropython"
     payload = []
     for rel, src in board_files():
         with open(src, "rb") as fh:
             payload.append((rel, fh.read()))
-    if mpy:
+    if mpy and kind == "circuitpython":
+        import tempfile
+        ver = b.eval("tuple(__import__('sys').implementation.version)[:3]",
+                     what="asking the CircuitPython version")
+        exe = circuitpython_compiler(tuple(ver), mpy_cross)
+        with tempfile.TemporaryDirectory() as d:
+            payload = compile_mpy(board_files(), exe, d)
+    elif mpy:
         import tempfile
         exe = mpy_cross or _mpy_cross()
+        if mpy_header(exe)[:1] != b"M":
+            raise DipcalError("%s writes %s files, not MicroPython's; give MicroPython's mpy-cross, "
+                              "or leave out --mpy" % (exe, _describe(mpy_header(exe))))
         board_mpy = b.eval("getattr(__import__('sys').implementation, '_mpy', 0) & 0xff",
                            what="asking the firmware's .mpy version")
         have = mpy_cross_version(exe)
@@ -260,8 +276,6 @@ def install_board(b, say=print, mpy=False, mpy_cross=None):
            what="importing the device package")
     say("dipcal_device %s imports on the board" % version)
     say("sensor: %s, no driver to install" % OWN_READER)
-    kind = "circuitpython" if b.eval("__import__('sys').implementation.name",
-                                     what="asking the firmware") == "circuitpython" else "micropython"
     name, _, how = DRIVERS[kind]
     have = b.exec("try:\n import %s\n print(1)\nexcept ImportError:\n print(0)\n" % name,
                   what="looking for a driver").strip() == "1"
