@@ -144,39 +144,37 @@ def circuitpython_compiler(ver, exe=None):
 def install_circuitpy(path, say=print, mpy=False, mpy_cross=None):
     check_circuitpy(path)
     lib = os.path.join(path, "lib")
-    payload = [(rel, src) for rel, src in board_files()]
-    tmpdir = None
     if mpy:
         import tempfile
         exe = circuitpy_compiler(path, mpy_cross)
-        tmpdir = tempfile.TemporaryDirectory()
-        compiled = compile_mpy(payload, exe, tmpdir.name)
+        with tempfile.TemporaryDirectory() as d:
+            payload = compile_mpy(board_files(), exe, d)
+    else:
         payload = []
-        for rel, data in compiled:
-            f = os.path.join(tmpdir.name, "out_" + rel.replace("/", "_"))
-            with open(f, "wb") as fh:
+        for rel, src in board_files():
+            with open(src, "rb") as fh:
+                payload.append((rel, fh.read()))
+    n = 0
+    for rel, data in payload:
+        dst = os.path.join(lib, *rel.split("/"))
+        tmp = dst + ".tmp"
+        # the other form of the module must go: a stale .py shadows a new .mpy
+        other = dst[:-4] + ".py" if mpy else dst[:-3] + ".mpy"
+        try:
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            with open(tmp, "wb") as fh:
                 fh.write(data)
-            payload.append((rel, f))
-    try:
-        n = 0
-        for rel, src in payload:
-            dst = os.path.join(lib, *rel.split("/"))
-            tmp = dst + ".tmp"
-            # the other form of the module must go: a stale .py shadows a new .mpy
-            other = dst[:-4] + ".py" if mpy else dst[:-3] + ".mpy"
+            os.replace(tmp, dst)
+            if os.path.exists(other):
+                os.remove(other)
+        except OSError as e:
             try:
-                os.makedirs(os.path.dirname(dst), exist_ok=True)
-                shutil.copyfile(src, tmp)
-                os.replace(tmp, dst)
-                if os.path.exists(other):
-                    os.remove(other)
-            except OSError as e:
-                raise DipcalError("cannot write %s (%s); is the drive full, or read-only because "
-                                  "boot.py remounted it for the board?" % (dst, e.strerror or e))
-            n += 1
-    finally:
-        if tmpdir is not None:
-            tmpdir.cleanup()
+                os.remove(tmp)
+            except OSError:
+                pass
+            raise DipcalError("cannot write %s (%s); is the drive full, or read-only because "
+                              "boot.py remounted it for the board?" % (dst, e.strerror or e))
+        n += 1
     say("installed %d %s files into %s" % (n, ".mpy" if mpy else ".py", lib))
     say("sensor: %s, no driver to install" % OWN_READER)
     name, files, how = DRIVERS["circuitpython"]
