@@ -9,7 +9,7 @@ with the datasheet sensitivities.  That works around the micropython-lib driver'
 (v1.0.0) from outside:
 
 * its magnetometer rate write ``0x40 | (magnet_odr << 2)`` overflows a byte (MicroPython keeps
-  the low byte, 0x40 = 0.625 Hz; CPython raises): the adapter constructs it with
+  the low byte: 0x40 = 0.625 Hz): the adapter constructs it with
   ``magnet_odr=20`` (0x50, fits) and rewrites CTRL_REG1_M / CTRL_REG4_M;
 * its sensitivities are 32768/full-scale (gauss x0.872, dps x0.853, +-16 g x0.667): unused,
   counts are converted here;
