@@ -30,6 +30,14 @@ def test_bench_apply_help_and_bad_options_run_nothing():
     assert r.returncode == 2 and "unrecognized or incomplete argument --nope" in r.stdout
 
 
+def test_bench_sensor_measures_each_module():
+    r = _run([sys.executable, "tools/bench_sensor.py", "--no-wasm"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    for mod in ("lsm9ds1reg", "sensors", "drivers", "cpbus", "main_log"):
+        assert re.search(r"dipcal_device\.%s\s+\d+\s" % mod, r.stdout + " "), (mod, r.stdout)
+    assert "LSM9DS1(bus) on the simulated bus, unix:" in r.stdout
+
+
 def test_bench_logger_runs_a_whole_session():
     r = _run([os.path.join(BIN, "micropython"), "-X", "heapsize=512K", "tools/bench_logger.py"])
     assert r.returncode == 0, r.stdout + r.stderr
