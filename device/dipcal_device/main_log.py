@@ -28,7 +28,7 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
     if sensor is None:
         try:
             sensor = make_sensor(i2c, scl, sda, i2c_id, **(sensor_kw or {}))
-        except (OSError, ImportError, ValueError) as e:
+        except (OSError, ImportError, ValueError, TypeError) as e:
             print("ERROR %s" % e)
             return None
         # Remember how to reopen it (not possible for a bus object the caller made) and

@@ -33,6 +33,9 @@ NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
+_DRIVER_NAMES = (("accel_scale", "accel_range_g"), ("gyro_scale", "gyro_range_dps"),
+                 ("magnet_scale", "mag_range_gauss"), ("address_imu", "xg_address"),
+                 ("address_magnet", "mag_address"))
 
 
 _DEFAULT_NOISE = {
@@ -134,6 +137,10 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     if driver == "adafruit_lsm9ds1":
         from dipcal_device.drivers import AdafruitLSM9DS1
         return AdafruitLSM9DS1(i2c, **sensor_kw)
+    for old, new in _DRIVER_NAMES:
+        # a board file or call written for micropython-lib's names
+        if old in sensor_kw:
+            sensor_kw[new] = sensor_kw.pop(old)
     from dipcal_device.lsm9ds1reg import LSM9DS1
     return LSM9DS1(i2c, **sensor_kw)
 

@@ -157,3 +157,22 @@ def test_the_adapter_names_of_sensors_still_reach_the_drivers():
     assert sensors.MipLSM9DS1 is drivers.MipLSM9DS1
     assert sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1
     raises(AttributeError, getattr, sensors, "NoSuchSensor")
+
+
+def test_make_sensor_takes_the_micropython_lib_names_too():
+    # dipcal_board.json files and calls written for the driver adapter keep working
+    clock, chip, bus = _board()
+    s = sensors.make_sensor(i2c=bus, accel_scale=2, magnet_scale=8, gyro_scale=500)
+    assert s.meta["accel_range_g"] == 2 and s.meta["mag_range_gauss"] == 8
+    assert s.meta["gyro_range_dps"] == 500
+    raises(TypeError, sensors.make_sensor, i2c=bus, accel_g=2)
+
+
+def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
+    from dipcal_device import main_log
+    clock, chip, bus = _board()
+    chip.xg[0x0F] = 0x00   # not an LSM9DS1 (WHO_AM_I)
+    assert main_log.run(plan="12", i2c=bus, clock=clock, console=False, max_ms=100) is None
+    clock, chip, bus = _board()
+    assert main_log.run(plan="12", i2c=bus, sensor_kw={"accel_g": 2}, clock=clock, console=False,
+                        max_ms=100) is None
