@@ -176,3 +176,10 @@ def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
     clock, chip, bus = _board()
     assert main_log.run(plan="12", i2c=bus, sensor_kw={"accel_g": 2}, clock=clock, console=False,
                         max_ms=100) is None
+
+
+def test_a_driver_asked_for_but_absent_says_how_to_get_it():
+    clock, chip, bus = _board()
+    e = raises(ImportError, sensors.make_sensor, i2c=bus, driver="lsm9ds1")
+    assert "mpremote mip install lsm9ds1" in str(e) and "own reader needs none" in str(e), e
+    assert bus.writes == []
