@@ -2,8 +2,8 @@
 
 Usage: python3 tools/bench_sensor.py [-h] [--no-wasm] [--root REPO] [--module M --path DIR]
 
-``--module lsm9ds1 --path ../shared/thirdparty/micropython-lib/lsm9ds1`` measures another
-module the same way (e.g. micropython-lib's driver, which the default path no longer needs).
+``--module lsm9ds1 --path DIR`` measures another module the same way, e.g. micropython-lib's
+driver (which the default path no longer needs) from the folder DIR that holds it.
 
 Each import runs in a fresh interpreter: ``gc.mem_alloc()`` after minus before, each after
 ``gc.collect()``, from ``.py`` source (compiled on import, as ``dipcal install`` without

@@ -110,10 +110,13 @@ class FunctionSensor:
 
 def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
     """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
-    ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).  ``driver`` None or "dipcal": dipcal's own reader
-    (``lsm9ds1reg.LSM9DS1``, keywords accel_range_g, gyro_range_dps, mag_range_gauss,
-    xg_odr_hz, mag_odr_hz, xg_address, mag_address, counts, noise); "lsm9ds1": the
-    micropython-lib driver, "adafruit_lsm9ds1": Adafruit's (keywords of their adapters in
+    ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
+
+    ``driver`` None or "dipcal": dipcal's own reader (``lsm9ds1reg.LSM9DS1``; keywords
+    accel_range_g, gyro_range_dps, mag_range_gauss, xg_odr_hz, mag_odr_hz, xg_address,
+    mag_address, counts, noise; micropython-lib's names accel_scale, gyro_scale,
+    magnet_scale, address_imu, address_magnet are taken too).  "lsm9ds1": the micropython-lib
+    driver, "adafruit_lsm9ds1": Adafruit's (keywords of their adapters in
     ``dipcal_device.drivers``)."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
