@@ -1,0 +1,112 @@
+/* dipcal_lsm9ds1.h -- read an LSM9DS1 and apply a dipcal calibration (plain C99).
+ *
+ * The sketch (arduino_lsm9ds1.ino) gives two I2C functions; everything else is here, so
+ * the same code is compiled and tested as plain C on a PC (tests/host/test_export_c.py).
+ * It sets the ranges the calibration was made with (DIPCAL_ACCEL_RANGE_G,
+ * DIPCAL_MAG_RANGE_GAUSS) and converts counts with the datasheet sensitivities dipcal's
+ * logger used (DIPCAL_ACCEL_UNITS_PER_LSB, DIPCAL_MAG_UNITS_PER_LSB).
+ * Include "dipcal_calibration.h" (from `dipcal export CALIB.json --to c`) first.
+ */
+#ifndef DIPCAL_LSM9DS1_H
+#define DIPCAL_LSM9DS1_H
+
+#ifndef DIPCAL_CALIBRATION_H
+#error "include dipcal_calibration.h (dipcal export CALIB.json --to c) before dipcal_lsm9ds1.h"
+#endif
+#if !defined(DIPCAL_ACCEL_UNITS_PER_LSB) || !defined(DIPCAL_MAG_UNITS_PER_LSB)
+#error "this calibration does not record the LSM9DS1 ranges; re-fit a log recorded by dipcal"
+#endif
+
+#define DIPCAL_XG_ADDR 0x6B     /* 0x6A with SDO_AG low */
+#define DIPCAL_MAG_ADDR 0x1E    /* 0x1C with SDO_M low */
+#define DIPCAL_WHO_AM_I 0x0F
+#define DIPCAL_CTRL_REG6_XL 0x20
+#define DIPCAL_CTRL_REG8 0x22
+#define DIPCAL_OUT_X_L_XL 0x28
+#define DIPCAL_CTRL_REG1_M 0x20
+#define DIPCAL_CTRL_REG2_M 0x21
+#define DIPCAL_CTRL_REG3_M 0x22
+#define DIPCAL_CTRL_REG4_M 0x23
+#define DIPCAL_OUT_X_L_M 0x28
+#define DIPCAL_MAG_AUTO_INC 0x80   /* magnetometer: sub-address MSB for multi-byte reads */
+
+/* Board I/O: return 0 on success. */
+typedef int (*dipcal_i2c_write_fn)(unsigned char addr, unsigned char reg, unsigned char value);
+typedef int (*dipcal_i2c_read_fn)(unsigned char addr, unsigned char reg, unsigned char *buf, unsigned char n);
+
+/* FS bits (CTRL_REG6_XL bits 4:3, CTRL_REG2_M bits 6:5) for the calibration's ranges. */
+static unsigned char dipcal_accel_fs_bits(void)
+{
+    switch (DIPCAL_ACCEL_RANGE_G) {
+    case 16: return 1;
+    case 4: return 2;
+    case 8: return 3;
+    default: return 0;   /* 2 g */
+    }
+}
+
+static unsigned char dipcal_mag_fs_bits(void)
+{
+    switch (DIPCAL_MAG_RANGE_GAUSS) {
+    case 8: return 1;
+    case 12: return 2;
+    case 16: return 3;
+    default: return 0;   /* 4 gauss */
+    }
+}
+
+/* Check both WHO_AM_I and configure: accel 119 Hz, mag 80 Hz ultra-high-performance,
+ * continuous.  Returns 0, or -1 (no answer) / -2 (not an LSM9DS1). */
+static int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
+{
+    unsigned char id = 0;
+    if (rd(DIPCAL_XG_ADDR, DIPCAL_WHO_AM_I, &id, 1) != 0) return -1;
+    if (id != 0x68) return -2;
+    if (rd(DIPCAL_MAG_ADDR, DIPCAL_WHO_AM_I, &id, 1) != 0) return -1;
+    if (id != 0x3D) return -2;
+    if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG8, 0x44) != 0) return -1;          /* BDU, IF_ADD_INC */
+    if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG6_XL,
+           (unsigned char)((3u << 5) | ((unsigned)dipcal_accel_fs_bits() << 3))) != 0) return -1;
+    if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG1_M, (3u << 5) | (7u << 2)) != 0) return -1;  /* UHP, 80 Hz */
+    if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG2_M, (unsigned char)(dipcal_mag_fs_bits() << 5)) != 0) return -1;
+    if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG3_M, 0x00) != 0) return -1;      /* continuous */
+    if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG4_M, 3u << 2) != 0) return -1;   /* Z UHP */
+    return 0;
+}
+
+static float dipcal_s16(const unsigned char *p)
+{
+    int v = (int)p[0] | ((int)p[1] << 8);
+    if (v >= 32768) v -= 65536;
+    return (float)v;
+}
+
+/* One reading in the calibration's units (DIPCAL_ACCEL_UNIT, DIPCAL_MAG_UNIT); 0 or -1. */
+static int dipcal_lsm9ds1_read(dipcal_i2c_read_fn rd, float accel[3], float mag[3])
+{
+    unsigned char buf[6];
+    int i;
+    if (rd(DIPCAL_XG_ADDR, DIPCAL_OUT_X_L_XL, buf, 6) != 0) return -1;
+    for (i = 0; i < 3; i++) accel[i] = dipcal_s16(buf + 2 * i) * DIPCAL_ACCEL_UNITS_PER_LSB;
+    if (rd(DIPCAL_MAG_ADDR, DIPCAL_OUT_X_L_M | DIPCAL_MAG_AUTO_INC, buf, 6) != 0) return -1;
+    for (i = 0; i < 3; i++) mag[i] = dipcal_s16(buf + 2 * i) * DIPCAL_MAG_UNITS_PER_LSB;
+    return 0;
+}
+
+/* The line the sketch prints, same fields as `dipcal live --json`. */
+typedef struct {
+    float f[3], b[3];
+    float heading_deg, pitch_deg, roll_deg, dip_deg, f_norm, b_norm;
+} dipcal_reading;
+
+static void dipcal_compute(const float accel[3], const float mag[3], dipcal_reading *r)
+{
+    dipcal_apply(accel, mag, r->f, r->b);
+    r->heading_deg = dipcal_heading_deg(r->f, r->b);
+    r->dip_deg = dipcal_dip_deg(r->f, r->b);
+    dipcal_pitch_roll_deg(r->f, &r->pitch_deg, &r->roll_deg);
+    r->f_norm = sqrtf(r->f[0] * r->f[0] + r->f[1] * r->f[1] + r->f[2] * r->f[2]);
+    r->b_norm = sqrtf(r->b[0] * r->b[0] + r->b[1] * r->b[1] + r->b[2] * r->b[2]);
+}
+
+#endif /* DIPCAL_LSM9DS1_H */

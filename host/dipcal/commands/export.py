@@ -1,0 +1,50 @@
+"""``dipcal export CALIB.json --to TARGET -o FILE``: the calibration for other firmware.
+
+Targets (all from one internal form, ``f = A (y_a - h_a)``, ``b = B (y_m - h_m)``):
+``c`` (one C99 header), ``micropython`` (one .py module), ``mag_cal`` (JSON for
+circuitpython-mag-cal).  Prints what the file holds and exactly what it drops.
+
+Example::
+
+    $ dipcal export calibration.json --to c -o dipcal_calibration.h
+"""
+
+import os
+
+from dipcal import export, files
+from dipcal.errors import DipcalError
+
+
+def add_arguments(p):
+    p.add_argument("calibration", metavar="CALIB.json", help="calibration written by `dipcal fit`")
+    p.add_argument("--to", required=True, choices=tuple(export.TARGETS), metavar="TARGET",
+                   help="; ".join("%s: %s" % (k, v[2]) for k, v in export.TARGETS.items()))
+    p.add_argument("-o", "--output", metavar="FILE",
+                   help="file to write (default: the target's usual name, e.g. dipcal_calibration.h)")
+    p.add_argument("--force", action="store_true", help="replace an existing FILE")
+
+
+def run(args):
+    cal = files.read_calibration(args.calibration)
+    out = args.output or export.TARGETS[args.to][1]
+    if os.path.abspath(out) == os.path.abspath(args.calibration):
+        raise DipcalError("-o %s is the calibration itself; give another file name" % out)
+    if os.path.exists(out) and not args.force:
+        raise DipcalError("%s exists; give another -o or --force to replace it" % out)
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise DipcalError("no folder %s for %s; create it or give another -o" % (folder, out))
+    if args.to == "micropython":
+        name = os.path.splitext(os.path.basename(out))[0]
+        if not name.isidentifier():
+            raise DipcalError("%s: a MicroPython module name must be an identifier (letters, digits, _), "
+                              "e.g. -o dipcal_cal.py" % out)
+    e = export.render(cal, args.to, source=os.path.basename(args.calibration))
+    files.write_atomic(out, e.text.encode("utf-8"))
+    print("%s: %s export of %s" % (out, args.to, args.calibration))
+    print("  holds: " + "; ".join(e.kept))
+    if e.dropped:
+        print("  drops: " + "; ".join(e.dropped))
+    else:
+        print("  drops: nothing")
+    return 0

@@ -1,0 +1,127 @@
+"""Calibrations for firmware that is not dipcal's: one internal form, one writer per target.
+
+Every target is generated from the same precomputed inverse model (``LinearForm``)::
+
+    f = A (y_a - h_a)      specific force, accel axes, |f| = 1 at rest (points up)
+    b = B (y_m - h_m)      field direction in accel axes, |b| = 1; B = R T_m^-1 (alignment folded in)
+
+``A`` and ``B`` come from ``dipcal_model.model.coefficients``, the very numbers
+``dipcal_device.apply.Calibrator`` applies on the board.
+
+Example::
+
+    from dipcal import export, files
+    cal = files.read_calibration("calibration.json")
+    out = export.render(cal, "c", source="calibration.json")
+    out.text        # the file's contents
+    out.dropped     # what the target cannot carry (printed by `dipcal export`)
+"""
+
+import importlib
+
+from dipcal_model import model
+
+# target -> (module, default file name, one-line description)
+TARGETS = {
+    "c": ("dipcal.export.c_header", "dipcal_calibration.h",
+          "one C99 header: dipcal_apply, dipcal_heading_deg, dipcal_dip_deg, dipcal_pitch_roll_deg"),
+    "micropython": ("dipcal.export.micropython", "dipcal_cal.py",
+                    "one self-contained MicroPython module (apply, heading_deg, dip_deg, pitch_roll_deg)"),
+    "mag_cal": ("dipcal.export.mag_cal", "mag_cal.json",
+                "the JSON that circuitpython-mag-cal's Calibration.from_dict loads"),
+}
+
+# What no target carries: the host's records of how the fit went.
+HOST_RECORDS = ("quality", "solver")
+
+
+class LinearForm:
+    """The calibration as two affine maps (plain floats, rows), plus what describes them."""
+
+    def __init__(self, cal, source="calibration"):
+        c = model.coefficients(cal)
+        self.A = [[c[4 * r], c[4 * r + 1], c[4 * r + 2]] for r in range(3)]
+        self.a0 = [c[4 * r + 3] for r in range(3)]                 # A h_a
+        self.B = [[c[12 + 4 * r], c[13 + 4 * r], c[14 + 4 * r]] for r in range(3)]
+        self.b0 = [c[12 + 4 * r + 3] for r in range(3)]            # B h_m
+        self.coefficients = c                                      # model's packed 24 floats
+        self.h_a = [float(x) for x in cal["accel"]["h"]]
+        self.h_m = [float(x) for x in cal["mag"]["h"]]
+        self.units = dict(cal["units"])
+        self.sensor = dict(cal.get("sensor") or {})
+        self.inclination_deg = float(cal["inclination_deg"])
+        self.gravity = cal.get("gravity")
+        self.field = cal.get("field")
+        self.created = cal.get("created")
+        self.disturbance = cal.get("disturbance")
+        q = cal.get("quality") or {}
+        self.verdict = q.get("verdict")
+        self.heading_error_deg = q.get("heading_error_deg")
+        self.source = source
+
+    def per_lsb(self):
+        """(accel units per count, mag units per count) from the LSM9DS1 datasheet table for
+        the recorded ranges, as ``dipcal_device.sensors`` converts them; None where unknown."""
+        from dipcal_device import sensors
+        out = []
+        for unit, key, table, scale in (
+                (self.units["accel"], "accel_range_g", sensors.ACCEL_FS, {"g": 1e-3, "m/s2": 9.80665e-3}),
+                (self.units["mag"], "mag_range_gauss", sensors.MAG_FS, {"gauss": 1e-3, "uT": 0.1})):
+            if unit == "counts":
+                out.append(1.0)
+                continue
+            rng = self.sensor.get(key)
+            sens = None
+            if str(self.sensor.get("name", "")).upper() == "LSM9DS1" and rng is not None:
+                for fs, s in table:
+                    if fs == rng:
+                        sens = s * scale[unit]
+            out.append(sens)
+        return tuple(out)
+
+    def describe(self):
+        """Lines saying what the numbers mean (used as comments by the text targets)."""
+        s = self.sensor
+        lines = ["made by dipcal from %s%s" % (self.source, " (fit %s)" % self.created if self.created else ""),
+                 "sensor %s, accel range %s g, mag range %s gauss" % (
+                     s.get("name", "unknown"), s.get("accel_range_g", "?"), s.get("mag_range_gauss", "?")),
+                 "input units: accel %s, mag %s (as the calibration's log was recorded)" % (
+                     self.units["accel"], self.units["mag"]),
+                 "f = A (y_a - h_a): specific force in accel axes, |f| = 1 at rest, points up",
+                 "b = B (y_m - h_m): field direction in accel axes, |b| = 1 (alignment folded into B)",
+                 "fitted dip %.3f deg (WMM sign: + when the field points down)" % self.inclination_deg]
+        if self.verdict:
+            lines.append("fit verdict: %s; predicted heading error %s deg" % (
+                self.verdict, "%.2f" % self.heading_error_deg if self.heading_error_deg is not None else "?"))
+        return lines
+
+
+class Export:
+    """One rendered target: ``text`` to write, ``dropped`` (what it cannot hold), ``kept``."""
+
+    def __init__(self, target, text, kept, dropped):
+        self.target = target
+        self.text = text
+        self.kept = kept
+        self.dropped = dropped
+
+
+def dropped_records(cal):
+    """The host-only records present in ``cal`` (no target carries them)."""
+    return ["%s record (host-only: how the fit went)" % k for k in HOST_RECORDS if k in cal]
+
+
+def render(cal, target, source="calibration"):
+    """Render a validated calibration for ``target`` (a key of TARGETS)."""
+    if target not in TARGETS:
+        raise ValueError("unknown export target %r; choose one of %s" % (target, ", ".join(TARGETS)))
+    mod = importlib.import_module(TARGETS[target][0])
+    return mod.render(LinearForm(cal, source), cal)
+
+
+def fmt(x):
+    """A float as text that reads back to the same double (repr) and is valid C and Python."""
+    s = repr(float(x))
+    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
+        s += ".0"
+    return s

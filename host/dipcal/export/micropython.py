@@ -1,0 +1,118 @@
+"""``--to micropython``: one self-contained module for boards too small for dipcal_device.
+
+No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the same
+arithmetic as ``dipcal_model.model`` (so the numbers are the board package's).
+"""
+
+from dipcal.export import Export, dropped_records, fmt
+
+_KEPT = ["accel T and h, mag T and h, R (as A, A h_a, B, B h_m)", "fitted dip", "units", "sensor settings"]
+
+_BODY = r'''
+import math
+
+_RAD = 57.29577951308232
+_f = [0.0, 0.0, 1.0]
+_b = [1.0, 0.0, 0.0]
+
+
+def apply(y_a, y_m, f=None, b=None):
+    """Calibrate one sample: f = A (y_a - h_a), b = B (y_m - h_m). Fills and returns (f, b)
+    (the module's own two lists unless you give yours)."""
+    c = _C
+    if f is None:
+        f = _f
+    if b is None:
+        b = _b
+    x0 = y_a[0]
+    x1 = y_a[1]
+    x2 = y_a[2]
+    f[0] = c[0] * x0 + c[1] * x1 + c[2] * x2 - c[3]
+    f[1] = c[4] * x0 + c[5] * x1 + c[6] * x2 - c[7]
+    f[2] = c[8] * x0 + c[9] * x1 + c[10] * x2 - c[11]
+    x0 = y_m[0]
+    x1 = y_m[1]
+    x2 = y_m[2]
+    b[0] = c[12] * x0 + c[13] * x1 + c[14] * x2 - c[15]
+    b[1] = c[16] * x0 + c[17] * x1 + c[18] * x2 - c[19]
+    b[2] = c[20] * x0 + c[21] * x1 + c[22] * x2 - c[23]
+    return f, b
+
+
+def heading_deg(f, b, declination_deg=0.0):
+    """Tilt-compensated heading of the board's +x axis, degrees clockwise from magnetic
+    north (true north with declination_deg), in [0, 360)."""
+    e0 = b[1] * f[2] - b[2] * f[1]
+    e1 = b[2] * f[0] - b[0] * f[2]
+    e2 = b[0] * f[1] - b[1] * f[0]
+    n0 = f[1] * e2 - f[2] * e1
+    un = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if un == 0.0 or (n0 == 0.0 and e0 == 0.0):
+        raise ValueError("heading undefined: +x is vertical or the field is parallel to gravity")
+    h = (math.atan2(e0, n0 / un) * _RAD + declination_deg) % 360.0
+    if h >= 360.0:
+        h -= 360.0
+    return h
+
+
+def dip_deg(f, b):
+    """Measured inclination, WMM sign (+ when the field points down)."""
+    d = f[0] * b[0] + f[1] * b[1] + f[2] * b[2]
+    c0 = f[1] * b[2] - f[2] * b[1]
+    c1 = f[2] * b[0] - f[0] * b[2]
+    c2 = f[0] * b[1] - f[1] * b[0]
+    return math.atan2(-d, math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)) * _RAD
+
+
+def pitch_roll_deg(f):
+    """(pitch: +x above the horizon, roll: about x, + right side down), degrees."""
+    return (math.atan2(f[0], math.sqrt(f[1] * f[1] + f[2] * f[2])) * _RAD,
+            math.atan2(f[1], f[2]) * _RAD)
+
+
+def norms(f, b):
+    """(|f|, |b|): 1.0 each when still, in a clean field."""
+    return (math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
+            math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]))
+'''
+
+
+def _s(x):
+    return repr(str(x))
+
+
+def render(form, cal, module="dipcal_cal"):
+    s = form.sensor
+    acc_lsb, mag_lsb = form.per_lsb()
+    doc = ['"""dipcal calibration as a MicroPython module (`dipcal export --to micropython`); do not edit.', ""]
+    doc += form.describe()
+    doc += ["", "Example::", "",
+            "    import %s as cal" % module,
+            "    f, b = cal.apply(accel, mag)         # in ACCEL_UNIT, MAG_UNIT",
+            "    cal.heading_deg(f, b), cal.dip_deg(f, b), cal.pitch_roll_deg(f), cal.norms(f, b)",
+            '"""']
+    out = ["\n".join(doc).replace("\\", "/") + "\n"]
+    out.append("\nFORMAT = 'dipcal-calibration'\nVERSION = 1\n")
+    out.append("SENSOR = %s\nACCEL_UNIT = %s\nMAG_UNIT = %s\n" % (
+        _s(s.get("name", "unknown")), _s(form.units["accel"]), _s(form.units["mag"])))
+    for key in ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz"):
+        if isinstance(s.get(key), (int, float)) and not isinstance(s.get(key), bool):
+            out.append("%s = %r\n" % (key.upper(), s[key]))
+    if acc_lsb is not None:
+        out.append("ACCEL_UNITS_PER_LSB = %s  # raw count -> ACCEL_UNIT (datasheet)\n" % fmt(acc_lsb))
+    if mag_lsb is not None:
+        out.append("MAG_UNITS_PER_LSB = %s  # raw count -> MAG_UNIT\n" % fmt(mag_lsb))
+    out.append("INCLINATION_DEG = %s\n" % fmt(form.inclination_deg))
+    if form.disturbance:
+        d = form.disturbance
+        out.append("# disturbance thresholds on | |f|-1 |, | |b|-1 |, |dip - INCLINATION_DEG|\n")
+        out.append("DISTURB_ACCEL_NORM = %s\nDISTURB_MAG_NORM = %s\nDISTURB_DIP_DEG = %s\n" % (
+            fmt(d["accel_norm"]), fmt(d["mag_norm"]), fmt(d["dip_deg"])))
+    c = form.coefficients
+    out.append("# rows of A | A h_a, then of B | B h_m (f = A y_a - A h_a, b = B y_m - B h_m)\n_C = (\n")
+    for k in range(0, 24, 4):
+        out.append("    %s,\n" % ", ".join(fmt(x) for x in c[k:k + 4]))
+    out.append(")\n")
+    out.append(_BODY)
+    return Export("micropython", "".join(out),
+                  _KEPT + (["disturbance thresholds"] if form.disturbance else []), dropped_records(cal))

@@ -1,0 +1,1 @@
+"""live view (filled in below)."""
