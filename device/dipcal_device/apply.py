@@ -55,6 +55,23 @@ class Calibrator(model.Model):
                              % (Ya.shape, Ym.shape))
         return np.dot(Ya, At) - a0, np.dot(Ym, Bt) - b0
 
+    def disturbance(self):
+        """State of the last apply(): ``.flags`` and the numbers (see dipcal_device.disturb)."""
+        s = getattr(self, "_ds", None)
+        if s is None:
+            from dipcal_device import disturb
+            s = self._ds = disturb.State(self.cal, self.inclination_deg)
+        return s.check(self.f, self.b)
+
+    def disturbed(self):
+        """0 if the last sample looks clean, else disturb.MOTION | disturb.MAGNETIC bits."""
+        return self.disturbance().flags
+
+    def disturbed_batch(self, F, B):
+        """Per-row flags (0..3) of apply_batch results, with ulab."""
+        from dipcal_device import disturb
+        return disturb.flags_batch(F, B, self.cal, self.inclination_deg)
+
     def dips_deg(self, F, B):
         """Per-row dip (degrees, WMM sign) of batch results, with ulab."""
         d = np.sum(F * B, axis=1)

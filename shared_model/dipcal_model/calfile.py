@@ -162,7 +162,22 @@ def validate(cal, source="calibration"):
             out[key] = v
     if "sensor" in cal and cal["sensor"] is not None and not isinstance(cal["sensor"], dict):
         _fail(source, "sensor must be an object of settings, got %s%s" % (_describe(cal["sensor"]), _FIX))
+    if cal.get("disturbance") is not None:  # optional: thresholds of the board's disturbance flags
+        d = cal["disturbance"]
+        if not isinstance(d, dict):
+            _fail(source, "disturbance must be an object {accel_norm, mag_norm, dip_deg}, got %s%s"
+                  % (_describe(d), _FIX))
+        out["disturbance"] = dict(d)
+        for k in DISTURBANCE_KEYS:
+            v = _number(source, "disturbance." + k, d.get(k))
+            if v <= 0:
+                _fail(source, "disturbance.%s must be positive, got %r%s" % (k, v, _FIX))
+            out["disturbance"][k] = v
     return out
+
+
+# Thresholds on | |f|-1 |, | |b|-1 | and |dip - inclination_deg| (degrees).
+DISTURBANCE_KEYS = ("accel_norm", "mag_norm", "dip_deg")
 
 
 def loads(text, source="calibration"):
@@ -304,7 +319,7 @@ def settings_mismatch(cal, board):
 # What a board needs of a calibration: the model, its units and settings, and a verdict.
 # Solver records (cost history, covariances) can be tens of KB: a board's heap is not.
 BOARD_KEYS = ("format", "version", "created", "units", "sensor", "accel", "mag", "R",
-              "inclination_deg", "gravity", "field")
+              "inclination_deg", "gravity", "field", "disturbance")
 BOARD_QUALITY = ("verdict", "heading_error_deg", "dip_expected_deg")
 BOARD_MAX_BYTES = 16384
 

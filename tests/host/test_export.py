@@ -359,3 +359,21 @@ def test_export_refuses_to_overwrite_and_bad_input(fitted, tmp_path):
     assert r.returncode == 1 and "identifier" in r.stderr
     r = run_dipcal("export", d / "log.csv", "--to", "c", "-o", tmp_path / "x.h")
     assert r.returncode == 1 and "log.csv" in r.stderr and not (tmp_path / "x.h").exists()
+
+
+# ------------------------------------------------------------------------------ disturbance thresholds
+def test_fit_stores_disturbance_thresholds_from_the_residual_spread(fitted):
+    from dipcal.export import disturbance
+    _, cal = fitted
+    d = cal["disturbance"]
+    q = cal["quality"]
+    assert d == disturbance.thresholds(q)
+    # a good simulated fit has tiny residuals: the floors hold
+    assert d == disturbance.FLOOR
+    # a noisy fit widens them: K times the RMS
+    wide = disturbance.thresholds({"accel_norm_rms_pct": 1.5, "mag_norm_rms_pct": 2.0, "dip_rms_deg": 1.0})
+    assert wide == {"accel_norm": 0.06, "mag_norm": 0.08, "dip_deg": 4.0}
+    # and the C and MicroPython exports carry them
+    from dipcal import export
+    assert "#define DIPCAL_DISTURB_MAG_NORM 0.05f" in export.render(cal, "c").text
+    assert "DISTURB_DIP_DEG = 3.0" in export.render(cal, "micropython").text

@@ -142,6 +142,7 @@ def run(args):
         raise DipcalError("%s: %s" % (", ".join(os.path.basename(p) for p in args.logs), e), e.code)
     cal = res.calibration
     q = res.quality
+    from dipcal.export.disturbance import thresholds; cal["disturbance"] = thresholds(q)  # noqa: E702 board flags (issue 11)
     if exp is not None:
         cal["quality"]["wmm"] = exp.as_dict()
     if q["verdict"] == "poor" and os.path.exists(args.output) and not args.force:
