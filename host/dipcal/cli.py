@@ -28,6 +28,7 @@ COMMANDS = {
     "push": ("dipcal.commands.push", "put a calibration on the board, atomically, and check it there"),
     "report": ("dipcal.commands.report", "plots and an index.html of a calibration and its log"),
     "demo": ("dipcal.commands.demo", "the whole job on a simulated board (no hardware)"),
+    "live": ("dipcal.commands.live", "heading, tilt, dip and disturbance live: terminal, JSON or a web page"),
     "export": ("dipcal.commands.export", "the calibration for other firmware: C header, MicroPython module, mag_cal"),
 }
 

@@ -48,6 +48,9 @@ class _RealClock:
 
 
 def _motion(sc):
+    if "live" in sc:  # dipcal live --sim: slow turns through known poses (dipcal/live/simhand.py)
+        import simhand
+        return simhand.motion(sc["live"], _sim)
     plan = _plans.get(sc.get("plan", "12"))
     hold = sc.get("hold_ms", 1600)
     move = sc.get("move_ms", 500)

@@ -1,0 +1,152 @@
+"""Stream calibrated readings on the console, 10-20 times a second (for ``dipcal live``).
+
+Same line protocol as the logger (first word the tag)::
+
+    INFO live hz=15 avg=4 inclination_deg=54.600 accel_norm=0.03 mag_norm=0.05 dip_deg=3.0 units=g,gauss
+    LIVE t_ms=1234 heading_deg=123.45 pitch_deg=1.23 roll_deg=-0.45 dip_deg=54.61 fn=1.0002 bn=0.9987
+         flags=0 f=0.0215,-0.0079,0.9998 b=... ya=<raw accel> ym=<raw mag>      (one line)
+    ERROR <text>
+    DONE reason=seconds|stopped|interrupted|error n=150
+
+``heading_deg=-`` when the heading is undefined (+x vertical).  ``flags`` are
+``dipcal_device.disturb``'s (1 motion, 2 magnetic).  Each update is the mean of ``avg``
+raw samples spread over the period.  ``q`` + Enter on the console, or Ctrl-C, stops it.
+
+Example::
+
+    from dipcal_device import live
+    live.run()                       # the sensor the logger used, calibration.json
+    live.run(hz=10, seconds=30)
+"""
+
+import sys
+import time
+
+from dipcal_device import store
+
+
+class _Console:
+    """'q' from the USB console without blocking (a few lines; the logger's poller would
+    bring the whole logger onto a small heap)."""
+
+    def __init__(self):
+        self._sup = None
+        self._poll = None
+        try:
+            import supervisor
+            if hasattr(supervisor, "runtime"):
+                self._sup = supervisor
+        except ImportError:
+            pass
+        if self._sup is None:
+            try:
+                import select
+                self._poll = select.poll()
+                self._poll.register(sys.stdin, select.POLLIN)
+            except Exception:
+                self._poll = None
+
+    def quit(self):
+        try:
+            if self._sup is not None:
+                if not self._sup.runtime.serial_bytes_available:
+                    return False
+            elif self._poll is None or not self._poll.poll(0):
+                return False
+            c = sys.stdin.read(1)
+        except Exception:
+            self._poll = None
+            return False
+        if not c:
+            self._poll = None
+            return False
+        return c in ("q", "Q")
+
+
+def _v(x):
+    return "%.4f,%.4f,%.4f" % (x[0], x[1], x[2])
+
+
+def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, console=True,
+        axis=(1.0, 0.0, 0.0), declination_deg=0.0):
+    """Print LIVE lines until ``seconds`` pass, ``q`` or Ctrl-C; returns the number printed."""
+    if hz < 1 or hz > 50:
+        raise ValueError("hz must be 1..50, got %r" % (hz,))
+    n = 0
+    reason = "error"
+    try:
+        from dipcal_device.apply import Calibrator
+        try:
+            cal = Calibrator.load(cal_path, axis, declination_deg)
+        except (OSError, ValueError) as e:
+            print("ERROR no usable calibration %s (%s): run `dipcal push CALIB.json` first" % (cal_path, e))
+            return 0
+        if sensor is None:
+            try:
+                from dipcal_device import config
+                sensor = config.open_sensor()
+            except (OSError, ValueError, ImportError, TypeError) as e:
+                print("ERROR cannot open the sensor (%s)" % e)
+                return 0
+        ds = cal.disturbance()
+        lim = ds.limits
+        u = cal.cal["units"]
+        print("INFO live hz=%d avg=%d inclination_deg=%.3f accel_norm=%s mag_norm=%s dip_deg=%s units=%s,%s"
+              % (hz, avg, cal.inclination_deg, lim[0], lim[1], lim[2], u["accel"], u["mag"]))
+        con = _Console() if console else None
+        period = 1000 // hz
+        step = period // avg if avg > 1 else period
+        buf = [0.0] * 9
+        ya = [0.0, 0.0, 0.0]
+        ym = [0.0, 0.0, 0.0]
+        t0 = time.ticks_ms() if hasattr(time, "ticks_ms") else int(time.monotonic() * 1000)
+        ticks = time.ticks_ms if hasattr(time, "ticks_ms") else (lambda: int(time.monotonic() * 1000))
+        diff = time.ticks_diff if hasattr(time, "ticks_diff") else (lambda a, b: a - b)
+        sleep_ms = time.sleep_ms if hasattr(time, "sleep_ms") else (lambda ms: time.sleep(ms / 1000.0))
+        next_t = 0
+        reason = "seconds"
+        while True:
+            for i in range(3):
+                ya[i] = 0.0
+                ym[i] = 0.0
+            t_mid = diff(ticks(), t0) + (avg - 1) * step // 2
+            for k in range(avg):
+                sensor.read(buf)
+                for i in range(3):
+                    ya[i] += buf[i]
+                    ym[i] += buf[3 + i]
+                if k < avg - 1:
+                    sleep_ms(step)
+            for i in range(3):
+                ya[i] /= avg
+                ym[i] /= avg
+            f, b = cal.apply(ya, ym)
+            try:
+                h = "%.2f" % cal.heading_deg()
+            except ValueError:
+                h = "-"
+            p, r = cal.pitch_roll_deg()
+            ds.check(f, b)
+            print("LIVE t_ms=%d heading_deg=%s pitch_deg=%.2f roll_deg=%.2f dip_deg=%.2f fn=%.4f bn=%.4f "
+                  "flags=%d f=%s b=%s ya=%s ym=%s"
+                  % (t_mid, h, p, r, cal.dip_deg(), ds.accel_err + 1.0, ds.mag_err + 1.0, ds.flags,
+                     _v(f), _v(b), _v(ya), _v(ym)))
+            n += 1
+            if con is not None and con.quit():
+                reason = "stopped"
+                break
+            now = diff(ticks(), t0)
+            if seconds is not None and now >= seconds * 1000:
+                break
+            next_t += period
+            if next_t > now:
+                sleep_ms(next_t - now)
+            else:
+                next_t = now  # late (slow bus or console): no burst to catch up
+    except KeyboardInterrupt:
+        reason = "interrupted"
+    except OSError as e:
+        print("ERROR sensor read failed (%s)" % e)
+        reason = "error"
+    print("DONE reason=%s n=%d" % (reason, n))
+    return n

@@ -1,0 +1,105 @@
+"""``dipcal live``: the calibrated board, live: heading, pitch, roll, dip, |f|, |b| and the
+disturbance flag in the terminal (in place), as JSON lines, or in a browser.
+
+    dipcal live [--port P]                 the board with a pushed calibration
+    dipcal live --sim                      the simulated board: calibrated first, then turned slowly
+    dipcal live --web                      also a page at http://127.0.0.1:PORT/ (first line printed)
+    dipcal live --json                     one JSON object per update (heading_deg, dip_deg, f, b, disturbed, ...)
+    dipcal live --seconds 30               end after 30 s (else Ctrl-C)
+"""
+
+import contextlib
+import os
+import sys
+import tempfile
+
+from dipcal.errors import DipcalError
+
+EXIT_USAGE = 2
+
+
+def add_arguments(p):
+    p.add_argument("--port", default="auto", help="serial port of the board (default: auto)")
+    p.add_argument("--sim", action="store_true", help="the simulated board (no hardware): calibrated first, "
+                   "as `dipcal demo` does, then turned slowly by the scripted hand")
+    p.add_argument("--web", action="store_true", help="serve the live page (compass, horizon, dip, field "
+                   "directions) on 127.0.0.1")
+    p.add_argument("--json", action="store_true", help="print one JSON object per update instead of the view")
+    p.add_argument("--seconds", type=float, metavar="S", help="end after S seconds (default: until Ctrl-C)")
+    p.add_argument("--hz", type=int, default=15, help="updates per second, 10..20 (default 15)")
+    p.add_argument("--http-port", type=int, default=0, help="port of the page (default: any free port)")
+    p.add_argument("--bind", default="127.0.0.1", help="address of the page (default 127.0.0.1)")
+    p.add_argument("--bind-any", action="store_true", help="allow a --bind that is not this computer's "
+                   "loopback (the page has no password: anyone on the network sees the board)")
+    p.add_argument("--dir", help="--sim: folder for the simulated board's files (default: a temporary one)")
+    p.add_argument("--seed", type=int, default=2026, help="--sim: seed of the simulated sensor's errors")
+
+
+def check_args(args):
+    if not 10 <= args.hz <= 20:
+        raise DipcalError("--hz %d: the live stream runs at 10..20 updates a second" % args.hz, EXIT_USAGE)
+    if args.seconds is not None and args.seconds <= 0:
+        raise DipcalError("--seconds must be positive, got %g" % args.seconds, EXIT_USAGE)
+    if args.web:
+        from dipcal.live.web import is_local
+        if not is_local(args.bind) and not args.bind_any:
+            raise DipcalError("--bind %s would show the board to the network; the live view binds to "
+                              "127.0.0.1 unless you add --bind-any" % args.bind, EXIT_USAGE)
+
+
+def run(args, folder=None, truth=None):
+    """``folder``/``truth``: an already calibrated simulated board (dipcal demo --live)."""
+    from dipcal.live import JsonView, TerminalView, stream
+    check_args(args)
+    server = None
+    if args.web:
+        from dipcal.live.web import LiveServer
+        server = LiveServer(args.bind, args.http_port, allow_any=args.bind_any).start()
+        print("live view: %s" % server.url, flush=True)
+    views = [JsonView() if args.json else TerminalView()]
+    if server is not None:
+        views.append(server)
+    try:
+        if not (args.sim or folder):
+            n = stream(args.port, views, seconds=args.seconds, hz=args.hz)
+            return _end(n)
+        from dipcal.live import sim
+        tmp = None
+        if folder is None:
+            if args.dir:
+                folder = os.path.abspath(args.dir)
+                if os.path.exists(folder) and os.listdir(folder):
+                    raise DipcalError("%s exists and is not empty; give another --dir" % folder)
+                os.makedirs(folder, exist_ok=True)
+            else:
+                tmp = tempfile.TemporaryDirectory(prefix="dipcal-live-")
+                folder = tmp.name
+            if server is not None:
+                server.status("calibrating the simulated board (about a minute)...")
+            # the steps' output must not mix with the JSON lines
+            with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+                truth, _ = sim.calibrate(folder, args.seed)
+        try:
+            with sim.LiveBoard(folder, truth, seed=args.seed) as board:
+                if server is not None:
+                    server.status("simulated board, turned slowly by the scripted hand")
+                msg = "simulated board on %s: the scripted hand turns it slowly; %s" % (
+                    board.port, "ends after %g s" % args.seconds if args.seconds else "Ctrl-C ends")
+                print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
+                n = stream(board.port, views, seconds=args.seconds, hz=args.hz)
+        finally:
+            if tmp is not None:
+                tmp.cleanup()
+        return _end(n)
+    except KeyboardInterrupt:
+        print("live view stopped (Ctrl-C)", file=sys.stderr)
+        return 130
+    finally:
+        if server is not None:
+            server.close()
+
+
+def _end(n):
+    if n == 0:
+        raise DipcalError("the board sent no reading")
+    return 0

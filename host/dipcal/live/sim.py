@@ -1,0 +1,69 @@
+"""``dipcal live --sim`` and ``dipcal demo --live``: the live view on the simulated board.
+
+``calibrate`` does what the demo does (install, record the 12 poses the scripted hand
+turns through, fit, push); ``LiveBoard`` then boots the same board again with the hand of
+``simhand`` turning it slowly through known poses (``simhand.schedule()``).
+
+Example::
+
+    truth, cal = calibrate(folder, seed=2026)
+    with LiveBoard(folder, truth) as board:
+        stream(board.port, [TerminalView()], seconds=30)
+"""
+
+import datetime
+import json
+import os
+import shutil
+
+from dipcal.live import simhand
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def calibrate(folder, seed=2026, say=print):
+    """The demo's steps on a fresh simulated board in ``folder``; returns (truth, calibration path)."""
+    from dipcal import files, simulate, wmm
+    from dipcal.commands.demo import ALT_KM, LAT, LON, _cli
+    from dipcal.simboard import SimBoard
+    today = datetime.date.today()
+    exp = wmm.expected(LAT, LON, ALT_KM, today)
+    truth = simulate.make_truth(seed, accel_range_g=4, mag_range_gauss=4, dip_deg=exp.dip_deg,
+                                field_gauss=exp.field_gauss)
+    files.write_calibration(os.path.join(folder, "truth.json"), truth)
+    log = os.path.join(folder, "poses.csv")
+    cal = os.path.join(folder, "calibration.json")
+    with SimBoard(folder, truth, plan="12", seed=seed, hold_ms=1500, move_ms=400, first_hold_ms=2000) as board:
+        say("calibrating the simulated board first (install, record 12 poses, fit, push: about a minute)")
+        _cli("install", "--port", board.port)
+        _cli("record", "--port", board.port, "--plan", "12", "-o", log)
+        _cli("fit", log, "-o", cal, "--lat", LAT, "--lon", LON, "--alt", ALT_KM, "--date", today.isoformat())
+        _cli("push", cal, "--port", board.port)
+    return truth, cal
+
+
+class LiveBoard:
+    """The simulated board of ``folder`` (its flash kept: the package and the pushed
+    calibration), booted with the slow-turning hand."""
+
+    def __init__(self, folder, truth, seed=2026, **live):
+        from dipcal.simboard import SimBoard
+        self.board = SimBoard(folder, truth, seed=seed)
+        shutil.copyfile(os.path.join(HERE, "simhand.py"), os.path.join(self.board.firmware, "simhand.py"))
+        path = os.path.join(self.board.firmware, "scenario.json")
+        with open(path) as fh:
+            sc = json.load(fh)
+        sc["live"] = live
+        with open(path, "w") as fh:
+            json.dump(sc, fh)
+        self.live = live
+        self.schedule = simhand.schedule(**live)
+        self.port = None
+
+    def __enter__(self):
+        self.port = self.board.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.board.stop()
+        return False

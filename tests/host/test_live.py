@@ -1,0 +1,191 @@
+"""`dipcal live` on the simulated board: JSON, terminal view and the web page in a real
+headless browser (Debian's chromium driven by playwright) track the scripted hand's truth."""
+
+import io
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+
+import pytest
+
+from conftest import DIPCAL, run_dipcal
+from dipcal.live import TerminalView, parse_line, simhand
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+ARTIFACTS = os.environ.get("DIPCAL_TEST_ARTIFACTS")
+LINE = ("LIVE t_ms=5600 heading_deg=45.12 pitch_deg=0.10 roll_deg=-0.20 dip_deg=54.90 fn=1.0010 bn=0.9990 "
+        "flags=2 f=0.0010,0.0020,1.0010 b=0.4000,0.4100,-0.8100 ya=0.0200,-0.0100,1.0300 ym=0.1000,0.2000,-0.3000")
+
+
+def _diff(a, b):
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+# ------------------------------------------------------------------------------ fast checks
+def test_parse_line_and_terminal_view():
+    u = parse_line(LINE)
+    assert u["heading_deg"] == 45.12 and u["f"] == [0.001, 0.002, 1.001] and u["mag_raw"] == [0.1, 0.2, -0.3]
+    assert u["disturbed"] is True and u["disturbance"] == "magnetic" and u["t_ms"] == 5600
+    assert parse_line(LINE.replace("heading_deg=45.12", "heading_deg=-"))["heading_deg"] is None
+    assert parse_line("LIVE t_ms=1 heading_deg=x") is None
+    assert parse_line("DONE reason=seconds n=3")[1] == {"reason": "seconds", "n": "3"}
+    out = io.StringIO()
+    v = TerminalView(out, tty=True)
+    v.on_info({"inclination_deg": "54.925"})
+    v.update(u)
+    v.update(parse_line(LINE.replace("flags=2", "flags=0").replace("heading_deg=45.12", "heading_deg=46.50")))
+    v.end()
+    text = out.getvalue()
+    # in place: each update returns to the line start and clears it
+    assert text.count("\r\x1b[K") == 2 and text.endswith("\n") and text.count("\n") == 1
+    assert "heading   45.1 deg" in text and "MAGNETIC" in text and "heading   46.5 deg" in text
+    assert "dip  54.9 (fit 54.925)" in text and "|f| 1.001  |b| 0.999" in text
+
+
+def test_page_server_refuses_a_non_local_bind_unless_asked():
+    r = run_dipcal("live", "--web", "--bind", "0.0.0.0", "--port", "/dev/null-no-board")
+    assert r.returncode == 2, r.stderr
+    assert "--bind 0.0.0.0" in r.stderr and "--bind-any" in r.stderr and "live view:" not in r.stdout
+    r = run_dipcal("live", "--hz", "50", "--port", "/dev/null-no-board")
+    assert r.returncode == 2 and "10..20" in r.stderr
+    from dipcal.errors import DipcalError
+    from dipcal.live.web import LiveServer
+    with pytest.raises(DipcalError) as e:
+        LiveServer("192.168.1.20")
+    assert e.value.code == 2
+    with LiveServer("0.0.0.0", allow_any=True) as srv:   # asked for: it serves
+        page = urllib.request.urlopen("http://127.0.0.1:%d/" % srv.port, timeout=10).read().decode()
+        assert 'id="heading"' in page
+    with LiveServer() as srv:
+        assert srv.url.startswith("http://127.0.0.1:")
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(srv.url + "../pyproject.toml", timeout=10)
+
+
+def test_no_board_is_a_clear_error():
+    r = run_dipcal("live", "--port", "/dev/no-such-board", "--seconds", "2")
+    assert r.returncode == 3 and "no such port /dev/no-such-board" in r.stderr
+
+
+# ------------------------------------------------------------------------------ simulated board
+def _holds_ok(updates, key_t="t_ms"):
+    """Updates inside a hold of the scripted tour, with their truth."""
+    out = []
+    for u in updates:
+        tr = simhand.truth_at(u[key_t], margin_ms=500)
+        if tr is not None:
+            out.append((u, tr))
+    return out
+
+
+def test_live_sim_json_tracks_the_scripted_hand():
+    r = subprocess.run([DIPCAL, "live", "--sim", "--json", "--seconds", "48"], capture_output=True, text=True,
+                       timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    lines = [ln for ln in r.stdout.split("\n") if ln.strip()]
+    ups = [json.loads(ln) for ln in lines]          # every stdout line is one JSON object
+    for k in ("heading_deg", "dip_deg", "f", "b", "disturbed", "pitch_deg", "roll_deg", "t_ms"):
+        assert all(k in u for u in ups), k
+    span_s = (ups[-1]["t_ms"] - ups[0]["t_ms"]) / 1000.0
+    assert span_s > 40
+    rate = (len(ups) - 1) / span_s
+    assert 10.0 <= rate <= 20.0, rate
+    held = _holds_ok(ups)
+    seen = set()
+    for u, (h, p, rr) in held:
+        assert _diff(u["heading_deg"], h) < 1.0, (u, h)
+        assert abs(u["pitch_deg"] - p) < 1.0 and abs(u["roll_deg"] - rr) < 1.0, (u, p, rr)
+        assert u["disturbed"] is False, u
+        seen.add(h)
+    assert len(seen) >= 8, seen          # the tour's first 8 holds fit in 48 s
+    assert len(held) > 200          # 2 s of each 3 s hold (margins) at 15 Hz
+    # turning: still calibrated, so |f| and |b| stay near 1 (the hand turns slowly)
+    assert max(abs(u["f_norm"] - 1) for u in ups) < 0.03 and max(abs(u["b_norm"] - 1) for u in ups) < 0.05
+
+
+def _stable_runs(headings, n_min=20, spread=1.5):
+    """Medians of runs of >= n_min consecutive headings within `spread` deg of the run's first."""
+    runs, cur = [], []
+    for h in headings:
+        if cur and _diff(h, cur[0]) > spread:
+            if len(cur) >= n_min:
+                runs.append(cur)
+            cur = []
+        cur.append(h)
+    if len(cur) >= n_min:
+        runs.append(cur)
+    out = []
+    for run in runs:
+        ref = run[0]
+        d = sorted(((x - ref + 180.0) % 360.0) - 180.0 for x in run)
+        out.append((ref + d[len(d) // 2]) % 360.0)
+    return out
+
+
+def _chromium_or_skip():
+    if not os.path.exists(CHROMIUM):
+        pytest.skip("Debian's chromium is not installed (%s): apt-get install -y chromium "
+                    "(tools/dev.py test does it when root)" % CHROMIUM)
+
+
+def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
+    _chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--web", "--seconds", "45"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    out_lines, err = [], []
+    try:
+        first = proc.stdout.readline().rstrip("\n")
+        m = re.fullmatch(r"live view: http://127\.0\.0\.1:(\d+)/", first)
+        assert m, "first line %r" % first
+        t = threading.Thread(target=lambda: out_lines.extend(proc.stdout), daemon=True)
+        t.start()
+        threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
+        url = "http://127.0.0.1:%s/" % m.group(1)
+        samples = []
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.goto(url)
+            assert page.title() == "dipcal live"
+            # calibration first (about half a minute), then updates stream in
+            page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=180000)
+            deadline = time.monotonic() + 25
+            while time.monotonic() < deadline and proc.poll() is None:
+                s = page.evaluate("[document.getElementById('heading').textContent, "
+                                  "document.getElementById('t_ms').textContent, window.dipcalLive.count()]")
+                samples.append(s)
+                time.sleep(0.25)
+            shot = tmp_path / "live_page.png"
+            page.screenshot(path=str(shot), full_page=True)
+            if ARTIFACTS:
+                os.makedirs(ARTIFACTS, exist_ok=True)
+                shutil.copyfile(shot, os.path.join(ARTIFACTS, "live_page.png"))
+            assert shot.stat().st_size > 20000
+            browser.close()
+        assert proc.wait(timeout=120) == 0, "".join(err)[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert samples and max(s[2] for s in samples) >= 20
+    held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm, _ in samples if tm != "-" and h != "---"]
+    held = [(h, tr) for h, tr in held if tr is not None]
+    assert len(held) >= 20, samples
+    for h, tr in held:
+        assert _diff(h, tr[0]) < 1.0, (h, tr)
+    # the terminal view of the same run: one line per update (not a terminal), holds in tour order
+    heads = [float(m.group(1)) for m in (re.match(r"heading +([\d.]+) deg", ln) for ln in out_lines) if m]
+    assert len(heads) > 300
+    runs = _stable_runs(heads)
+    want = [p[0] for p in simhand.POSES]
+    assert len(runs) >= 6, runs
+    for k, h in enumerate(runs):
+        assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)
