@@ -88,11 +88,30 @@ def setup_node():
     NODE_STAMP.write_text(_hash(NODE_DIR / "package.json", lock) + "\n")
 
 
+# Debian packages some tests need: the live page's browser (driven by playwright) and the
+# Arduino toolchain the example sketch is built with.
+APT_PREREQS = (("/usr/bin/chromium", "chromium", "the live page's browser test"),
+               ("/usr/share/arduino/Arduino.mk", "arduino-mk arduino-core-avr", "the Arduino sketch build"))
+
+
+def setup_apt():
+    """Install missing APT_PREREQS with apt when root; return what is still missing."""
+    need = [x for x in APT_PREREQS if not os.path.exists(x[0])]
+    if need and os.name == "posix" and os.geteuid() == 0 and shutil.which("apt-get"):
+        run(["apt-get", "update", "-q"], stdout=subprocess.DEVNULL)
+        run(["apt-get", "install", "-y", "-q", "--no-install-recommends"]
+            + " ".join(x[1] for x in need).split(), stdout=subprocess.DEVNULL)
+    return ["%s (apt-get install %s) for %s" % (p, pkg, why) for p, pkg, why in APT_PREREQS if not os.path.exists(p)]
+
+
 def cmd_test(args):
     setup_venv()
     setup_node()
+    missing = setup_apt()
     say("running pytest")
     r = run([VPY, "-m", "pytest", "-q", *args], cwd=ROOT)
+    for m in missing:
+        say("PREREQUISITE NOT MET: %s is missing; those tests were skipped" % m)
     sys.exit(r.returncode)
 
 

@@ -189,3 +189,45 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     assert len(runs) >= 6, runs
     for k, h in enumerate(runs):
         assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)
+
+
+def test_demo_live_ends_in_the_live_view_and_ctrl_c_ends_it_cleanly(tmp_path):
+    import signal
+    proc = subprocess.Popen([DIPCAL, "demo", "--live", "--dir", str(tmp_path / "demo")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    lines, err = [], []
+    threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
+    url = None
+    try:
+        deadline = time.monotonic() + 300
+        heads = 0
+        while time.monotonic() < deadline:
+            ln = proc.stdout.readline()
+            if not ln:
+                break
+            lines.append(ln)
+            m = re.fullmatch(r"live view: (http://127\.0\.0\.1:\d+/)\n", ln)
+            if m:
+                url = m.group(1)
+            if url and ln.startswith("heading "):
+                heads += 1
+                if heads == 30:
+                    break
+        assert url, "".join(lines[-20:]) + "".join(err)[-2000:]
+        assert heads == 30, "".join(lines[-20:])
+        assert "heading error after calibration" in "".join(lines)   # the demo ran to its end first
+        page = urllib.request.urlopen(url, timeout=10).read().decode()
+        assert 'id="heading"' in page
+        proc.send_signal(signal.SIGINT)                               # Ctrl-C
+        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+        code = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    time.sleep(0.5)
+    e = "".join(err)
+    assert code == 130, e[-2000:]
+    assert "live view stopped (Ctrl-C)" in e and "Traceback" not in e, e[-2000:]
+    # the page server is gone with it
+    with pytest.raises(OSError):
+        urllib.request.urlopen(url, timeout=5)

@@ -24,6 +24,8 @@ def add_arguments(p):
     p.add_argument("--dir", help="folder for the demo's files (default: ./dipcal-demo-DATE-TIME)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the simulated sensor's errors")
     p.add_argument("--plan", default="12", choices=("12", "24"), help="pose plan (default 12)")
+    p.add_argument("--live", action="store_true", help="end in the live view (terminal and web page) "
+                   "while the scripted hand keeps turning the board; Ctrl-C ends it")
 
 
 def _step(n, text):
@@ -126,4 +128,7 @@ def run(args):
         json.dump(summary, fh, indent=1)
     print("heading error before calibration: %.2f deg RMS" % before["heading_rms_deg"])
     print("heading error after calibration: %.2f deg RMS" % after["heading_rms_deg"])
+    if getattr(args, "live", False):
+        from dipcal.live.sim import demo_live
+        return demo_live(folder, truth, args.seed)
     return 0

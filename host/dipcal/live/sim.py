@@ -67,3 +67,13 @@ class LiveBoard:
     def __exit__(self, *exc):
         self.board.stop()
         return False
+
+
+def demo_live(folder, truth, seed=2026, seconds=None):
+    """The end of ``dipcal demo --live``: the live view (terminal and page) on the demo's board."""
+    import argparse
+    from dipcal.commands import live
+    args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
+                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed)
+    print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
+    return live.run(args, folder=folder, truth=truth)
