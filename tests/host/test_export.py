@@ -268,6 +268,7 @@ def test_micropython_module_matches_the_calibrator(fitted, tmp_path, form):
     src = (mod / "dipcal_cal.py").read_text()
     assert "json" not in re.sub(r'""".*?"""', "", src, flags=re.S).replace("'dipcal-calibration'", "")
     assert "dipcal_device" not in src and "dipcal_model" not in src
+    assert "import dipcal_cal as cal" in src
     if form == "mpy":
         r = subprocess.run([os.path.join(VBIN, "mpy-cross"), "dipcal_cal.py"], cwd=mod,
                            capture_output=True, text=True, timeout=60)

@@ -75,6 +75,17 @@ def test_no_board_is_a_clear_error():
     assert r.returncode == 3 and "no such port /dev/no-such-board" in r.stderr
 
 
+def test_board_without_the_package_is_told_to_install(board):
+    r = run_dipcal("live", "--port", board.port, "--seconds", "2", timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert "cannot import dipcal_device.live" in r.stderr and "dipcal install" in r.stderr
+    r = run_dipcal("install", "--port", board.port, timeout=120)
+    assert r.returncode == 0, r.stderr
+    r = run_dipcal("live", "--port", board.port, "--seconds", "2", timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert "no usable calibration calibration.json" in r.stderr and "dipcal push" in r.stderr
+
+
 # ------------------------------------------------------------------------------ simulated board
 def _holds_ok(updates, key_t="t_ms"):
     """Updates inside a hold of the scripted tour, with their truth."""

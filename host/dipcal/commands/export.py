@@ -34,12 +34,14 @@ def run(args):
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise DipcalError("no folder %s for %s; create it or give another -o" % (folder, out))
+    options = {}
     if args.to == "micropython":
         name = os.path.splitext(os.path.basename(out))[0]
-        if not name.isidentifier():
-            raise DipcalError("%s: a MicroPython module name must be an identifier (letters, digits, _), "
+        if not name.isidentifier() or not out.endswith(".py"):
+            raise DipcalError("%s: a MicroPython module is NAME.py with NAME an identifier (letters, digits, _), "
                               "e.g. -o dipcal_cal.py" % out)
-    e = export.render(cal, args.to, source=os.path.basename(args.calibration))
+        options["module"] = name
+    e = export.render(cal, args.to, source=os.path.basename(args.calibration), **options)
     files.write_atomic(out, e.text.encode("utf-8"))
     print("%s: %s export of %s" % (out, args.to, args.calibration))
     print("  holds: " + "; ".join(e.kept))

@@ -111,12 +111,13 @@ def dropped_records(cal):
     return ["%s record (host-only: how the fit went)" % k for k in HOST_RECORDS if k in cal]
 
 
-def render(cal, target, source="calibration"):
-    """Render a validated calibration for ``target`` (a key of TARGETS)."""
+def render(cal, target, source="calibration", **options):
+    """Render a validated calibration for ``target`` (a key of TARGETS); ``options`` go to the
+    target (``module=`` for micropython: the name its docstring imports)."""
     if target not in TARGETS:
         raise ValueError("unknown export target %r; choose one of %s" % (target, ", ".join(TARGETS)))
     mod = importlib.import_module(TARGETS[target][0])
-    return mod.render(LinearForm(cal, source), cal)
+    return mod.render(LinearForm(cal, source), cal, **options)
 
 
 def fmt(x):

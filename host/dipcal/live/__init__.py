@@ -161,12 +161,12 @@ def _code(hz, seconds, avg):
             "live.run(hz=%d, seconds=%s, avg=%d)\n" % (hz, "None" if seconds is None else repr(float(seconds)), avg))
 
 
-def stream(port, views, seconds=None, hz=15, avg=4, board=None):
+def stream(port, views, seconds=None, hz=15, avg=4):
     """Run the board's live stream until it ends (``seconds``) or Ctrl-C; returns the count."""
     from dipcal.board import Board
     feed = _Feed(views)
     interrupted = False
-    with (board or Board(port)) as b:
+    with Board(port) as b:
         have = b.exec("try:\n import dipcal_device.live\n print(1)\nexcept ImportError as e:\n print(e)\n",
                       what="looking for dipcal_device.live").strip()
         if have != "1":
