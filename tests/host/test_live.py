@@ -30,7 +30,8 @@ def _diff(a, b):
 
 
 # ------------------------------------------------------------------------------ fast checks
-def test_parse_line_and_terminal_view():
+def test_parse_line_and_terminal_view(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
     u = parse_line(LINE)
     assert u["heading_deg"] == 45.12 and u["f"] == [0.001, 0.002, 1.001] and u["mag_raw"] == [0.1, 0.2, -0.3]
     assert u["disturbed"] is True and u["disturbance"] == "magnetic" and u["t_ms"] == 5600
@@ -47,7 +48,11 @@ def test_parse_line_and_terminal_view():
     # in place: each update returns to the line start and clears it
     assert text.count("\r\x1b[K") == 2 and text.endswith("\n") and text.count("\n") == 1
     assert "heading   45.1 deg" in text and "MAGNETIC" in text and "heading   46.5 deg" in text
-    assert "dip  54.9 (fit 54.925)" in text and "|f| 1.001  |b| 0.999" in text
+    assert "dip  54.9 (fit 54.9)" in text and "|f| 1.001  |b| 0.999" in text
+    monkeypatch.setenv("COLUMNS", "60")       # a narrow terminal: cut, never wrapped
+    out = io.StringIO()
+    TerminalView(out, tty=True).update(u)
+    assert len(out.getvalue()) == len("\r\x1b[K") + 59
 
 
 def test_page_server_refuses_a_non_local_bind_unless_asked():

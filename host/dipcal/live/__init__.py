@@ -65,15 +65,18 @@ class TerminalView:
     def format(self, u):
         h = "  ---  " if u["heading_deg"] is None else "%6.1f" % u["heading_deg"]
         exp = self.info.get("inclination_deg")
-        dip = "dip %5.1f" % u["dip_deg"] + (" (fit %s)" % exp if exp else "")
+        dip = "dip %5.1f" % u["dip_deg"] + (" (fit %.1f)" % float(exp) if exp else "")
         flag = u["disturbance"].upper() if u["disturbed"] else "ok"
-        return ("heading %s deg  pitch %+6.1f  roll %+6.1f  %s  |f| %.3f  |b| %.3f  %s"
+        return ("heading %s deg  pitch %+5.1f  roll %+6.1f  %s  |f| %.3f  |b| %.3f  %s"
                 % (h, u["pitch_deg"], u["roll_deg"], dip, u["f_norm"], u["b_norm"], flag))
 
     def update(self, u):
         text = self.format(u)
         if self.tty:
-            self.out.write("\r\x1b[K" + text)
+            # one screen line, or the carriage return would not get back to its start
+            import shutil
+            cols = shutil.get_terminal_size((100, 24)).columns
+            self.out.write("\r\x1b[K" + text[:max(20, cols - 1)])
             self._shown = True
         else:
             self.out.write(text + "\n")
