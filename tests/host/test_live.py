@@ -103,7 +103,7 @@ def _holds_ok(updates, key_t="t_ms"):
 
 
 def test_live_sim_json_tracks_the_scripted_hand():
-    r = subprocess.run([DIPCAL, "live", "--sim", "--json", "--seconds", "48"], capture_output=True, text=True,
+    r = subprocess.run([DIPCAL, "live", "--sim", "--json", "--seconds", "72"], capture_output=True, text=True,
                        timeout=400)
     assert r.returncode == 0, r.stderr[-3000:]
     lines = [ln for ln in r.stdout.split("\n") if ln.strip()]
@@ -111,20 +111,30 @@ def test_live_sim_json_tracks_the_scripted_hand():
     for k in ("heading_deg", "dip_deg", "f", "b", "disturbed", "pitch_deg", "roll_deg", "t_ms"):
         assert all(k in u for u in ups), k
     span_s = (ups[-1]["t_ms"] - ups[0]["t_ms"]) / 1000.0
-    assert span_s > 40
+    assert span_s > 65
     rate = (len(ups) - 1) / span_s
     assert 10.0 <= rate <= 20.0, rate
     held = _holds_ok(ups)
     seen = set()
-    for u, (h, p, rr) in held:
+    events = {"magnet": [], "push": []}
+    for u, (h, p, rr, event) in held:
+        if event:
+            events[event].append(u)
+            continue
         assert _diff(u["heading_deg"], h) < 1.0, (u, h)
         assert abs(u["pitch_deg"] - p) < 1.0 and abs(u["roll_deg"] - rr) < 1.0, (u, p, rr)
         assert u["disturbed"] is False, u
-        seen.add(h)
-    assert len(seen) >= 8, seen          # the tour's first 8 holds fit in 48 s
-    assert len(held) > 200          # 2 s of each 3 s hold (margins) at 15 Hz
-    # turning: still calibrated, so |f| and |b| stay near 1 (the hand turns slowly)
-    assert max(abs(u["f_norm"] - 1) for u in ups) < 0.03 and max(abs(u["b_norm"] - 1) for u in ups) < 0.05
+        seen.add((h, p, rr))
+    assert len(seen) == 11, seen          # the whole tour's clean holds
+    assert len(held) > 300                # 2 s of each 3 s hold (margins) at 15 Hz
+    # the flags: a magnet waved nearby reads magnetic (most of the time: its field sweeps
+    # through directions that barely change |b| and dip), a push reads motion, always
+    mag = events["magnet"]
+    assert len(mag) > 20 and sum(u["disturbance"] == "magnetic" for u in mag) > 0.5 * len(mag), mag
+    push = events["push"]
+    assert len(push) > 20 and all(u["disturbance"] == "motion" for u in push), push
+    clean = [u for u, tr in held if not tr[3]]
+    assert max(abs(u["f_norm"] - 1) for u in clean) < 0.01 and max(abs(u["b_norm"] - 1) for u in clean) < 0.02
 
 
 def _stable_runs(headings, n_min=20, spread=1.5):
@@ -193,7 +203,7 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
             proc.kill()
     assert samples and max(s[2] for s in samples) >= 20
     held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm, _ in samples if tm != "-" and h != "---"]
-    held = [(h, tr) for h, tr in held if tr is not None]
+    held = [(h, tr) for h, tr in held if tr is not None and not tr[3]]
     assert len(held) >= 20, samples
     for h, tr in held:
         assert _diff(h, tr[0]) < 1.0, (h, tr)
@@ -201,7 +211,7 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     heads = [float(m.group(1)) for m in (re.match(r"heading +([\d.]+) deg", ln) for ln in out_lines) if m]
     assert len(heads) > 300
     runs = _stable_runs(heads)
-    want = [p[0] for p in simhand.POSES]
+    want = [p[0] for p in simhand.POSES if not p[3]]
     assert len(runs) >= 6, runs
     for k, h in enumerate(runs):
         assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)

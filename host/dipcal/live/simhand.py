@@ -8,15 +8,20 @@ No imports but math: the simulator module is handed in.
 
 import math
 
-# (heading of +x deg, pitch deg, roll deg) of each hold, in order; the board is flat unless tilted.
-POSES = ((0.0, 0.0, 0.0), (45.0, 0.0, 0.0), (90.0, 0.0, 0.0), (135.0, 0.0, 0.0), (180.0, 0.0, 0.0),
-         (225.0, 0.0, 0.0), (270.0, 0.0, 0.0), (315.0, 0.0, 0.0), (30.0, 20.0, 0.0), (120.0, 0.0, -25.0),
-         (250.0, -15.0, 15.0))
+# (heading of +x deg, pitch deg, roll deg, event) of each hold, in order; the board is flat
+# unless tilted.  Events, at the end of the tour: a magnet waved near the board (a changing
+# 0.15 gauss field), then a push along +x (0.3 g for the whole hold).
+POSES = ((0.0, 0.0, 0.0, None), (45.0, 0.0, 0.0, None), (90.0, 0.0, 0.0, None), (135.0, 0.0, 0.0, None),
+         (180.0, 0.0, 0.0, None), (225.0, 0.0, 0.0, None), (270.0, 0.0, 0.0, None), (315.0, 0.0, 0.0, None),
+         (30.0, 20.0, 0.0, None), (120.0, 0.0, -25.0, None), (250.0, -15.0, 15.0, None),
+         (0.0, 0.0, 0.0, "magnet"), (0.0, 0.0, 0.0, "push"))
+MAGNET = (0.15, 1500)          # amplitude gauss, period ms (sim.Motion.still's disturb)
+PUSH_G = (0.3, 0.0, 0.0)       # body axes, g
 
 
 def schedule(hold_ms=3000, turn_ms=2500, first_ms=3000):
-    """[(t0_ms, t1_ms, heading, pitch, roll)] of one tour's holds, board time from the bus
-    opening.  The hand repeats the tour for ever, one every ``period_ms()``: a last turn
+    """[(t0_ms, t1_ms, heading, pitch, roll, event)] of one tour's holds, board time from the
+    bus opening.  The hand repeats the tour for ever, one every ``period_ms()``: a last turn
     leads back to the first pose, held again from each multiple of the period."""
     out = [(0, first_ms) + POSES[0]]
     t = first_ms
@@ -33,12 +38,12 @@ def period_ms(hold_ms=3000, turn_ms=2500, first_ms=3000):
 
 
 def truth_at(t_ms, margin_ms=400, **live):
-    """(heading, pitch, roll) of the hold at board time ``t_ms``; None while turning or within
-    ``margin_ms`` of a turn."""
+    """(heading, pitch, roll, event) of the hold at board time ``t_ms``; None while turning or
+    within ``margin_ms`` of a turn."""
     t = t_ms % period_ms(**live)
-    for t0, t1, h, p, r in schedule(**live):
-        if t0 + margin_ms <= t <= t1 - margin_ms:
-            return h, p, r
+    for hold in schedule(**live):
+        if hold[0] + margin_ms <= t <= hold[1] - margin_ms:
+            return hold[2:]
     return None
 
 
@@ -75,12 +80,17 @@ class _Loop:
 def motion(live, sim):
     """A motion (``state(t)`` as ``sim.Motion``) following ``schedule(**live)`` for ever."""
     sch = schedule(**live)
-    m = sim.Motion(orientation(*sch[0][2:]))
+    m = sim.Motion(orientation(*sch[0][2:5]))
     m.still(sch[0][1])
     for i in range(1, len(sch)):
-        t0, t1 = sch[i][0], sch[i][1]
-        m.rotate_to(orientation(*sch[i][2:]), t0 - sch[i - 1][1])
-        m.still(t1 - t0)
+        t0, t1, event = sch[i][0], sch[i][1], sch[i][5]
+        m.rotate_to(orientation(*sch[i][2:5]), t0 - sch[i - 1][1])
+        if event == "magnet":
+            m.still(t1 - t0, disturb=MAGNET)
+        elif event == "push":
+            m.bump(t1 - t0, accel_g=PUSH_G, rate_dps=(0.0, 0.0, 0.0))
+        else:
+            m.still(t1 - t0)
     T = period_ms(**live)
-    m.rotate_to(orientation(*sch[0][2:]), T - sch[-1][1])
+    m.rotate_to(orientation(*sch[0][2:5]), T - sch[-1][1])
     return _Loop(m, T)
