@@ -48,6 +48,7 @@ import math
 
 import numpy as np
 
+from dipcal.rotations import euler_zyx, random_rotations, tilted_rotations  # noqa: F401 (re-exported)
 from dipcal.solver import gauge
 from dipcal_model import axes, logfile
 
@@ -91,27 +92,6 @@ def target_orientation(target):
     dw = HEADING_DIRS[(target.heading or 0) % 4]
     world = np.array([dw, np.cross([0.0, 0.0, 1.0], dw), [0.0, 0.0, 1.0]])
     return world.T @ body
-
-
-def euler_zyx(yaw, pitch, roll):
-    cz, sz = math.cos(yaw), math.sin(yaw)
-    cy, sy = math.cos(pitch), math.sin(pitch)
-    cx, sx = math.cos(roll), math.sin(roll)
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1.0]])
-    Ry = np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
-    Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    return Rz @ Ry @ Rx
-
-
-def random_rotations(rng, n):
-    """n uniformly distributed rotations (body -> world), from random unit quaternions."""
-    q = rng.standard_normal((n, 4))
-    q /= np.linalg.norm(q, axis=1)[:, None]
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 def plan_orientations(plan, rng, hand_error_deg=20.0):
@@ -371,12 +351,7 @@ def evaluate(cal, truth, k=200, seed=7, max_tilt_deg=60.0):
     frame (f_est = Q f_true, ``solver.gauge.gauge_rotation``); plus relative errors of
     T T^T and h of each sensor and of K = T_a R T_m^-1 (gauge-free combinations)."""
     from dipcal import model_np
-    rng = np.random.default_rng(seed)
-    Cs = []
-    while len(Cs) < k:
-        C = random_rotations(rng, 4 * k)
-        Cs.extend(list(C[np.degrees(np.arccos(np.clip(C[:, 2, 2], -1, 1))) <= max_tilt_deg]))
-    C = np.array(Cs[:k])
+    C = tilted_rotations(np.random.default_rng(seed), k, max_tilt_deg)
     Ya, Ym = sensor_reading(truth, C)
     F, B = model_np.apply(cal, Ya, Ym)
     Q = gauge.gauge_rotation(cal, truth)

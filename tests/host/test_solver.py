@@ -297,6 +297,9 @@ def test_lsm9ds1_reflection_is_carried_in_mag_T():
     res = run_fit(sim)
     assert np.linalg.det(res.calibration["mag"]["T"]) < 0
     np.testing.assert_array_equal(res.axis_map, np.diag([-1.0, 1, 1]))
+    assert any("decided by the LSM9DS1 axis map" in n and "agrees with the expected dip" in n for n in res.notes)
+    res = run_fit(sim, sensor=None)                 # no known map: the dip decides
+    np.testing.assert_array_equal(res.axis_map, np.diag([-1.0, 1, 1]))
     assert any("decided by the expected dip" in n for n in res.notes)
 
 
@@ -334,11 +337,19 @@ def test_southern_hemisphere_dip():
 
 
 def test_180_degree_mount_detected_and_reported():
+    # with the sensor named, its map is used and the data's own map is a warning with
+    # numbers (R then carries the 180 deg); without it the detection decides
     flip = np.diag([1.0, -1.0, -1.0])
     truth, sim = make_data(37, mount=flip)
     res = run_fit(sim)
+    np.testing.assert_array_equal(res.axis_map, np.diag([-1.0, 1, 1]))
+    assert any("differs from the LSM9DS1 map by a 180 deg" in n and "fitted with the LSM9DS1 map" in n
+               for n in res.notes)
+    ev = S.evaluate(res.calibration, truth)
+    assert ev["heading_rms_deg"] < 0.2 and abs(ev["dip_error_deg"]) < 0.1
+    assert res.quality["misalignment_deg"] > 170
+    res = run_fit(sim, sensor=None)
     np.testing.assert_array_equal(res.axis_map, flip @ np.diag([-1.0, 1, 1]))
-    assert any("differs from the LSM9DS1 map by a 180 deg" in n for n in res.notes)
     ev = S.evaluate(res.calibration, truth)
     assert ev["heading_rms_deg"] < 0.2 and abs(ev["dip_error_deg"]) < 0.1
 
@@ -363,7 +374,7 @@ def test_moving_samples_are_rejected():
     moving = set(np.nonzero(sim["moving"])[0] + 1)
     found = {int(o["where"].split()[1]) for o in res.outliers}
     assert found <= moving and len(found) >= 1
-    assert all("gravity" in o["reason"] for o in res.outliers)
+    assert all("moving?" in o["reason"] for o in res.outliers)
     ev = S.evaluate(res.calibration, truth)
     assert ev["heading_rms_deg"] < 0.2 and abs(ev["dip_error_deg"]) < 0.1
 

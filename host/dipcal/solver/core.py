@@ -1,119 +1,171 @@
-"""``fit``: data checks, scaling, initial fit, axis detection, the fine fit, outliers, quality.
+"""``fit``: the calibration pipeline, as named stages passing one ``FitData`` object.
 
-Pipeline (both methods):
+Example::
 
-1. checks: finite values, >= 9 rows, saturation (rows at +-full scale are dropped),
-   declared units against the magnitudes (accelerometer here, field strength after the
-   ellipsoid fit), distinct orientations and their spread: >= 9 distinct gravity
-   directions, or -- the board's 24-pose plan placed on a table -- >= 6 (all six faces) in
-   >= 12 distinct (gravity, field) poses, for which the accelerometer starts from an
-   axis-aligned ellipsoid and the joint fit gets its cross-axis terms from the dip;
-2. scaling: y_a / s_a, y_m / s_m (s_a = median |y_a|, s_m = RMS spread of y_m) so every
-   quantity is O(1); results are scaled back (T = s H^-1, h = s H^-1 v);
-3. ellipsoid fits of both sensors, a robust pre-screen of rows whose magnitude is off;
-4. gross axis detection (``init.detect_axes``) and the field sign decision: expected dip
-   (``--dip`` or WMM) when |dip| >= 5 deg, else the sensor's axis map; both available and
-   contradicting each other, or neither available -> DipcalError;
-5. weights: lambda_a = 1/sigma_a^2, lambda_m = 1/sigma_m^2 per row, sigma from the log's
-   per-pose sd / sqrt(n) when present, else from the residuals of a first fit;
-   lambda_al = 1/sigma_al^2 with sigma_al^2 = observed dip-residual variance minus the part
-   propagated from sensor noise (cos^2(dip) (sigma_a^2 + sigma_m^2)), floored at 1 % of
-   the propagated part (so the dip constraint is nearly hard, as in the ML model where the
-   true dip is constant);
-6. the fine fit (exact LM or the paper's gradient descent), then outlier rejection:
-   rows whose standardised residual (accel magnitude, field magnitude, dip) exceeds
-   ``OUTLIER_Z`` robust sigmas (and an absolute floor) are removed -- per pass only those
-   at least half as far out as the worst, since a few bad poses distort the fit and make
-   good ones look bad -- and rows removed earlier that the refitted model explains again
-   (within ``OUTLIER_Z_READMIT``) come back; repeated until nothing changes
-   (at most ``MAX_PASSES`` fits);
-7. quality: standard errors, predicted heading error, residual RMS, verdict; a singular
-   information matrix (parameters not determined) is an error, not a poor verdict.
+    from dipcal import solver
+    res = solver.fit(Ya, Ym, dip_deg=54.9, sensor="LSM9DS1", units=("g", "gauss"),
+                     groups=pose_ids)            # or None: still segments are found
+    res.calibration, res.quality, res.outliers, res.notes, res.status, res.message
 
-The file's ``solver`` record has the method, iterations, final cost, ``time_s`` (the
-optimisations only), weights, outliers, notes, and the convergence curve of the pass whose
-answer is in the file: ``cost_history`` (the solver's own cost -- Eq. 12 with the ML weights
-for ``exact``, Eq. 14 for ``paper`` -- at iterations 0, ``cost_history_every``, 2
-``cost_history_every``, ... and at the last iteration, ``iterations``; at most 500 points).
-For ``exact`` that is the final maximum-likelihood pass, which starts from the first pass's
-answer and so is short (2-5 iterations); for ``paper`` the whole gradient descent.
+Stages (each a function of this module, in this order):
+
+1. ``prepare`` -- checks and scaling.  Non-finite rows, rows whose accelerometer (or
+   magnetometer) reads zero (a failed I2C read) and saturated rows are dropped and listed;
+   >= 9 rows; accelerometer units against the magnitudes; pose groups: the caller's
+   (a pose column) or, for a plain stream, still segments found from the data
+   (``segments.still_segments``); rows that stray from their own group's mean beyond the
+   group noise are dropped (judged only inside their group); distinct orientations: >= 9
+   gravity directions, or -- the 24-pose plan on a table -- >= 6 faces in >= 12 poses
+   (then the accelerometer starts from an axis-aligned ellipsoid); gravity not all in one
+   plane.  Scaling: y_a / s_a, y_m / s_m (s_a = median |y_a|, s_m = RMS spread of y_m).
+   Per-row noise: the log's sd / sqrt(n), else the pooled within-group sd, else (stage 4)
+   from a first fit.
+2. ``initial_fit`` -- ellipsoid fits of both sensors on the *group means*
+   (``init.robust_ellipsoid_fit``: screened with thresholds from the measured noise, RANSAC
+   over groups only when a group is out); the field must change direction between poses.
+3. ``axes`` -- the axis map and the field sign.  A known map (``sensor``) is used; the
+   data's own detection (``init.detect_axes``) is then a check that adds a note with numbers.
+   Without a known map the detection decides, and the field sign needs the expected dip.
+4. ``weights`` -- lambda_a = 1/sigma_a^2, lambda_m = 1/sigma_m^2 per row, lambda_al from the
+   robust spread of the dip residuals beyond what sensor noise explains (floored at 1 % of
+   the propagated part): the maximum-likelihood weights.
+5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
+   least squares: each row's residual (gravity magnitude, field magnitude, dip), standardised
+   by its noise and by the robust scale of all rows (median of t^2 over chi2_3's median,
+   when above 1),
+   gives a Cauchy weight 1 / (1 + (t / CAUCHY_C)^2) on the row's three terms; rows beyond the
+   gross threshold (``segments.gross_z``: a clean row of N exceeds it with probability 1 %)
+   are rejected, per pass only those at least half as far out as the worst (swamping), and
+   rejected rows the refit explains again come back.  ``method="paper"`` then runs the
+   paper's gradient descent (Eq. 14, fixed weights) once on the rows kept.
+6. ``calibration`` -- the v1 calibration dict in the canonical gauge, the field-unit check
+   (on the *fitted* field), quality (standard errors, predicted heading error, verdict),
+   the solver record (method, status, message, weights, IRLS summary, outliers, notes,
+   convergence curve of the final pass).
+
+Every refusal is a ``FitError`` (a ``DipcalError``) with a one-line message that says what
+to record instead; the list is in docs/robust.md with the test that builds each case.
 """
 
 import datetime
 import math
+import os
+import time
 
 import numpy as np
 
-from dipcal.errors import DipcalError
-from dipcal.solver import exact, gauge, init, paper, quality
+from dipcal.solver import exact, gauge, init, paper, quality, segments
+from dipcal.solver.errors import FitError
 from dipcal.solver.result import FitResult
-from dipcal_model import axes
+from dipcal_model import axes as axis_maps
 
-OUTLIER_Z = 6.0
-OUTLIER_Z_READMIT = 4.0
 MAX_PASSES = 12
 HISTORY_POINTS = 500
-PRESCREEN_Z = 8.0
 MIN_ROWS = 9
 MIN_DISTINCT = 9
+CAUCHY_C = 4.0            # Cauchy scale on t (chi_3 standardised): 98 % efficiency on clean rows
+GROSS_FLOOR = 5.0         # smallest gross-outlier threshold on t
+READMIT = 0.8             # a rejected row comes back below READMIT x the gross threshold
+MOTION_REFUSE = 0.5       # more than this fraction rejected: refuse (the board was moving)
+CHI2_3_MEDIAN = 2.366
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
 FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
 
 
-def _robust_sigma(x):
-    med = np.median(x)
-    return 1.4826 * np.median(np.abs(x - med)) + 1e-12, med
+class FitData:
+    """What the stages pass on: the readings (raw ``Ya``, ``Ym`` and normalised ``ya``,
+    ``ym``), the row mask ``keep``, groups, noise, notes and outlier records, and each
+    stage's results (ellipsoids, axis map, weights, state)."""
+
+    def __init__(self, Ya, Ym, **opts):
+        self.Ya = Ya
+        self.Ym = Ym
+        self.N0 = len(Ya)
+        self.opts = opts
+        self.notes = []
+        self.outliers = []           # records of rows dropped before the fine fit
+        self.keep = np.ones(self.N0, bool)
+        self.time_s = 0.0
+        self.nit_total = 0
+
+    def __getattr__(self, name):     # options as attributes (d.method, d.units, ...)
+        opts = self.__dict__.get("opts", {})
+        if name in opts:
+            return opts[name]
+        raise AttributeError(name)
 
 
-def _check_finite(Ya, Ym):
-    Ya = np.asarray(Ya, float)
-    Ym = np.asarray(Ym, float)
-    if Ya.ndim != 2 or Ya.shape[1] != 3 or Ym.shape != Ya.shape:
-        raise DipcalError("accelerometer and magnetometer data must be N x 3 each with the same N")
-    bad = ~(np.all(np.isfinite(Ya), 1) & np.all(np.isfinite(Ym), 1))
-    return Ya, Ym, bad
+# --------------------------------------------------------------------------- rows
+def _where_record(d, i, reason):
+    i = int(i)
+    if d.where_fn is not None:
+        w = dict(d.where_fn(i) or {})
+    else:
+        g = d.groups_given
+        w = {"file": None, "line": i + 1, "pose": int(g[i]) if g is not None and g[i] >= 0 else None}
+    rec = {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
+    if d.labels is not None and d.where_fn is None:
+        rec["where"] = str(d.labels[i])
+    else:
+        f, ln, p = rec["file"], rec["line"], rec["pose"]
+        s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
+        rec["where"] = s + (" (pose %s)" % p if p is not None else "")
+    return rec
+
+
+def _drop(d, mask, reason_of):
+    for i in np.nonzero(mask & d.keep)[0]:
+        d.outliers.append(_where_record(d, i, reason_of(i)))
+    d.keep &= ~mask
 
 
 def _saturated(Y, full_scale):
     """Rows with an axis at (or beyond) 99.5 % of full scale, or, without a known range,
-    at a clipped extreme (the column's max |value| repeated in 3+ rows)."""
+    at a clipped extreme: the column's extreme value repeated in 3+ rows (the other axes
+    changing), more than twice as often as any of the next three values in (a noisy quantised reading
+    near its largest value has a thinning tail instead of a pile-up)."""
     if full_scale:
         return np.any(np.abs(Y) >= 0.995 * full_scale, 1)
     out = np.zeros(len(Y), bool)
     for j in range(3):
         col = Y[:, j]
-        for ext in (col.max(), col.min()):
+        for ext, sgn in ((col.max(), 1.0), (col.min(), -1.0)):
             hit = col == ext
-            # a clipped axis repeats its extreme while the other axes keep changing
-            if hit.sum() >= 3 and abs(ext) > 0 and len(np.unique(Y[hit], axis=0)) >= 3:
-                out |= hit
+            nh = int(hit.sum())
+            if nh < 3 or abs(ext) == 0 or len(np.unique(Y[hit], axis=0)) < 3:
+                continue
+            vals, cnt = np.unique(col[~hit], return_counts=True)
+            nxt = cnt[-3:] if sgn > 0 else cnt[:3]
+            if len(nxt) and nh <= 2 * int(np.max(nxt)):
+                continue
+            out |= hit
     return out
 
 
-def _units_check(Ya, units, labels):
-    ua = units[0]
-    na = np.linalg.norm(Ya, axis=1)
+def _units_check(d):
+    ua = d.units[0]
+    rows = np.nonzero(d.keep)[0]
+    na = np.linalg.norm(d.Ya[rows], axis=1)
     med = float(np.median(na))
     lo, hi = np.percentile(na, [5, 95])
     if lo > 0 and hi / lo > 4.0:
-        i, j = int(np.argmin(na)), int(np.argmax(na))
-        raise DipcalError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
-                          "log, or the board was moving; record still poses in one unit"
-                          % (na[i], labels[i], na[j], labels[j]))
+        i, j = rows[int(np.argmin(na))], rows[int(np.argmax(na))]
+        raise FitError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
+                       "log, or the board was moving; record still poses in one unit"
+                       % (na.min(), _where_record(d, i, "")["where"], na.max(), _where_record(d, j, "")["where"]))
     if ua in ACCEL_MAG:
         ratio = med / ACCEL_MAG[ua]
         if not (0.75 < ratio < 1.33):
             guess = "m/s2" if 7 < med < 13 else ("g" if 0.75 < med < 1.33 else "counts")
-            raise DipcalError("the accelerometer reads %.4g at rest but the log says %s; the unit is "
-                              "probably %s: fix the '# accel_unit:' line (or the logger's scale)"
-                              % (med, ua, guess))
+            raise FitError("the accelerometer reads %.4g at rest but the log says %s; the unit is "
+                           "probably %s: fix the '# accel_unit:' line (or the logger's scale)" % (med, ua, guess))
 
 
-def _field_units_check(field, unit):
+def field_units_check(field, unit):
     """The fitted field strength against the earth's in the log's declared unit: a factor
     100 or 1000 off is a unit mix-up, not a place (WMM: 0.22-0.67 gauss anywhere)."""
-    if unit not in FIELD_RANGE:
+    if unit not in FIELD_RANGE or not np.isfinite(field):
         return
     lo, hi = FIELD_RANGE[unit]
     if lo <= field <= hi:
@@ -121,19 +173,23 @@ def _field_units_check(field, unit):
     to_gauss = {"gauss": 1.0, "uT": 0.01, "milligauss": 1e-3, "nT": 1e-5}
     glo, ghi = FIELD_RANGE["gauss"]
     guess = [u for u, f in to_gauss.items() if u != unit and glo <= field * f <= ghi]
-    raise DipcalError("the magnetometer reads a field of %.4g but the log says %s (the earth's field is %g-%g %s)%s: "
-                      "fix the '# mag_unit:' line (gauss, uT or counts)"
-                      % (field, unit, lo, hi, unit, "; the unit is probably " + guess[0] if guess else ""))
+    raise FitError("the magnetometer reads a field of %.4g but the log says %s (the earth's field is %g-%g %s)%s: "
+                   "fix the '# mag_unit:' line (gauss, uT or counts)"
+                   % (field, unit, lo, hi, unit, "; the unit is probably " + guess[0] if guess else ""))
 
 
-def _noise_from_sd(sd, n, scale):
+def _noise_from_sd(sd, n, scale, N):
+    """Per-row noise of a pose mean (normalised units): sqrt(mean sd^2 / n) / scale."""
     if sd is None:
         return None
     sd = np.asarray(sd, float)
-    n = np.ones(len(sd)) if n is None else np.maximum(np.asarray(n, float), 1.0)
-    if sd.shape != (len(n), 3) or not np.all(np.isfinite(sd)) or np.any(n < 2):
+    n = np.ones(N) if n is None else np.asarray(n, float)
+    if sd.shape != (N, 3) or n.shape != (N,) or not np.all(np.isfinite(sd)) or np.any(~np.isfinite(n)) \
+            or np.any(n < 2):
         return None
     var = np.mean(sd * sd, 1) / n / (scale * scale)
+    if not np.all(np.isfinite(var)):
+        return None
     if np.any(var <= 0):
         pos = var[var > 0]
         if not len(pos):
@@ -142,27 +198,160 @@ def _noise_from_sd(sd, n, scale):
     return np.sqrt(var)
 
 
-def _cal_from_state(st, sa, sm, units, sensor_meta, method):
-    Ha = st.Ha
-    Hm = st.Hm
-    Ta = sa * np.linalg.inv(Ha)
-    ha = Ta @ st.va
-    Tm = sm * np.linalg.inv(Hm)
-    hm = Tm @ st.vm
-    R = gauge.project_so3(st.R)
-    dip = -math.degrees(math.asin(max(-1.0, min(1.0, st.d))))
-    cal = {"format": "dipcal-calibration", "version": 1,
-           "created": datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat(),
-           "units": {"accel": units[0], "mag": units[1]},
-           "sensor": dict(sensor_meta or {}),
-           "accel": {"T": Ta.tolist(), "h": ha.tolist()},
-           "mag": {"T": Tm.tolist(), "h": hm.tolist()},
-           "R": R.tolist(), "inclination_deg": dip,
-           "gravity": float(sa / np.cbrt(abs(np.linalg.det(Ha)))),
-           "field": float(sm / np.cbrt(abs(np.linalg.det(Hm))))}
-    return gauge.canonicalize(cal, st.P)
+# --------------------------------------------------------------------------- stage 1
+def prepare(d):
+    """Checks, dropped rows, groups, distinct orientations, scaling, per-row noise."""
+    Ya, Ym = d.Ya, d.Ym
+    bad = ~(np.all(np.isfinite(Ya), 1) & np.all(np.isfinite(Ym), 1))
+    _drop(d, bad, lambda i: "not a finite number")
+    na = np.linalg.norm(np.where(d.keep[:, None], Ya, 0.0), axis=1)
+    nm = np.linalg.norm(np.where(d.keep[:, None], Ym, 0.0), axis=1)
+    if d.keep.any():
+        ref_a = float(np.median(na[d.keep]))
+        ref_m = float(np.median(nm[d.keep]))
+        zero_a = d.keep & (na <= 1e-3 * ref_a)
+        zero_m = d.keep & (nm <= 1e-9 * max(ref_m, 1e-300)) & ~zero_a
+        _drop(d, zero_a, lambda i: "accelerometer reads zero (a failed sensor read?)")
+        _drop(d, zero_m, lambda i: "magnetometer reads zero (a failed sensor read?)")
+    for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", d.ranges[0]), (Ym, "magnetometer", d.ranges[1]))):
+        sat = _saturated(np.where(d.keep[:, None], Y, 0.0), fs) & d.keep
+        if sat.any():
+            frac = sat.sum() / max(1, d.keep.sum())
+            if frac > 0.3:
+                first = int(np.nonzero(sat)[0][0])
+                raise FitError("%d of %d rows saturate the %s%s (first: %s, %s): set a larger full-scale "
+                               "range and record again"
+                               % (sat.sum(), d.keep.sum(), what, " at +-%g %s" % (fs, d.units[j]) if fs else "",
+                                  _where_record(d, first, "")["where"], " ".join("%.4g" % v for v in Y[first])))
+            _drop(d, sat, lambda i, what=what: "%s saturated" % what)
+    if d.keep.sum() < MIN_ROWS:
+        raise FitError("only %d usable rows: record at least 12 still orientations (see the 12-pose plan)"
+                       % d.keep.sum())
+    _units_check(d)
+    _groups(d)
+    rows = np.nonzero(d.keep)[0]
+    ua_raw = init.unit_rows(Ya[rows])
+    k_dist = init.distinct_directions(ua_raw)
+    d.faces = False
+    if k_dist < MIN_DISTINCT:
+        # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
+        # determined by the accelerometer alone.  Six faces with several headings each (the
+        # board's 24-pose plan placed on a table) are still enough for the joint fit: the
+        # constant dip across the headings of a face pins its gravity direction in
+        # magnetometer axes.  Start from an axis-aligned ellipsoid then.
+        wm_raw = init.unit_rows(Ym[rows] - Ym[rows].mean(0))
+        k_pose = init.distinct_poses(ua_raw, wm_raw)
+        axes_ok = False
+        if k_dist >= 6 and k_pose >= 12:
+            try:
+                axes_ok = init.axes_ellipsoid_fit(Ya[rows])[3]["sv_ratio"] > 1e-6
+            except FitError:
+                axes_ok = False
+        if not axes_ok:
+            raise FitError("only %d distinct gravity directions in %d distinct poses: record the 12-pose "
+                           "plan (faces and 45-degree tilts), or all six faces with four headings each "
+                           "(the 24-pose plan)" % (k_dist, k_pose))
+        d.faces = True
+        d.notes.append("gravity on only %d directions (%d poses): accelerometer started from an axis-aligned "
+                       "ellipsoid, its cross-axis terms determined by the dip across headings" % (k_dist, k_pose))
+    if init.coverage(ua_raw) < 0.02:
+        raise FitError("all orientations are rotations about one axis (gravity stays in one plane): "
+                       "also tilt the board onto its other faces")
+    d.sa = float(np.median(np.linalg.norm(Ya[rows], axis=1)))
+    d.sm = float(np.sqrt(np.mean(np.sum((Ym[rows] - Ym[rows].mean(0)) ** 2, 1))))
+    if not (d.sm > 0 and np.isfinite(d.sm)):
+        raise FitError("the magnetometer readings do not change between samples: turn the board through "
+                       "at least 12 different orientations (is the magnetometer connected?)")
+    d.ya = np.where(d.keep[:, None], Ya, 0.0) / d.sa
+    d.ym = np.where(d.keep[:, None], Ym, 0.0) / d.sm
+    # per-row noise (normalised units)
+    d.sig_a = d.sig_m = None
+    if d.noise is not None:
+        d.sig_a = np.broadcast_to(np.asarray(d.noise[0], float) / d.sa, (d.N0,)).copy()
+        d.sig_m = np.broadcast_to(np.asarray(d.noise[1], float) / d.sm, (d.N0,)).copy()
+        d.noise_src = "given"
+    else:
+        sa_ = _noise_from_sd(d.sd_a, d.n, d.sa, d.N0)
+        sm_ = _noise_from_sd(d.sd_m, d.n, d.sm, d.N0)
+        if sa_ is not None and sm_ is not None:
+            d.sig_a, d.sig_m, d.noise_src = sa_, sm_, "log sd/sqrt(n)"
+        elif d.within is not None:
+            d.sig_a = np.full(d.N0, d.within[0] / d.sa)
+            d.sig_m = np.full(d.N0, d.within[1] / d.sm)
+            d.noise_src = "within-pose spread of the samples"
+        else:
+            d.noise_src = None
+    return d
 
 
+def _groups(d):
+    """Pose groups (given, or still segments), the within-group noise, in-group outliers."""
+    g = d.groups_given
+    pose_means = _noise_from_sd(d.sd_a, d.n, 1.0, d.N0) is not None
+    if (g is None or not np.any(g[d.keep] >= 0)) and pose_means:
+        g = np.arange(d.N0)                 # rows are pose means (sd and n given)
+        d.group_source = "one pose per row (pose means)"
+    elif g is None or not np.any(g[d.keep] >= 0):
+        rows = np.nonzero(d.keep)[0]
+        seg, info = segments.still_segments(d.Ya[rows], d.Ym[rows])
+        g = np.full(d.N0, -1, int)
+        g[rows] = seg
+        d.group_source = "still segments found in the data (%d segments, %d of %d rows)" % (
+            info["segments"], info["rows_in_segments"], len(rows))
+        if info["segments"]:
+            d.notes.append("no pose column: %s" % d.group_source)
+    else:
+        d.group_source = "pose column"
+    d.groups = g
+    gi = segments.GroupIndex(g, d.keep)
+    wa = segments.within_noise(d.Ya, gi)
+    wm = segments.within_noise(d.Ym, gi)
+    d.within = (wa, wm) if wa and wm else None
+    if d.robust and d.within is not None:
+        z = segments.gross_z(int(d.keep.sum()), k=3)
+        rows, t, which = segments.in_group_outliers(d.Ya, d.Ym, gi, wa, wm, z)
+        why = {int(i): "%s reading %.1f sigma from its pose's mean (a spike or a bump?)" % (w, s)
+               for i, s, w in zip(rows, t, which)}
+        m = np.zeros(d.N0, bool)
+        m[rows] = True
+        _drop(d, m, lambda i: why[int(i)])
+    d.gi = segments.GroupIndex(g, d.keep)
+
+
+# --------------------------------------------------------------------------- stage 2
+def initial_fit(d):
+    """Ellipsoid fits of both sensors (on group means, robust) and the field-direction check."""
+    rows = np.nonzero(d.keep)[0]
+    kind = "axes" if d.faces else "full"
+    if d.robust:
+        sa_row = None if d.sig_a is None else d.sig_a
+        sm_row = None if d.sig_m is None else d.sig_m
+        Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(d.ya, "accelerometer", d.gi, sa_row, kind=kind)
+        Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(d.ym, "magnetometer", d.gi, sm_row)
+        d.screened = d.keep & ~(ina & inm)          # initial weight 0; the fine fit may take them back
+        for what, inf in (("accelerometer", infa), ("magnetometer", infm)):
+            if len(inf.get("groups_out", [])):
+                d.notes.append("%s ellipsoid: %d of %d poses set aside by the screen (|z| > %.1f)"
+                               % (what, len(inf["groups_out"]), inf["groups"], inf["z_threshold"]))
+    else:
+        efit = init.axes_ellipsoid_fit if d.faces else init.ellipsoid_fit
+        Ha0, ha0, va0, infa = efit(d.ya[rows], "accelerometer")
+        Hm0, hm0, vm0, infm = init.ellipsoid_fit(d.ym[rows], "magnetometer")
+        d.screened = np.zeros(d.N0, bool)
+    if infa["sv_ratio"] < 1e-6 or infm["sv_ratio"] < 1e-6:
+        raise FitError("the orientations do not determine the %s ellipsoid: record 12 or more poses "
+                       "spread over all faces" % ("accelerometer" if infa["sv_ratio"] < 1e-6 else "magnetometer"))
+    d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
+    use = d.keep & ~d.screened
+    d.U = init.unit_rows(d.ya[use] @ Ha0.T - va0)
+    d.W = init.unit_rows(d.ym[use] @ Hm0.T - vm0)
+    if init.coverage(d.W) < 0.01:
+        raise FitError("the field direction hardly changes between poses (coplanar field directions): also "
+                       "turn the board to several headings")
+    return d
+
+
+# --------------------------------------------------------------------------- stage 3
 def decide_sign(cands, expected_dip=None, dip_source=None, sensor=None):
     """Pick the candidate (field sign) and say who decided.  Returns (cand, note)."""
     by_dip = None
@@ -172,13 +361,10 @@ def decide_sign(cands, expected_dip=None, dip_source=None, sensor=None):
     by_map = None
     P_s = None
     if sensor:
-        P_s = np.asarray(axes.axis_map(sensor), float)
+        P_s = np.asarray(axis_maps.axis_map(sensor), float)
         by_map = [c for c in cands if np.sign(c["det"]) == np.sign(np.linalg.det(P_s))][0]
     if by_dip is not None and by_map is not None and by_dip is not by_map:
-        dip_data = -math.degrees(math.asin(max(-1, min(1, by_map["d"]))))
-        raise DipcalError("the %s axis map gives a dip of %.1f deg but %s expects %.1f deg: check the "
-                          "location (south latitudes are negative) and the sensor, or give --dip"
-                          % (str(sensor).upper(), dip_data, dip_source or "the given dip", expected_dip))
+        raise FitError(_conflict(sensor, by_map["d"], dip_source, expected_dip))
     if by_dip is not None:
         note = "field sign decided by the expected dip (%s, %.2f deg)" % (dip_source or "--dip", expected_dip)
         if by_map is not None:
@@ -189,10 +375,19 @@ def decide_sign(cands, expected_dip=None, dip_source=None, sensor=None):
         if expected_dip is not None:
             note += " (the expected dip %.1f deg is too close to 0 to decide)" % expected_dip
         return by_map, note
-    raise DipcalError("the data fit a reflected magnetometer with dip %+.1f deg equally well as a rotated "
-                      "one with dip %+.1f deg: give --dip DEG, or --lat/--lon for the WMM, or --sensor "
-                      "(e.g. lsm9ds1)" % (-math.degrees(math.asin(max(-1, min(1, cands[0]["d"])))),
-                                          -math.degrees(math.asin(max(-1, min(1, cands[1]["d"]))))))
+    raise FitError("the data fit a reflected magnetometer with dip %+.1f deg equally well as a rotated "
+                   "one with dip %+.1f deg: give --dip DEG, or --lat/--lon for the WMM, or --sensor "
+                   "(e.g. lsm9ds1)" % (_dip_of(cands[0]["d"]), _dip_of(cands[1]["d"])))
+
+
+def _dip_of(dd):
+    return -math.degrees(math.asin(max(-1.0, min(1.0, dd))))
+
+
+def _conflict(sensor, d_map, dip_source, expected_dip):
+    return ("the %s axis map gives a dip of %.1f deg but %s expects %.1f deg: check the location (south "
+            "latitudes are negative) and the sensor, or give --dip"
+            % (str(sensor).upper(), _dip_of(d_map), dip_source or "the given dip", expected_dip))
 
 
 def _describe_map(P):
@@ -204,282 +399,431 @@ def _describe_map(P):
     return "accel (x,y,z) = mag (%s)" % ",".join(parts)
 
 
-def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
-        sd_a=None, sd_m=None, n=None, noise=None, weights=None, robust=True, ranges=(None, None),
-        expected_field=None, labels=None, sensor_meta=None, max_iter=None, tol=None, verbose=False):
-    """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
-
-    dip_deg: expected dip (WMM sign) for the paper's initialisation, the sign decision and
-    the sanity gate; dip_source names where it came from.  sensor: name for
-    ``dipcal_model.axes.axis_map`` (decides the sign when no dip is given).  sd_a, sd_m, n:
-    per-row sd and sample count (row = mean of n samples) for the ML weights; or
-    noise=(sigma_a, sigma_m) per row in input units.  weights: dict of explicit lambdas
-    (keys a, m, al; for the paper method also an, mn, R) in normalised units instead of the
-    ML ones.  ranges: full scale (accel, mag) in input units for the saturation check.
-    labels: per-row text used in the outlier list (default 'row i').
-
-    Returns a FitResult with ``calibration`` (format v1 dict) among the keys listed in
-    ``FitResult``'s docstring.  Raises DipcalError for data that cannot be calibrated."""
-    if method not in ("exact", "paper"):
-        raise DipcalError("unknown method %r: use exact or paper" % method)
-    Ya, Ym, bad = _check_finite(Ya, Ym)
-    N0 = len(Ya)
-    if labels is None:
-        labels = ["row %d" % (i + 1) for i in range(N0)]
-    notes = []
-    outliers = []
-    keep = ~bad
-    for i in np.nonzero(bad)[0]:
-        outliers.append({"where": labels[i], "reason": "not a finite number"})
-    for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", ranges[0]), (Ym, "magnetometer", ranges[1]))):
-        sat = _saturated(np.where(keep[:, None], Y, 0.0), fs) & keep
-        if sat.any():
-            frac = sat.sum() / max(1, keep.sum())
-            if frac > 0.3:
-                first = int(np.nonzero(sat)[0][0])
-                raise DipcalError("%d of %d rows saturate the %s%s (first: %s, %s): set a larger full-scale "
-                                  "range and record again"
-                                  % (sat.sum(), keep.sum(), what, " at +-%g %s" % (fs, units[j]) if fs else "",
-                                     labels[first], " ".join("%.4g" % v for v in Y[first])))
-            for i in np.nonzero(sat)[0]:
-                outliers.append({"where": labels[i], "reason": "%s saturated" % what})
-            keep &= ~sat
-    if keep.sum() < MIN_ROWS:
-        raise DipcalError("only %d usable rows: record at least 12 still orientations (see the 12-pose plan)"
-                          % keep.sum())
-    _units_check(Ya[keep], units, [labels[i] for i in np.nonzero(keep)[0]])
-    ua_raw = init.unit_rows(Ya[keep] - 0.0)
-    k_dist = init.distinct_directions(ua_raw)
-    faces = False
-    if k_dist < MIN_DISTINCT:
-        # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
-        # determined by the accelerometer alone.  Six faces with several headings each (the
-        # board's 24-pose plan placed on a table) are still enough for the joint fit: the
-        # constant dip across the headings of a face pins its gravity direction in
-        # magnetometer axes.  Start from an axis-aligned ellipsoid then.
-        wm_raw = init.unit_rows(Ym[keep] - Ym[keep].mean(0))
-        k_pose = init.distinct_poses(ua_raw, wm_raw)
-        axes_ok = False
-        if k_dist >= 6 and k_pose >= 12:
-            try:
-                axes_ok = init.axes_ellipsoid_fit(Ya[keep])[3]["sv_ratio"] > 1e-6
-            except DipcalError:
-                axes_ok = False
-        if not axes_ok:
-            raise DipcalError("only %d distinct gravity directions in %d distinct poses: record the 12-pose "
-                              "plan (faces and 45-degree tilts), or all six faces with four headings each "
-                              "(the 24-pose plan)" % (k_dist, k_pose))
-        faces = True
-        notes.append("gravity on only %d directions (%d poses): accelerometer started from an axis-aligned "
-                     "ellipsoid, its cross-axis terms determined by the dip across headings" % (k_dist, k_pose))
-    cov_a = init.coverage(ua_raw)
-    if cov_a < 0.02:
-        raise DipcalError("all orientations are rotations about one axis (gravity stays in one plane): "
-                          "also tilt the board onto its other faces")
-
-    sa = float(np.median(np.linalg.norm(Ya[keep], axis=1)))
-    sm = float(np.sqrt(np.mean(np.sum((Ym[keep] - Ym[keep].mean(0)) ** 2, 1))))
-    ya = Ya / sa
-    ym = Ym / sm
-    ya[~np.isfinite(ya)] = 0.0
-    ym[~np.isfinite(ym)] = 0.0
-
-    # ellipsoid fits with a robust pre-screen of magnitude outliers
-    for _ in range(2):
-        idx0 = np.nonzero(keep)[0]
-        if robust:
-            Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(ya[idx0], "accelerometer",
-                                                                 kind="axes" if faces else "full")
-            Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(ym[idx0], "magnetometer")
-        else:
-            Ha0, ha0, va0, infa = (init.axes_ellipsoid_fit if faces else init.ellipsoid_fit)(ya[idx0], "accelerometer")
-            Hm0, hm0, vm0, infm = init.ellipsoid_fit(ym[idx0], "magnetometer")
-            break
-        ra = init.magnitude_residuals(ya, Ha0, va0)
-        rm = init.magnitude_residuals(ym, Hm0, vm0)
-        bad_rows = []
-        for mask, r, what in ((ina, ra, "gravity magnitude"), (inm, rm, "field magnitude")):
-            for j in np.nonzero(~mask)[0]:
-                i = int(idx0[j])
-                if keep[i]:
-                    hint = "moving?" if what.startswith("gravity") else "magnet or steel nearby?"
-                    outliers.append({"where": labels[i], "reason": "%s off by %+.1f %% (%s)"
-                                     % (what, 100 * r[i], hint)})
-                    bad_rows.append(i)
-                    keep[i] = False
-        if not bad_rows:
-            break
-        if keep.sum() < MIN_ROWS:
-            raise DipcalError("too many rows are disturbed (magnet, steel or motion): only %d consistent "
-                              "rows left; record again away from metal, holding the board still" % keep.sum())
-    if infa["sv_ratio"] < 1e-6 or infm["sv_ratio"] < 1e-6:
-        raise DipcalError("the orientations do not determine the %s ellipsoid: record 12 or more poses "
-                          "spread over all faces" % ("accelerometer" if infa["sv_ratio"] < 1e-6 else "magnetometer"))
-    _field_units_check(sm / np.cbrt(abs(np.linalg.det(Hm0))), units[1])
-    U = init.unit_rows(ya[keep] @ Ha0.T - va0)
-    W = init.unit_rows(ym[keep] @ Hm0.T - vm0)
-    if init.coverage(W) < 0.01:
-        raise DipcalError("the field direction hardly changes between poses: also turn the board to "
-                          "several headings")
-    det = init.detect_axes(U, W)
-    cand, note = decide_sign(det["candidates"], dip_deg, dip_source, sensor)
-    notes.append(note)
-    P = cand["P"]
-    notes.append("axis map detected: %s (det %+d); residual misalignment %.1f deg"
-                 % (_describe_map(P), int(round(np.linalg.det(P))), cand["angle_deg"]))
-    if sensor:
-        P_s = np.asarray(axes.axis_map(sensor), float)
-        if not np.allclose(P, P_s):
-            rel = gauge.angle_deg(P @ P_s.T)
-            notes.append("WARNING: the detected map differs from the %s map by a %.0f deg rotation "
-                         "(magnetometer mounted turned/upside down?)" % (str(sensor).upper(), rel))
-    dip_init = dip_deg if dip_deg is not None else -math.degrees(math.asin(max(-1, min(1, cand["d"]))))
-
-    # per-row noise (normalised units)
-    if noise is not None:
-        sig_a = np.broadcast_to(np.asarray(noise[0], float) / sa, (N0,)).copy()
-        sig_m = np.broadcast_to(np.asarray(noise[1], float) / sm, (N0,)).copy()
-        noise_src = "given"
+def axes(d):
+    """Axis map and field sign: the known map when there is one, else the detected one."""
+    det = init.detect_axes(d.U, d.W)
+    info = det["info"]
+    P_s = np.asarray(axis_maps.axis_map(d.sensor), float) if d.sensor else None
+    if P_s is None:
+        if not info["determined"]:
+            raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
+                           "these poses (singular-value spread %.2f, gap %.2f): give --sensor (e.g. lsm9ds1), or "
+                           "record the 12- or 24-pose plan again, still and away from metal"
+                           % (info["m_spread"], info["gap"]))
+        cand, note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
+        d.notes.append(note)
+        d.notes.append("axis map detected: %s (det %+d); residual misalignment %.1f deg"
+                       % (_describe_map(cand["P"]), int(round(np.linalg.det(cand["P"]))), cand["angle_deg"]))
     else:
-        sig_a = _noise_from_sd(sd_a, n, sa)
-        sig_m = _noise_from_sd(sd_m, n, sm)
-        noise_src = "log sd/sqrt(n)" if sig_a is not None and sig_m is not None else None
-
-    def state0(idx, paper_init=False):
-        Hm = P @ Hm0
-        vm = P @ vm0
-        if paper_init:
-            Ha, va, R, d = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(dip_init))
+        name = str(d.sensor).upper()
+        cand, P_det = init.with_known_map(det, P_s)
+        if d.dip_deg is not None and abs(d.dip_deg) >= 5.0:
+            if cand["d"] * -math.sin(math.radians(d.dip_deg)) < 0:
+                raise FitError(_conflict(d.sensor, cand["d"], d.dip_source, d.dip_deg))
+            d.notes.append("field sign decided by the %s axis map (det %+d); agrees with the expected dip "
+                           "(%s, %.2f deg)" % (name, int(round(np.linalg.det(P_s))), d.dip_source or "--dip",
+                                               d.dip_deg))
         else:
-            Ha, va, R, d = Ha0, va0, cand["R0"], cand["d"]
-        F = init.unit_rows(ya[idx] @ Ha.T - va)
-        M = init.unit_rows(ym[idx] @ Hm.T - vm)
-        return exact.State(Ha, va, Hm0, P, vm, R, d, F, M)
+            d.notes.append("field sign decided by the %s axis map (det %+d)%s"
+                           % (name, int(round(np.linalg.det(P_s))),
+                              "" if d.dip_deg is None else
+                              " (the expected dip %.1f deg is too close to 0 to decide)" % d.dip_deg))
+        if not info["determined"]:
+            d.notes.append("WARNING: these poses determine the axis relation poorly (singular-value spread "
+                           "%.2f, gap %.2f); fitted with the %s map" % (info["m_spread"], info["gap"], name))
+            if cand["angle_deg"] > 30.0:
+                cand = dict(cand, R0=np.eye(3), angle_deg=0.0)
+        elif not np.allclose(P_det, P_s):
+            d.notes.append("WARNING: the data's axis map (%s) differs from the %s map by a %.0f deg rotation "
+                           "(magnetometer mounted turned/upside down?); fitted with the %s map, R carries "
+                           "the %.0f deg" % (_describe_map(P_det), name, gauge.angle_deg(P_det @ P_s.T), name,
+                                             cand["angle_deg"]))
+        else:
+            d.notes.append("axis map: %s (%s, det %+d); the data agree, residual misalignment %.1f deg"
+                           % (_describe_map(P_s), name, int(round(np.linalg.det(P_s))), cand["angle_deg"]))
+    d.cand = cand
+    d.P = cand["P"]
+    d.dip_init = d.dip_deg if d.dip_deg is not None else _dip_of(cand["d"])
+    return d
 
-    def run_exact(st, idx, lam):
-        wa = np.sqrt(lam["a"][idx])
-        wm = np.sqrt(lam["m"][idx])
-        wl = np.sqrt(lam["al"][idx])
-        return exact.solve(st, ya[idx], ym[idx], wa, wm, wl, max_iter=max_iter or 100,
-                           ftol=tol or 1e-12)
 
-    def ml_lambdas(st, idx, sa_, sm_):
-        c2 = 1.0 - st.d ** 2
-        u = init.unit_rows(ya[idx] @ st.Ha.T - st.va)
-        w = init.unit_rows(ym[idx] @ st.Hm.T - st.vm)
-        s = st.d - np.sum(u * (w @ st.R.T), 1)
-        prop = c2 * (sa_[idx] ** 2 + sm_[idx] ** 2)
-        var_obs = float(np.sum(s * s) / max(1, len(s) - 4))
-        extra = max(var_obs - float(np.mean(prop)), 0.0)
-        sal2 = np.maximum(extra, 0.01 * prop)
-        lam = {"a": np.zeros(N0), "m": np.zeros(N0), "al": np.zeros(N0)}
-        lam["a"][idx] = 1.0 / sa_[idx] ** 2
-        lam["m"][idx] = 1.0 / sm_[idx] ** 2
-        lam["al"][idx] = 1.0 / sal2
-        return lam, {"sigma_al": float(np.sqrt(np.mean(sal2))), "dip_var_extra": extra}
+# --------------------------------------------------------------------------- stage 4
+def _state0(d, idx, paper_init=False):
+    Hm = d.P @ d.Hm0
+    vm = d.P @ d.vm0
+    if paper_init:
+        Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(d.dip_init))
+    else:
+        Ha, va, R, dd = d.Ha0, d.va0, d.cand["R0"], d.cand["d"]
+    F = init.unit_rows(d.ya[idx] @ Ha.T - va)
+    M = init.unit_rows(d.ym[idx] @ Hm.T - vm)
+    return exact.State(Ha, va, d.Hm0, d.P, vm, R, dd, F, M)
 
-    def residual_sigmas(st, idx):
-        u = np.linalg.norm(ya[idx] @ st.Ha.T - st.va, axis=1) - 1.0
-        w = np.linalg.norm(ym[idx] @ st.Hm.T - st.vm, axis=1) - 1.0
-        dof = max(1, len(idx) - 9)
-        return math.sqrt(np.sum(u * u) / dof), math.sqrt(np.sum(w * w) / dof)
 
-    lam_info = {}
-    total_time = 0.0
+def _state_for(d, st, idx):
+    """st's globals with directions for the rows idx (the locals of rows new to the fit
+    start from their calibrated readings)."""
+    F = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
+    M = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
+    return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
+
+
+def _run_exact(d, st, idx, lam):
+    wa = np.sqrt(lam["a"][idx])
+    wm = np.sqrt(lam["m"][idx])
+    wl = np.sqrt(lam["al"][idx])
+    cb = None
+    if d.progress is not None:
+        base = d.nit_total
+
+        def cb(it, c):
+            d.progress(base + it, c)
+    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or 100,
+                          ftol=d.tol or 1e-12, callback=cb)
+    d.time_s += res.time_s
+    d.nit_total += res.nit
+    return st, res
+
+
+def _robust_var(x):
+    med = np.median(x)
+    return (1.4826 * float(np.median(np.abs(x - med)))) ** 2 + float(med) ** 2
+
+
+def ml_lambdas(d, st, idx, sa_, sm_):
+    """ML weights of every kept row: 1/sigma^2 per sensor; the dip's from the robust spread
+    of the dip residual over the rows idx, beyond what the sensor noise explains."""
+    c2 = 1.0 - st.d ** 2
+    u = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
+    w = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
+    s = st.d - np.sum(u * (w @ st.R.T), 1)
+    var_obs = _robust_var(s) * len(s) / max(1, len(s) - 4)
+    extra = max(var_obs - float(np.median(c2 * (sa_[idx] ** 2 + sm_[idx] ** 2))), 0.0)
+    rows = np.nonzero(d.keep)[0]
+    prop = c2 * (sa_[rows] ** 2 + sm_[rows] ** 2)
+    sal2 = np.maximum(extra, 0.01 * prop)
+    lam = {"a": np.zeros(d.N0), "m": np.zeros(d.N0), "al": np.zeros(d.N0)}
+    lam["a"][rows] = 1.0 / sa_[rows] ** 2
+    lam["m"][rows] = 1.0 / sm_[rows] ** 2
+    lam["al"][rows] = 1.0 / sal2
+    return lam, {"sigma_al": float(np.sqrt(np.mean(sal2))), "dip_var_extra": extra}
+
+
+def _full(lam, rows, N0):
+    """lam defined on every row (rows outside the fit get the median, for scoring)."""
+    out = {}
+    for k, v in lam.items():
+        v = np.array(v, float)
+        med = float(np.median(v[rows])) if len(rows) else 1.0
+        v[v <= 0] = med
+        out[k] = v
+    return out
+
+
+def weights(d):
+    """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
+    idx = np.nonzero(d.keep & ~d.screened)[0]
+    st0 = _state0(d, idx)
+    if d.weights_given is not None:
+        d.lam = {k: np.full(d.N0, float(d.weights_given.get(k, 1.0))) for k in ("a", "m", "al")}
+        d.lam_src, d.lam_info, d.st_start = "given", {}, st0
+        return d
+    if d.sig_a is None or d.sig_m is None:
+        # first pass with unit weights to measure the noise (robustly: a minority of bad
+        # rows must not set it)
+        lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
+        st1, _ = _run_exact(d, st0, idx, lam1)
+        ea = np.linalg.norm(d.ya[idx] @ st1.Ha.T - st1.va, axis=1) - 1.0
+        em = np.linalg.norm(d.ym[idx] @ st1.Hm.T - st1.vm, axis=1) - 1.0
+        f = math.sqrt(len(idx) / max(1, len(idx) - 9))
+        s1 = 1.4826 * float(np.median(np.abs(ea - np.median(ea)))) * f
+        s2 = 1.4826 * float(np.median(np.abs(em - np.median(em)))) * f
+        sa_rows = np.full(d.N0, max(s1, 1e-7))
+        sm_rows = np.full(d.N0, max(s2, 1e-7))
+        stref = st1
+        d.lam_src = "residuals of a first fit"
+    else:
+        sa_rows, sm_rows = d.sig_a, d.sig_m
+        lam1 = {"a": 1.0 / sa_rows ** 2, "m": 1.0 / sm_rows ** 2,
+                "al": 1.0 / ((1.0 - d.cand["d"] ** 2) * (sa_rows ** 2 + sm_rows ** 2))}
+        stref, _ = _run_exact(d, st0, idx, lam1)
+        d.lam_src = d.noise_src
+    d.sig_rows = (sa_rows, sm_rows)
+    d.lam, d.lam_info = ml_lambdas(d, stref, idx, sa_rows, sm_rows)
+    d.st_start = stref
+    return d
+
+
+# --------------------------------------------------------------------------- stage 5
+def standardised(d, st, rows, lam):
+    """Per-row standardised residuals (gravity magnitude, field magnitude, dip) at st for
+    the rows, from the ML lambdas: each residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
+    ya, ym = d.ya[rows], d.ym[rows]
+    u = ya @ st.Ha.T - st.va
+    w = ym @ st.Hm.T - st.vm
+    nu = np.linalg.norm(u, axis=1)
+    nw = np.linalg.norm(w, axis=1)
+    dots = np.sum(u * (w @ st.R.T), 1) / (nu * nw)
+    s = st.d - dots
+    raw = np.column_stack([nu - 1.0, nw - 1.0, -np.arcsin(np.clip(dots, -1, 1)) + math.asin(st.d)])
+    va, vm = 1.0 / lam["a"][rows], 1.0 / lam["m"][rows]
+    # the dip residual of the readings (not of the fitted directions, which absorb the
+    # noise): the sensor noise propagated, plus the dip's own variance beyond it
+    vs = (1.0 - st.d ** 2) * (va + vm) + d.lam_info.get("dip_var_extra", 0.0)
+    comp = np.column_stack([(nu - 1.0) / np.sqrt(va), (nw - 1.0) / np.sqrt(vm), s / np.sqrt(vs)])
+    return np.sqrt(np.sum(comp * comp, 1)), comp, raw
+
+
+_REASONS = (("gravity magnitude", "%+.1f %%", 100.0, "moving?"),
+            ("field magnitude", "%+.1f %%", 100.0, "magnet or steel nearby?"),
+            ("dip", "%+.2f deg", 180.0 / math.pi, "magnet or steel nearby, or moving?"))
+
+
+def _reason(comp, raw, t, thr):
+    j = int(np.argmax(np.abs(comp)))
+    what, fmt, k, hint = _REASONS[j]
+    return "%s off by %s (%s; %.1f sigma, threshold %.1f)" % (what, fmt % (raw[j] * k), hint, t, thr)
+
+
+def robust_fine_fit(d):
+    """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked."""
+    lam = d.lam
+    cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
+    w = np.where(d.keep & ~d.screened, 1.0, 0.0)
+    st = d.st_start
     result = None
-    resid_out = {}               # rows removed by the residual check: reason
+    thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
+    lam_score = _full(lam, cand_rows, d.N0)
+    scale = 1.0
+    passes = 0
+    last_t = None
     for rpass in range(MAX_PASSES):
-        idx = np.nonzero(keep)[0]
-        if method == "paper":
-            lam = None
-        elif weights is not None:
-            lam = {k: np.full(N0, float(weights.get(k, 1.0))) for k in ("a", "m", "al")}
-            lam_src = "given"
-        else:
-            if sig_a is None or sig_m is None:
-                # first pass with unit weights to measure the noise
-                lam1 = {k: np.ones(N0) for k in ("a", "m", "al")}
-                st1, r1 = run_exact(state0(idx), idx, lam1)
-                total_time += r1.time_s
-                s1, s2 = residual_sigmas(st1, idx)
-                sa_rows = np.full(N0, max(s1, 1e-7))
-                sm_rows = np.full(N0, max(s2, 1e-7))
-                stref = st1
-                lam_src = "residuals of a first fit"
-            else:
-                sa_rows, sm_rows = sig_a, sig_m
-                lam1 = {"a": 1.0 / sa_rows ** 2, "m": 1.0 / sm_rows ** 2,
-                        "al": 1.0 / ((1.0 - cand["d"] ** 2) * (sa_rows ** 2 + sm_rows ** 2))}
-                stref, r1 = run_exact(state0(idx), idx, lam1)
-                total_time += r1.time_s
-                lam_src = noise_src
-            lam, lam_info = ml_lambdas(stref, idx, sa_rows, sm_rows)
-        if method == "exact":
-            st, res = run_exact(stref if weights is None else state0(idx), idx, lam)
-        else:
-            pw = dict(paper.DEFAULT_WEIGHTS)
-            if weights is not None:
-                pw.update(weights)
-            st, res = paper.solve(state0(idx, paper_init=True), ya[idx], ym[idx], pw,
-                                  max_iter=max_iter or paper.MAX_ITER, ftol=tol or paper.FTOL)
-            lam = {k: np.full(N0, float(pw[k])) for k in ("a", "m", "al")}
-            lam_src = "paper (fixed constants)"
-        total_time += res.time_s
+        passes = rpass + 1
+        idx = np.nonzero(w > 0)[0]
+        lam_w = {k: lam[k] * w for k in lam}
+        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam_w)
         result = res
-        result["idx"] = idx
-        if not robust:
+        if not d.robust:
             break
-        # outliers from standardised residuals: remove only the clearly worst rows of this
-        # pass (a few bad poses distort the fit and make good ones look bad -- swamping),
-        # and re-admit rows removed earlier that the refitted model explains again
-        flags = quality.row_outliers(st, ya, ym, idx, OUTLIER_Z)
-        back = [i for i, why, sc in quality.row_outliers(st, ya, ym, idx, OUTLIER_Z_READMIT,
-                                                         rows=sorted(resid_out), keep_all=True)
-                if sc <= OUTLIER_Z_READMIT]
-        if flags:
-            top = max(sc for _, _, sc in flags)
-            flags = [(i, why, sc) for i, why, sc in flags if sc >= 0.5 * top]
-        if (not flags and not back) or len(idx) - len(flags) + len(back) < MIN_ROWS:
+        t, comp, raw = standardised(d, st, cand_rows, lam_score)
+        inl = w[cand_rows] > 0
+        # robust scale: the rows may scatter more than their noise says (poses that disagree
+        # a little), never less -- with few poses the fit absorbs part of the noise
+        # (36 residuals, 22 unknowns for 12 pose means) and the median would understate it
+        scale = max(1.0, math.sqrt(float(np.median(t[inl] ** 2)) / CHI2_3_MEDIAN))
+        t = t / scale
+        last_t = (t, comp / scale, raw)
+        w_new = np.zeros(d.N0)
+        w_new[cand_rows] = 1.0 / (1.0 + (t / CAUCHY_C) ** 2)
+        out_now = ~inl                                        # rejected before this pass
+        gross = t > thr
+        top = float(np.max(t[gross & inl])) if (gross & inl).any() else 0.0
+        reject = gross & inl & (t >= 0.5 * top)               # only the clearly worst per pass
+        stay_out = out_now & ~(t <= READMIT * thr)
+        w_new[cand_rows[reject | stay_out]] = 0.0
+        if (w_new > 0).sum() < MIN_ROWS:
             break
-        for i in back:
-            keep[i] = True
-            del resid_out[i]
-        for i, why, sc in flags:
-            resid_out[i] = why
-            keep[i] = False
-    for i in sorted(resid_out):
-        outliers.append({"where": labels[i], "reason": resid_out[i]})
-    st = result.state
-    idx = result.idx
-    cal = _cal_from_state(st, sa, sm, units, sensor_meta, method)
+        if d.weights_given is None:
+            # the dip's weight from the rows this fit trusts (the first fit saw the bad ones)
+            lam, d.lam_info = ml_lambdas(d, st, np.nonzero(w_new >= 0.5)[0], *d.sig_rows)
+            lam_score = _full(lam, cand_rows, d.N0)
+        changed = not np.array_equal(w_new > 0, w > 0)
+        dw = float(np.max(np.abs(w_new - w)))
+        if not changed and dw < 1e-3:
+            break
+        w = w_new
+    else:
+        # pass limit: one last fit with the last weights, so the answer matches them
+        idx = np.nonzero(w > 0)[0]
+        st, result = _run_exact(d, _state_for(d, st, idx), idx, {k: lam[k] * w for k in lam})
+        passes += 1
+    d.lam = lam
+    d.irls = {"w": w, "passes": passes, "scale": scale, "threshold": thr, "t": last_t}
+    idx = np.nonzero(w > 0)[0]
+    d.idx = idx
+    d.lam_used = {k: lam[k] * w for k in lam}
+    if d.robust and (d.keep.sum() - len(idx)) > MOTION_REFUSE * d.keep.sum():
+        raise FitError("%d of %d rows disagree with the others beyond their noise (the board was moving, or a "
+                       "magnet or steel is near): hold the board still at each orientation (the 12-pose plan), "
+                       "or turn it slowly and smoothly, away from metal" % (d.keep.sum() - len(idx), d.keep.sum()))
+    if d.method == "paper":
+        pw = dict(paper.DEFAULT_WEIGHTS)
+        if d.weights_given is not None:
+            pw.update(d.weights_given)
+        st, res = paper.solve(_state0(d, idx, paper_init=True), d.ya[idx], d.ym[idx], pw,
+                              max_iter=d.max_iter or paper.MAX_ITER, ftol=d.tol or paper.FTOL,
+                              max_time_s=d.max_time_s if d.max_time_s is not None else paper.MAX_TIME_S,
+                              progress=d.progress)
+        d.time_s += res.time_s
+        d.lam_used = {k: np.full(d.N0, float(pw[k])) for k in ("a", "m", "al")}
+        d.lam_src = "paper (fixed constants)"
+        result = res
+    d.st = st
+    d.result = result
+    return d
+
+
+# --------------------------------------------------------------------------- stage 6
+def _cal_from_state(st, sa, sm, units, sensor_meta):
+    if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0 and np.all(np.isfinite(st.Ha))
+            and np.all(np.isfinite(st.G))):
+        raise FitError("the fit did not reach a valid calibration (a %s matrix came out reflected): the rows "
+                       "do not hold still poses; hold the board still at each orientation (the 12-pose plan), or "
+                       "turn it slowly and smoothly" % ("accelerometer" if not np.linalg.det(st.Ha) > 0
+                                                        else "magnetometer"))
+    Ha = st.Ha
+    Hm = st.Hm
+    Ta = sa * np.linalg.inv(Ha)
+    ha = Ta @ st.va
+    Tm = sm * np.linalg.inv(Hm)
+    hm = Tm @ st.vm
+    R = gauge.project_so3(st.R)
+    cal = {"format": "dipcal-calibration", "version": 1,
+           "created": datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat(),
+           "units": {"accel": units[0], "mag": units[1]},
+           "sensor": dict(sensor_meta or {}),
+           "accel": {"T": Ta.tolist(), "h": ha.tolist()},
+           "mag": {"T": Tm.tolist(), "h": hm.tolist()},
+           "R": R.tolist(), "inclination_deg": _dip_of(st.d),
+           "gravity": float(sa / np.cbrt(abs(np.linalg.det(Ha)))),
+           "field": float(sm / np.cbrt(abs(np.linalg.det(Hm))))}
+    try:
+        return gauge.canonicalize(cal, st.P)
+    except ValueError as e:
+        raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
+                       "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
+
+
+def calibration(d):
+    """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
+    st, idx, result = d.st, d.idx, d.result
+    cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
+    field_units_check(cal["field"], d.units[1])
+    # rows the fine fit left out: their reason from the final fit
+    fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
+    if len(fine_out):
+        cand_rows = np.nonzero(d.keep)[0]
+        pos = np.searchsorted(cand_rows, fine_out)
+        t, comp, raw = d.irls["t"] if d.irls["t"] is not None else standardised(
+            d, st, cand_rows, _full(d.lam, cand_rows, d.N0))
+        for i, j in zip(fine_out, pos):
+            d.outliers.append(_where_record(d, i, _reason(comp[j], raw[j], t[j], d.irls["threshold"])))
+    d.outliers.sort(key=lambda o: o["row"])
+    lam = d.lam_used
     lam_out = {k: float(np.median(lam[k][idx])) for k in ("a", "m", "al")}
-    ml = method == "exact" and weights is None
-    qual = quality.assess(st, ya, ym, idx, lam, sa, sm, cal, dip_deg, dip_source, expected_field, units,
-                          outliers, N0, method, ml=ml,
-                          noise=None if sig_a is None or sig_m is None else (sig_a, sig_m))
+    ml = d.method == "exact" and d.weights_given is None
+    noise = None if d.sig_a is None or d.sig_m is None else (d.sig_a, d.sig_m)
+    try:
+        qual = quality.assess(st, d.ya, d.ym, idx, lam, d.sa, d.sm, cal, d.dip_deg, d.dip_source,
+                              d.expected_field, d.units, d.outliers, d.N0, d.method, ml=ml, noise=noise)
+    except ValueError as e:
+        raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
+                       "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
     if not np.isfinite(qual["heading_error_deg"]):
-        raise DipcalError("these poses do not determine all 22 calibration parameters (information matrix "
-                          "singular, condition %.2g): record the 12-pose plan, or all six faces with four "
-                          "headings each (the 24-pose plan)" % qual["condition"])
-    result.calibration = cal
-    result.quality = qual
-    result.outliers = outliers
-    result.notes = notes + qual.pop("notes", [])
-    result.weights = {"lambda": lam_out, "source": lam_src, **lam_info}
-    result.axis_map = P.tolist()
-    result.scale = (sa, sm)
-    result.time_s = total_time
-    result.std_errors = qual.get("std_errors")
+        raise FitError("these poses do not determine all 22 calibration parameters (information matrix "
+                       "singular, condition %.2g): record the 12-pose plan, or all six faces with four "
+                       "headings each (the 24-pose plan)" % qual["condition"])
+    extra = d.lam_info.get("dip_var_extra", 0.0) if ml else 0.0
+    excess_deg = math.degrees(math.sqrt(extra)) / max(math.sqrt(1.0 - st.d ** 2), 1e-3)
+    if qual["verdict"] != "good" and noise is not None and excess_deg > 0.5 \
+            and not qual["reason"].startswith("residuals"):
+        qual["reason"] = ("residuals of the dip %.1f deg RMS beyond the noise of the readings: some poses "
+                          "disagree with the others (magnet or steel nearby, or the board moved); record them "
+                          "again%s; " % (excess_deg, "" if len(idx) >= 20 else
+                                         ", or record the 24-pose plan, whose redundancy finds bad poses")
+                          + qual["reason"])
+    w = d.irls["w"]
+    wk = w[d.keep]
+    robust_rec = None
+    if d.robust:
+        robust_rec = {"loss": "cauchy", "c": CAUCHY_C, "scale": float(d.irls["scale"]),
+                      "gross_threshold": float(d.irls["threshold"]), "passes": int(d.irls["passes"]),
+                      "groups": d.group_source, "noise": d.noise_src or d.lam_src,
+                      "rows_weighted": int(np.sum(wk > 0)), "rows_rejected": int(np.sum(wk <= 0)),
+                      "rows_below_half_weight": int(np.sum((wk > 0) & (wk < 0.5))),
+                      "weight_min": float(np.min(wk[wk > 0])) if np.any(wk > 0) else 0.0,
+                      "weight_median": float(np.median(wk[wk > 0])) if np.any(wk > 0) else 0.0}
+    res = FitResult(result)
+    res.method = d.method
+    res.calibration = cal
+    res.quality = qual
+    res.outliers = d.outliers
+    res.notes = d.notes + qual.pop("notes", [])
+    res.weights = {"lambda": lam_out, "source": d.lam_src, **d.lam_info}
+    res.weights_irls = w
+    res.robust = robust_rec
+    res.groups = d.groups
+    res.axis_map = d.P.tolist()
+    res.scale = (d.sa, d.sm)
+    res.time_s = d.time_s
+    res.rows_used = idx
+    res.idx = idx
+    res.std_errors = qual.get("std_errors")
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    cal["solver"] = {"method": method, "iterations": int(result.nit), "cost": float(result.cost),
-                     "time_s": float(total_time), "status": int(result.status), "message": result.message,
-                     "weights": result.weights, "outliers": outliers, "axis_map": P.tolist(),
-                     "notes": result.notes, "rows_used": int(len(idx)), "rows": int(N0)}
-    hist, every = history_points(result.cost_history)
+    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row", "where")} for o in d.outliers]
+    cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
+                     "time_s": float(d.time_s), "status": int(res.status), "message": res.message,
+                     "weights": res.weights, "robust": robust_rec, "outliers": outl, "axis_map": d.P.tolist(),
+                     "notes": res.notes, "rows_used": int(len(idx)), "rows": int(d.N0)}
+    hist, every = history_points(res.cost_history)
     cal["solver"]["cost_history"] = hist
     cal["solver"]["cost_history_every"] = every
-    return result
+    return res
+
+
+# --------------------------------------------------------------------------- the pipeline
+def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
+        sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
+        expected_field=None, sensor_meta=None, progress=None, labels=None, noise=None, weights=None,
+        max_iter=None, tol=None, max_time_s=None, verbose=False):
+    """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
+
+    dip_deg: expected dip (WMM sign) for the sign decision, the paper's initialisation and
+    the sanity gate; dip_source names where it came from.  sensor: name for
+    ``dipcal_model.axes.axis_map`` (the axis map used; the data only check it).  sd_a, sd_m,
+    n: per-row sd and sample count (row = mean of n samples) for the ML weights; or
+    noise=(sigma_a, sigma_m) per row in input units.  groups: (N,) int pose-group ids
+    (>= 0; -1 = row in no known pose); None or all -1: still segments are found in the data.
+    where: callable where(i) -> {"file", "line", "pose"} naming row i in outlier records
+    (default: file None, line i + 1, pose = groups[i]); labels: per-row display strings
+    (fallback for older callers; ``where`` wins).  weights: dict of explicit lambdas (keys
+    a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
+    ones.  ranges: full scale (accel, mag) in input units for the saturation check.
+    progress: callable(iteration, cost), called during the optimisation.  max_time_s: the
+    paper method's wall-clock limit (default ``paper.MAX_TIME_S``).
+
+    Returns a FitResult (``calibration``, ``quality``, ``outliers``, ``notes``, ``status``,
+    ``message``, ``cost_history``, ``nit``, ``time_s``, ``method``, ``weights``,
+    ``weights_irls``, ``robust``, ``groups``, ``axis_map``, ``std_errors``).  Raises
+    FitError (a DipcalError) for data that cannot be calibrated."""
+    if method not in ("exact", "paper"):
+        raise FitError("unknown method %r: use exact or paper" % method)
+    Ya = np.asarray(Ya, float)
+    Ym = np.asarray(Ym, float)
+    if Ya.ndim != 2 or Ya.shape[1] != 3 or Ym.shape != Ya.shape:
+        raise FitError("accelerometer and magnetometer data must be N x 3 each with the same N")
+    g = None
+    if groups is not None:
+        g = np.asarray(groups).astype(int).reshape(-1)
+        if g.shape != (len(Ya),):
+            raise FitError("groups must have one id per row (%d), not %d" % (len(Ya), g.size))
+    if labels is not None and len(labels) != len(Ya):
+        labels = None
+    d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
+                sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
+                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress, labels=labels,
+                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
+    t0 = time.perf_counter()
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        for stage in (prepare, initial_fit, axes, weights_stage, robust_fine_fit):
+            stage(d)
+        res = calibration(d)
+    res.wall_s = time.perf_counter() - t0
+    return res
+
+
+weights_stage = weights
 
 
 def history_points(history, max_points=HISTORY_POINTS):
@@ -494,4 +838,3 @@ def history_points(history, max_points=HISTORY_POINTS):
     every = -(-(n - 1) // (max_points - 1))          # ceil
     idx = list(range(0, n - 1, every)) + [n - 1]
     return [h[i] for i in idx], every
-

@@ -28,11 +28,9 @@ in the tests); ``solve`` (= ``fast_solve``) takes the same steps in tangent-spac
 (see the comment above ``Problem``).
 """
 
-import time
-
 import numpy as np
 
-from dipcal.solver import gauge
+from dipcal.solver import gauge, lm
 from dipcal.solver.result import FitResult
 
 NG = 22          # global unknowns
@@ -291,65 +289,52 @@ def reduced_hessian(st, Ya, Ym, wa, wm, wl):
     return (S + S.T) / 2.0
 
 
+class ReferenceModel:
+    """``lm.levenberg_marquardt``'s model for the reference path (batched 4x4 algebra)."""
+
+    def __init__(self, Ya, Ym, wa, wm, wl):
+        self.args = (Ya, Ym, wa, wm, wl)
+
+    def evaluate(self, st):
+        return cost(st, *self.args), None
+
+    def linearize(self, st, _r):
+        U, W, V, gl, gg = normal_equations(st, *self.args)
+        dV = np.maximum(np.diag(V), 1e-12 * max(1.0, np.max(np.diag(V))))
+        return U, W, V, gl, gg, dV
+
+    def gradient_norm(self, sysd):
+        gl, gg = sysd[3], sysd[4]
+        return max(np.max(np.abs(gg)), np.max(np.abs(gl)) if len(gl) else 0.0)
+
+    def step(self, sysd, mu):
+        U, W, V, gl, gg, dV = sysd
+        dl, dg, _S = schur_solve(U, W, V, gl, gg, mu)
+        # decrease predicted by the linear model: -h.g + mu h^T Delta h
+        pred = -(np.sum(dl * gl) + dg @ gg) + mu * (np.einsum("ni,nij,nj->", dl, U, dl) + dV @ (dg * dg))
+        return (dl, dg), pred
+
+    def apply(self, st, step):
+        return apply_step(st, step[0], step[1])
+
+    def step_norm(self, step):
+        dl, dg = step
+        return max(np.max(np.abs(dg)), np.max(np.hypot(dl[:, 0], dl[:, 1])), np.max(np.hypot(dl[:, 2], dl[:, 3])))
+
+
 def solve_reference(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None):
     """Reference LM (batched 4x4 algebra, easy to check against the dense Jacobian);
-    ``solve`` (= ``fast_solve``) takes the same steps faster."""
-    t0 = time.perf_counter()
-    c = cost(st, Ya, Ym, wa, wm, wl)
-    history = [c]
-    mu = mu0
-    nu = 2.0
-    status = 0
-    message = "maximum number of iterations reached"
-    nit = 0
-    nfev = 1
-    for it in range(max_iter):
-        nit = it + 1
-        U, W, V, gl, gg = normal_equations(st, Ya, Ym, wa, wm, wl)
-        gnorm = max(np.max(np.abs(gg)), np.max(np.abs(gl)) if len(gl) else 0.0)
-        if gnorm <= 1e-14 * max(1.0, c):
-            status, message, nit = 1, "gradient below tolerance", it
-            break
-        accepted = False
-        dV = np.maximum(np.diag(V), 1e-12 * max(1.0, np.max(np.diag(V))))
-        for _ in range(30):
-            dl, dg, _S = schur_solve(U, W, V, gl, gg, mu)
-            new = apply_step(st, dl, dg)
-            cn = cost(new, Ya, Ym, wa, wm, wl)
-            nfev += 1
-            # decrease predicted by the linear model: -h.g + mu h^T Delta h
-            pred = -(np.sum(dl * gl) + dg @ gg) + mu * (np.einsum("ni,nij,nj->", dl, U, dl) + dV @ (dg * dg))
-            rho = (c - cn) / max(pred, 1e-300)
-            if cn < c:
-                accepted = True
-                break
-            if pred <= 1e-14 * c:
-                break                  # the model predicts less than rounding: converged
-            mu *= nu
-            nu *= 2.0
-        if not accepted:
-            status, message, nit = 2, "no further decrease possible (converged to machine precision)", it
-            break
-        rho = min(max(rho, 0.0), 1.0)
-        mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-        nu = 2.0
-        # step size: largest global step, largest angle a direction moves
-        step = max(np.max(np.abs(dg)), np.max(np.hypot(dl[:, 0], dl[:, 1])), np.max(np.hypot(dl[:, 2], dl[:, 3])))
-        rel = (c - cn) / max(c, 1e-300)
-        st, c = new, cn
-        history.append(c)
-        if callback is not None:
-            callback(st, c)
-        if rel < ftol and step < xtol ** 0.5:
-            status, message = 1, "relative cost decrease below ftol"
-            break
-        if step < xtol:
-            status, message = 1, "step below xtol"
-            break
-    res = FitResult(method="exact", state=st, cost=c, cost_history=history, nit=nit, nfev=nfev,
-                    status=status, message=message, success=status > 0,
-                    time_s=time.perf_counter() - t0)
-    return st, res
+    ``solve`` (= ``fast_solve``) takes the same steps faster.  Both run
+    ``lm.levenberg_marquardt``; ``callback(iteration, cost)``."""
+    st, info = lm.levenberg_marquardt(ReferenceModel(Ya, Ym, wa, wm, wl), st, max_iter=max_iter, ftol=ftol,
+                                      xtol=xtol, mu0=mu0, callback=callback)
+    return st, _result(st, info)
+
+
+def _result(st, info):
+    return FitResult(method="exact", state=st, cost=info["cost"], cost_history=info["history"], nit=info["nit"],
+                     nfev=info["nfev"], status=info["status"], message=info["message"], success=info["status"] > 0,
+                     time_s=info["time_s"])
 
 
 # ----------------------------------------------------------------------------- fast path
@@ -608,60 +593,43 @@ class Problem:
                 gauge.expm_so3(dg[18:21]) @ R, float(np.clip(d + dg[21], -1.0, 1.0)), Fn, Mn]
 
 
-def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4):
-    """``solve_reference``'s iterations on the fast path (O(N), BLAS products)."""
-    t0 = time.perf_counter()
-    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
-    x = prob.pack(st)
-    res = prob.residuals(x)
-    c = prob.cost_of(res)
-    history = [c]
-    mu, nu = mu0, 2.0
-    status, message = 0, "maximum number of iterations reached"
-    nit, nfev = 0, 1
-    for it in range(max_iter):
-        nit = it + 1
-        sysd = prob.system(x, res)
-        gnorm = max(float(np.max(np.abs(sysd["gg"]))), float(np.max(np.abs(sysd["gf"]))),
-                    float(np.max(np.abs(sysd["gm"]))))
-        if gnorm <= 1e-14 * max(1.0, c):
-            status, message, nit = 1, "gradient below tolerance", it
-            break
-        accepted = False
-        for _ in range(30):
-            df, dm, dg, _S, pred = prob.step(sysd, mu)
-            xn = prob.apply(x, df, dm, dg)
-            resn = prob.residuals(xn)
-            cn = prob.cost_of(resn)
-            nfev += 1
-            if cn < c:
-                accepted = True
-                break
-            if pred <= 1e-14 * c:
-                break                  # the model predicts less than rounding: converged
-            mu *= nu
-            nu *= 2.0
-        if not accepted:
-            status, message, nit = 2, "no further decrease possible (converged to machine precision)", it
-            break
-        rho = (c - cn) / max(pred, 1e-300)
-        mu *= max(1.0 / 3.0, 1.0 - (2.0 * min(max(rho, 0.0), 1.0) - 1.0) ** 3)
-        nu = 2.0
-        step = max(float(np.max(np.abs(dg))), float(np.sqrt(np.max(_dot_cm(df, df)))),
+class FastModel:
+    """``lm.levenberg_marquardt``'s model for the fast path (a ``Problem``; x = Problem.pack)."""
+
+    def __init__(self, prob):
+        self.prob = prob
+
+    def evaluate(self, x):
+        r = self.prob.residuals(x)
+        return self.prob.cost_of(r), r
+
+    def linearize(self, x, r):
+        return self.prob.system(x, r)
+
+    def gradient_norm(self, sysd):
+        return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(np.abs(sysd["gf"]))),
+                   float(np.max(np.abs(sysd["gm"]))))
+
+    def step(self, sysd, mu):
+        df, dm, dg, _S, pred = self.prob.step(sysd, mu)
+        return (df, dm, dg), pred
+
+    def apply(self, x, step):
+        return self.prob.apply(x, *step)
+
+    def step_norm(self, step):
+        df, dm, dg = step
+        return max(float(np.max(np.abs(dg))), float(np.sqrt(np.max(_dot_cm(df, df)))),
                    float(np.sqrt(np.max(_dot_cm(dm, dm)))))
-        rel = (c - cn) / max(c, 1e-300)
-        x, res, c = xn, resn, cn
-        history.append(c)
-        if rel < ftol and step < xtol ** 0.5:
-            status, message = 1, "relative cost decrease below ftol"
-            break
-        if step < xtol:
-            status, message = 1, "step below xtol"
-            break
+
+
+def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None):
+    """``solve_reference``'s iterations on the fast path (O(N), BLAS products)."""
+    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
+    x, info = lm.levenberg_marquardt(FastModel(prob), prob.pack(st), max_iter=max_iter, ftol=ftol, xtol=xtol,
+                                     mu0=mu0, callback=callback)
     st = prob.unpack(x)
-    return st, FitResult(method="exact", state=st, cost=c, cost_history=history, nit=nit, nfev=nfev,
-                         status=status, message=message, success=status > 0,
-                         time_s=time.perf_counter() - t0)
+    return st, _result(st, info)
 
 
 def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):

@@ -15,8 +15,11 @@ M is the axis map P, the rest R0 = proj_SO3(M P^T) starts the alignment.
 
 import numpy as np
 
-from dipcal.errors import DipcalError
-from dipcal.solver import gauge
+import math
+from itertools import combinations
+
+from dipcal.solver import gauge, segments
+from dipcal.solver.errors import FitError
 
 
 def quadric_design(X):
@@ -31,18 +34,21 @@ def _normalised(Y, what):
     c0 = np.mean(Y, axis=0)
     s0 = np.sqrt(np.mean(np.sum((Y - c0) ** 2, 1)))
     if not np.isfinite(s0) or s0 <= 0:
-        raise DipcalError("the %s readings do not change between samples: turn the board through "
+        raise FitError("the %s readings do not change between samples: turn the board through "
                           "at least 12 different orientations" % what)
     return c0, s0, (Y - c0) / s0
 
 
-def ellipsoid_fit(Y, what="sensor"):
-    """Symmetric H, offset h (Y units) and v = H h with |H (y - h)| ~ 1.
+def ellipsoid_fit(Y, what="sensor", w=None):
+    """Symmetric H, offset h (Y units) and v = H h with |H (y - h)| ~ 1; ``w`` optional row
+    weights of the algebraic residuals (e.g. 1 / noise of a pose mean).
 
     Returns (H, h, v, info) where info has 'sv_ratio' (second-smallest / largest singular
     value of the design; small means the points do not determine an ellipsoid)."""
     c0, s0, X = _normalised(Y, what)
     D = quadric_design(X)
+    if w is not None:
+        D = D * np.asarray(w, float)[:, None]
     _, s, Vt = np.linalg.svd(D, full_matrices=False)
     th = Vt[-1]
     A = np.array([[th[0], th[3], th[4]], [th[3], th[1], th[5]], [th[4], th[5], th[2]]])
@@ -50,7 +56,7 @@ def ellipsoid_fit(Y, what="sensor"):
     c = th[9]
     ev = np.linalg.eigvalsh(A)
     if ev[0] < 0 < ev[-1] or np.all(ev == 0):
-        raise DipcalError("the %s readings do not determine an ellipsoid (the fitted quadric has "
+        raise FitError("the %s readings do not determine an ellipsoid (the fitted quadric has "
                           "eigenvalues of mixed sign): record the 12-pose plan, or all six faces with four "
                           "headings each; keep the board still and away from magnets" % what)
     if ev[-1] < 0:
@@ -58,7 +64,7 @@ def ellipsoid_fit(Y, what="sensor"):
     x0 = -0.5 * np.linalg.solve(A, b)
     k = x0 @ A @ x0 - c
     if k <= 0:
-        raise DipcalError("the %s ellipsoid fit failed (imaginary ellipsoid): record the 12-pose plan, "
+        raise FitError("the %s ellipsoid fit failed (imaginary ellipsoid): record the 12-pose plan, "
                           "or all six faces with four headings each" % what)
     Hn = gauge.sym_sqrt(A / k)
     H = Hn / s0
@@ -67,7 +73,7 @@ def ellipsoid_fit(Y, what="sensor"):
     return H, h, H @ h, info
 
 
-def axes_ellipsoid_fit(Y, what="sensor"):
+def axes_ellipsoid_fit(Y, what="sensor", w=None):
     """Axis-aligned ellipsoid (diagonal H, offset h: 6 parameters) by linear least squares,
     for readings whose directions cluster on the six faces (the 24-pose plan placed on a
     table): sum_i a_i (y_i - h_i)^2 = 1 is determined by six face directions, where a full
@@ -75,18 +81,20 @@ def axes_ellipsoid_fit(Y, what="sensor"):
     from the constant dip across the headings of each face.  Same returns as ellipsoid_fit."""
     c0, s0, X = _normalised(Y, what)
     D = np.column_stack([X * X, 2 * X, np.ones(len(X))])
+    if w is not None:
+        D = D * np.asarray(w, float)[:, None]
     _, s, Vt = np.linalg.svd(D, full_matrices=False)
     th = Vt[-1]
     a, b, c = th[0:3], th[3:6], th[6]
     if np.any(a <= 0) and np.any(a >= 0):
-        raise DipcalError("the %s readings do not lie on an ellipsoid: record the six faces, keep "
+        raise FitError("the %s readings do not lie on an ellipsoid: record the six faces, keep "
                           "the board still and away from magnets" % what)
     if a[0] < 0:
         a, b, c = -a, -b, -c
     x0 = -b / a
     k = float(np.sum(a * x0 * x0) - c)
     if k <= 0:
-        raise DipcalError("the %s ellipsoid fit failed (imaginary ellipsoid): record the six faces" % what)
+        raise FitError("the %s ellipsoid fit failed (imaginary ellipsoid): record the six faces" % what)
     H = np.diag(np.sqrt(a / k)) / s0
     h = c0 + s0 * x0
     info = {"sv_ratio": float(s[-2] / s[0]), "sv": s, "kind": "axes"}
@@ -108,7 +116,8 @@ def distinct_poses(U, W, deg=10.0):
 
 
 def unit_rows(X):
-    return X / np.linalg.norm(X, axis=1)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return X / np.linalg.norm(X, axis=1)[:, None]
 
 
 def alignment_fit(U, W):
@@ -130,15 +139,15 @@ def alignment_fit(U, W):
 
 def detect_axes(U, W):
     """Signed-permutation candidates from the dip constancy of unit vectors U (accel) and
-    W (mag, symmetric ellipsoid frame).  Returns a dict with, for both signs s = +1, -1:
-    P (axis map), R0 (rotation), d (= f.Rm) and the det of P."""
+    W (mag, symmetric ellipsoid frame).  Returns a dict with ``info`` (``m_spread``: ratio of
+    the singular values of M, 1 for a scaled rotation; ``gap``: smallest / second-smallest
+    singular value of the linear system; ``determined``: both small enough to decide the map)
+    and, for both signs s = +1, -1, ``candidates``: P (axis map), R0 (rotation), d (= f.Rm),
+    the det of P and the angle of R0.  Deciding (or refusing) is the caller's: with a known
+    axis map this is only a check (``with_known_map``)."""
     M, d, info = alignment_fit(U, W)
-    if info["m_spread"] > 2.0 or info["gap"] > 0.5:
-        raise DipcalError("the relation between the accelerometer and magnetometer axes is not "
-                          "determined by these poses (all rotations about one axis, or some poses near a "
-                          "magnet or steel or taken while moving?): record the 12- or 24-pose plan again, "
-                          "still and away from metal")
-    out = {"info": info, "candidates": []}
+    info["determined"] = bool(info["m_spread"] <= 2.0 and info["gap"] <= 0.5)
+    out = {"info": info, "candidates": [], "M": M}
     for s in (1.0, -1.0):
         Ms = s * M
         P, ang = gauge.nearest_signed_permutation(Ms, det_sign=np.linalg.det(Ms))
@@ -146,6 +155,24 @@ def detect_axes(U, W):
         out["candidates"].append({"sign": s, "P": P, "R0": R0, "d": s * d, "det": float(np.linalg.det(P)),
                                   "angle_deg": gauge.angle_deg(R0)})
     return out
+
+
+def with_known_map(det, P_known):
+    """The candidate of ``detect_axes`` output ``det`` for the known axis map P_known: the
+    sign s whose s M is nearest to P_known (trace), R0 = proj_SO3(s M P^T).  Returns
+    (candidate, the map detected for that sign)."""
+    P_known = np.asarray(P_known, float)
+    M = det["M"]
+    if det["info"]["determined"]:
+        # det(s M) = s det(M) must have the map's handedness (a trace test would fail for a
+        # die mounted turned by 180 deg, whose rotation has trace -1)
+        s = 1.0 if np.linalg.det(M) * np.linalg.det(P_known) > 0 else -1.0
+    else:
+        s = 1.0 if float(np.sum(P_known * M)) >= 0 else -1.0
+    c = [c for c in det["candidates"] if c["sign"] == s][0]
+    R0 = gauge.project_so3(s * M @ P_known.T)
+    cand = dict(c, P=P_known, R0=R0, det=float(np.linalg.det(P_known)), angle_deg=gauge.angle_deg(R0))
+    return cand, c["P"]
 
 
 def distinct_directions(U, deg=10.0):
@@ -170,53 +197,136 @@ def magnitude_residuals(Y, H, v):
     return np.linalg.norm(Y @ H.T - v, axis=1) - 1.0
 
 
-def robust_ellipsoid_fit(Y, what="sensor", trials=300, subset=12, inlier_tol=0.01, seed=0, kind="full"):
-    """Ellipsoid fit that survives a minority of bad rows (poses near a magnet, moving).
+def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", seed=0):
+    """Ellipsoid fit on pose (group) means that survives a minority of bad poses (a magnet
+    nearby, moving).
 
-    Least squares first; if its worst magnitude residual is above 2 %, a deterministic
-    random-subset search (``trials`` fits on ``subset`` rows, RANSAC) keeps the fit with the
-    most rows within ``inlier_tol``, then refits on those and re-admits every row within 8
-    robust sigmas of that fit.  (The trigger is absolute on purpose: a least-squares fit that
-    absorbed a few disturbed poses inflates any noise estimate taken from its residuals.)
-    Returns (H, h, v, info, inliers) with ``inliers`` a boolean mask.  ``kind='axes'``
-    fits the axis-aligned ellipsoid (``axes_ellipsoid_fit``) instead of the full one."""
+    ``gi`` is a ``segments.GroupIndex`` over the rows of Y (default: every row its own
+    group); ``sig_row`` the per-row noise sd (per axis, Y units; None: unknown, then the
+    scatter of the groups is the noise).  The least-squares fit on the group means is
+    screened: a group is out when its standardised residual (``group_sd``) exceeds
+    ``max(Z_FLOOR, sqrt(chi2_1.isf(0.01 / G)))``.  Only then a random-subset search over
+    *groups* (``RANSAC_TRIALS`` fits of p + 2 groups, every subset when there are fewer)
+    keeps the fit with most groups within the threshold, refitted on those (twice).
+    Returns (H, h, v, info, inliers) with ``inliers`` a boolean mask over the rows
+    (rows of rejected groups False) and info's ``groups_out`` (group indices), ``z`` and
+    ``z_threshold``.  ``kind='axes'``: the axis-aligned ellipsoid (6 parameters)."""
     Y = np.asarray(Y, float)
+    N = len(Y)
+    if gi is None:
+        gi = segments.GroupIndex(None, np.ones(N, bool))
     efit = axes_ellipsoid_fit if kind == "axes" else ellipsoid_fit
-    H, h, v, info = efit(Y, what)
-    r = magnitude_residuals(Y, H, v)
-    med = np.median(r)
-    sig = 1.4826 * np.median(np.abs(r - med)) + 1e-12
-    n = len(Y)
-    if np.max(np.abs(r - med)) <= 0.02 or n < subset + 3:
-        return H, h, v, info, np.ones(n, bool)
+    p = 6 if kind == "axes" else 9
+    Yg = gi.means(Y)
+    n_g = gi.counts
+    G = gi.G
+    if sig_row is None:
+        sig_g = None
+        w = np.sqrt(n_g)
+    else:
+        r_ = gi.rows()
+        s2 = np.bincount(gi.gid[r_], np.asarray(sig_row, float)[r_] ** 2, minlength=G) / n_g
+        sig_g = np.sqrt(s2 / n_g)
+        w = 1.0 / np.maximum(sig_g, 1e-300)
+    w = w / np.mean(w)
+    zthr = max(Z_FLOOR, segments.gross_z(G, k=1))
+    try:
+        H, h, v, info = efit(Yg, what, w)
+    except FitError as e:
+        # a few bad poses can make the least-squares quadric no ellipsoid at all
+        if G < p + 3:
+            raise
+        first_error = e
+        sd = None
+    else:
+        first_error = None
+        lev = _leverage(Yg, w, kind) if G > p + 1 else np.full(G, min(0.9, p / max(G, 1)))
+        r = magnitude_residuals(Yg, H, v) / np.sqrt(np.maximum(1.0 - lev, 0.05))
+        sd = group_sd(r, None if sig_g is None else _radial_noise(Yg, H, v, sig_g), p)
+        z = r / sd
+        info.update({"z": z, "z_threshold": zthr, "groups_out": np.zeros(0, int), "ransac": False, "groups": G})
+        if np.all(np.abs(z) <= zthr) or G < p + 3:
+            return H, h, v, info, gi.keep.copy()
     rng = np.random.default_rng(seed)
+    s = p + 2
+    if math.comb(G, s) <= RANSAC_TRIALS:
+        subsets = [np.array(c) for c in combinations(range(G), s)]
+    else:
+        subsets = [rng.choice(G, size=s, replace=False) for _ in range(RANSAC_TRIALS)]
     best = None
-    # score on at most 2000 rows (bounded cost for raw-sample logs)
-    tol = inlier_tol
-    score_rows = np.arange(n) if n <= 2000 else np.sort(rng.choice(n, size=2000, replace=False))
-    Ysc = Y[score_rows]
-    for _ in range(trials):
-        idx = rng.choice(n, size=subset, replace=False)
+    for idx in subsets:
         try:
-            Hs, hs, vs, _ = efit(Y[idx], what)
-        except Exception:
+            Hs, hs, vs, _ = efit(Yg[idx], what, w[idx])
+        except FitError:
             continue
-        rs = np.abs(magnitude_residuals(Ysc, Hs, vs))
-        inl = rs < tol
-        score = (int(inl.sum()), -float(np.median(rs[inl])) if inl.any() else -1.0)
+        rs = magnitude_residuals(Yg, Hs, vs)
+        if sd is None:          # no first fit: the subset's own scatter sets the scale
+            sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p)
+            zs = np.abs(rs) / sd
+            sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p,
+                          zs <= np.median(zs) * 3)
+        rs = np.abs(rs) / sd
+        inl = rs <= zthr
+        score = (int(inl.sum()), -float(np.median(rs[inl])) if inl.any() else -1e300)
         if best is None or score > best[0]:
-            best = (score, (Hs, vs))
-    if best is None or best[0][0] < max(9, len(score_rows) // 2):
-        return H, h, v, info, np.ones(n, bool)
-    inl = np.abs(magnitude_residuals(Y, best[1][0], best[1][1])) < tol
-    H, h, v, info = efit(Y[inl], what)
-    # re-admit rows consistent with the refined fit
-    r = magnitude_residuals(Y, H, v)
-    # noise from all rows (MAD, robust to the minority of bad ones; the RANSAC inliers
-    # alone would be truncated at inlier_tol and understate it)
-    med = np.median(r)
-    sig = 1.4826 * np.median(np.abs(r - med)) + 1e-12
-    inl = np.abs(r - med) <= max(8.0 * sig, 0.005)
-    H, h, v, info = efit(Y[inl], what)
-    info["ransac"] = True
-    return H, h, v, info, inl
+            best = (score, inl)
+    if best is None or best[0][0] < max(p + 1, (G + 1) // 2):
+        if first_error is not None:
+            raise first_error
+        return H, h, v, info, gi.keep.copy()
+    inl = best[1]
+    for _ in range(3):
+        H, h, v, info2 = efit(Yg[inl], what, w[inl])
+        n_in = int(inl.sum())
+        r = magnitude_residuals(Yg, H, v)
+        r[inl] /= math.sqrt(max(1.0 - p / n_in, 0.05))
+        sr = None if sig_g is None else _radial_noise(Yg, H, v, sig_g)
+        sd = group_sd(r, sr, p, inl)
+        z = r / sd
+        inl_new = np.abs(z) <= zthr
+        if inl_new.sum() < p + 1 or np.array_equal(inl_new, inl):
+            break
+        inl = inl_new
+    H, h, v, info2 = efit(Yg[inl], what, w[inl])
+    info2.update({"z": z, "z_threshold": zthr, "groups_out": np.nonzero(~inl)[0], "ransac": True, "groups": G})
+    rows = gi.keep.copy()
+    rr = gi.rows()
+    rows[rr] = inl[gi.gid[rr]]
+    return H, h, v, info2, rows
+
+
+Z_FLOOR = 4.0          # smallest screening threshold (standardised pose-mean residual)
+RANSAC_TRIALS = 500
+
+
+def _radial_noise(Yg, H, v, sig_g):
+    """Noise of |H y - v| - 1 for group means of noise sd sig_g (per axis): sig |H^T u|."""
+    z = Yg @ H.T - v
+    u = z / np.linalg.norm(z, axis=1)[:, None]
+    return sig_g * np.linalg.norm(u @ H, axis=1)
+
+
+def _leverage(Yg, w, kind):
+    """Leverage of each point in the (weighted) algebraic fit."""
+    X = (Yg - Yg.mean(0)) / (np.sqrt(np.mean(np.sum((Yg - Yg.mean(0)) ** 2, 1))) or 1.0)
+    D = quadric_design(X) if kind != "axes" else np.column_stack([X * X, 2 * X, np.ones(len(X))])
+    Q, _ = np.linalg.qr(D * w[:, None])
+    return np.sum(Q * Q, 1)
+
+
+def group_sd(r, sr, p, use=None):
+    """The sd of each group's magnitude residual r: sqrt(sr^2 + tau^2) with sr the radial
+    noise of the group mean and tau^2 the scatter between groups beyond it (robust, from the
+    MAD of r / sr over the groups ``use``), so that a real session whose poses disagree a
+    little more than their sample noise does not make every pose an outlier; sr None
+    (noise unknown): the MAD scale of r itself."""
+    use = np.ones(len(r), bool) if use is None else use
+    G = int(use.sum())
+    corr = math.sqrt(G / max(1.0, G - p)) if G > p else 1.0
+    if sr is None:
+        ru = r[use]
+        return np.full(len(r), 1.4826 * np.median(np.abs(ru - np.median(ru))) * corr + 1e-15)
+    zr = r[use] / sr[use]
+    k = 1.4826 * np.median(np.abs(zr - np.median(zr))) * corr
+    tau2 = max(k * k - 1.0, 0.0) * float(np.median(sr[use] ** 2))
+    return np.sqrt(sr * sr + tau2) + 1e-15

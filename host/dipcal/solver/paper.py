@@ -20,7 +20,9 @@ e_a,k = f_k - H_a y_a,k + v_a, n_k = |f_k|^2 - 1, s_k = d - f_k^T R m_k::
 Step rule: Armijo backtracking line search along -grad, c = 1e-4, halving the step; the
 trial step starts at twice the last accepted one.  Stopping rule: the relative decrease of
 J over the last ``WINDOW`` iterations is below ``ftol`` (default 1e-9 per iteration on
-average), or |grad| <= 1e-12 (1 + J), or ``max_iter`` iterations.
+average), or |grad| <= 1e-12 (1 + J); or, unconverged, ``max_iter`` (200,000) iterations
+or ``MAX_TIME_S`` (60 s) of wall time, whichever comes first (status 0 / -2, with a
+message that says so).  ``progress(iteration, cost)`` is called every ``PROGRESS_EVERY_S``.
 
 Initialisation (paper, Section 3.3): H_a = I on data scaled to |y_a| ~ 1, v_a = 0;
 H_m, v_m from the ellipsoid fit (times the detected axis map), d = -sin(expected dip) (the
@@ -39,6 +41,15 @@ MAX_ITER = 200000
 FTOL = 1e-9
 WINDOW = 20
 ARMIJO_C = 1e-4
+MAX_TIME_S = 60.0         # wall-clock limit of one descent (status -2 when reached)
+PROGRESS_EVERY_S = 0.5
+TERMINATION_MESSAGES = {
+    -2: "time limit reached before convergence",
+    0: "maximum number of iterations reached",
+    1: "gradient below tolerance",
+    2: "relative decrease over the window below ftol",
+    4: "line search failed (no decrease along -grad: converged to machine precision)",
+}
 
 
 def pack(Ha, va, F, Hm, vm, M, R, d):
@@ -124,20 +135,26 @@ def constrained_cost(Ha, va, F, Hm, vm, M, R, d, Ya, Ym, w):
     return float(np.sum(la * np.sum(ea * ea, 1)) + np.sum(lm * np.sum(em * em, 1)) + np.sum(ll * s * s))
 
 
-def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW, keep_history=True):
-    """Armijo-backtracking gradient descent; returns (x, info)."""
+def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW, keep_history=True,
+                     max_time_s=MAX_TIME_S, progress=None, progress_every_s=PROGRESS_EVERY_S):
+    """Armijo-backtracking gradient descent; returns (x, info) with info's status one of
+    ``TERMINATION_MESSAGES``.  ``progress(iteration, cost)`` is called about every
+    ``progress_every_s`` seconds (and at the end); the descent stops after ``max_iter``
+    iterations (status 0) or ``max_time_s`` seconds (status -2)."""
+    t_start = time.perf_counter()
+    t_report = t_start
     x = np.array(x0, float)
     J = cost(x, Ya, Ym, w)
     hist = [J]
     t = 1e-3
     nfev = 1
-    status, message = 0, "maximum number of iterations reached"
+    status = 0
     nit = 0
     for it in range(max_iter):
         g = gradient(x, Ya, Ym, w)
         gg = float(g @ g)
         if np.sqrt(gg) <= 1e-12 * (1.0 + J):
-            status, message = 1, "gradient below tolerance"
+            status = 1
             break
         t *= 2.0
         while True:
@@ -150,7 +167,7 @@ def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW,
             if t < 1e-30:
                 break
         if t < 1e-30:
-            status, message = 2, "line search failed (no decrease along -grad)"
+            status = 4
             break
         x, J = xn, Jn
         nit = it + 1
@@ -159,18 +176,38 @@ def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW,
         if nit > window and len(hist) > window:
             old = hist[-1 - window]
             if (old - J) <= ftol * window * max(J, 1e-300):
-                status, message = 1, "relative decrease over %d iterations below ftol" % window
+                status = 2
                 break
+        if nit % 64 == 0:
+            now = time.perf_counter()
+            if progress is not None and now - t_report >= progress_every_s:
+                t_report = now
+                progress(nit, J)
+            if max_time_s is not None and now - t_start > max_time_s:
+                status = -2
+                break
+    if progress is not None:
+        progress(nit, J)
+    message = TERMINATION_MESSAGES[status]
+    if status == -2:
+        message += " (%g s, %d iterations; the paper's gradient descent needs many thousands of iterations: " \
+                   "use --method exact)" % (max_time_s, nit)
+    elif status == 0:
+        message += " (%d)" % max_iter
+    elif status == 2:
+        message = "relative decrease over %d iterations below ftol" % window
     return x, {"status": status, "message": message, "nit": nit, "nfev": nfev, "cost": J, "history": hist}
 
 
-def solve(st, Ya, Ym, w=None, max_iter=MAX_ITER, ftol=FTOL):
-    """Run the paper's method from an exact.State (its F, M, Ha, ... as the start)."""
+def solve(st, Ya, Ym, w=None, max_iter=MAX_ITER, ftol=FTOL, max_time_s=MAX_TIME_S, progress=None):
+    """Run the paper's method from an exact.State (its F, M, Ha, ... as the start); limits
+    and ``progress`` as in ``gradient_descent``."""
     w = dict(DEFAULT_WEIGHTS if w is None else w)
     t0 = time.perf_counter()
     N = len(Ya)
     x0 = pack(st.Ha, st.va, st.F, st.Hm, st.vm, st.M, st.R, st.d)
-    x, info = gradient_descent(x0, Ya, Ym, w, max_iter=max_iter, ftol=ftol)
+    x, info = gradient_descent(x0, Ya, Ym, w, max_iter=max_iter, ftol=ftol, max_time_s=max_time_s,
+                              progress=progress)
     el = time.perf_counter() - t0
     Ha, va, F, Hm, vm, M, R, d = unpack(x, N)
     out = exact.State(Ha, va, st.P.T @ Hm, st.P, vm, R, float(np.clip(d, -1, 1)), F, M)

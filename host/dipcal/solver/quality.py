@@ -24,14 +24,15 @@ import math
 
 import numpy as np
 
+from dipcal import model_np, rotations
 from dipcal.solver import exact, gauge, init
 
 _RAD = 180.0 / math.pi
 
 
-def row_scores(st, ya, ym, idx):
-    """Per-row accel magnitude error, field magnitude error and dip deviation (rad) for
-    all rows (uses the fitted state; rows outside idx included)."""
+def row_scores(st, ya, ym):
+    """Per-row accel magnitude error, field magnitude error and dip deviation (rad) of
+    every row at the fitted state."""
     u = ya @ st.Ha.T - st.va
     w = ym @ st.Hm.T - st.vm
     nu = np.linalg.norm(u, axis=1)
@@ -40,34 +41,6 @@ def row_scores(st, ya, ym, idx):
     dip_row = -np.arcsin(np.clip(dots, -1, 1))
     dip = -math.asin(max(-1.0, min(1.0, st.d)))
     return nu - 1.0, nw - 1.0, dip_row - dip
-
-
-def row_outliers(st, ya, ym, idx, z, rows=None, keep_all=False):
-    """Rows whose standardised residual exceeds z robust sigmas (and an absolute floor: 0.5 %
-    gravity, 1 % field, 0.5 deg dip), the robust centre and sigma taken over the rows idx.
-    ``rows`` (default idx) are the rows scored; ``keep_all`` returns every scored row.
-    Returns [(row, reason, score)] with score the largest standardised residual of the
-    row (in sigmas; 0 when under the floor)."""
-    ea, em, ed = row_scores(st, ya, ym, idx)
-    rows = np.asarray(idx if rows is None else rows, int)
-    worst = {int(i): (0.0, "") for i in rows} if keep_all else {}
-    for r, what, floor, fmt in ((ea, "gravity magnitude", 0.005, "%+.1f %%"),
-                                (em, "field magnitude", 0.01, "%+.1f %%"),
-                                (ed, "dip", math.radians(0.5), "%+.2f deg")):
-        x = r[idx]
-        med = np.median(x)
-        sig = 1.4826 * np.median(np.abs(x - med)) + 1e-12
-        dev = r[rows] - med
-        sc = np.abs(dev) / sig
-        sc = np.where(np.abs(dev) > floor, sc, 0.0)
-        for j in np.nonzero(sc > z)[0] if not keep_all else range(len(rows)):
-            i = int(rows[j])
-            val = dev[j] * (100.0 if what != "dip" else _RAD)
-            if i not in worst or sc[j] > worst[i][0]:
-                hint = {"gravity magnitude": "moving?", "field magnitude": "magnet or steel nearby?",
-                        "dip": "magnet or steel nearby, or moving?"}[what]
-                worst[i] = (float(sc[j]), "%s off by %s (%s)" % (what, fmt % val, hint))
-    return [(i, worst[i][1], worst[i][0]) for i in sorted(worst)]
 
 
 def _globals_step(st, dg):
@@ -88,26 +61,13 @@ def _file_quantities(st, sa, sm, R_ref):
 
 
 def test_orientations(k=100, max_tilt_deg=60.0, seed=12345):
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < k:
-        from dipcal.simulate import random_rotations
-        C = random_rotations(rng, 4 * k)
-        tilt = np.degrees(np.arccos(np.clip(C[:, 2, 2], -1, 1)))
-        out.extend(list(C[tilt <= max_tilt_deg]))
-    return np.array(out[:k])
-
-
-def heading_deg(Fc, Bc):
-    east = np.cross(Bc, Fc)
-    north = np.cross(Fc, east)
-    return np.degrees(np.arctan2(east[:, 0], north[:, 0] / np.linalg.norm(Fc, axis=1)))
+    return rotations.tilted_rotations(np.random.default_rng(seed), k, max_tilt_deg)
 
 
 def _headings(st, ya, ym):
     Fc = ya @ st.Ha.T - st.va
     Bc = (ym @ st.Hm.T - st.vm) @ st.R.T
-    return heading_deg(Fc, Bc)
+    return model_np.heading_deg(Fc, Bc)
 
 
 def heading_sd(st, cov, k=100):
@@ -266,7 +226,7 @@ def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected
     sigma_m) when the noise level is known (log sd / sqrt(n), or given); with ML weights the
     reduced chi-square then says how far the poses disagree beyond that noise."""
     notes = []
-    ea, em, ed = row_scores(st, ya, ym, idx)
+    ea, em, ed = row_scores(st, ya, ym)
     q = {"rows_used": int(len(idx)), "rows_rejected": int(n_rows - len(idx)),
          "accel_norm_rms_pct": float(100 * np.sqrt(np.mean(ea[idx] ** 2))),
          "mag_norm_rms_pct": float(100 * np.sqrt(np.mean(em[idx] ** 2))),
