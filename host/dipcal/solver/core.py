@@ -66,8 +66,10 @@ MIN_DISTINCT = 9
 CAUCHY_C = 4.0            # Cauchy scale on t (chi_3 standardised): 98 % efficiency on clean rows
 GROSS_FLOOR = 5.0         # smallest gross-outlier threshold on t
 READMIT = 0.8             # a rejected row comes back below READMIT x the gross threshold
+MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 MOTION_REFUSE = 0.5       # more than this fraction rejected: refuse (the board was moving)
 CHI2_3_MEDIAN = 2.366
+MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
 FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
@@ -120,6 +122,13 @@ def _drop(d, mask, reason_of):
     d.keep &= ~mask
 
 
+def _norms(Y):
+    """Row norms without overflow or underflow (|y| = m |y / m|, m the row's max |y_i|)."""
+    m = np.max(np.abs(Y), axis=1)
+    safe = np.where(m > 0, m, 1.0)
+    return m * np.sqrt(np.sum((Y / safe[:, None]) ** 2, 1))
+
+
 def _saturated(Y, full_scale):
     """Rows with an axis at (or beyond) 99.5 % of full scale, or, without a known range,
     at a clipped extreme: the column's extreme value repeated in 3+ rows (the other axes
@@ -146,7 +155,7 @@ def _saturated(Y, full_scale):
 def _units_check(d):
     ua = d.units[0]
     rows = np.nonzero(d.keep)[0]
-    na = np.linalg.norm(d.Ya[rows], axis=1)
+    na = _norms(d.Ya[rows])
     med = float(np.median(na))
     lo, hi = np.percentile(na, [5, 95])
     if lo > 0 and hi / lo > 4.0:
@@ -187,9 +196,9 @@ def _noise_from_sd(sd, n, scale, N):
     if sd.shape != (N, 3) or n.shape != (N,) or not np.all(np.isfinite(sd)) or np.any(~np.isfinite(n)) \
             or np.any(n < 2):
         return None
-    var = np.mean(sd * sd, 1) / n / (scale * scale)
-    if not np.all(np.isfinite(var)):
-        return None
+    var = np.mean((sd / scale) ** 2, 1) / n
+    if not np.all(np.isfinite(var)) or np.any(var > 1.0) or np.any((var > 0) & (var < 1e-24)):
+        return None                  # sd or n beyond anything a sensor gives: not used
     if np.any(var <= 0):
         pos = var[var > 0]
         if not len(pos):
@@ -204,15 +213,24 @@ def prepare(d):
     Ya, Ym = d.Ya, d.Ym
     bad = ~(np.all(np.isfinite(Ya), 1) & np.all(np.isfinite(Ym), 1))
     _drop(d, bad, lambda i: "not a finite number")
-    na = np.linalg.norm(np.where(d.keep[:, None], Ya, 0.0), axis=1)
-    nm = np.linalg.norm(np.where(d.keep[:, None], Ym, 0.0), axis=1)
+    na = _norms(np.where(d.keep[:, None], Ya, 0.0))
+    nm = _norms(np.where(d.keep[:, None], Ym, 0.0))
     if d.keep.any():
-        ref_a = float(np.median(na[d.keep]))
-        ref_m = float(np.median(nm[d.keep]))
-        zero_a = d.keep & (na <= 1e-3 * ref_a)
-        zero_m = d.keep & (nm <= 1e-9 * max(ref_m, 1e-300)) & ~zero_a
-        _drop(d, zero_a, lambda i: "accelerometer reads zero (a failed sensor read?)")
-        _drop(d, zero_m, lambda i: "magnetometer reads zero (a failed sensor read?)")
+        # a failed I2C read logs zeros (or denormal garbage): |y| far below the log's own
+        # typical reading; such rows are dropped and listed, and a log of them refused
+        k0 = int(d.keep.sum())
+        for nn, what, rel in ((na, "accelerometer", 1e-3), (nm, "magnetometer", 1e-6)):
+            zero = d.keep & (nn <= rel * float(np.max(nn[d.keep])))
+            if zero.sum() > 0.5 * k0:
+                raise FitError("the %s reads zero in %d of %d rows: is it connected and enabled? (check the "
+                               "wiring, the I2C address and the logger's sensor setup)" % (what, zero.sum(), k0))
+            _drop(d, zero, lambda i, what=what: "%s reads zero (a failed sensor read?)" % what)
+    for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
+        if d.keep.any():
+            med = float(np.median(nn[d.keep]))
+            if not (MIN_READING <= med <= MAX_READING):
+                raise FitError("the %s readings are of size %.3g: no sensor reads that in g, m/s2, gauss, uT "
+                               "or counts; check the log's columns and units" % (what, med))
     for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", d.ranges[0]), (Ym, "magnetometer", d.ranges[1]))):
         sat = _saturated(np.where(d.keep[:, None], Y, 0.0), fs) & d.keep
         if sat.any():
@@ -254,11 +272,19 @@ def prepare(d):
         d.faces = True
         d.notes.append("gravity on only %d directions (%d poses): accelerometer started from an axis-aligned "
                        "ellipsoid, its cross-axis terms determined by the dip across headings" % (k_dist, k_pose))
-    if init.coverage(ua_raw) < 0.02:
-        raise FitError("all orientations are rotations about one axis (gravity stays in one plane): "
+    # gravity (field) directions on one circle -- a great circle or a cone: every
+    # orientation a rotation about one axis -- lie in one plane, the ellipsoid is not
+    # determined: the centred directions then have no spread out of that plane
+    if min(init.coverage(ua_raw), init.coverage(init.unit_rows(Ya[rows] - Ya[rows].mean(0)))) < 0.02:
+        raise FitError("all orientations are rotations about one axis (gravity stays on one circle): "
                        "also tilt the board onto its other faces")
-    d.sa = float(np.median(np.linalg.norm(Ya[rows], axis=1)))
-    d.sm = float(np.sqrt(np.mean(np.sum((Ym[rows] - Ym[rows].mean(0)) ** 2, 1))))
+    if init.coverage(init.unit_rows(Ym[rows] - Ym[rows].mean(0))) < 0.02:
+        raise FitError("the field directions lie in one plane (every orientation a rotation about one axis "
+                       "relative to the field): also turn the board to other headings and faces")
+    d.sa = float(np.median(_norms(Ya[rows])))
+    dm = Ym[rows] - Ym[rows].mean(0)
+    cm = float(np.max(np.abs(dm))) or 1.0
+    d.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
     if not (d.sm > 0 and np.isfinite(d.sm)):
         raise FitError("the magnetometer readings do not change between samples: turn the board through "
                        "at least 12 different orientations (is the magnetometer connected?)")
@@ -473,7 +499,7 @@ def _run_exact(d, st, idx, lam):
     wm = np.sqrt(lam["m"][idx])
     wl = np.sqrt(lam["al"][idx])
     cb = None
-    if d.progress is not None:
+    if d.progress is not None and d.method == "exact":
         base = d.nit_total
 
         def cb(it, c):
@@ -732,6 +758,16 @@ def calibration(d):
                           "again%s; " % (excess_deg, "" if len(idx) >= 20 else
                                          ", or record the 24-pose plan, whose redundancy finds bad poses")
                           + qual["reason"])
+    # motion: a still accelerometer reads |g| within well under 1 %; a robust scatter of
+    # the gravity magnitude above MOTION_SCATTER means the rows were not still
+    ea = np.linalg.norm(d.ya[idx] @ st.Ha.T - st.va, axis=1) - 1.0
+    scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
+    qual["gravity_scatter_pct"] = 100.0 * scatter
+    if scatter > MOTION_SCATTER:
+        qual["verdict"] = "poor"
+        qual["reason"] = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well "
+                          "under 1 %%): the board was moving; hold it still at each orientation, or turn it slowly "
+                          "and smoothly; " % (100.0 * scatter) + qual["reason"])
     w = d.irls["w"]
     wk = w[d.keep]
     robust_rec = None

@@ -116,8 +116,12 @@ def distinct_poses(U, W, deg=10.0):
 
 
 def unit_rows(X):
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return X / np.linalg.norm(X, axis=1)[:, None]
+    """Rows scaled to unit length (scaled by their largest entry first: no overflow for
+    huge readings, no underflow for tiny ones; a zero row stays NaN)."""
+    X = np.asarray(X, float)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        Xs = X / np.max(np.abs(X), axis=1)[:, None]
+        return Xs / np.sqrt(np.sum(Xs * Xs, 1))[:, None]
 
 
 def alignment_fit(U, W):
