@@ -69,6 +69,8 @@ READMIT = 0.8             # a rejected row comes back below READMIT x the gross 
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 MOTION_REFUSE = 0.5       # more than this fraction rejected: refuse (the board was moving)
 CHI2_3_MEDIAN = 2.366
+MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
+MIN_SV_RATIO = 0.01       # unless the 2nd-smallest is a sizeable part of the largest (clean: >= 0.07)
 MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
@@ -278,16 +280,16 @@ def prepare(d):
     if min(init.coverage(ua_raw), init.coverage(init.unit_rows(Ya[rows] - Ya[rows].mean(0)))) < 0.02:
         raise FitError("all orientations are rotations about one axis (gravity stays on one circle): "
                        "also tilt the board onto its other faces")
-    if init.coverage(init.unit_rows(Ym[rows] - Ym[rows].mean(0))) < 0.02:
+    dm = Ym[rows] - Ym[rows].mean(0)
+    cm = float(np.max(np.abs(dm)))
+    if not cm > 1e-9 * float(np.max(np.abs(Ym[rows]))):
+        raise FitError("the magnetometer readings do not change between samples: turn the board through "
+                       "at least 12 different orientations (is the magnetometer connected?)")
+    if init.coverage(init.unit_rows(dm)) < 0.02:
         raise FitError("the field directions lie in one plane (every orientation a rotation about one axis "
                        "relative to the field): also turn the board to other headings and faces")
     d.sa = float(np.median(_norms(Ya[rows])))
-    dm = Ym[rows] - Ym[rows].mean(0)
-    cm = float(np.max(np.abs(dm))) or 1.0
     d.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
-    if not (d.sm > 0 and np.isfinite(d.sm)):
-        raise FitError("the magnetometer readings do not change between samples: turn the board through "
-                       "at least 12 different orientations (is the magnetometer connected?)")
     d.ya = np.where(d.keep[:, None], Ya, 0.0) / d.sa
     d.ym = np.where(d.keep[:, None], Ym, 0.0) / d.sm
     # per-row noise (normalised units)
@@ -364,16 +366,17 @@ def initial_fit(d):
         Ha0, ha0, va0, infa = efit(d.ya[rows], "accelerometer")
         Hm0, hm0, vm0, infm = init.ellipsoid_fit(d.ym[rows], "magnetometer")
         d.screened = np.zeros(d.N0, bool)
-    if infa["sv_ratio"] < 1e-6 or infm["sv_ratio"] < 1e-6:
-        raise FitError("the orientations do not determine the %s ellipsoid: record 12 or more poses "
-                       "spread over all faces" % ("accelerometer" if infa["sv_ratio"] < 1e-6 else "magnetometer"))
+    for what, inf in (("accelerometer", infa), ("magnetometer", infm)):
+        if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
+            # a second quadric (a cylinder, a pair of planes) fits the readings within their
+            # noise: e.g. rotations about one axis at two tilts
+            raise FitError("the orientations do not determine the %s ellipsoid (another quadric fits them as "
+                           "well: singular values %.3g, %.3g of the fit): record 12 or more poses spread over all "
+                           "faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0]))
     d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
     use = d.keep & ~d.screened
     d.U = init.unit_rows(d.ya[use] @ Ha0.T - va0)
     d.W = init.unit_rows(d.ym[use] @ Hm0.T - vm0)
-    if init.coverage(d.W) < 0.01:
-        raise FitError("the field direction hardly changes between poses (coplanar field directions): also "
-                       "turn the board to several headings")
     return d
 
 

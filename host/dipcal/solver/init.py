@@ -44,7 +44,9 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     weights of the algebraic residuals (e.g. 1 / noise of a pose mean).
 
     Returns (H, h, v, info) where info has 'sv_ratio' (second-smallest / largest singular
-    value of the design; small means the points do not determine an ellipsoid)."""
+    value of the design; small means the points do not determine an ellipsoid) and 'gap'
+    (second-smallest / smallest: near 1 when a second quadric fits as well as the ellipsoid,
+    the smallest being the noise's; clean sessions show 15-800, see ``core.MIN_GAP``)."""
     c0, s0, X = _normalised(Y, what)
     D = quadric_design(X)
     if w is not None:
@@ -69,7 +71,7 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     Hn = gauge.sym_sqrt(A / k)
     H = Hn / s0
     h = c0 + s0 * x0
-    info = {"sv_ratio": float(s[-2] / s[0]), "sv": s}
+    info = {"sv_ratio": float(s[-2] / s[0]), "sv": s, "gap": float(s[-2] / max(s[-1], 1e-300 * s[0]))}
     return H, h, H @ h, info
 
 
@@ -97,7 +99,8 @@ def axes_ellipsoid_fit(Y, what="sensor", w=None):
         raise FitError("the %s ellipsoid fit failed (imaginary ellipsoid): record the six faces" % what)
     H = np.diag(np.sqrt(a / k)) / s0
     h = c0 + s0 * x0
-    info = {"sv_ratio": float(s[-2] / s[0]), "sv": s, "kind": "axes"}
+    info = {"sv_ratio": float(s[-2] / s[0]), "sv": s, "kind": "axes",
+            "gap": float(s[-2] / max(s[-1], 1e-300 * s[0]))}
     return H, h, H @ h, info
 
 
