@@ -96,14 +96,14 @@ def target_orientation(target):
 
 def plan_orientations(plan, rng, hand_error_deg=20.0):
     """Orientations (K, 3, 3) body -> world for ``plan`` '12' or '24' (the board's plans,
-    ``dipcal_device.plans``), 'random' (24 poses) or an integer K (K random poses).  Planned
+    ``dipcal_device.plans``), 'random' (24 poses), 'random:K' or an integer K (K random poses).  Planned
     poses get a hand placement error: a rotation about the body axes with each Euler angle
     uniform in +-``hand_error_deg`` (the paper's figure, 20 deg; 0 = placed perfectly)."""
     plan = str(plan)
     if plan in ("12", "24"):
         base = np.array([target_orientation(t) for t in plan_targets(plan)])
     else:
-        k = 24 if plan == "random" else int(plan)
+        k = 24 if plan == "random" else int(plan.split(":", 1)[1] if plan.startswith("random:") else plan)
         if k < 1:
             raise ValueError("number of poses must be positive")
         return random_rotations(rng, k)
@@ -373,3 +373,33 @@ def evaluate(cal, truth, k=200, seed=7, max_tilt_deg=60.0):
     Kt = np.asarray(truth["accel"]["T"]) @ np.asarray(truth["R"]) @ np.linalg.inv(np.asarray(truth["mag"]["T"]))
     out["K_rel"] = float(np.linalg.norm(Ke - Kt) / np.linalg.norm(Kt))
     return out
+
+
+def session(seed, plan="12", raw=False, units=("g", "gauss"), per_pose=None, hand_error_deg=20.0,
+            disturbed=0, moving=0.0, n_random=None):
+    """One simulated session as ``dipcal simulate`` makes it, in the log's units: returns
+    (truth, sim) with the truth scaled to ``units`` and ``sim`` converted (``sim["groups"]``
+    = pose - 1 per row).  ``plan`` as ``plan_orientations`` ('random:12': 12 random poses);
+    ``n_random``: that many random rows of one sample each (``--n``), ``plan`` ignored."""
+    rng = np.random.default_rng(seed)
+    truth = make_truth(rng)
+    if n_random is not None:
+        C = random_rotations(rng, int(n_random))
+        per_pose = per_pose or 1
+    else:
+        C = plan_orientations(plan, rng, hand_error_deg)
+        per_pose = per_pose or 100
+    sim = simulate(truth, C, rng, per_pose=per_pose, disturbed=disturbed, moving=moving, raw=raw)
+    sim, sa, sm = convert_units(sim, units[0], units[1])
+    sim["groups"] = np.asarray(sim["pose"], int) - 1
+    return scale_truth(truth, sa, sm, units[0], units[1]), sim
+
+
+def dip_spread(cal, Ya, Ym):
+    """Spread of the per-sample dip (deg) of readings under a calibration: (sd, robust sd
+    = 1.4826 MAD).  Held-out rows of a hand-held stream measure how well a fit generalises;
+    the robust sd is the one not set by the moving samples themselves."""
+    from dipcal import model_np
+    F, B = model_np.apply(cal, Ya, Ym)
+    dd = model_np.dip_deg(F, B)
+    return float(np.std(dd)), float(1.4826 * np.median(np.abs(dd - np.median(dd))))

@@ -67,7 +67,6 @@ CAUCHY_C = 4.0            # Cauchy scale on t (chi_3 standardised): 98 % efficie
 GROSS_FLOOR = 5.0         # smallest gross-outlier threshold on t
 READMIT = 0.8             # a rejected row comes back below READMIT x the gross threshold
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
-MOTION_REFUSE = 0.5       # more than this fraction rejected: refuse (the board was moving)
 CHI2_3_MEDIAN = 2.366
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.01       # unless the 2nd-smallest is a sizeable part of the largest (clean: >= 0.07)
@@ -436,9 +435,9 @@ def axes(d):
     if P_s is None:
         if not info["determined"]:
             raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
-                           "these poses (singular-value spread %.2f, gap %.2f): give --sensor (e.g. lsm9ds1), or "
-                           "record the 12- or 24-pose plan again, still and away from metal"
-                           % (info["m_spread"], info["gap"]))
+                           "these poses (singular-value spread %.2f, gap %.2f, second solution at %.2g): give "
+                           "--sensor (e.g. lsm9ds1), or record the 12- or 24-pose plan again, still and away from "
+                           "metal" % (info["m_spread"], info["gap"], info["sv2"]))
         cand, note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
         d.notes.append(note)
         d.notes.append("axis map detected: %s (det %+d); residual misalignment %.1f deg"
@@ -671,10 +670,6 @@ def robust_fine_fit(d):
     idx = np.nonzero(w > 0)[0]
     d.idx = idx
     d.lam_used = {k: lam[k] * w for k in lam}
-    if d.robust and (d.keep.sum() - len(idx)) > MOTION_REFUSE * d.keep.sum():
-        raise FitError("%d of %d rows disagree with the others beyond their noise (the board was moving, or a "
-                       "magnet or steel is near): hold the board still at each orientation (the 12-pose plan), "
-                       "or turn it slowly and smoothly, away from metal" % (d.keep.sum() - len(idx), d.keep.sum()))
     if d.method == "paper":
         pw = dict(paper.DEFAULT_WEIGHTS)
         if d.weights_given is not None:

@@ -140,7 +140,8 @@ def alignment_fit(U, W):
     M = M / scale
     d = d / scale
     info = {"gap": float(s[-1] / s[-2]) if s[-2] > 0 else 1.0,
-            "m_spread": float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf}
+            "m_spread": float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf,
+            "sv2": float(s[-2] / s[0]) if s[0] > 0 else 0.0}
     return M, float(d), info
 
 
@@ -153,7 +154,9 @@ def detect_axes(U, W):
     the det of P and the angle of R0.  Deciding (or refusing) is the caller's: with a known
     axis map this is only a check (``with_known_map``)."""
     M, d, info = alignment_fit(U, W)
-    info["determined"] = bool(info["m_spread"] <= 2.0 and info["gap"] <= 0.5)
+    # a second solution family within the noise (s[-2] tiny: e.g. the field along gravity,
+    # where any rotation about it fits) leaves the relation open; clean plans give >= 0.05
+    info["determined"] = bool(info["m_spread"] <= 2.0 and info["gap"] <= 0.5 and info["sv2"] >= 0.01)
     out = {"info": info, "candidates": [], "M": M}
     for s in (1.0, -1.0):
         Ms = s * M
