@@ -68,6 +68,7 @@ GROSS_FLOOR = 5.0         # smallest gross-outlier threshold on t
 READMIT = 0.8             # a rejected row comes back below READMIT x the gross threshold
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 CHI2_3_MEDIAN = 2.366
+LOOSE_FTOL = 1e-8         # intermediate IRLS passes
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.01       # unless the 2nd-smallest is a sizeable part of the largest (clean: >= 0.07)
 MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
@@ -496,7 +497,7 @@ def _state_for(d, st, idx):
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 
-def _run_exact(d, st, idx, lam):
+def _run_exact(d, st, idx, lam, loose=False):
     wa = np.sqrt(lam["a"][idx])
     wm = np.sqrt(lam["m"][idx])
     wl = np.sqrt(lam["al"][idx])
@@ -506,8 +507,11 @@ def _run_exact(d, st, idx, lam):
 
         def cb(it, c):
             d.progress(base + it, c)
-    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or 100,
-                          ftol=d.tol or 1e-12, callback=cb)
+    # intermediate IRLS passes stop early (their weights change anyway); the final pass
+    # converges to the full tolerance
+    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
+                          ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
+                          callback=cb)
     d.time_s += res.time_s
     d.nit_total += res.nit
     return st, res
@@ -557,24 +561,26 @@ def weights(d):
         d.lam_src, d.lam_info, d.st_start = "given", {}, st0
         return d
     if d.sig_a is None or d.sig_m is None:
-        # first pass with unit weights to measure the noise (robustly: a minority of bad
-        # rows must not set it)
-        lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
-        st1, _ = _run_exact(d, st0, idx, lam1)
-        ea = np.linalg.norm(d.ya[idx] @ st1.Ha.T - st1.va, axis=1) - 1.0
-        em = np.linalg.norm(d.ym[idx] @ st1.Hm.T - st1.vm, axis=1) - 1.0
+        # noise unknown: the robust spread (MAD) of the magnitude residuals -- of the
+        # ellipsoid fits (each is its sensor's own ML fit), or, when the accelerometer
+        # started axis-aligned (cross-axis terms still missing), of a first unit-weight fit
+        if d.faces:
+            lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
+            stref, _ = _run_exact(d, st0, idx, lam1, loose=True)
+            d.lam_src = "residuals of a first fit"
+        else:
+            stref = st0
+            d.lam_src = "residuals of the ellipsoid fits"
+        ea = np.linalg.norm(d.ya[idx] @ stref.Ha.T - stref.va, axis=1) - 1.0
+        em = np.linalg.norm(d.ym[idx] @ stref.Hm.T - stref.vm, axis=1) - 1.0
         f = math.sqrt(len(idx) / max(1, len(idx) - 9))
         s1 = 1.4826 * float(np.median(np.abs(ea - np.median(ea)))) * f
         s2 = 1.4826 * float(np.median(np.abs(em - np.median(em)))) * f
         sa_rows = np.full(d.N0, max(s1, 1e-7))
         sm_rows = np.full(d.N0, max(s2, 1e-7))
-        stref = st1
-        d.lam_src = "residuals of a first fit"
     else:
         sa_rows, sm_rows = d.sig_a, d.sig_m
-        lam1 = {"a": 1.0 / sa_rows ** 2, "m": 1.0 / sm_rows ** 2,
-                "al": 1.0 / ((1.0 - d.cand["d"] ** 2) * (sa_rows ** 2 + sm_rows ** 2))}
-        stref, _ = _run_exact(d, st0, idx, lam1)
+        stref = st0
         d.lam_src = d.noise_src
     d.sig_rows = (sa_rows, sm_rows)
     d.lam, d.lam_info = ml_lambdas(d, stref, idx, sa_rows, sm_rows)
@@ -625,13 +631,14 @@ def robust_fine_fit(d):
     scale = 1.0
     passes = 0
     last_t = None
+    final = not d.robust
     for rpass in range(MAX_PASSES):
         passes = rpass + 1
         idx = np.nonzero(w > 0)[0]
         lam_w = {k: lam[k] * w for k in lam}
-        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam_w)
+        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam_w, loose=not final)
         result = res
-        if not d.robust:
+        if final:
             break
         t, comp, raw = standardised(d, st, cand_rows, lam_score)
         inl = w[cand_rows] > 0
@@ -650,21 +657,19 @@ def robust_fine_fit(d):
         stay_out = out_now & ~(t <= READMIT * thr)
         w_new[cand_rows[reject | stay_out]] = 0.0
         if (w_new > 0).sum() < MIN_ROWS:
-            break
+            final = True
+            continue
+        al_old = lam["al"]
         if d.weights_given is None:
             # the dip's weight from the rows this fit trusts (the first fit saw the bad ones)
             lam, d.lam_info = ml_lambdas(d, st, np.nonzero(w_new >= 0.5)[0], *d.sig_rows)
             lam_score = _full(lam, cand_rows, d.N0)
         changed = not np.array_equal(w_new > 0, w > 0)
         dw = float(np.max(np.abs(w_new - w)))
-        if not changed and dw < 1e-3:
-            break
+        dal = float(np.max(np.abs(lam["al"] - al_old) / np.maximum(np.abs(al_old), 1e-300)))
         w = w_new
-    else:
-        # pass limit: one last fit with the last weights, so the answer matches them
-        idx = np.nonzero(w > 0)[0]
-        st, result = _run_exact(d, _state_for(d, st, idx), idx, {k: lam[k] * w for k in lam})
-        passes += 1
+        if (not changed and dw < 1e-2 and dal < 1e-2) or rpass == MAX_PASSES - 2:
+            final = True          # weights settled (or pass limit): one converged pass with them
     d.lam = lam
     d.irls = {"w": w, "passes": passes, "scale": scale, "threshold": thr, "t": last_t}
     idx = np.nonzero(w > 0)[0]
