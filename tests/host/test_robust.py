@@ -395,3 +395,12 @@ def test_exact_progress_callback():
     calls = []
     res = fit_session(truth, sim, ("g", "gauss"), "means", progress=lambda i, c: calls.append(i))
     assert calls and calls == sorted(calls) and res.status > 0
+
+
+def test_chi2_quantiles_match_scipy():
+    stats = pytest.importorskip("scipy.stats")
+    for k in (1, 3):
+        for p in (0.5, 1e-2, 1e-5, 1e-8, 1e-12):
+            assert abs(segments.chi2_isf(p, k) / stats.chi2.isf(p, k) - 1) < 1e-8
+            assert abs(segments.chi2_sf(stats.chi2.isf(p, k), k) / p - 1) < 1e-6
+    assert abs(segments.gross_z(600) - math.sqrt(stats.chi2.isf(0.01 / 600, 3))) < 1e-7

@@ -39,12 +39,37 @@ MAX_SEQUENTIAL_ROWS = 300000
 MAX_NOISE_REL = 0.02
 
 
+def chi2_sf(x, k):
+    """Survival function of chi-square for k = 1 or 3 (closed forms with erfc)."""
+    if x <= 0:
+        return 1.0
+    r = math.sqrt(x)
+    q = math.erfc(r / math.sqrt(2.0))
+    if k == 1:
+        return q
+    if k == 3:
+        return q + math.sqrt(2.0 / math.pi) * r * math.exp(-x / 2.0)
+    raise ValueError("chi2_sf: k must be 1 or 3")
+
+
 def chi2_isf(p, k):
-    """Upper quantile of chi-square with k degrees of freedom (Wilson-Hilferty; within 1 %
-    in the tails used here).  Used instead of scipy.stats, whose import alone takes 0.7 s."""
-    z = NormalDist().inv_cdf(1.0 - p)
-    a = 2.0 / (9.0 * k)
-    return k * max(1.0 - a + z * math.sqrt(a), 0.0) ** 3
+    """Upper p quantile of chi-square with k = 1 or 3 degrees of freedom (bisection on the
+    closed-form survival function; equal to scipy.stats.chi2.isf to 1e-9, without importing
+    scipy.stats, which alone takes 0.7 s)."""
+    if k == 1:
+        return NormalDist().inv_cdf(p / 2.0) ** 2
+    lo, hi = 0.0, 10.0
+    while chi2_sf(hi, k) > p:
+        hi *= 2.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if chi2_sf(mid, k) > p:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-10 * hi:
+            break
+    return 0.5 * (lo + hi)
 
 
 def gross_z(n, k=3, alpha=0.01):
