@@ -211,6 +211,40 @@ def bench_crb(runs, per_pose=100):
             "heading_rms_mean": float(np.mean(heads)), "fit_time_median": float(np.median(times))}
 
 
+_MILLION = r"""
+import resource, sys, time
+import numpy as np
+from dipcal import simulate as S, solver
+N, per = int(sys.argv[1]), int(sys.argv[2])
+rng = np.random.default_rng(1)
+truth = S.make_truth(rng)
+sim = S.simulate(truth, S.random_rotations(rng, N // per), rng, per_pose=per, raw=True)
+m0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+res = solver.fit(sim["Ya"], sim["Ym"], dip_deg=S.DEFAULT_DIP, sensor="LSM9DS1", units=("g", "gauss"))
+t = time.perf_counter() - t0
+m1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+ev = S.evaluate(res.calibration, truth)
+print("%d %.2f %.0f %.0f %d %d %.4f" % (N, t, m0 / 1024, m1 / 1024, res.robust["passes"], res.nit,
+                                        ev["heading_rms_deg"]))
+"""
+
+
+def bench_large(sizes, per_pose=500):
+    """``solver.fit`` alone on raw streams (no pose column: still segments found) of
+    ``per_pose`` samples per random pose, each size in a fresh process for its peak memory."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.join(HERE, "..", "host"),
+                                                       os.path.join(HERE, "..", "shared_model")]))
+    out = []
+    for N in sizes:
+        r = subprocess.run([sys.executable, "-c", _MILLION, str(N), str(per_pose)], capture_output=True, text=True,
+                           env=env)
+        if r.returncode:
+            raise SystemExit(r.stderr)
+        out.append(r.stdout.split())
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (>= 50)")
@@ -239,6 +273,15 @@ def main():
                                                                   r["paper_status"], 1e3 * r["exact_pw_s"],
                                                                   r["ratio"], r["cost_gap"]))
     print()
+    if not args.quick:
+        print("## solver.fit on raw streams (500 samples per random pose, no pose column), one process per size")
+        print()
+        print("| rows | solver.fit [s] | peak RSS before fit [MB] | peak RSS after [MB] | IRLS passes | LM iterations "
+              "(last pass) | heading RMS err [deg] |")
+        print("|---:|---:|---:|---:|---:|---:|---:|")
+        for row in bench_large([100000, 1000000]):
+            print("| %s | %s | %s | %s | %s | %s | %s |" % tuple(row))
+        print()
     c = bench_crb(max(50, args.runs))
     print("## Accuracy vs Cramer-Rao bound (%d Monte Carlo runs, the board's 24-pose plan with +-20 deg hand error, "
           "100 samples per pose)" % c["runs"])

@@ -251,7 +251,9 @@ def prepare(d):
     _groups(d)
     rows = np.nonzero(d.keep)[0]
     ua_raw = init.unit_rows(Ya[rows])
-    k_dist = init.distinct_directions(ua_raw)
+    # orientations counted on the group means (a raw stream's rows repeat their pose)
+    ga = init.unit_rows(d.gi.means(Ya))
+    k_dist = init.distinct_directions(ga)
     d.faces = False
     if k_dist < MIN_DISTINCT:
         # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
@@ -259,8 +261,8 @@ def prepare(d):
         # board's 24-pose plan placed on a table) are still enough for the joint fit: the
         # constant dip across the headings of a face pins its gravity direction in
         # magnetometer axes.  Start from an axis-aligned ellipsoid then.
-        wm_raw = init.unit_rows(Ym[rows] - Ym[rows].mean(0))
-        k_pose = init.distinct_poses(ua_raw, wm_raw)
+        gm = d.gi.means(Ym)
+        k_pose = init.distinct_poses(ga, init.unit_rows(gm - gm.mean(0)))
         axes_ok = False
         if k_dist >= 6 and k_pose >= 12:
             try:

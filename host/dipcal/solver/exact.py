@@ -20,8 +20,11 @@ Each LM step solves the normal equations by the Schur complement of the 4x4 per-
 blocks (each diagonal + rank one, inverted by Sherman-Morrison): O(N) work per iteration,
 then a 22 x 22 solve.  Damping: mu * diag(J^T J) on the globals and mu * U_k on the locals
 of sample k (its own 4x4 block of J^T J; see ``schur_solve``); mu adapted by the gain ratio against the decrease
-the linear model predicts (Nielsen's rule).  Stops when the relative decrease of the cost is
-below ``ftol`` and the step is small (``xtol``), or after ``max_iter`` iterations.
+the linear model predicts (Nielsen's rule).  Both paths run the one driver
+``lm.levenberg_marquardt`` (``FastModel``, ``ReferenceModel`` adapt them to it): it stops
+when the relative decrease of the cost is below ``ftol`` and the step is small (``xtol``),
+or after ``max_iter`` iterations, each reason with its status and message
+(``lm.TERMINATION_MESSAGES``).
 
 ``solve_reference`` is the plain batched-4x4 version (checked against the dense Jacobian
 in the tests); ``solve`` (= ``fast_solve``) takes the same steps in tangent-space form

@@ -200,12 +200,17 @@ def with_known_map(det, P_known):
 def distinct_directions(U, deg=10.0):
     """Number of clusters of unit vectors more than ``deg`` apart (greedy)."""
     c = np.cos(np.radians(deg))
-    centres = []
-    for u in U:
-        if not centres or np.max(np.asarray(centres) @ u) < c:
-            centres.append(u)
-            if len(centres) > 50:
-                break
+    U = np.asarray(U, float)
+    centres = np.empty((0, 3))
+    for a in range(0, len(U), 4096):
+        block = U[a:a + 4096]
+        if len(centres):                  # rows already covered need no Python loop
+            block = block[np.max(block @ centres.T, 1) < c]
+        for u in block:
+            if not len(centres) or np.max(centres @ u) < c:
+                centres = np.vstack([centres, u])
+                if len(centres) > 50:
+                    return len(centres)
     return len(centres)
 
 
