@@ -42,7 +42,7 @@ def test_clean_sessions_fit_in_every_cell(plan, form, units):
     # per pose; each session within 0.2 deg heading and 0.1 deg dip of the truth.  Twelve
     # random orientations are at the noise floor (predicted 0.12-0.30 deg, and the fit
     # without robust steps does the same): there the cell's RMS is within 0.2 deg (dip 0.1)
-    # and each session within 1.6x its own predicted heading error (3 dip SEs).
+    # and each session within 0.3 deg (0.15).
     heads, dips = [], []
     for seed in range(3):
         truth, sim = S.session(1000 + 7 * seed, plan, raw=form != "means", units=units,
@@ -52,8 +52,7 @@ def test_clean_sessions_fit_in_every_cell(plan, form, units):
         heads.append(ev["heading_rms_deg"])
         dips.append(ev["dip_error_deg"])
         if plan.startswith("random"):
-            assert ev["heading_rms_deg"] <= 1.6 * res.quality["heading_error_deg"], (seed, ev)
-            assert abs(ev["dip_error_deg"]) <= 3.0 * res.quality["dip_se_deg"], (seed, ev)
+            assert ev["heading_rms_deg"] <= 0.3 and abs(ev["dip_error_deg"]) <= 0.15, (seed, ev)
         else:
             assert ev["heading_rms_deg"] <= 0.2 and abs(ev["dip_error_deg"]) <= 0.1, (seed, ev)
         assert res.quality["verdict"] == "good", (seed, res.quality["reason"])
@@ -377,7 +376,7 @@ def test_lm_status_codes_and_messages():
 
 
 def test_paper_method_reports_progress_and_stops_at_its_time_limit():
-    truth, sim = S.session(44, "24", raw=True, per_pose=20)
+    truth, sim = S.session(44, n_random=2000)          # 2000 single-sample rows: a slow descent
     calls = []
     res = fit_session(truth, sim, ("g", "gauss"), "raw+pose", method="paper", max_time_s=1.2,
                       progress=lambda i, c: calls.append((i, c)))

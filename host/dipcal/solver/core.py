@@ -92,6 +92,8 @@ class FitData:
         self.keep = np.ones(self.N0, bool)
         self.time_s = 0.0
         self.nit_total = 0
+        self.root = self             # the data object of the log's rows (see to_pose_means)
+        self.rows_of = None          # unit -> its rows, when the units are pose means
 
     def __getattr__(self, name):     # options as attributes (d.method, d.units, ...)
         opts = self.__dict__.get("opts", {})
@@ -346,6 +348,42 @@ def _groups(d):
         m[rows] = True
         _drop(d, m, lambda i: why[int(i)])
     d.gi = segments.GroupIndex(g, d.keep)
+
+
+def to_pose_means(d):
+    """A raw log with pose groups (given, or still segments) is fitted on its pose means:
+    a still pose has one orientation, and a row-by-row fit gives every sample its own (up
+    to 2x the heading error on the 12-pose plan, and N-sized work).  Returns the data object
+    of the means (each unit one group: mean, noise = within-pose sd / sqrt(n); a row in no
+    group stays a unit of its own), or d itself when no group has two rows or the noise is
+    unknown.  The stages after this one work on units; records name the rows."""
+    gi = d.gi
+    if d.within is None or not np.any(gi.counts >= 2) or gi.G >= int(d.keep.sum()):
+        d.root, d.rows_of = d, None
+        return d
+    rows = gi.rows()
+    e = FitData(gi.means(d.Ya), gi.means(d.Ym), **d.opts)
+    e.root = d
+    order = np.argsort(gi.gid[rows], kind="stable")
+    bounds = np.cumsum(np.concatenate([[0], gi.counts.astype(int)]))
+    e.rows_of = [rows[order[bounds[j]:bounds[j + 1]]] for j in range(gi.G)]
+    e.notes, e.outliers = d.notes, d.outliers
+    e.sa, e.sm, e.faces, e.within = d.sa, d.sm, d.faces, d.within
+    e.ya, e.ym = e.Ya / d.sa, e.Ym / d.sm
+    n = gi.counts
+    e.sig_a = np.sqrt(np.bincount(gi.gid[rows], d.sig_a[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
+    e.sig_m = np.sqrt(np.bincount(gi.gid[rows], d.sig_m[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
+    e.noise_src = "pose means of the samples (within-pose sd / sqrt(n))"
+    e.groups = d.groups
+    e.group_source = d.group_source
+    e.gi = segments.GroupIndex(np.arange(gi.G), e.keep)
+    d.notes.append("fitted on %d pose means of %d rows (%s)" % (gi.G, len(rows), d.group_source))
+    return e
+
+
+def _rows(d, j):
+    """The original rows of unit j."""
+    return [int(j)] if d.rows_of is None else [int(i) for i in d.rows_of[j]]
 
 
 # --------------------------------------------------------------------------- stage 2
@@ -738,7 +776,11 @@ def calibration(d):
         t, comp, raw = d.irls["t"] if d.irls["t"] is not None else standardised(
             d, st, cand_rows, _full(d.lam, cand_rows, d.N0))
         for i, j in zip(fine_out, pos):
-            d.outliers.append(_where_record(d, i, _reason(comp[j], raw[j], t[j], d.irls["threshold"])))
+            why = _reason(comp[j], raw[j], t[j], d.irls["threshold"])
+            if d.rows_of is not None and len(d.rows_of[i]) > 1:
+                why = "pose's mean: " + why
+            for r in _rows(d, i):
+                d.outliers.append(_where_record(d.root, r, why))
     d.outliers.sort(key=lambda o: o["row"])
     lam = d.lam_used
     lam_out = {k: float(np.median(lam[k][idx])) for k in ("a", "m", "al")}
@@ -750,6 +792,10 @@ def calibration(d):
     except ValueError as e:
         raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
+    if d.rows_of is not None:
+        ru = int(sum(len(d.rows_of[j]) for j in idx))
+        qual["poses_used"], qual["poses_rejected"] = int(len(idx)), int(d.N0 - len(idx))
+        qual["rows_used"], qual["rows_rejected"] = ru, int(d.root.N0 - ru)
     if not np.isfinite(qual["heading_error_deg"]):
         raise FitError("these poses do not determine all 22 calibration parameters (information matrix "
                        "singular, condition %.2g): record the 12-pose plan, or all six faces with four "
@@ -791,7 +837,14 @@ def calibration(d):
     res.outliers = d.outliers
     res.notes = d.notes + qual.pop("notes", [])
     res.weights = {"lambda": lam_out, "source": d.lam_src, **d.lam_info}
-    res.weights_irls = w
+    if d.rows_of is not None:
+        w_rows = np.zeros(d.root.N0)
+        for j in range(d.N0):
+            w_rows[d.rows_of[j]] = w[j]
+        res.weights_irls = w_rows
+        res.pose_weights = w
+    else:
+        res.weights_irls = w
     res.robust = robust_rec
     res.groups = d.groups
     res.axis_map = d.P.tolist()
@@ -803,10 +856,13 @@ def calibration(d):
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
     outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row", "where")} for o in d.outliers]
+    n_rows = d.root.N0
+    rows_used = int(len(idx)) if d.rows_of is None else int(sum(len(d.rows_of[j]) for j in idx))
     cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
                      "time_s": float(d.time_s), "status": int(res.status), "message": res.message,
                      "weights": res.weights, "robust": robust_rec, "outliers": outl, "axis_map": d.P.tolist(),
-                     "notes": res.notes, "rows_used": int(len(idx)), "rows": int(d.N0)}
+                     "notes": res.notes, "rows_used": rows_used, "rows": int(n_rows),
+                     "units": "pose means" if d.rows_of is not None else "rows", "units_used": int(len(idx))}
     hist, every = history_points(res.cost_history)
     cal["solver"]["cost_history"] = hist
     cal["solver"]["cost_history_every"] = every
@@ -857,7 +913,9 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
                 noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
     t0 = time.perf_counter()
     with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-        for stage in (prepare, initial_fit, axes, weights_stage, robust_fine_fit):
+        prepare(d)
+        d = to_pose_means(d)
+        for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
             stage(d)
         res = calibration(d)
     res.wall_s = time.perf_counter() - t0
