@@ -403,3 +403,19 @@ def test_chi2_quantiles_match_scipy():
             assert abs(segments.chi2_isf(p, k) / stats.chi2.isf(p, k) - 1) < 1e-8
             assert abs(segments.chi2_sf(stats.chi2.isf(p, k), k) / p - 1) < 1e-6
     assert abs(segments.gross_z(600) - math.sqrt(stats.chi2.isf(0.01 / 600, 3))) < 1e-7
+
+
+def test_bench_robust_runs_and_has_real_options():
+    import os
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    r = subprocess.run([sys.executable, "tools/bench_robust.py", "--help"], cwd=root, capture_output=True, text=True)
+    assert r.returncode == 0 and "--seeds" in r.stdout and "--hand-seeds" in r.stdout
+    r = subprocess.run([sys.executable, "tools/bench_robust.py", "--seeds", "0"], cwd=root, capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "seed counts must be positive" in r.stderr
+    r = subprocess.run([sys.executable, "tools/bench_robust.py", "--quick"], cwd=root, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "refused 0 (refusal rate 0.0 %)" in r.stdout and "| means | 1.000 | 1.000 |" in r.stdout
