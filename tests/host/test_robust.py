@@ -419,3 +419,31 @@ def test_bench_robust_runs_and_has_real_options():
                        timeout=300)
     assert r.returncode == 0, r.stderr
     assert "refused 0 (refusal rate 0.0 %)" in r.stdout and "| means | 1.000 | 1.000 |" in r.stdout
+
+
+def _turned_stream(seed, rate_dps, n=4000, hz=20.0, acc_g=0.02):
+    """A hand-held stream: a smooth random turn at rate_dps (no still poses), with a little
+    linear acceleration, LSM9DS1 noise."""
+    rng = np.random.default_rng(seed)
+    truth = S.make_truth(rng)
+    C = [rotations.random_rotations(rng, 1)[0]]
+    w = rng.standard_normal(3)
+    for _ in range(n - 1):
+        w = 0.95 * w + 0.3 * rng.standard_normal(3)
+        C.append(C[-1] @ gauge.expm_so3(math.radians(rate_dps / hz) * w / np.linalg.norm(w)))
+    acc = acc_g * rng.standard_normal((n, 3))
+    for k in range(1, n):
+        acc[k] = 0.9 * acc[k - 1] + 0.3 * acc[k]
+    Ya, Ym = S.sensor_reading(truth, np.array(C), accel_extra=acc)
+    return truth, Ya + rng.normal(0, 3.5e-3, Ya.shape), Ym + rng.normal(0, 4.5e-3, Ym.shape)
+
+
+def test_slow_hand_held_stream_fits_and_one_sided_stream_is_refused():
+    truth, Ya, Ym = _turned_stream(1, 20.0)            # 200 s at 20 deg/s: all sides seen
+    res = _fit(Ya, Ym)
+    assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.5 and res.quality["verdict"] != "poor"
+    truth, Ya, Ym = _turned_stream(1, 5.0)             # 5 deg/s: gravity stays on one side
+    with pytest.raises(FitError, match=r"^the orientations do not determine the accelerometer ellipsoid .*; the "
+                                       r"gravity directions stay within \d+ deg of one direction: also turn the "
+                                       r"board over"):
+        _fit(Ya, Ym)

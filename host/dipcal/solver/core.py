@@ -70,7 +70,8 @@ MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says t
 CHI2_3_MEDIAN = 2.366
 LOOSE_FTOL = 1e-8         # intermediate IRLS passes
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
-MIN_SV_RATIO = 0.01       # unless the 2nd-smallest is a sizeable part of the largest (clean: >= 0.07)
+MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
+                          # the gap is small, which no clean session shows: gap >= 15)
 MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
@@ -406,13 +407,18 @@ def initial_fit(d):
         Ha0, ha0, va0, infa = efit(d.ya[rows], "accelerometer")
         Hm0, hm0, vm0, infm = init.ellipsoid_fit(d.ym[rows], "magnetometer")
         d.screened = np.zeros(d.N0, bool)
-    for what, inf in (("accelerometer", infa), ("magnetometer", infm)):
+    for what, inf, Y in (("accelerometer", infa, d.ya), ("magnetometer", infm, d.ym)):
         if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
             # a second quadric (a cylinder, a pair of planes) fits the readings within their
-            # noise: e.g. rotations about one axis at two tilts
+            # noise: e.g. rotations about one axis at two tilts, or directions on one cap
+            U = init.unit_rows(Y[rows] @ (Ha0 if what[0] == "a" else Hm0).T - (va0 if what[0] == "a" else vm0))
+            c = U.mean(0)
+            cap = float(np.degrees(np.arccos(np.clip(np.min(U @ (c / np.linalg.norm(c))), -1, 1))))
+            hint = ("; the %s directions stay within %.0f deg of one direction: also turn the board over "
+                    "(upside down, onto its sides)" % ("gravity" if what[0] == "a" else "field", cap)) if cap < 100 else ""
             raise FitError("the orientations do not determine the %s ellipsoid (another quadric fits them as "
-                           "well: singular values %.3g, %.3g of the fit): record 12 or more poses spread over all "
-                           "faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0]))
+                           "well: singular values %.3g, %.3g of the fit)%s: record 12 or more poses spread over "
+                           "all faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0], hint))
     d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
     use = d.keep & ~d.screened
     d.U = init.unit_rows(d.ya[use] @ Ha0.T - va0)
