@@ -38,3 +38,19 @@ def test_numpy_wrapper_other_axis_and_declination():
     m.apply(list(Ya[0]), list(Ym[0]))
     h = model_np.heading_deg(F, B, axis=(0.0, 1.0, 0.0), declination_deg=-7.5)[0]
     assert abs((h - m.heading_deg() + 180) % 360 - 180) < 1e-3
+
+
+def test_the_solver_uses_the_one_numpy_heading():
+    # quality's predicted heading error is taken on model_np.heading_deg (no second copy)
+    from dipcal import rotations
+    from dipcal.solver import exact, quality
+    rng = np.random.default_rng(3)
+    C = rotations.tilted_rotations(rng, 20, 60.0)
+    F = np.einsum("kji,j->ki", C, [0.0, 0.0, 1.0])
+    B = np.einsum("kji,j->ki", C, [0.0, 0.6, -0.8])
+    st = exact.State(np.eye(3), np.zeros(3), np.eye(3), np.eye(3), np.zeros(3), np.eye(3), 0.8, F, B)
+    np.testing.assert_allclose(quality._headings(st, F, B), model_np.heading_deg(F, B), atol=1e-12)
+    assert not hasattr(quality, "heading_deg")
+    # the body x axis's heading of C: atan2(east, north) of C's first column
+    np.testing.assert_allclose(model_np.heading_deg(F, B),
+                               np.degrees(np.arctan2(C[:, 0, 0], C[:, 1, 0])) % 360.0, atol=1e-9)

@@ -378,7 +378,7 @@ def to_pose_means(d):
     e.groups = d.groups
     e.group_source = d.group_source
     e.gi = segments.GroupIndex(np.arange(gi.G), e.keep)
-    d.notes.append("fitted on %d pose means of %d rows (%s)" % (gi.G, len(rows), d.group_source))
+    d.notes.append("fitted on %d pose means of %d rows (noise: the within-pose spread)" % (gi.G, len(rows)))
     return e
 
 
