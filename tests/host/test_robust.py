@@ -447,3 +447,26 @@ def test_slow_hand_held_stream_fits_and_one_sided_stream_is_refused():
                                        r"gravity directions stay within \d+ deg of one direction: also turn the "
                                        r"board over"):
         _fit(Ya, Ym)
+
+
+def test_absurd_sd_and_n_are_not_used_and_warn_nothing():
+    # issue 9 item 10: sd or n of 1e308 printed RuntimeWarnings; now the noise comes from the data
+    truth, sim = S.session(46, "24")
+    for sd_a, n in ((np.full((24, 3), 1e308), sim["n"]), (sim["sd_a"], np.full(24, 1e308))):
+        res = _fit(sim["Ya"], sim["Ym"], sd_a=sd_a, sd_m=sim["sd_m"], n=n)
+        assert res.weights["source"] != "log sd/sqrt(n)"
+        assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.2
+
+
+def test_raw_log_is_fitted_as_its_pose_means():
+    # the same samples as a raw log (pose column) and as a pose-mean log give nearly the same
+    # fit (the raw log's noise is the pooled within-pose sd, the mean log's each pose's own)
+    t1, means = S.session(47, "12", per_pose=60)
+    t2, raw = S.session(47, "12", raw=True, per_pose=60)
+    r1 = fit_session(t1, means, ("g", "gauss"), "means")
+    r2 = fit_session(t2, raw, ("g", "gauss"), "raw+pose")
+    e1, e2 = S.evaluate(r1.calibration, t1), S.evaluate(r2.calibration, t2)
+    assert abs(e1["heading_rms_deg"] - e2["heading_rms_deg"]) < 0.03 and abs(e1["dip_error_deg"] - e2["dip_error_deg"]) < 0.01
+    assert any(n.startswith("fitted on 12 pose means of 720 rows") for n in r2.notes)
+    assert r2.calibration["solver"]["units"] == "pose means" and r2.calibration["solver"]["rows"] == 720
+    assert r2.weights_irls.shape == (720,) and r2.pose_weights.shape == (12,)

@@ -124,3 +124,30 @@ def test_log_round_trip():
     assert not log.problems and len(log.rows) == 12
     np.testing.assert_allclose(log.column("ax"), sim["Ya"][:, 0], rtol=1e-6)
     assert log.unit("accel") == "g" and log.meta["sensor"] == "LSM9DS1"
+
+
+def test_session_helper_units_groups_and_random_plans():
+    truth, sim = S.session(3, "random:12", raw=True, units=("m/s2", "uT"), per_pose=10)
+    assert sim["Ya"].shape == (120, 3) and list(sim["groups"][:11]) == [0] * 10 + [1]
+    assert truth["units"] == {"accel": "m/s2", "mag": "uT"}
+    assert abs(np.median(np.linalg.norm(sim["Ya"], axis=1)) - 9.80665) < 0.8
+    assert S.plan_orientations("random:7", np.random.default_rng(0)).shape == (7, 3, 3)
+    truth, sim = S.session(3, n_random=50, moving=0.2)
+    assert len(sim["Ya"]) == 50 and sim["moving"].sum() == 10 and list(sim["groups"]) == list(range(50))
+
+
+def test_rotation_samplers_live_in_rotations():
+    from dipcal import rotations
+    assert S.random_rotations is rotations.random_rotations and S.euler_zyx is rotations.euler_zyx
+    C = rotations.tilted_rotations(np.random.default_rng(1), 500, 30.0)
+    np.testing.assert_allclose(np.einsum("kij,kil->kjl", C, C), np.broadcast_to(np.eye(3), (500, 3, 3)), atol=1e-12)
+    assert np.all(np.linalg.det(C) > 0) and np.degrees(np.arccos(C[:, 2, 2])).max() <= 30.0
+    # uniform: the mean of the rotated z axis is near 0 (|mean| ~ 1/sqrt(3N))
+    Z = rotations.random_rotations(np.random.default_rng(2), 3000)[:, :, 2]
+    assert np.linalg.norm(Z.mean(0)) < 0.05
+
+
+def test_dip_spread_of_the_truth_is_the_noise_only():
+    truth, sim = S.session(4, "24")
+    sd, rsd = S.dip_spread(truth, sim["Ya"], sim["Ym"])
+    assert sd < 0.05 and rsd < 0.05            # pose means of 100 samples: hundredths of a degree
