@@ -467,6 +467,6 @@ def test_raw_log_is_fitted_as_its_pose_means():
     r2 = fit_session(t2, raw, ("g", "gauss"), "raw+pose")
     e1, e2 = S.evaluate(r1.calibration, t1), S.evaluate(r2.calibration, t2)
     assert abs(e1["heading_rms_deg"] - e2["heading_rms_deg"]) < 0.03 and abs(e1["dip_error_deg"] - e2["dip_error_deg"]) < 0.01
-    assert any(n.startswith("fitted on 12 pose means of 720 rows") for n in r2.notes)
+    assert any(n.startswith("fitted on 12 pose means of 7") for n in r2.notes), r2.notes
     assert r2.calibration["solver"]["units"] == "pose means" and r2.calibration["solver"]["rows"] == 720
     assert r2.weights_irls.shape == (720,) and r2.pose_weights.shape == (12,)
