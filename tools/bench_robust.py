@@ -7,6 +7,8 @@
    and the distribution of the heading error against the truth (``simulate.evaluate``).
 2. Disturbed sessions (``--disturbed 3``, 24 plan): precision and recall of the rejected
    poses (a raw row counts for its pose), heading error with and without the robust steps.
+2b. Raw sessions with hand-held poses (24 plan, ``--moving 0.15 --disturbed 1``, 60 samples per
+   pose), with and without the pose column: precision and recall of the rejected rows.
 3. Hand-held streams (``--poses random --n 300 --moving 0.3``): fit on every other row;
    precision and recall of the rejected rows against the moving ones, and the spread of
    the per-sample dip on the rows not used (robust sd = 1.4826 MAD over all held-out rows;
@@ -114,6 +116,29 @@ def disturbed(seeds):
     print()
 
 
+def raw_moving(seeds):
+    print("## 2b. raw sessions with hand-held poses (24 plan, 60 samples per pose, --moving 0.15 "
+          "--disturbed 1, %d seeds per form)" % seeds)
+    print()
+    print("| form | precision (rows) | recall (rows) | heading median robust | max | no-robust median |")
+    print("|---|---|---|---|---|---|")
+    for form in ("raw+pose", "raw stream"):
+        P, R, h, h0 = [], [], [], []
+        for seed in range(seeds):
+            truth, sim = S.session(6500 + seed, "24", raw=True, per_pose=60, moving=0.15, disturbed=1)
+            res = fit(sim, ("g", "gauss"), form)
+            res0 = fit(sim, ("g", "gauss"), form, robust=False)
+            bad = set(np.nonzero(sim["moving"] | sim["disturbed"])[0].tolist())
+            p, r = prf({o["row"] for o in res.outliers}, bad)
+            P.append(p)
+            R.append(r)
+            h.append(S.evaluate(res.calibration, truth)["heading_rms_deg"])
+            h0.append(S.evaluate(res0.calibration, truth)["heading_rms_deg"])
+        print("| %s | %.3f | %.3f | %.3f | %.3f | %.3f |" % (form, np.mean(P), np.mean(R), np.median(h), max(h),
+                                                         np.median(h0)))
+    print()
+
+
 def hand_held(seeds, n=300, moving=0.3):
     print("## 3. hand-held streams (--poses random --n %d --moving %g, fit on even rows, %d seeds)"
           % (n, moving, seeds))
@@ -172,6 +197,7 @@ def main(argv=None):
     print()
     clean(a.seeds)
     disturbed(a.disturbed_seeds)
+    raw_moving(a.disturbed_seeds)
     hand_held(a.hand_seeds)
     return 0
 

@@ -470,3 +470,16 @@ def test_raw_log_is_fitted_as_its_pose_means():
     assert any(n.startswith("fitted on 12 pose means of 7") for n in r2.notes), r2.notes
     assert r2.calibration["solver"]["units"] == "pose means" and r2.calibration["solver"]["rows"] == 720
     assert r2.weights_irls.shape == (720,) and r2.pose_weights.shape == (12,)
+
+
+@pytest.mark.parametrize("form", ["raw+pose", "raw stream"])
+def test_raw_session_with_moving_poses(form):
+    # 4 of 24 poses hand-held (their samples wobble), 1 disturbed: without a pose column the
+    # moving samples are in no still segment, each is judged against the still poses' fit
+    for seed in (0, 1):
+        truth, sim = S.session(seed, "24", raw=True, per_pose=60, moving=0.15, disturbed=1)
+        res = fit_session(truth, sim, ("g", "gauss"), form)
+        assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.2
+        bad = set(np.nonzero(sim["moving"] | sim["disturbed"])[0].tolist())
+        found = {o["row"] for o in res.outliers}
+        assert len(found & bad) >= 0.9 * len(bad) and len(found - bad) <= 0.01 * len(sim["Ya"])

@@ -32,7 +32,7 @@ Stages (each a function of this module, in this order):
 5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
    least squares: each row's residual (gravity magnitude, field magnitude, dip), standardised
    by its noise and by the robust scale of all rows (median of t^2 over chi2_3's median,
-   when above 1),
+   each unit counted by its samples, when above 1),
    gives a Cauchy weight 1 / (1 + (t / CAUCHY_C)^2) on the row's three terms; rows beyond the
    gross threshold (``segments.gross_z``: a clean row of N exceeds it with probability 1 %)
    are rejected, per pass only those at least half as far out as the worst (swamping), and
@@ -69,6 +69,7 @@ READMIT = 0.8             # a rejected row comes back below READMIT x the gross 
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 CHI2_3_MEDIAN = 2.366
 LOOSE_FTOL = 1e-8         # intermediate IRLS passes
+LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) the pooled one is not averaged
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
                           # the gap is small, which no clean session shows: gap >= 15)
@@ -359,9 +360,29 @@ def to_pose_means(d):
     group stays a unit of its own), or d itself when no group has two rows or the noise is
     unknown.  The stages after this one work on units; records name the rows."""
     gi = d.gi
-    if d.within is None or not np.any(gi.counts >= 2) or gi.G >= int(d.keep.sum()):
-        d.root, d.rows_of = d, None
+    if d.within is None or not np.any(gi.counts >= 2) or gi.G >= int(d.keep.sum()) \
+            or d.noise_src == "log sd/sqrt(n)":
+        # (rows that are pose means already are never averaged: two logs' "pose 3" are
+        # different poses)
         return d
+    # a group whose samples scatter far beyond the pooled noise (moving in the pose, or two
+    # poses under one id) is not averaged: its rows stay units of their own
+    rows = gi.rows()
+    g = gi.gid[rows]
+    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
+        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
+    dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
+    ratio = np.bincount(g, res2, minlength=gi.G) / dof
+    loose = (gi.counts >= 2) & (ratio > LOOSE_GROUP)
+    if loose.any():
+        groups = d.groups.copy()
+        groups[rows[loose[g]]] = -1
+        d.notes.append("%d of %d poses scatter beyond %.0fx the pooled sample noise (moving?): their rows are "
+                       "judged one by one" % (int(loose.sum()), gi.G, math.sqrt(LOOSE_GROUP)))
+        gi = segments.GroupIndex(groups, d.keep)
+        d.gi = gi
+        if not np.any(gi.counts >= 2):
+            return d
     rows = gi.rows()
     e = FitData(gi.means(d.Ya), gi.means(d.Ym), **d.opts)
     e.root = d
@@ -382,6 +403,13 @@ def to_pose_means(d):
     return e
 
 
+def _unit_counts(d):
+    """Samples behind each unit (N,): 1 per row, or each pose mean's row count."""
+    if d.rows_of is None:
+        return np.ones(d.N0)
+    return np.array([len(r) for r in d.rows_of], float)
+
+
 def _rows(d, j):
     """The original rows of unit j."""
     return [int(j)] if d.rows_of is None else [int(i) for i in d.rows_of[j]]
@@ -395,9 +423,17 @@ def initial_fit(d):
     if d.robust:
         sa_row = None if d.sig_a is None else d.sig_a
         sm_row = None if d.sig_m is None else d.sig_m
-        Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(d.ya, "accelerometer", d.gi, sa_row, kind=kind)
-        Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(d.ym, "magnetometer", d.gi, sm_row)
+        nu = _unit_counts(d)
+        Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(d.ya, "accelerometer", d.gi, sa_row, kind=kind,
+                                                             n_units=nu)
+        Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(d.ym, "magnetometer", d.gi, sm_row, n_units=nu)
         d.screened = d.keep & ~(ina & inm)          # initial weight 0; the fine fit may take them back
+        if d.rows_of is not None:
+            # rows in no still pose (moving between or during poses) start outside the fit
+            # when the pose means can carry it alone; each is then judged against that fit
+            multi = _unit_counts(d) >= 2
+            if int(np.sum(multi & d.keep & ~d.screened)) >= MIN_ROWS:
+                d.screened |= d.keep & ~multi
         for what, inf in (("accelerometer", infa), ("magnetometer", infm)):
             if len(inf.get("groups_out", [])):
                 d.notes.append("%s ellipsoid: %d of %d poses set aside by the screen (|z| > %.1f)"
@@ -563,9 +599,10 @@ def _run_exact(d, st, idx, lam, loose=False):
     return st, res
 
 
-def _robust_var(x):
-    med = np.median(x)
-    return (1.4826 * float(np.median(np.abs(x - med)))) ** 2 + float(med) ** 2
+def _robust_var(x, w=None):
+    """Robust second moment: (1.4826 MAD)^2 + median^2, medians weighted by w."""
+    med = segments.wmedian(x, w)
+    return (1.4826 * segments.wmedian(np.abs(x - med), w)) ** 2 + med ** 2
 
 
 def ml_lambdas(d, st, idx, sa_, sm_):
@@ -575,7 +612,9 @@ def ml_lambdas(d, st, idx, sa_, sm_):
     u = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
     w = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
     s = st.d - np.sum(u * (w @ st.R.T), 1)
-    var_obs = _robust_var(s) * len(s) / max(1, len(s) - 4)
+    # each unit counted by its samples: a few single moving samples must not set the dip's
+    # spread for the pose means
+    var_obs = _robust_var(s, _unit_counts(d)[idx]) * len(s) / max(1, len(s) - 4)
     extra = max(var_obs - float(np.median(c2 * (sa_[idx] ** 2 + sm_[idx] ** 2))), 0.0)
     rows = np.nonzero(d.keep)[0]
     prop = c2 * (sa_[rows] ** 2 + sm_[rows] ** 2)
@@ -674,6 +713,7 @@ def robust_fine_fit(d):
     result = None
     thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
     lam_score = _full(lam, cand_rows, d.N0)
+    n_cand = _unit_counts(d)[cand_rows]            # the robust scale counts samples, not units
     scale = 1.0
     passes = 0
     last_t = None
@@ -691,7 +731,7 @@ def robust_fine_fit(d):
         # robust scale: the rows may scatter more than their noise says (poses that disagree
         # a little), never less -- with few poses the fit absorbs part of the noise
         # (36 residuals, 22 unknowns for 12 pose means) and the median would understate it
-        scale = max(1.0, math.sqrt(float(np.median(t[inl] ** 2)) / CHI2_3_MEDIAN))
+        scale = max(1.0, math.sqrt(segments.wmedian(t[inl] ** 2, n_cand[inl]) / CHI2_3_MEDIAN))
         t = t / scale
         last_t = (t, comp / scale, raw)
         w_new = np.zeros(d.N0)
@@ -794,14 +834,13 @@ def calibration(d):
     noise = None if d.sig_a is None or d.sig_m is None else (d.sig_a, d.sig_m)
     try:
         qual = quality.assess(st, d.ya, d.ym, idx, lam, d.sa, d.sm, cal, d.dip_deg, d.dip_source,
-                              d.expected_field, d.units, d.outliers, d.N0, d.method, ml=ml, noise=noise)
+                              d.expected_field, d.units, d.outliers, d.root.N0, d.method, ml=ml, noise=noise,
+                              counts=None if d.rows_of is None else _unit_counts(d))
     except ValueError as e:
         raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
     if d.rows_of is not None:
-        ru = int(sum(len(d.rows_of[j]) for j in idx))
         qual["poses_used"], qual["poses_rejected"] = int(len(idx)), int(d.N0 - len(idx))
-        qual["rows_used"], qual["rows_rejected"] = ru, int(d.root.N0 - ru)
     if not np.isfinite(qual["heading_error_deg"]):
         raise FitError("these poses do not determine all 22 calibration parameters (information matrix "
                        "singular, condition %.2g): record the 12-pose plan, or all six faces with four "

@@ -224,7 +224,7 @@ def magnitude_residuals(Y, H, v):
     return np.linalg.norm(Y @ H.T - v, axis=1) - 1.0
 
 
-def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", seed=0):
+def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", seed=0, n_units=None):
     """Ellipsoid fit on pose (group) means that survives a minority of bad poses (a magnet
     nearby, moving).
 
@@ -234,10 +234,12 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
     screened: a group is out when its standardised residual (``group_sd``) exceeds
     ``max(Z_FLOOR, sqrt(chi2_1.isf(0.01 / G)))``.  Only then a random-subset search over
     *groups* (``RANSAC_TRIALS`` fits of p + 2 groups, every subset when there are fewer)
-    keeps the fit with most groups within the threshold, refitted on those (twice).
+    keeps the fit with most samples in groups within the threshold, refitted on those.
     Returns (H, h, v, info, inliers) with ``inliers`` a boolean mask over the rows
     (rows of rejected groups False) and info's ``groups_out`` (group indices), ``z`` and
-    ``z_threshold``.  ``kind='axes'``: the axis-aligned ellipsoid (6 parameters)."""
+    ``z_threshold``.  ``kind='axes'``: the axis-aligned ellipsoid (6 parameters).  ``n_units``:
+    the samples behind each row (a pose mean of many samples counts that often in the
+    robust scale; default 1 per row)."""
     Y = np.asarray(Y, float)
     N = len(Y)
     if gi is None:
@@ -247,6 +249,11 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
     Yg = gi.means(Y)
     n_g = gi.counts
     G = gi.G
+    if n_units is None:
+        n_units = n_g
+    else:                       # per-row sample counts -> per group
+        rr = gi.rows()
+        n_units = np.bincount(gi.gid[rr], np.asarray(n_units, float)[rr], minlength=G)
     if sig_row is None:
         sig_g = None
         w = np.sqrt(n_g)
@@ -270,7 +277,7 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
         # leverage of each group in the fit (QR); with many groups it is ~p/G for all
         lev = _leverage(Yg, w, kind) if p + 1 < G <= 5000 else np.full(G, min(0.9, p / max(G, 1)))
         r = magnitude_residuals(Yg, H, v) / np.sqrt(np.maximum(1.0 - lev, 0.05))
-        sd = group_sd(r, None if sig_g is None else _radial_noise(Yg, H, v, sig_g), p)
+        sd = group_sd(r, None if sig_g is None else _radial_noise(Yg, H, v, sig_g), p, n=n_units)
         z = r / sd
         info.update({"z": z, "z_threshold": zthr, "groups_out": np.zeros(0, int), "ransac": False, "groups": G})
         if np.all(np.abs(z) <= zthr) or G < p + 3:
@@ -280,7 +287,10 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
     if math.comb(G, s) <= RANSAC_TRIALS:
         subsets = [np.array(c) for c in combinations(range(G), s)]
     else:
-        subsets = [rng.choice(G, size=s, replace=False) for _ in range(RANSAC_TRIALS)]
+        # groups drawn in proportion to their samples: a pose mean of 60 samples is worth
+        # more than one single (perhaps moving) sample
+        pr = n_units / np.sum(n_units)
+        subsets = [rng.choice(G, size=s, replace=False, p=pr) for _ in range(RANSAC_TRIALS)]
     best = None
     for idx in subsets:
         try:
@@ -289,16 +299,16 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
             continue
         rs = magnitude_residuals(Yg, Hs, vs)
         if sd is None:          # no first fit: the subset's own scatter sets the scale
-            sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p)
+            sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p, n=n_units)
             zs = np.abs(rs) / sd
             sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p,
-                          zs <= np.median(zs) * 3)
+                          zs <= np.median(zs) * 3, n=n_units)
         rs = np.abs(rs) / sd
         inl = rs <= zthr
-        score = (int(inl.sum()), -float(np.median(rs[inl])) if inl.any() else -1e300)
+        score = (float(np.sum(n_units[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300)
         if best is None or score > best[0]:
             best = (score, inl)
-    if best is None or best[0][0] < max(p + 1, (G + 1) // 2):
+    if best is None or int(best[1].sum()) < p + 1 or best[0][0] < 0.5 * float(np.sum(n_units)):
         if first_error is not None:
             raise first_error
         return H, h, v, info, gi.keep.copy()
@@ -309,7 +319,7 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
         r = magnitude_residuals(Yg, H, v)
         r[inl] /= math.sqrt(max(1.0 - p / n_in, 0.05))
         sr = None if sig_g is None else _radial_noise(Yg, H, v, sig_g)
-        sd = group_sd(r, sr, p, inl)
+        sd = group_sd(r, sr, p, inl, n=n_units)
         z = r / sd
         inl_new = np.abs(z) <= zthr
         if inl_new.sum() < p + 1 or np.array_equal(inl_new, inl):
@@ -342,7 +352,7 @@ def _leverage(Yg, w, kind):
     return np.sum(Q * Q, 1)
 
 
-def group_sd(r, sr, p, use=None):
+def group_sd(r, sr, p, use=None, n=None):
     """The sd of each group's magnitude residual r: sqrt(sr^2 + tau^2) with sr the radial
     noise of the group mean and tau^2 the scatter between groups beyond it (robust, from the
     MAD of r / sr over the groups ``use``), so that a real session whose poses disagree a
@@ -351,10 +361,13 @@ def group_sd(r, sr, p, use=None):
     use = np.ones(len(r), bool) if use is None else use
     G = int(use.sum())
     corr = math.sqrt(G / max(1.0, G - p)) if G > p else 1.0
+    wm = None if n is None else np.asarray(n, float)[use]       # medians weighted by samples
     if sr is None:
         ru = r[use]
-        return np.full(len(r), 1.4826 * np.median(np.abs(ru - np.median(ru))) * corr + 1e-15)
+        med = segments.wmedian(ru, wm)
+        return np.full(len(r), 1.4826 * segments.wmedian(np.abs(ru - med), wm) * corr + 1e-15)
     zr = r[use] / sr[use]
-    k = 1.4826 * np.median(np.abs(zr - np.median(zr))) * corr
-    tau2 = max(k * k - 1.0, 0.0) * float(np.median(sr[use] ** 2))
+    med = segments.wmedian(zr, wm)
+    k = 1.4826 * segments.wmedian(np.abs(zr - med), wm) * corr
+    tau2 = max(k * k - 1.0, 0.0) * segments.wmedian(sr[use] ** 2, wm)
     return np.sqrt(sr * sr + tau2) + 1e-15

@@ -221,13 +221,15 @@ def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
 
 
 def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected_field, units,
-           outliers, n_rows, method, ml=True, noise=None):
+           outliers, n_rows, method, ml=True, noise=None, counts=None):
     """Quality record of a fit (see the module docstring).  ``noise`` = per-row (sigma_a,
     sigma_m) when the noise level is known (log sd / sqrt(n), or given); with ML weights the
-    reduced chi-square then says how far the poses disagree beyond that noise."""
+    reduced chi-square then says how far the poses disagree beyond that noise.  ``counts``:
+    the rows behind each unit when the units are pose means (n_rows is then the log's rows)."""
     notes = []
     ea, em, ed = row_scores(st, ya, ym)
-    q = {"rows_used": int(len(idx)), "rows_rejected": int(n_rows - len(idx)),
+    used = int(len(idx)) if counts is None else int(np.sum(np.asarray(counts)[idx]))
+    q = {"rows_used": used, "rows_rejected": int(n_rows - used),
          "accel_norm_rms_pct": float(100 * np.sqrt(np.mean(ea[idx] ** 2))),
          "mag_norm_rms_pct": float(100 * np.sqrt(np.mean(em[idx] ** 2))),
          "dip_rms_deg": float(_RAD * np.sqrt(np.mean(ed[idx] ** 2)))}

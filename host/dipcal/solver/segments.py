@@ -78,6 +78,18 @@ def gross_z(n, k=3, alpha=0.01):
     return math.sqrt(chi2_isf(alpha / max(1, n), k))
 
 
+def wmedian(x, w=None):
+    """Weighted median (w = None: the plain median).  A pose mean of n samples counts n
+    times, so a few pose means outweigh many single moving samples."""
+    x = np.asarray(x, float)
+    if w is None:
+        return float(np.median(x))
+    w = np.asarray(w, float)
+    o = np.argsort(x)
+    cw = np.cumsum(w[o])
+    return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
 def step_noise(Y):
     """Per-sample sd (one number, per axis) of a 3-vector stream from the differences of
     consecutive rows: their lower decile (or median) over sqrt(2) chi_3's."""
