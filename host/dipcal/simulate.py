@@ -318,7 +318,8 @@ def convert_units(sim, accel_unit, mag_unit, accel_range_g=16, mag_range_gauss=1
 def scale_truth(truth, sa, sm, accel_unit, mag_unit):
     """The truth calibration expressed in other units (T, h, gravity, field scaled)."""
     t = dict(truth)
-    t["accel"] = {"T": (np.asarray(truth["accel"]["T"]) * sa).tolist(), "h": (np.asarray(truth["accel"]["h"]) * sa).tolist()}
+    t["accel"] = {"T": (np.asarray(truth["accel"]["T"]) * sa).tolist(),
+                  "h": (np.asarray(truth["accel"]["h"]) * sa).tolist()}
     t["mag"] = {"T": (np.asarray(truth["mag"]["T"]) * sm).tolist(), "h": (np.asarray(truth["mag"]["h"]) * sm).tolist()}
     t["units"] = {"accel": accel_unit, "mag": mag_unit}
     t["gravity"] = float(truth.get("gravity", 1.0)) * sa

@@ -303,7 +303,8 @@ def test_failed_reads_are_dropped_and_listed_not_a_crash():
         Ym[7] = 0.0
         res = _fit(Ya, Ym)
         assert [(o["row"], o["reason"]) for o in res.outliers] == [
-            (3, "accelerometer reads zero (a failed sensor read?)"), (7, "magnetometer reads zero (a failed sensor read?)")]
+            (3, "accelerometer reads zero (a failed sensor read?)"),
+            (7, "magnetometer reads zero (a failed sensor read?)")]
         assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.2
 
 
@@ -330,13 +331,11 @@ def test_refusal_axes_not_determined_without_a_known_map():
 
 def test_refusal_reflected_state_is_one_line_not_a_traceback():
     # gauge.canonicalize raised "ValueError: accel.T has det <= 0" on hand-held data
-    rng = np.random.default_rng(42)
     st = exact.State(np.diag([1.0, 1.0, -1.0]), np.zeros(3), np.eye(3), np.eye(3), np.zeros(3), np.eye(3), -0.8,
                      np.eye(3), np.eye(3))
     with pytest.raises(FitError, match="^the fit did not reach a valid calibration .*accelerometer matrix came out "
                                        "reflected"):
         core._cal_from_state(st, 1.0, 1.0, ("g", "gauss"), {})
-    del rng
 
 
 def test_random_small_logs_only_ever_refuse():
@@ -466,7 +465,8 @@ def test_raw_log_is_fitted_as_its_pose_means():
     r1 = fit_session(t1, means, ("g", "gauss"), "means")
     r2 = fit_session(t2, raw, ("g", "gauss"), "raw+pose")
     e1, e2 = S.evaluate(r1.calibration, t1), S.evaluate(r2.calibration, t2)
-    assert abs(e1["heading_rms_deg"] - e2["heading_rms_deg"]) < 0.03 and abs(e1["dip_error_deg"] - e2["dip_error_deg"]) < 0.01
+    assert abs(e1["heading_rms_deg"] - e2["heading_rms_deg"]) < 0.03
+    assert abs(e1["dip_error_deg"] - e2["dip_error_deg"]) < 0.01
     assert any(n.startswith("fitted on 12 pose means of 7") for n in r2.notes), r2.notes
     assert r2.calibration["solver"]["units"] == "pose means" and r2.calibration["solver"]["rows"] == 720
     assert r2.weights_irls.shape == (720,) and r2.pose_weights.shape == (12,)

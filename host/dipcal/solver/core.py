@@ -20,6 +20,9 @@ Stages (each a function of this module, in this order):
    plane.  Scaling: y_a / s_a, y_m / s_m (s_a = median |y_a|, s_m = RMS spread of y_m).
    Per-row noise: the log's sd / sqrt(n), else the pooled within-group sd, else (stage 4)
    from a first fit.
+   ``to_pose_means`` then replaces a raw log that has pose groups by its pose means (noise:
+   the within-pose sd / sqrt(n)); a pose whose samples scatter beyond 4x that noise is not
+   averaged (its rows are judged one by one), and rows in no pose start outside the fit.
 2. ``initial_fit`` -- ellipsoid fits of both sensors on the *group means*
    (``init.robust_ellipsoid_fit``: screened with thresholds from the measured noise, RANSAC
    over groups only when a group is out); the field must change direction between poses.
@@ -450,8 +453,10 @@ def initial_fit(d):
             U = init.unit_rows(Y[rows] @ (Ha0 if what[0] == "a" else Hm0).T - (va0 if what[0] == "a" else vm0))
             c = U.mean(0)
             cap = float(np.degrees(np.arccos(np.clip(np.min(U @ (c / np.linalg.norm(c))), -1, 1))))
-            hint = ("; the %s directions stay within %.0f deg of one direction: also turn the board over "
-                    "(upside down, onto its sides)" % ("gravity" if what[0] == "a" else "field", cap)) if cap < 100 else ""
+            hint = ""
+            if cap < 100:
+                hint = ("; the %s directions stay within %.0f deg of one direction: also turn the board over "
+                        "(upside down, onto its sides)" % ("gravity" if what[0] == "a" else "field", cap))
             raise FitError("the orientations do not determine the %s ellipsoid (another quadric fits them as "
                            "well: singular values %.3g, %.3g of the fit)%s: record 12 or more poses spread over "
                            "all faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0], hint))

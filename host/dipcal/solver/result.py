@@ -6,7 +6,8 @@ class FitResult(dict):
 
     Common keys: ``method``, ``success``, ``status`` (>0 converged, 0 iteration limit,
     <0 stopped before converging: -1 by the caller, -2 time limit; the values and messages
-    are ``lm.TERMINATION_MESSAGES`` / ``paper.TERMINATION_MESSAGES``), ``message``, ``nit``, ``nfev``, ``cost`` (final value of the solver's own
+    are ``lm.TERMINATION_MESSAGES`` / ``paper.TERMINATION_MESSAGES``), ``message``, ``nit``,
+    ``nfev``, ``cost`` (final value of the solver's own
     cost), ``cost_history`` (one value per iteration, for the convergence plot),
     ``time_s`` (optimisation only), ``state`` (the normalised-problem parameters).  The
     top-level ``dipcal.solver.fit`` adds ``calibration`` (the v1 dict), ``quality``,
