@@ -48,6 +48,7 @@ import math
 
 import numpy as np
 
+from dipcal.rotations import euler_zyx, random_rotations, tilted_rotations  # noqa: F401 (re-exported)
 from dipcal.solver import gauge
 from dipcal_model import axes, logfile
 
@@ -93,37 +94,16 @@ def target_orientation(target):
     return world.T @ body
 
 
-def euler_zyx(yaw, pitch, roll):
-    cz, sz = math.cos(yaw), math.sin(yaw)
-    cy, sy = math.cos(pitch), math.sin(pitch)
-    cx, sx = math.cos(roll), math.sin(roll)
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1.0]])
-    Ry = np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
-    Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    return Rz @ Ry @ Rx
-
-
-def random_rotations(rng, n):
-    """n uniformly distributed rotations (body -> world), from random unit quaternions."""
-    q = rng.standard_normal((n, 4))
-    q /= np.linalg.norm(q, axis=1)[:, None]
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
-
-
 def plan_orientations(plan, rng, hand_error_deg=20.0):
     """Orientations (K, 3, 3) body -> world for ``plan`` '12' or '24' (the board's plans,
-    ``dipcal_device.plans``), 'random' (24 poses) or an integer K (K random poses).  Planned
+    ``dipcal_device.plans``), 'random' (24 poses), 'random:K' or an integer K (K random poses).  Planned
     poses get a hand placement error: a rotation about the body axes with each Euler angle
     uniform in +-``hand_error_deg`` (the paper's figure, 20 deg; 0 = placed perfectly)."""
     plan = str(plan)
     if plan in ("12", "24"):
         base = np.array([target_orientation(t) for t in plan_targets(plan)])
     else:
-        k = 24 if plan == "random" else int(plan)
+        k = 24 if plan == "random" else int(plan.split(":", 1)[1] if plan.startswith("random:") else plan)
         if k < 1:
             raise ValueError("number of poses must be positive")
         return random_rotations(rng, k)
@@ -338,7 +318,8 @@ def convert_units(sim, accel_unit, mag_unit, accel_range_g=16, mag_range_gauss=1
 def scale_truth(truth, sa, sm, accel_unit, mag_unit):
     """The truth calibration expressed in other units (T, h, gravity, field scaled)."""
     t = dict(truth)
-    t["accel"] = {"T": (np.asarray(truth["accel"]["T"]) * sa).tolist(), "h": (np.asarray(truth["accel"]["h"]) * sa).tolist()}
+    t["accel"] = {"T": (np.asarray(truth["accel"]["T"]) * sa).tolist(),
+                  "h": (np.asarray(truth["accel"]["h"]) * sa).tolist()}
     t["mag"] = {"T": (np.asarray(truth["mag"]["T"]) * sm).tolist(), "h": (np.asarray(truth["mag"]["h"]) * sm).tolist()}
     t["units"] = {"accel": accel_unit, "mag": mag_unit}
     t["gravity"] = float(truth.get("gravity", 1.0)) * sa
@@ -371,12 +352,7 @@ def evaluate(cal, truth, k=200, seed=7, max_tilt_deg=60.0):
     frame (f_est = Q f_true, ``solver.gauge.gauge_rotation``); plus relative errors of
     T T^T and h of each sensor and of K = T_a R T_m^-1 (gauge-free combinations)."""
     from dipcal import model_np
-    rng = np.random.default_rng(seed)
-    Cs = []
-    while len(Cs) < k:
-        C = random_rotations(rng, 4 * k)
-        Cs.extend(list(C[np.degrees(np.arccos(np.clip(C[:, 2, 2], -1, 1))) <= max_tilt_deg]))
-    C = np.array(Cs[:k])
+    C = tilted_rotations(np.random.default_rng(seed), k, max_tilt_deg)
     Ya, Ym = sensor_reading(truth, C)
     F, B = model_np.apply(cal, Ya, Ym)
     Q = gauge.gauge_rotation(cal, truth)
@@ -398,3 +374,33 @@ def evaluate(cal, truth, k=200, seed=7, max_tilt_deg=60.0):
     Kt = np.asarray(truth["accel"]["T"]) @ np.asarray(truth["R"]) @ np.linalg.inv(np.asarray(truth["mag"]["T"]))
     out["K_rel"] = float(np.linalg.norm(Ke - Kt) / np.linalg.norm(Kt))
     return out
+
+
+def session(seed, plan="12", raw=False, units=("g", "gauss"), per_pose=None, hand_error_deg=20.0,
+            disturbed=0, moving=0.0, n_random=None):
+    """One simulated session as ``dipcal simulate`` makes it, in the log's units: returns
+    (truth, sim) with the truth scaled to ``units`` and ``sim`` converted (``sim["groups"]``
+    = pose - 1 per row).  ``plan`` as ``plan_orientations`` ('random:12': 12 random poses);
+    ``n_random``: that many random rows of one sample each (``--n``), ``plan`` ignored."""
+    rng = np.random.default_rng(seed)
+    truth = make_truth(rng)
+    if n_random is not None:
+        C = random_rotations(rng, int(n_random))
+        per_pose = per_pose or 1
+    else:
+        C = plan_orientations(plan, rng, hand_error_deg)
+        per_pose = per_pose or 100
+    sim = simulate(truth, C, rng, per_pose=per_pose, disturbed=disturbed, moving=moving, raw=raw)
+    sim, sa, sm = convert_units(sim, units[0], units[1])
+    sim["groups"] = np.asarray(sim["pose"], int) - 1
+    return scale_truth(truth, sa, sm, units[0], units[1]), sim
+
+
+def dip_spread(cal, Ya, Ym):
+    """Spread of the per-sample dip (deg) of readings under a calibration: (sd, robust sd
+    = 1.4826 MAD).  Held-out rows of a hand-held stream measure how well a fit generalises;
+    the robust sd is the one not set by the moving samples themselves."""
+    from dipcal import model_np
+    F, B = model_np.apply(cal, Ya, Ym)
+    dd = model_np.dip_deg(F, B)
+    return float(np.std(dd)), float(1.4826 * np.median(np.abs(dd - np.median(dd))))
