@@ -4,6 +4,11 @@ Each entry names a module under ``dipcal.commands`` with ``add_arguments(parser)
 ``run(args)``; modules are imported only when their command runs, so ``dipcal --help``
 stays fast.  Errors are turned into a message and an exit code here and nowhere else.
 
+Whatever happens, a failed command prints exactly one line on stderr: argument errors
+(exit 2), DipcalError (its code), Ctrl-C (130); numpy's RuntimeWarnings are held back
+on failure, and any other exception is reported as one "internal error" line
+(``DIPCAL_DEBUG=1`` shows the traceback).
+
 Example::
 
     $ dipcal --version
@@ -12,7 +17,10 @@ Example::
 
 import argparse
 import importlib
+import math
+import os
 import sys
+import warnings
 
 from dipcal import __version__
 from dipcal.errors import DipcalError
@@ -34,8 +42,34 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (exit 2)."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, "%s: error: %s (see %s --help)\n" % (self.prog, message, self.prog))
+
+
+def number(what, lo=None, hi=None, integer=False):
+    """An argparse type: a finite number (int if ``integer``) in [lo, hi], else a usage error
+    that names the option's meaning and range."""
+    def parse(text):
+        try:
+            x = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError("%r is not %s" % (text, "a whole number" if integer else "a number"))
+        if not math.isfinite(x):
+            raise argparse.ArgumentTypeError("%s must be a finite number, not %r" % (what, text))
+        if (lo is not None and x < lo) or (hi is not None and x > hi):
+            rng = ("%g to %g" % (lo, hi) if lo is not None and hi is not None
+                   else ("at least %g" % lo if lo is not None else "at most %g" % hi))
+            raise argparse.ArgumentTypeError("%s %s is outside %s" % (what, text, rng))
+        return x
+    parse.__name__ = what
+    return parse
+
+
 def build_parser(names=None):
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="dipcal",
         description="Joint accelerometer + magnetometer calibration and axes alignment.")
     parser.add_argument("--version", action="version", version="dipcal %s" % __version__)
@@ -59,15 +93,46 @@ def main(argv=None):
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE
-    try:
-        result = args._run(args)
-    except DipcalError as e:
-        print("dipcal %s: error: %s" % (args.command, e), file=sys.stderr)
-        return e.code
-    except KeyboardInterrupt:
-        print("dipcal %s: interrupted" % args.command, file=sys.stderr)
-        return EXIT_INTERRUPTED
+    debug = bool(os.environ.get("DIPCAL_DEBUG"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        try:
+            result = args._run(args)
+        except DipcalError as e:
+            return _fail(args.command, "error: %s" % _one_line(e), e.code)
+        except KeyboardInterrupt:
+            return _fail(args.command, "interrupted", EXIT_INTERRUPTED)
+        except MemoryError:
+            return _fail(args.command, "error: out of memory; give a smaller log", 1)
+        except BrokenPipeError:
+            return 1
+        except Exception as e:   # a bug: still one line (the traceback with DIPCAL_DEBUG=1)
+            if debug:
+                raise
+            return _fail(args.command, "internal error (a bug in dipcal; please report it with the "
+                                       "command line): %s: %s" % (type(e).__name__, _one_line(e)), 1)
+    # on success, say what numpy warned about (once each); on failure the error says it all
+    seen = set()
+    for w in caught:
+        text = "%s: %s" % (w.category.__name__, w.message)
+        if text not in seen:
+            seen.add(text)
+            if debug or not issubclass(w.category, RuntimeWarning):
+                print("dipcal %s: warning: %s" % (args.command, text), file=sys.stderr)
     return 0 if result is None else int(result)
+
+
+def _one_line(e):
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _fail(command, text, code):
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    print("dipcal %s: %s" % (command, text), file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -39,26 +39,82 @@ def read_log(path):
         raise DipcalError(str(e))
 
 
-def write_calibration(path, cal):
-    """Validate, then write atomically (temporary file + rename) so a failure keeps the old file."""
+def write_calibration(path, cal, inputs=()):
+    """Validate, then write through ``write_output``: the old file survives any failure."""
     try:
         checked = calfile.validate(cal, path)
         text = calfile.dumps(checked)
     except ValueError as e:
         raise DipcalError(str(e))
-    write_atomic(path, text.encode("utf-8"))
+
+    def reread(tmp):
+        with open(tmp, encoding="utf-8") as fh:
+            try:
+                calfile.loads(fh.read(), path)
+            except ValueError as e:
+                raise DipcalError("%s: the written calibration does not read back (%s); the old file is "
+                                  "untouched" % (path, e))
+    write_output(path, text.encode("utf-8"), inputs=inputs, check=reread)
     return checked
 
 
-def write_atomic(path, data, durable=False, hint=""):
+def same_file(a, b):
+    """True when paths ``a`` and ``b`` name one file (links, ``./a.csv``, hard links)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_output(path, inputs=(), force=True, what="output"):
+    """The one rule for every host output file, part 1: before anything is read or computed,
+    refuse an output that is a folder, lies in a missing folder, is one of the ``inputs``
+    (or resolves to one), or exists when ``force`` is false."""
+    if not path or not str(path).strip():
+        raise DipcalError("empty %s file name; give a file name" % what)
+    path = str(path)
+    if os.path.isdir(path):
+        raise DipcalError("%s is a folder; give a file name for the %s" % (path, what))
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise DipcalError("no folder %s for %s; create it or give another file name" % (folder, path))
+    for src in inputs:
+        if src is not None and same_file(path, str(src)):
+            raise DipcalError("%s is also an input (%s): writing it would destroy that file; give "
+                              "another output name" % (path, src))
+    if os.path.exists(path) and not force:
+        raise DipcalError("%s exists; give another name or --force to replace it" % path)
+
+
+def write_output(path, data, inputs=(), check=None, durable=False, hint=""):
+    """The one rule, part 2: ``check_output``, then ``write_atomic``: the file at ``path`` is
+    replaced only by a complete file that ``check(tmp_path)`` (if given) accepted."""
+    check_output(path, inputs)
+    write_atomic(path, data, durable=durable, hint=hint, check=check)
+
+
+def _tmp_name(path):
+    folder, name = os.path.split(os.path.abspath(path))
+    for k in range(1000):
+        tmp = os.path.join(folder, "%s.tmp" % name if k == 0 else "%s.%d.tmp" % (name, k))
+        if not os.path.lexists(tmp):
+            return tmp
+    raise DipcalError("%s: cannot find a free temporary name next to it" % path)
+
+
+def write_atomic(path, data, durable=False, hint="", check=None):
     """Write bytes to ``path`` through a temporary file and a rename: a failure (full disk,
-    no permission, Ctrl-C) leaves whatever was at ``path`` as it was.
+    no permission, Ctrl-C, ``check`` refusing the written file) leaves whatever was at
+    ``path`` as it was.  A link at ``path`` is followed (its target is replaced).
 
     ``durable``: also fsync and read the temporary file back before the rename (for a
     board's drive, which may be pulled out right after).  ``hint`` ends the error message."""
-    tmp = path + ".tmp"
+    path = str(path)
+    target = os.path.realpath(path) if os.path.islink(path) else path
+    tmp = _tmp_name(target)
+    done = False
     try:
-        with open(tmp, "wb") as fh:
+        with open(tmp, "xb") as fh:
             fh.write(data)
             if durable:
                 fh.flush()
@@ -67,16 +123,24 @@ def write_atomic(path, data, durable=False, hint=""):
             with open(tmp, "rb") as fh:
                 same = fh.read() == data
             if not same:
-                os.remove(tmp)
                 raise DipcalError("read-back of %s differs (drive full or failing?); %s is untouched"
                                   % (tmp, path))
-        os.replace(tmp, path)
-    except OSError as e:
+        if check is not None:
+            check(tmp)
         try:
-            os.remove(tmp)
+            os.chmod(tmp, os.stat(target).st_mode & 0o7777)
         except OSError:
             pass
+        os.replace(tmp, target)
+        done = True
+    except OSError as e:
         raise DipcalError("%s: cannot write (%s)%s" % (path, e.strerror or e, hint))
+    finally:
+        if not done:
+            try:
+                os.remove(tmp)
+            except OSError:
+                pass
 
 
 def looks_like_json(path):
@@ -90,4 +154,5 @@ def looks_like_json(path):
     return head.startswith(b"{") or head.startswith(b"[")
 
 
-__all__ = ["read_calibration", "read_log", "write_calibration", "write_atomic", "looks_like_json"]
+__all__ = ["read_calibration", "read_log", "write_calibration", "write_atomic", "write_output",
+           "check_output", "same_file", "looks_like_json"]

@@ -34,6 +34,10 @@ ACCEL_UNITS = ("g", "m/s2", "counts")
 MAG_UNITS = ("gauss", "uT", "counts")
 GYRO_UNITS = ("dps", "rad/s", "counts")
 _UNIT_KEYS = {"accel_unit": ACCEL_UNITS, "mag_unit": MAG_UNITS, "gyro_unit": GYRO_UNITS}
+# Metadata that must be a positive decimal number when present (``typed_meta``).
+NUMBER_META = ("accel_range_g", "mag_range_gauss", "gyro_range_dps", "accel_odr_hz", "mag_odr_hz",
+               "gyro_odr_hz")
+_DECIMAL = "0123456789.eE+-"
 
 
 class Log:
@@ -49,6 +53,7 @@ class Log:
         self.lines = []
         self.problems = []
         self.headerless = False
+        self.meta_lines = {}
 
     def index(self, name):
         for i in range(len(self.columns)):
@@ -110,6 +115,9 @@ def _meta_line(log, text, lineno):
             ver = int(rest)
         except ValueError:
             raise ValueError("%s:%d: cannot read the format version in %r" % (log.source, lineno, text.strip()))
+        if ver < 1:
+            raise ValueError("%s:%d: log format version %d does not exist (versions start at 1); "
+                             "fix the first line to '# %s %d'" % (log.source, lineno, ver, MARKER, VERSION))
         if ver > VERSION:
             raise ValueError("%s:%d: log format version %d is newer than this dipcal reads (%d); "
                              "upgrade dipcal" % (log.source, lineno, ver, VERSION))
@@ -127,6 +135,47 @@ def _meta_line(log, text, lineno):
         raise ValueError("%s:%d: %s %r is not one of %s; fix the line or remove it"
                          % (log.source, lineno, key, value, ", ".join(_UNIT_KEYS[key])))
     log.meta[key] = value
+    log.meta_lines[key] = lineno
+
+
+def meta_number(value):
+    """A metadata value as a positive finite number (int when integral), or None.
+
+    One rule for every reader: plain decimal notation only (``16``, ``0.5``, ``2e3``);
+    ``abc``, an empty value, ``0x10``, ``2 g``, ``1_6``, ``nan``, ``inf``, 0 and negatives
+    are not numbers here."""
+    text = str(value).strip()
+    if text == "":
+        return None
+    for ch in text:
+        if ch not in _DECIMAL:
+            return None
+    try:
+        x = float(text)
+    except ValueError:
+        return None
+    if math.isnan(x) or math.isinf(x) or x <= 0:
+        return None
+    if x == int(x) and "." not in text and "e" not in text and "E" not in text:
+        return int(x)
+    return x
+
+
+def typed_meta(log):
+    """The log's metadata with NUMBER_META keys as numbers; ValueError naming the line for a
+    value that is not a positive number (``meta_number``)."""
+    out = {}
+    for key in log.meta:
+        value = log.meta[key]
+        if key in NUMBER_META:
+            x = meta_number(value)
+            if x is None:
+                raise ValueError("%s:%d: %s is %r, not a positive number; write it in plain decimal "
+                                 "(e.g. '# %s: 16') or remove the line"
+                                 % (log.source, log.meta_lines.get(key, 0), key, value, key))
+            value = x
+        out[key] = value
+    return out
 
 
 def _set_header(log, fields, lineno):

@@ -1,83 +1,46 @@
-"""``dipcal fit LOG.csv [more logs] -o CALIB.json``: fit a joint calibration.
+"""``dipcal fit LOG [more logs] -o CALIB.json``: fit a joint calibration.
 
-Reads dipcal logs or plain 6-column CSV (ax,ay,az,mx,my,mz), fits with the ``exact``
+Reads dipcal logs, MotionCal ``Raw:`` serial captures or plain 6/9-column streams (format
+detected per file, ``--format`` forces one; ``dipcal.poses``), fits with the ``exact``
 method (default) or the paper's gradient descent, writes the calibration (format v1)
 and prints a short summary.  An existing calibration is never replaced by a fit that
-failed or whose verdict is ``poor`` (unless --force).
+failed or whose verdict is ``poor`` (unless --force); an input is never the output.
+
+Example::
+
+    $ dipcal fit poses.csv -o calibration.json --dip 54.6
+    $ dipcal fit motioncal_capture.txt -o cal.json --sensor lsm9ds1 --lat 52.2 --lon 0.1
 """
 
-import math
+import inspect
 import os
 
-import numpy as np
-
-from dipcal import files, wmm
+from dipcal import files, poses, wmm
+from dipcal.cli import number
 from dipcal.errors import DipcalError
-from dipcal.solver import core, gauge
+from dipcal.solver import core
 
-SD_COLS = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")
 _META_NUM = ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
 
 
 def add_arguments(p):
-    p.add_argument("logs", nargs="+", metavar="LOG.csv", help="log(s) of still poses")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="log(s): dipcal-log, MotionCal Raw: lines or plain CSV")
     p.add_argument("-o", "--output", required=True, metavar="CALIB.json", help="calibration to write")
+    p.add_argument("--format", choices=poses.FORMATS, default=None,
+                   help="force the log format (default: detected per file)")
     p.add_argument("--method", choices=("exact", "paper"), default="exact",
                    help="exact: Eq. 13 by Levenberg-Marquardt (default); paper: Eq. 14 gradient descent")
-    p.add_argument("--lat", type=float, help="latitude, deg (north +), for the WMM dip")
-    p.add_argument("--lon", type=float, help="longitude, deg (east +)")
-    p.add_argument("--alt", type=float, default=0.0, help="altitude, km (default 0)")
+    p.add_argument("--lat", type=number("latitude", -90, 90), help="latitude, deg (north +), for the WMM dip")
+    p.add_argument("--lon", type=number("longitude", -180, 180), help="longitude, deg (east +)")
+    p.add_argument("--alt", type=number("altitude (km)", -1, 850), default=0.0,
+                   help="altitude, km (default 0; the WMM holds from -1 to 850 km)")
     p.add_argument("--date", help="date YYYY-MM-DD for the WMM (default today)")
-    p.add_argument("--dip", type=float, help="expected dip, deg (WMM sign: + when the field points down)")
+    p.add_argument("--dip", type=number("dip", -90, 90),
+                   help="expected dip, deg (WMM sign: + when the field points down)")
     p.add_argument("--sensor", help="sensor name for its known axis map (e.g. lsm9ds1); default: the log's")
     p.add_argument("--no-robust", action="store_true", help="keep every row (no outlier rejection)")
-    p.add_argument("--force", action="store_true", help="overwrite CALIB.json even with a poor fit")
-
-
-def _num(v):
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return v
-    return int(x) if x == int(x) else x
-
-
-def _load(paths):
-    Ya, Ym, sda, sdm, nn, labels = [], [], [], [], [], []
-    units = None
-    meta = {}
-    have_sd = True
-    for path in paths:
-        log = files.read_log(path)
-        u = (log.unit("accel") or "counts", log.unit("mag") or "counts")
-        if units is not None and u != units:
-            raise DipcalError("%s has units accel %s, mag %s but %s has %s, %s: fit logs of one unit together"
-                              % (path, u[0], u[1], paths[0], units[0], units[1]))
-        units = u
-        for k, v in log.meta.items():
-            meta.setdefault(k, v)
-        cols = [log.column(c) for c in ("ax", "ay", "az", "mx", "my", "mz")]
-        A = np.column_stack(cols)
-        Ya.append(A[:, :3])
-        Ym.append(A[:, 3:])
-        if all(log.has(c) for c in SD_COLS) and log.has("n"):
-            sda.append(np.column_stack([log.column(c) for c in SD_COLS[:3]]))
-            sdm.append(np.column_stack([log.column(c) for c in SD_COLS[3:]]))
-            nn.append(np.asarray(log.column("n"), float))
-        else:
-            have_sd = False
-        pose = log.column("pose") if log.has("pose") else None
-        for i, ln in enumerate(log.lines):
-            lab = "%s:%d" % (os.path.basename(path), ln)
-            if pose is not None:
-                lab += " (pose %s)" % _num(pose[i])
-            labels.append(lab)
-        for w in log.warnings():
-            print("warning: " + w)
-    out = {"Ya": np.vstack(Ya), "Ym": np.vstack(Ym), "units": units, "meta": meta, "labels": labels}
-    if have_sd:
-        out["sd_a"], out["sd_m"], out["n"] = np.vstack(sda), np.vstack(sdm), np.concatenate(nn)
-    return out
+    p.add_argument("--force", action="store_true",
+                   help="overwrite CALIB.json even with a poor fit, or when it is not a calibration")
 
 
 def _ranges(meta, units):
@@ -95,14 +58,50 @@ def _ranges(meta, units):
     return ra, rm
 
 
-def _fmt_mat(M):
-    return "[" + "; ".join(" ".join("%9.5f" % x for x in row) for row in M) + "]"
+def _check_replace(path, force):
+    """An existing output that is not a dipcal calibration (a log, a note) is kept unless --force."""
+    if force or not os.path.isfile(path):
+        return
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+        ok = b"dipcal-calibration" in head
+    except OSError:
+        ok = False
+    if not ok:
+        raise DipcalError("%s exists and is not a dipcal calibration; give another -o, or --force to "
+                          "replace it" % path)
+
+
+def _fit_kwargs(P):
+    """Pass ``groups``/``where`` to a solver that takes them, else per-row labels (older solver)."""
+    params = inspect.signature(core.fit).parameters
+    kw = {}
+    if "groups" in params:
+        kw["groups"] = P.groups
+    if "where" in params:
+        kw["where"] = P.where
+    else:
+        kw["labels"] = P.labels()
+    return kw
 
 
 def run(args):
-    data = _load(args.logs)
-    units = data["units"]
-    meta = data["meta"]
+    files.check_output(args.output, inputs=args.logs, what="calibration")
+    _check_replace(args.output, args.force)
+    if (args.lat is None) != (args.lon is None):
+        raise DipcalError("give both --lat and --lon (or --dip DEG)")
+    if args.lat is not None and args.dip is not None:
+        raise DipcalError("give either --lat/--lon or --dip, not both")
+    P = poses.load(args.logs, args.format)
+    for w in P.warnings():
+        print("warning: " + w)
+    units = P.units
+    meta = P.meta
+    for k in range(len(P.paths)):
+        if P.formats[k] != "dipcal":
+            print("note: %s: %s stream read as accel %s, mag %s; no pose column, so the still "
+                  "segments are found from the data" % (P.names[k], P.formats[k], units[0], units[1]))
     sensor = args.sensor or meta.get("sensor")
     if sensor:
         try:
@@ -117,11 +116,7 @@ def run(args):
     dip_source = "--dip" if dip is not None else None
     exp_field = None
     exp = None
-    if (args.lat is None) != (args.lon is None):
-        raise DipcalError("give both --lat and --lon (or --dip DEG)")
     if args.lat is not None:
-        if args.dip is not None:
-            raise DipcalError("give either --lat/--lon or --dip, not both")
         exp = wmm.expected(args.lat, args.lon, args.alt, args.date)
         dip = exp.dip_deg
         dip_source = "WMM2025 at %.4f, %.4f" % (args.lat, args.lon)
@@ -131,15 +126,16 @@ def run(args):
         sensor_meta["name"] = str(sensor).upper()
     for k in _META_NUM:
         if k in meta:
-            sensor_meta[k] = _num(meta[k])
+            sensor_meta[k] = meta[k]
+    kw = _fit_kwargs(P)
     try:
-        res = core.fit(data["Ya"], data["Ym"], method=args.method, dip_deg=dip, dip_source=dip_source,
-                       sensor=sensor, units=units, sd_a=data.get("sd_a"), sd_m=data.get("sd_m"), n=data.get("n"),
+        res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
+                       sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
                        robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                       labels=data["labels"], sensor_meta=sensor_meta)
+                       sensor_meta=sensor_meta, **kw)
     except DipcalError as e:
         # name the log(s): the solver's messages are about the data, not the command line
-        raise DipcalError("%s: %s" % (", ".join(os.path.basename(p) for p in args.logs), e), e.code)
+        raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
     if exp is not None:
@@ -147,8 +143,12 @@ def run(args):
     if q["verdict"] == "poor" and os.path.exists(args.output) and not args.force:
         raise DipcalError("the fit is poor (%s); %s exists and was kept (use --force to replace it)"
                           % (q["reason"], args.output))
-    files.write_calibration(args.output, cal)
+    files.write_calibration(args.output, cal, inputs=args.logs)
     _summary(args, res, dip, dip_source)
+
+
+def _fmt_mat(M):
+    return "[" + "; ".join(" ".join("%9.5f" % x for x in row) for row in M) + "]"
 
 
 def _summary(args, res, dip, dip_source):
@@ -177,7 +177,7 @@ def _summary(args, res, dip, dip_source):
     if res.outliers:
         print("  %d rows rejected:" % len(res.outliers))
         for o in res.outliers[:20]:
-            print("    %s: %s" % (o["where"], o["reason"]))
+            print("    " + poses.describe_outlier(o))
         if len(res.outliers) > 20:
             print("    ... %d more (see solver.outliers in the file)" % (len(res.outliers) - 20))
     print("  verdict: %s (%s)" % (q["verdict"], q["reason"]))
