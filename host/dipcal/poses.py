@@ -526,6 +526,8 @@ def combine(parts, paths):
     P.names = [os.path.basename(p) for p in paths]
     P.formats = [p.fmt for p in parts]
     P.metas = [p.meta for p in parts]
+    P.file_units = [p.units for p in parts]
+    P.columns = [list(p.cols) for p in parts]   # the numeric columns each file has     # as each file states them (None: not stated)
     units = None
     for k, part in enumerate(parts):
         u = (part.units[0] or "counts", part.units[1] or "counts")

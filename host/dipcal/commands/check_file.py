@@ -1,14 +1,24 @@
-"""``dipcal check-file FILE...``: validate calibrations and logs, print a summary of each."""
+"""``dipcal check-file FILE...``: validate calibrations and logs, print a summary of each.
+
+A log is read by the loader of ``dipcal fit`` (``dipcal.poses``), so both give the same
+verdict on the same file.
+
+Example::
+
+    $ dipcal check-file calibration.json poses.csv
+"""
 
 import math
 
-from dipcal import files
+from dipcal import files, poses
 from dipcal.errors import DipcalError
 from dipcal_model.linalg3 import det3, rotation_angle_deg
 
 
 def add_arguments(p):
     p.add_argument("files", nargs="+", metavar="FILE", help="calibration .json or log .csv")
+    p.add_argument("--format", choices=poses.FORMATS, default=None,
+                   help="force the log format (default: detected)")
 
 
 def _summary_calibration(path, cal):
@@ -27,11 +37,19 @@ def _summary_calibration(path, cal):
     return lines
 
 
-def _summary_log(path, log):
-    units = "accel %s, mag %s" % (log.unit("accel") or "unknown", log.unit("mag") or "unknown")
-    kind = "headerless 6-column CSV" if log.headerless else "dipcal-log"
-    lines = ["%s: %s, %d samples, %s" % (path, kind, len(log.rows), units)]
-    for w in log.warnings():
+_KIND = {"dipcal": "dipcal-log", "motioncal": "MotionCal Raw: stream", "plain": "plain CSV"}
+
+
+def _summary_log(path, P):
+    ua, um = P.file_units[0]
+    units = "accel %s, mag %s" % (ua or "unknown", um or "unknown")
+    kind = _KIND[P.formats[0]]
+    if P.formats[0] == "plain" and "format" not in P.metas[0]:
+        kind = "headerless %d-column CSV" % (9 if "gx" in P.columns[0] else 6)
+    npose = len(set(P.groups.tolist())) if P.has_poses else 0
+    lines = ["%s: %s, %d samples, %s%s" % (path, kind, len(P), units,
+                                           ", %d poses" % npose if npose else ", no pose column")]
+    for w in P.warnings():
         lines.append("  warning: " + w)
     return lines
 
@@ -43,7 +61,7 @@ def run(args):
             if files.looks_like_json(path):
                 out = _summary_calibration(path, files.read_calibration(path))
             else:
-                out = _summary_log(path, files.read_log(path))
+                out = _summary_log(path, poses.load([path], args.format))
         except DipcalError as e:
             if len(args.files) == 1:
                 raise

@@ -18,64 +18,87 @@ import re
 
 import numpy as np
 
-from dipcal import files, model_np
+from dipcal import files, model_np, poses
 from dipcal.errors import DipcalError
 from dipcal_model.linalg3 import rotation_angle_deg
 
-_WHERE = re.compile(r"^(?P<file>.*):(?P<line>\d+)(?: \(pose (?P<pose>\d+)\))?")
+# Only for calibrations written before outliers were structured records: "a.csv:17 (pose 7)".
+_LEGACY_WHERE = re.compile(r"^(?P<file>.*):(?P<line>\d+)(?: \(pose (?P<pose>\d+)\))?")
+TABLE_ROWS = 2000      # the per-pose table of index.html lists at most this many rows
 
 
 def add_arguments(p):
     p.add_argument("calibration", metavar="CALIB.json")
-    p.add_argument("logs", nargs="+", metavar="LOG.csv", help="the log(s) the calibration was fitted to")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="the log(s) the calibration was fitted to")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs and index.html")
+    p.add_argument("--format", choices=poses.FORMATS, default=None,
+                   help="force the log format (default: detected per file)")
 
 
-def load_rows(cal, paths):
-    """Stack the logs' samples; refuse logs whose units differ from the calibration's."""
-    Ya, Ym, where = [], [], []
-    for path in paths:
-        log = files.read_log(path)
-        for sensor in ("accel", "mag"):
-            unit = log.unit(sensor)
+def load_rows(cal, paths, fmt=None):
+    """The logs as ``Poses`` (the loader of ``fit``); refuse logs whose units differ from the
+    calibration's."""
+    P = poses.load(paths, fmt)
+    for k, path in enumerate(P.paths):
+        for j, sensor in enumerate(("accel", "mag")):
+            unit = P.file_units[k][j]
             if unit is not None and unit != cal["units"][sensor]:
                 raise DipcalError("%s: %s unit is %s but the calibration is in %s; report on the log "
                                   "it was fitted to" % (path, sensor, unit, cal["units"][sensor]))
-        cols = [log.column(c) for c in ("ax", "ay", "az", "mx", "my", "mz")]
-        pose = log.column("pose") if log.has("pose") else None
-        for i in range(len(log.rows)):
-            Ya.append([cols[0][i], cols[1][i], cols[2][i]])
-            Ym.append([cols[3][i], cols[4][i], cols[5][i]])
-            where.append((os.path.basename(path), log.lines[i],
-                          int(pose[i]) if pose is not None else i + 1))
-    return np.array(Ya, float), np.array(Ym, float), where
+    return P
 
 
-def rejected_mask(cal, where, say=print):
+def _record_key(o):
+    """(file basename, line, pose or None) of an outlier record, structured or legacy."""
+    if not isinstance(o, dict):
+        o = {"where": str(o)}
+    if "file" in o and "line" in o:
+        try:
+            return os.path.basename(str(o["file"])), int(o["line"]), (None if o.get("pose") is None
+                                                                    else int(o["pose"]))
+        except (TypeError, ValueError):
+            return None
+    m = _LEGACY_WHERE.match(str(o.get("where", "")))
+    if not m:
+        return None
+    return (os.path.basename(m.group("file")), int(m.group("line")),
+            int(m.group("pose")) if m.group("pose") else None)
+
+
+def rejected_mask(cal, P, say=print):
     """True for rows the solver listed as outliers (matched by file name, line and pose).
 
     When the logs are not the ones fitted (row count or pose numbers differ), nothing is
     marked and a warning says why: marking the wrong poses would be worse."""
     solver = cal.get("solver") or {}
-    none = np.zeros(len(where), bool)
+    N = len(P)
+    none = np.zeros(N, bool)
     rows = solver.get("rows")
-    if rows is not None and rows != len(where):
+    if rows is not None and rows != N:
         say("warning: the calibration was fitted to %d rows, these logs have %d: rejected poses "
-            "are not marked" % (rows, len(where)))
+            "are not marked" % (rows, N))
         return none
-    index = {(f, ln): pose for f, ln, pose in where}
-    out = set()
+    # rows by (file, line), searched with numpy (no per-row Python objects)
+    keys = (P.file_index.astype(np.int64) << 40) | P.line
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    out = np.zeros(N, bool)
     for o in solver.get("outliers") or []:
-        m = _WHERE.match(str(o.get("where", "")) if isinstance(o, dict) else str(o))
-        if not m:
+        key = _record_key(o)
+        if key is None:
             continue
-        key = (os.path.basename(m.group("file")), int(m.group("line")))
-        if key not in index or (m.group("pose") and int(m.group("pose")) != index[key]):
-            say("warning: rejected pose %s is not in these logs: rejected poses are not marked"
-                % m.group(0))
+        f, ln, pose = key
+        i = None
+        if f in P.names:
+            want = (P.names.index(f) << 40) | ln
+            j = int(np.searchsorted(sorted_keys, want))
+            if j < N and sorted_keys[j] == want:
+                i = int(order[j])
+        if i is None or (pose is not None and P.pose[i] >= 0 and pose != int(P.pose[i])):
+            say("warning: rejected pose %s:%d is not in these logs: rejected poses are not marked" % (f, ln))
             return none
-        out.add(key)
-    return np.array([(f, ln) in out for f, ln, _ in where], bool)
+        out[i] = True
+    return out
 
 
 def _plot_series(plt, path, x, series, ylabel, title, rejected, hlines=()):
@@ -97,19 +120,32 @@ def _plot_series(plt, path, x, series, ylabel, title, rejected, hlines=()):
     plt.close(fig)
 
 
-def make_report(cal, log_paths, out_dir, cal_path="calibration"):
+OUTPUT_NAMES = ("convergence.png", "accel_norm.png", "mag_norm.png", "dip.png", "coverage.png",
+                "residuals.png", "index.html")
+
+
+def make_report(cal, log_paths, out_dir, cal_path="calibration", fmt=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
-    Ya, Ym, where = load_rows(cal, log_paths)
-    if len(Ya) == 0:
-        raise DipcalError("the logs have no samples")
+    P = load_rows(cal, log_paths, fmt)
+    Ya, Ym = P.accel, P.mag
+    for w in P.warnings():
+        print("warning: " + w)
+    outputs = [os.path.join(out_dir, n) for n in OUTPUT_NAMES]
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise DipcalError("%s exists and is not a folder; give a folder for the report with -o" % out_dir)
+    for path in outputs:
+        for src in list(log_paths) + [cal_path]:
+            if os.path.exists(path) and files.same_file(path, src):
+                raise DipcalError("%s would be written over the input %s; give another -o folder" % (path, src))
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as e:
         raise DipcalError("cannot make %s (%s)" % (out_dir, e.strerror or e))
-    rej = rejected_mask(cal, where)
+    rej = rejected_mask(cal, P)
     F, B = model_np.apply(cal, Ya, Ym)
     fa = np.linalg.norm(F, axis=1)
     fm = np.linalg.norm(B, axis=1)
@@ -130,6 +166,7 @@ def make_report(cal, log_paths, out_dir, cal_path="calibration"):
         fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=100)
         it = np.linspace(0, last, len(hist))
         ax.semilogy(it, hist, "-", lw=1.5)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("iteration")
         ax.set_ylabel("cost J(x)")
         ax.set_title("Convergence (%s method)" % solver.get("method", "?"))
@@ -195,7 +232,7 @@ def make_report(cal, log_paths, out_dir, cal_path="calibration"):
     plt.close(fig)
     pngs.append(("residuals.png", "Residuals of the three terms; rejected poses marked."))
 
-    write_html(os.path.join(out_dir, "index.html"), cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs)
+    write_html(os.path.join(out_dir, "index.html"), cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs)
     return [p for p, _ in pngs] + ["index.html"]
 
 
@@ -208,7 +245,30 @@ def _rms(a):
     return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
 
 
-def write_html(path, cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs):
+def wmm_table(rec):
+    """The WMM record of ``quality.wmm`` as a short HTML table (not a raw dict)."""
+    if not isinstance(rec, dict):
+        return html.escape(str(rec))
+    names = (("lat", "latitude", "%.4f deg"), ("lon", "longitude", "%.4f deg"), ("alt_km", "altitude", "%.3g km"),
+             ("year", "date", "%.4f (decimal year)"), ("dip_deg", "dip", "%.3f deg"),
+             ("dip_sd_deg", "dip uncertainty", "%.2f deg"), ("field_nt", "field", "%.0f nT"),
+             ("declination_deg", "declination", "%.3f deg"), ("model", "model", "%s"))
+    rows = []
+    seen = set()
+    for key, label, fmt in names:
+        if key in rec:
+            seen.add(key)
+            try:
+                text = fmt % rec[key]
+            except TypeError:
+                text = str(rec[key])
+            rows.append((label, text))
+    rows += [(k, str(rec[k])) for k in sorted(rec) if k not in seen]
+    return "<table class=wmm>" + "".join("<tr><th>%s</th><td>%s</td></tr>" % (html.escape(a), html.escape(b))
+                                         for a, b in rows) + "</table>"
+
+
+def write_html(path, cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs):
     q = cal.get("quality") or {}
     s = cal.get("solver") or {}
     e = html.escape
@@ -217,9 +277,10 @@ def write_html(path, cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs):
         ("verdict", "%s%s" % (q.get("verdict", "?"), (" — " + q["reason"]) if q.get("reason") else "")),
         ("method", "%s, %s iterations, %.3f s" % (s.get("method", "?"), s.get("iterations", "?"),
                                                   s.get("time_s", float("nan")))),
-        ("samples", "%d (%d rejected)" % (len(where), int(rej.sum()))),
+        ("samples", "%d (%d rejected)" % (len(P), int(rej.sum()))),
         ("dip (fitted)", "%.3f deg" % cal["inclination_deg"]),
-        ("dip (expected)", "%s" % ("%.3f deg (%s)" % (q["dip_expected_deg"], q.get("wmm") or "given")
+        ("dip (expected)", "%s" % ("%.3f deg (%s)" % (q["dip_expected_deg"],
+                                                      "World Magnetic Model, below" if q.get("wmm") else "given")
                                    if q.get("dip_expected_deg") is not None else "not given")),
         ("misalignment R", "%.2f deg" % rotation_angle_deg(cal["R"])),
         ("|f| - 1 RMS (used)", "%.3f %%" % (100 * _rms(fa[used] - 1))),
@@ -238,7 +299,10 @@ def write_html(path, cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs):
            "<p>%s, fitted to %s.</p>" % (e(cal_path), ", ".join(e(p) for p in log_paths)),
            "<h2>Summary</h2><table>"]
     out += ["<tr><th>%s</th><td>%s</td></tr>" % (e(k), e(v)) for k, v in rows]
-    out.append("</table><h2>Parameters</h2><table><tr><th></th><th>T</th><th>h</th></tr>")
+    out.append("</table>")
+    if q.get("wmm"):
+        out.append("<h2>Expected field (World Magnetic Model)</h2>" + wmm_table(q["wmm"]))
+    out.append("<h2>Parameters</h2><table><tr><th></th><th>T</th><th>h</th></tr>")
     for key in ("accel", "mag"):
         out.append("<tr><th>%s (%s)</th><td>%s</td><td>%s</td></tr>" % (
             key, e(cal["units"][key]), _matrix_html(cal[key]["T"]), _matrix_html([[v] for v in cal[key]["h"]])))
@@ -250,8 +314,7 @@ def write_html(path, cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs):
     out.append("<h2>Rejected poses</h2>")
     if outliers:
         out.append("<ul>%s</ul>" % "".join(
-            "<li class=bad>%s: %s</li>" % (e(str(o.get("where"))), e(str(o.get("reason"))))
-            if isinstance(o, dict) else "<li class=bad>%s</li>" % e(str(o)) for o in outliers))
+            "<li class=bad>%s</li>" % e(poses.describe_outlier(o)) for o in outliers))
     else:
         out.append("<p>none</p>")
     out.append("<h2>Plots</h2>")
@@ -260,17 +323,20 @@ def write_html(path, cal, cal_path, log_paths, where, rej, fa, fm, dips, pngs):
                    % (png, e(caption), e(caption)))
     out.append("<h2>Per pose</h2><table><tr><th>file:line</th><th>pose</th><th>|f|</th><th>|m|</th>"
                "<th>dip</th><th></th></tr>")
-    for k, (f, ln, pose) in enumerate(where):
-        out.append("<tr%s><td>%s:%d</td><td>%d</td><td>%.4f</td><td>%.4f</td><td>%.3f</td><td>%s</td></tr>" % (
-            " class=bad" if rej[k] else "", e(f), ln, pose, fa[k], fm[k], dips[k], "rejected" if rej[k] else ""))
+    for k in range(min(len(P), TABLE_ROWS)):
+        w = P.where(k)
+        out.append("<tr%s><td>%s:%d</td><td>%s</td><td>%.4f</td><td>%.4f</td><td>%.3f</td><td>%s</td></tr>" % (
+            " class=bad" if rej[k] else "", e(w["file"]), w["line"], "" if w["pose"] is None else w["pose"],
+            fa[k], fm[k], dips[k], "rejected" if rej[k] else ""))
     out.append("</table>")
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(out) + "\n")
+    if len(P) > TABLE_ROWS:
+        out.append("<p>... and %d more rows (the plots show them all).</p>" % (len(P) - TABLE_ROWS))
+    files.write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))
 
 
 def run(args):
     cal = files.read_calibration(args.calibration)
-    made = make_report(cal, args.logs, args.output, args.calibration)
+    made = make_report(cal, args.logs, args.output, args.calibration, args.format)
     print("report in %s: %s" % (args.output, ", ".join(made)))
     print("open %s" % os.path.join(args.output, "index.html"))
     return 0

@@ -4,14 +4,22 @@ One row per still pose: the mean of ``--per-pose`` samples with ``n`` and per-ax
 columns (``--raw`` writes every sample instead, n = 1).  ``--n TOTAL`` makes TOTAL rows of
 random orientations (benchmark sizes; one sample per row unless --per-pose is given).
 The truth is a calibration file (v1) of the true parameters in the log's units.
-"""
 
-import os
+Both files follow the one output rule (``dipcal.files.write_output``): neither may be the
+other, and each is replaced only by a complete file that reads back.
+
+Example::
+
+    $ dipcal simulate -o poses.csv --truth truth.json --poses 12 --raw --per-pose 60
+"""
 
 import numpy as np
 
-from dipcal import files, simulate
+from dipcal import files, poses, simulate
+from dipcal.cli import number
 from dipcal.errors import DipcalError
+
+MAX_ROWS = 5 * 10 ** 6      # larger logs are refused (poses.MAX_LOG_BYTES)
 
 UNITS = {"g,gauss": ("g", "gauss"), "m/s2,uT": ("m/s2", "uT"), "counts": ("counts", "counts")}
 
@@ -19,39 +27,68 @@ UNITS = {"g,gauss": ("g", "gauss"), "m/s2,uT": ("m/s2", "uT"), "counts": ("count
 def add_arguments(p):
     p.add_argument("-o", "--output", required=True, metavar="LOG.csv", help="log file to write")
     p.add_argument("--truth", required=True, metavar="TRUTH.json", help="true calibration to write")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--seed", type=number("--seed", 0, 2 ** 63 - 1, integer=True), default=1,
+                   help="random seed (default 1)")
     p.add_argument("--poses", default="24", help="12, 24 (plans), random (24 random) or a number K")
-    p.add_argument("--per-pose", type=int, default=None, help="samples averaged per pose (default 100)")
+    p.add_argument("--per-pose", type=number("--per-pose", 1, 10 ** 6, integer=True), default=None,
+                   help="samples averaged per pose (default 100)")
     p.add_argument("--raw", action="store_true", help="write every sample, not the pose means")
-    p.add_argument("--n", type=int, default=None, metavar="TOTAL", help="TOTAL rows of random orientations")
+    p.add_argument("--n", type=number("--n", 1, MAX_ROWS, integer=True), default=None, metavar="TOTAL",
+                   help="TOTAL rows of random orientations")
     p.add_argument("--units", default="g,gauss", choices=sorted(UNITS), help="units of the log")
-    p.add_argument("--disturbed", type=int, default=0, metavar="K", help="poses near a magnet or steel")
-    p.add_argument("--moving", type=float, default=0.0, metavar="FRAC", help="fraction of hand-held poses")
-    p.add_argument("--dip", type=float, default=simulate.DEFAULT_DIP, help="true dip, deg (WMM sign)")
-    p.add_argument("--field", type=float, default=simulate.DEFAULT_FIELD, help="field strength, gauss")
+    p.add_argument("--disturbed", type=number("--disturbed", 0, 10 ** 6, integer=True), default=0, metavar="K",
+                   help="poses near a magnet or steel")
+    p.add_argument("--moving", type=number("--moving (a fraction)", 0, 1), default=0.0, metavar="FRAC",
+                   help="fraction of hand-held poses, 0 to 1")
+    p.add_argument("--dip", type=number("--dip", -90, 90), default=simulate.DEFAULT_DIP,
+                   help="true dip, deg (WMM sign)")
+    p.add_argument("--field", type=number("--field (gauss)", 0.05, 2.0), default=simulate.DEFAULT_FIELD,
+                   help="field strength, gauss (0.05 to 2; the earth's is 0.25-0.65)")
     p.add_argument("--accel-range", type=int, default=16, choices=sorted(simulate.LSB_G), help="g")
     p.add_argument("--mag-range", type=int, default=16, choices=sorted(simulate.LSB_GAUSS), help="gauss")
-    p.add_argument("--hand-error", type=float, default=20.0, metavar="DEG", help="placement error of planned poses")
+    p.add_argument("--hand-error", type=number("--hand-error", 0, 90), default=20.0, metavar="DEG",
+                   help="placement error of planned poses, 0 to 90 deg")
     p.add_argument("--mount", choices=("normal", "flipped"), default="normal",
                    help="flipped: magnetometer die turned 180 deg about x relative to the accelerometer")
 
 
+def _plan(args):
+    """Orientations and samples per pose; DipcalError for arguments that do not go together."""
+    if args.n is not None:
+        if args.poses != "24":
+            raise DipcalError("give --n TOTAL or --poses, not both")
+        return None, args.per_pose or 1
+    text = str(args.poses)
+    if text not in ("12", "24", "random"):
+        try:
+            k = int(text)
+        except ValueError:
+            raise DipcalError("--poses must be 12, 24, random or a number of poses, not %r" % text)
+        if not 1 <= k <= MAX_ROWS:
+            raise DipcalError("--poses %d: give 1 to %d poses" % (k, MAX_ROWS))
+    return text, args.per_pose or 100
+
+
 def run(args):
+    files.check_output(args.output, what="log")
+    files.check_output(args.truth, what="truth")
+    if files.same_file(args.output, args.truth):
+        raise DipcalError("-o and --truth are both %s; give two file names" % args.output)
+    plan, per_pose = _plan(args)
+    npose = args.n if plan is None else {"12": 12, "24": 24, "random": 24}.get(plan) or int(plan)
+    rows = npose * (per_pose if args.raw else 1)
+    if rows > MAX_ROWS:
+        raise DipcalError("that makes %d rows; at most %d (lower --n, --poses or --per-pose)" % (rows, MAX_ROWS))
+    if args.disturbed > npose:
+        raise DipcalError("--disturbed %d is more than the %d poses" % (args.disturbed, npose))
     rng = np.random.default_rng(args.seed)
     mount = np.diag([1.0, -1.0, -1.0]) if args.mount == "flipped" else None
     truth = simulate.make_truth(rng, accel_range_g=args.accel_range, mag_range_gauss=args.mag_range,
                                 dip_deg=args.dip, field_gauss=args.field, mount=mount)
-    if args.n is not None:
-        if args.n < 1:
-            raise DipcalError("--n must be positive")
+    if plan is None:
         C = simulate.random_rotations(rng, args.n)
-        per_pose = args.per_pose or 1
     else:
-        try:
-            C = simulate.plan_orientations(args.poses, rng, args.hand_error)
-        except ValueError:
-            raise DipcalError("--poses must be 12, 24, random or a number, not %r" % args.poses)
-        per_pose = args.per_pose or 100
+        C = simulate.plan_orientations(plan, rng, args.hand_error)
     sim = simulate.simulate(truth, C, rng, per_pose=per_pose, disturbed=args.disturbed, moving=args.moving,
                             raw=args.raw)
     ua, um = UNITS[args.units]
@@ -64,14 +101,11 @@ def run(args):
     meta = {"accel_unit": ua, "mag_unit": um, "sensor": "LSM9DS1", "accel_range_g": args.accel_range,
             "mag_range_gauss": args.mag_range, "accel_odr_hz": 238, "mag_odr_hz": 80,
             "simulated": "dipcal-simulate-seed-%d" % args.seed}
-    text = simulate.log_text(sim, meta)
-    tmp = args.output + ".tmp"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, args.output)
-    except OSError as e:
-        raise DipcalError("%s: cannot write (%s)" % (args.output, e.strerror or e))
+    text = simulate.log_text(sim, meta).encode("utf-8")
+
+    def readable(tmp):
+        poses.load([tmp])          # the written log reads back with the loader of fit
+    files.write_output(args.output, text, check=readable)
     files.write_calibration(args.truth, truth_u)
     n_dist = int(np.sum(sim["disturbed"])) // (1 if not args.raw else per_pose)
     n_mov = int(np.sum(sim["moving"])) // (1 if not args.raw else per_pose)
