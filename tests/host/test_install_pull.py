@@ -2,6 +2,8 @@
 
 import os
 
+import pytest
+
 from conftest import run_dipcal
 
 
@@ -85,12 +87,48 @@ def test_pull_missing_or_broken_log(board, tmp_path):
         fh.write("# dipcal-log 1\nax,ay,az\n")
     r = run_dipcal("pull", "--port", board.port, "-o", tmp_path / "x.csv")
     assert r.returncode == 1 and "lacks column(s) mx,my,mz" in r.stderr
-    # Kept as it was on the board: the reader's refusal must not lose the user's data.
-    assert "saved" in r.stderr and (tmp_path / "x.csv").read_text() == "# dipcal-log 1\nax,ay,az\n"
+    # Kept as it was on the board, under a side name: the refusal must not lose the user's data,
+    # and an unusable log never takes the output's name.
+    side = tmp_path / "x.csv.board-unusable"
+    assert "saved in %s" % side in r.stderr and side.read_text() == "# dipcal-log 1\nax,ay,az\n"
+    assert not (tmp_path / "x.csv").exists()
+    assert len(r.stderr.strip().splitlines()) == 1
     r = run_dipcal("pull", "--port", board.port, "-o", tmp_path / "no" / "x.csv")
     assert r.returncode == 1 and "no folder" in r.stderr and "Traceback" not in r.stderr
     r = run_dipcal("pull", "--port", board.port, "-o", tmp_path, "--force")
     assert r.returncode == 1 and "is a folder" in r.stderr
+
+
+@pytest.mark.parametrize("bad", [b"", b"# dipcal-log 1\n# accel_unit: g\nax,ay,az,mx,my,mz\n", b"\x00" * 4096,
+                                 b"\xff" * 4096, "# dipcal-log 1\n# note: caf\u00e9\n".encode("latin-1"),
+                                 b"# dipcal-log 2\nax,ay,az,mx,my,mz\n0,0,1,0.2,0,-0.4\n",
+                                 bytes(range(256)) * 8])
+def test_pull_force_keeps_a_good_local_log(tmp_path, bad):
+    """Issue 9 item 2: an unusable board log (empty, header only, NUL/0xFF, non-UTF-8, a newer
+    version, binary) never replaces the local log, even with --force; its bytes go to a side file."""
+    drive = tmp_path / "CIRCUITPY"
+    drive.mkdir()
+    (drive / "dipcal_log.csv").write_bytes(bad)
+    out = tmp_path / "mine.csv"
+    out.write_text(LOG)
+    (tmp_path / "mine.csv.board-unusable").write_text("an older side file")
+    r = run_dipcal("pull", "--circuitpy", drive, "-o", out, "--force")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert out.read_text() == LOG
+    side = tmp_path / "mine.csv.board-unusable-2"
+    assert str(side) in r.stderr and "mine.csv is unchanged" in r.stderr
+    assert side.read_bytes() == bad
+    assert (tmp_path / "mine.csv.board-unusable").read_text() == "an older side file"
+
+
+def test_pull_refuses_an_output_that_is_the_source(tmp_path):
+    drive = tmp_path / "CIRCUITPY"
+    drive.mkdir()
+    (drive / "dipcal_log.csv").write_text(LOG)
+    r = run_dipcal("pull", "--circuitpy", drive, "-o", drive / "." / "dipcal_log.csv", "--force")
+    assert r.returncode == 1 and "is also an input" in r.stderr
+    assert (drive / "dipcal_log.csv").read_text() == LOG
 
 
 def test_pull_from_circuitpy(tmp_path):

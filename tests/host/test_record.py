@@ -88,3 +88,44 @@ def test_record_refuses_to_overwrite_and_needs_the_package(simboard, tmp_path):
     assert r.returncode == 1 and "run `dipcal install`" in r.stderr
     assert r.stderr.count("\n") == 1
     assert not (tmp_path / "new.csv").exists()
+
+
+def _start_then(simboard, out, event, act, force=True):
+    """Run `dipcal record` to ``out``, call ``act`` once stdout shows ``event``; (rc, out, err)."""
+    args = [DIPCAL, "record", "--port", simboard.port, "-o", str(out)] + (["--force"] if force else [])
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = p.stdout.readline()
+            seen.append(line)
+            if event in line or not line:
+                break
+        assert event in seen[-1], "".join(seen)
+        act(p)
+        rest, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return p.returncode, "".join(seen) + rest, err
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "cable"])
+def test_record_force_keeps_the_old_log_until_a_pose_arrives(simboard, tmp_path, how):
+    """Issue 9 item 3: Ctrl-C or a pulled cable before the first pose leaves EXISTING as it was
+    (Ctrl-C exits 130, the cable 1), and no .part file is left."""
+    assert run_dipcal("install", "--port", simboard.port).returncode == 0
+    out = tmp_path / "old.csv"
+    out.write_text("# my earlier session\n")
+    if how == "ctrl-c":
+        rc, text, err = _start_then(simboard, out, "recording on", lambda p: p.send_signal(signal.SIGINT))
+        assert rc == 130, err
+        assert "old.csv is unchanged" in text + err
+    else:
+        rc, text, err = _start_then(simboard, out, "recording on", lambda p: simboard.pty.pull_cable())
+        assert rc == 1, err
+        assert len(err.strip().splitlines()) == 1 and "old.csv is unchanged" in err, err
+    assert "Traceback" not in err
+    assert out.read_text() == "# my earlier session\n"
+    assert not os.path.exists(str(out) + ".part")

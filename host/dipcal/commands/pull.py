@@ -1,14 +1,19 @@
 """``dipcal pull``: copy the on-board log to the host, checked by the log reader.
 
-The local file is written under a temporary name and renamed, and an existing file is
-never replaced unless ``--force`` is given.
+The board's bytes are checked with the loader of ``fit`` before anything is written.  A
+usable log is written under a temporary name and renamed; an existing file is never
+replaced unless ``--force`` is given, and never by a log that is not usable: those bytes
+go to a side file (``NAME.board-unusable``, numbered when taken) whose name is printed.
+
+Example::
+
+    $ dipcal pull -o session1.csv
 """
 
 import os
 
-from dipcal import files
+from dipcal import files, poses
 from dipcal.errors import DipcalError
-from dipcal_model import logfile
 
 DEFAULT_REMOTE = "dipcal_log.csv"
 
@@ -24,33 +29,39 @@ def add_arguments(p):
 
 def check_output(path, force):
     """Refuse, before anything is read from the board, an output we may not or cannot write."""
-    if os.path.isdir(path):
-        raise DipcalError("%s is a folder; give a file name with -o" % path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise DipcalError("no folder %s for %s; create it or give another -o" % (folder, path))
-    if os.path.exists(path) and not force:
-        raise DipcalError("%s exists; give another -o or --force to replace it" % path)
+    files.check_output(path, force=force, what="log")
+
+
+def side_name(path):
+    """A free file name next to ``path`` for bytes that must not replace it."""
+    base = path + ".board-unusable"
+    if not os.path.lexists(base):
+        return base
+    k = 2
+    while os.path.lexists("%s-%d" % (base, k)):
+        k += 1
+    return "%s-%d" % (base, k)
 
 
 def save_log(data, path, source, say=print):
-    """Write the board's bytes to ``path`` atomically, then check them as a dipcal log.
+    """Check the board's bytes as a log, then write them to ``path`` atomically.
 
-    The bytes are kept even when the reader refuses them (the error says so): a log the
-    reader cannot use is still the user's data."""
-    files.write_atomic(path, data)
+    Bytes the loader refuses never replace ``path``: they are kept under ``side_name(path)``
+    (the user's data, whatever it is) and the error names both files."""
     try:
-        text = data.decode("utf-8")
-        log = logfile.parse(text.splitlines(True), source)
-    except UnicodeDecodeError:
-        raise DipcalError("saved %s, but it is not text; is it a dipcal log?" % path)
-    except ValueError as e:
-        raise DipcalError("saved %s as it was on the board, but it is not a usable log: %s" % (path, e))
+        P = poses.load_bytes(data, source)
+    except DipcalError as e:
+        side = side_name(path)
+        files.write_atomic(side, data)
+        kept = ("%s is unchanged" % path) if os.path.exists(path) else ("nothing written to %s" % path)
+        raise DipcalError("%s is not a usable log (%s); %s, the board's bytes are saved in %s"
+                          % (source, e, kept, side))
+    files.write_atomic(path, data)
     say("pulled %s -> %s: %d samples, accel %s, mag %s" % (
-        source, path, len(log.rows), log.unit("accel") or "unknown", log.unit("mag") or "unknown"))
-    for w in log.warnings():
+        source, path, len(P), P.file_units[0][0] or "unknown", P.file_units[0][1] or "unknown"))
+    for w in P.warnings():
         say("warning: " + w)
-    return log
+    return P
 
 
 def run(args):
@@ -58,6 +69,7 @@ def run(args):
     check_output(out, args.force)
     if args.circuitpy:
         src = os.path.join(args.circuitpy, args.remote)
+        files.check_output(out, inputs=[src], what="log")
         try:
             with open(src, "rb") as fh:
                 data = fh.read()

@@ -9,6 +9,7 @@ every pose taken.  The board also keeps its own copy in ``dipcal_log.csv``.
 import os
 import sys
 
+from dipcal import files
 from dipcal.errors import DipcalError
 from dipcal_model import logfile
 
@@ -140,11 +141,7 @@ def _count_poses(path):
 
 
 def run(args):
-    if os.path.exists(args.output) and not args.force:
-        raise DipcalError("%s exists; give another -o or --force to replace it" % args.output)
-    folder = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(folder):
-        raise DipcalError("no folder %s for %s; create it or give another -o" % (folder, args.output))
+    files.check_output(args.output, force=args.force, what="log")
     code = _session_code(args)
     from dipcal.board import Board
     interrupted = False
@@ -173,20 +170,30 @@ def run(args):
             except DipcalError as e:
                 lost = e  # keep what came before the port went away
             rec._clear_bar()
-    if rec.log_lines == 0:
-        os.remove(tmp)
+    # The one output rule: OUTPUT is replaced only by a log with at least one pose.
+    n = _count_poses(tmp) if rec.log_lines else 0
+    if n == 0:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        kept = "%s is unchanged" % args.output if os.path.exists(args.output) else "nothing saved"
+        if interrupted:
+            print("stopped before the first pose; %s" % kept)
+            return 130
         if lost is not None:
-            raise lost
-        why = "; ".join(rec.errors) or "the session ended before the log header"
-        raise DipcalError("no log received from the board (%s)" % why)
-    os.replace(tmp, args.output)
-    n = _count_poses(args.output)
+            raise DipcalError("%s; no pose had arrived, %s" % (lost, kept))
+        why = "; ".join(rec.errors) or ("the session ended before the log header" if not rec.log_lines
+                                        else "the session ended before the first pose")
+        raise DipcalError("no pose received from the board (%s); %s; hold the board still in each "
+                          "orientation for a second" % (why, kept))
+    try:
+        os.replace(tmp, args.output)
+    except OSError as e:
+        raise DipcalError("cannot save %s (%s); the poses are in %s" % (args.output, e.strerror or e, tmp))
     if lost is not None:
         raise DipcalError("%s; the %d poses received are saved in %s (the board also keeps "
                           "dipcal_log.csv: `dipcal pull`)" % (lost, n, args.output))
     reason = (rec.done or {}).get("reason", "interrupted")
     print("saved %s: %d poses (%s)" % (args.output, n, reason))
-    if n == 0:
-        raise DipcalError("%s has no pose; hold the board still in each orientation for a second"
-                          % args.output)
     return 130 if interrupted else 0
