@@ -163,3 +163,32 @@ def test_push_to_circuitpy_drive(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (drive / "calibration.json").read_text() == text
     assert not (drive / "calibration.json.tmp").exists()
+
+
+@pytest.mark.parametrize("content", ['{"format": "dipcal-board", "version": 1, "open": {}, "settings": [1, 2]}',
+                                     '{"format": "dipcal-board", "vers', '\xff\xfe'])
+def test_push_refuses_a_damaged_board_file(installed, tmp_path, content):
+    """Issue 9 item 7: settings a list, or a corrupt dipcal_board.json: refused with the reason
+    and the fix (not 'missing', no traceback); nothing is written."""
+    with open(os.path.join(installed.flash, "dipcal_board.json"), "w", encoding="latin-1") as fh:
+        fh.write(content)
+    _write_cal(tmp_path / "cal.json")
+    r = run_dipcal("push", tmp_path / "cal.json", "--port", installed.port)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "dipcal_board.json" in r.stderr and "run the logger again" in r.stderr
+    assert "no dipcal_board.json or log" not in r.stdout
+    assert _board_file(installed) is None and _board_file(installed, "calibration.json.tmp") is None
+
+
+@pytest.mark.parametrize("content", ['{"format": "dipcal-board", "version": 1, "open": {}, "settings": [1, 2]}',
+                                     '[1, 2]', '{"format": "dipcal-board", "vers'])
+def test_push_circuitpy_refuses_a_damaged_board_file(tmp_path, content):
+    drive = tmp_path / "CIRCUITPY"
+    drive.mkdir()
+    (drive / "dipcal_board.json").write_text(content)
+    _write_cal(tmp_path / "cal.json")
+    r = run_dipcal("push", tmp_path / "cal.json", "--circuitpy", drive)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "not a readable dipcal board file" in r.stderr and "Traceback" not in r.stderr
+    assert not (drive / "calibration.json").exists()

@@ -29,8 +29,37 @@ def add_arguments(p):
     p.add_argument("--no-check", action="store_true", help="skip the on-board self-check")
 
 
+# Run on the board: its sensor settings and the state of dipcal_board.json (ok, missing or
+# the reason it cannot be read), so a corrupt file is not mistaken for a missing one.
+_SETTINGS_CODE = """import json
+from dipcal_device import config, selfcheck
+try:
+    _d = config.load()
+    _st = 'ok' if _d is not None else 'missing'
+    _s = _d.get('settings') if _d is not None else selfcheck.board_settings()
+except ValueError as _e:
+    _st = 'unreadable: %s' % _e
+    _s = None
+print(selfcheck.PREFIX + json.dumps({'settings': _s, 'board_file': _st}))
+"""
+
+
+def board_file_problem(doc, where):
+    """Why a parsed dipcal_board.json cannot be used, or None."""
+    if not isinstance(doc, dict):
+        return "%s: dipcal_board.json is not a JSON object" % where
+    if not isinstance(doc.get("settings"), dict):
+        return ("%s: dipcal_board.json has settings of type %s, not an object"
+                % (where, type(doc.get("settings")).__name__))
+    return None
+
+
 def check_settings(cal, board_meta, where, say=print):
     """Refuse a calibration made under other sensor settings than the board's."""
+    if board_meta is not None and not isinstance(board_meta, dict):
+        raise DipcalError("%s: the board's sensor settings are a %s, not an object (dipcal_board.json "
+                          "damaged?); delete dipcal_board.json on the board and run the logger again"
+                          % (where, type(board_meta).__name__))
     if not cal.get("sensor"):
         say("warning: the calibration records no sensor settings (fitted from a log without "
             "them?): only the units can be checked against %s" % where)
@@ -83,13 +112,15 @@ def push_circuitpy(cal, text, drive, remote, say=print):
     log_file = os.path.join(drive, "dipcal_log.csv")
     if os.path.exists(board_file):
         try:
-            with open(board_file) as fh:
-                meta = json.load(fh).get("settings", {})
-            if not isinstance(meta, dict):
-                raise ValueError("settings is not an object")
-        except (OSError, ValueError, AttributeError):
-            raise DipcalError("%s is not a readable dipcal board file; delete it and run the "
-                              "logger again" % board_file)
+            with open(board_file, encoding="utf-8") as fh:
+                doc = json.load(fh)
+            why = board_file_problem(doc, drive)
+        except (OSError, ValueError, RecursionError) as e:
+            why = "%s (%s)" % (board_file, e.__class__.__name__)
+        if why:
+            raise DipcalError("%s is not a readable dipcal board file (%s); delete it and run the "
+                              "logger again" % (board_file, why))
+        meta = doc["settings"]
     elif os.path.exists(log_file):
         try:
             with open(log_file) as fh:
@@ -106,10 +137,19 @@ def push_circuitpy(cal, text, drive, remote, say=print):
 
 
 def push_board(b, cal, text, remote, source, check=True, say=print):
-    out = b.exec("from dipcal_device import selfcheck\nselfcheck.print_settings()",
-                 what="reading the board's sensor settings")
+    out = b.exec(_SETTINGS_CODE, what="reading the board's sensor settings")
     recs = _check_lines(out)
-    meta = recs[0].get("settings", {}) if recs else {}
+    rec = recs[0] if recs else {}
+    state = str(rec.get("board_file", "ok"))
+    if state.startswith("unreadable"):
+        raise DipcalError("%s: dipcal_board.json on the board is %s; nothing was written. Delete it "
+                          "(mpremote rm :dipcal_board.json) and run the logger again"
+                          % (b.port, state))
+    meta = rec.get("settings") or {}
+    if state == "ok" and not isinstance(rec.get("settings"), dict):
+        raise DipcalError("%s: dipcal_board.json on the board has settings of type %s, not an object; "
+                          "nothing was written. Delete it and run the logger again"
+                          % (b.port, type(rec.get("settings")).__name__))
     check_settings(cal, meta, b.port, say)
     tmp = remote + ".tmp"
     b.write_file(tmp, text, what="writing %s (the previous %s is untouched)" % (tmp, remote))
