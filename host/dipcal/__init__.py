@@ -10,4 +10,4 @@ Example::
     $ dipcal check-file calibration.json
 """
 
-__version__ = "0.1.0"
+from dipcal_model import __version__  # noqa: F401  (the one version string)

@@ -79,3 +79,26 @@ def test_check_binary_file(tmp_path):
     p.write_bytes(b"{\xff\xfe\x00")
     r = _run("check-file", str(p))
     assert r.returncode == 1 and "not a text file" in r.stderr
+
+
+def test_one_version_string():
+    """The version is written once (dipcal_model.__version__); everything else takes it from there."""
+    import importlib.metadata
+    import os
+    import re
+    import dipcal_model
+    import dipcal_device
+    import dipcal
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with open(os.path.join(root, "pyproject.toml")) as fh:
+        toml = fh.read()
+    assert not re.search(r"^version\s*=", toml, re.M), "pyproject.toml must not write the version"
+    assert 'dynamic = ["version"]' in toml and 'version = {attr = "dipcal_model.__version__"}' in toml
+    assert dipcal.__version__ is dipcal_model.__version__
+    assert importlib.metadata.version("dipcal") == dipcal_model.__version__
+    with open(os.path.join(root, "package.json")) as fh:
+        assert json.load(fh)["version"] == dipcal_model.__version__
+    # the board package must agree (it is installed next to dipcal_model on the board)
+    assert dipcal_device.__version__ == dipcal_model.__version__
+    with open(os.path.join(root, "host", "dipcal", "__init__.py")) as fh:
+        assert not re.search(r"__version__\s*=\s*['\"]", fh.read())
