@@ -92,7 +92,7 @@ def test_one_version_string():
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     with open(os.path.join(root, "pyproject.toml")) as fh:
         toml = fh.read()
-    assert not re.search(r"^version\s*=", toml, re.M), "pyproject.toml must not write the version"
+    assert not re.search(r"^version\s*=\s*\"", toml, re.M), "pyproject.toml must not write the version"
     assert 'dynamic = ["version"]' in toml and 'version = {attr = "dipcal_model.__version__"}' in toml
     assert dipcal.__version__ is dipcal_model.__version__
     assert importlib.metadata.version("dipcal") == dipcal_model.__version__
