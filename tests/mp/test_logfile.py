@@ -155,3 +155,32 @@ def test_headerless_first_row_with_nan_is_named_as_data():
     e = raises(ValueError, _parse, "1,2,nan,4,5,6\n1,2,3,4,5,6\n")
     if "log.csv:1: looks like a data line" not in str(e):
         raise AssertionError(str(e))
+
+
+def test_meta_number_one_rule():
+    for text, want in (("16", 16), ("0.5", 0.5), ("2e3", 2000.0), (" 80 ", 80)):
+        got = logfile.meta_number(text)
+        if got != want or type(got) is not type(want):
+            raise AssertionError("%r -> %r, want %r" % (text, got, want))
+    for text in ("abc", "", "0x10", "2 g", "nan", "inf", "-inf", "0", "-4", "1_6", "1e999"):
+        if logfile.meta_number(text) is not None:
+            raise AssertionError("%r accepted" % text)
+
+
+def test_typed_meta_names_the_line():
+    log = _parse("# dipcal-log 1\n# accel_range_g: 16\n# mag_odr_hz: fast\nax,ay,az,mx,my,mz\n0,0,1,0.2,0,-0.4\n")
+    try:
+        logfile.typed_meta(log)
+    except ValueError as e:
+        if "log.csv:3: mag_odr_hz is 'fast', not a positive number" not in str(e):
+            raise AssertionError(str(e))
+    else:
+        raise AssertionError("accepted")
+    ok = logfile.typed_meta(_parse(GOOD.replace("# sensor", "# accel_range_g: 4\n# sensor")))
+    if ok["accel_range_g"] != 4 or ok["sensor"] != "LSM9DS1":
+        raise AssertionError(repr(ok))
+
+
+def test_version_zero_and_negative_refused():
+    for ver in ("0", "-1"):
+        raises(ValueError, _parse, "# dipcal-log %s\nax,ay,az,mx,my,mz\n0,0,1,0.2,0,-0.4\n" % ver)
