@@ -89,7 +89,10 @@ def main(argv=None):
     # Import only the module of the command being run (help lists all names).
     wanted = [a for a in argv if a in COMMANDS][:1]
     parser = build_parser(wanted if wanted else ())
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:       # --help, --version, usage errors: argparse has printed them
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE

@@ -1,10 +1,12 @@
 """``dipcal simulate`` and ``dipcal fit`` end to end."""
 
 import json
+import os
 
 import numpy as np
+import pytest
 
-from dipcal import cli, files, simulate as S
+from dipcal import cli, files, poses, simulate as S
 
 
 def _sim(tmp_path, *extra):
@@ -90,3 +92,133 @@ def test_outliers_are_listed_by_file_line_and_pose(tmp_path, capsys):
         if o["reason"].startswith("dip"):
             assert "or moving?" in o["reason"]
     assert any(o["reason"].startswith("dip") for o in listed)
+
+
+def _err_line(capsys):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_output_that_is_an_input_is_refused(tmp_path, capsys, monkeypatch):
+    """Issue 9 item 1: -o naming a log, through ./, a link or a hard link, never replaces it."""
+    log, truth = _sim(tmp_path)
+    before = open(log).read()
+    monkeypatch.chdir(tmp_path)
+    os.symlink(log, str(tmp_path / "link.csv"))
+    os.link(log, str(tmp_path / "hard.csv"))
+    capsys.readouterr()
+    for out in (log, "./poses.csv", "link.csv", "hard.csv", os.path.join("..", tmp_path.name, "poses.csv")):
+        assert cli.main(["fit", log, "-o", out, "--dip", "54.9"]) == 1
+        assert "is also an input" in _err_line(capsys)
+        assert open(log).read() == before
+    assert cli.main(["fit", log, "-o", truth, "--dip", "54.9", "--force"]) == 0    # truth is a calibration
+    assert cli.main(["simulate", "-o", "x.csv", "--truth", "./x.csv"]) == 1
+    assert "-o and --truth are both" in _err_line(capsys) and not os.path.exists("x.csv")
+
+
+def test_output_that_is_not_a_calibration_is_kept(tmp_path, capsys):
+    log, _ = _sim(tmp_path)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    assert cli.main(["fit", log, "-o", str(notes), "--dip", "54.9"]) == 1
+    assert "exists and is not a dipcal calibration" in _err_line(capsys)
+    assert notes.read_text() == "my notes\n"
+
+
+def test_the_same_log_twice_is_refused(tmp_path, capsys):
+    log, _ = _sim(tmp_path)
+    assert cli.main(["fit", log, os.path.join(os.path.dirname(log), ".", "poses.csv"), "-o",
+                     str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
+    assert "are the same log; give each log once" in _err_line(capsys)
+
+
+@pytest.mark.parametrize("line", ["# accel_range_g: abc", "# accel_range_g:", "# accel_range_g: 0x10",
+                                  "# accel_range_g: 2 g", "# accel_range_g: nan", "# accel_range_g: inf",
+                                  "# accel_odr_hz: nan", "# accel_range_g: 0"])
+def test_fit_and_check_file_give_one_verdict_on_metadata(tmp_path, capsys, line):
+    """Issue 9 item 4: one reader, one rule: both refuse, with the same line named."""
+    log, _ = _sim(tmp_path)
+    text = open(log).read().replace("# accel_range_g: 16\n", "").replace("# accel_odr_hz: 238\n", "")
+    bad = tmp_path / "meta.csv"
+    bad.write_text(text.replace("# sensor:", line + "\n# sensor:"))
+    capsys.readouterr()
+    assert cli.main(["fit", str(bad), "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
+    fit_err = _err_line(capsys)
+    assert cli.main(["check-file", str(bad)]) == 1
+    chk_err = _err_line(capsys)
+    assert "not a positive number" in fit_err
+    assert fit_err.split("error: ", 1)[1] == chk_err.split("error: ", 1)[1]
+    assert not (tmp_path / "c.json").exists()
+
+
+def test_zero_and_denormal_rows_are_dropped_and_named(tmp_path, capsys):
+    """Issue 9 item 5: a failed I2C read logged as zeros is dropped with a warning, and the fit runs."""
+    log, truth = _sim(tmp_path)
+    lines = open(log).read().splitlines(True)
+    k = next(i for i, ln in enumerate(lines) if ln[0].isdigit())
+    f = lines[k + 2].split(",")
+    f[3:6] = ["0", "0", "0"]
+    lines[k + 2] = ",".join(f)
+    f = lines[k + 4].split(",")
+    f[3:6] = ["1e-300", "0", "0"]
+    lines[k + 4] = ",".join(f)
+    bad = tmp_path / "zeros.csv"
+    bad.write_text("".join(lines))
+    capsys.readouterr()
+    assert cli.main(["fit", str(bad), "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 0
+    out = capsys.readouterr().out
+    assert "warning: %s:%d: accelerometer reads 0, 0, 0 (a failed sensor read?); row dropped" % (bad, k + 3) in out
+    assert "%s:%d: accelerometer magnitude is under" % (bad, k + 5) in out
+    ev = S.evaluate(files.read_calibration(str(tmp_path / "c.json")), files.read_calibration(truth))
+    assert ev["heading_rms_deg"] < 0.3
+
+
+@pytest.mark.parametrize("argv,why", [(["--dip", "inf"], "finite"), (["--dip", "nan"], "finite"),
+                                      (["--dip", "100"], "outside -90 to 90"), (["--dip", "1e308"], "outside"),
+                                      (["--dip", "abc"], "not a number"),
+                                      (["--lat", "91", "--lon", "0"], "latitude 91 is outside"),
+                                      (["--lat", "10", "--lon", "200"], "longitude 200 is outside"),
+                                      (["--lat", "10", "--lon", "0", "--alt", "nan"], "finite"),
+                                      (["--lat", "10", "--lon", "0", "--alt", "1e6"], "outside -1 to 850")])
+def test_dip_and_place_arguments_are_validated(tmp_path, capsys, argv, why):
+    """Issue 9 item 8: usage errors (exit 2) on one line, nothing written."""
+    log, _ = _sim(tmp_path)
+    capsys.readouterr()
+    assert cli.main(["fit", log, "-o", str(tmp_path / "c.json")] + argv) == 2
+    err = _err_line(capsys)
+    assert why in err and err.startswith("dipcal fit: error: argument")
+    assert not (tmp_path / "c.json").exists()
+
+
+@pytest.mark.parametrize("change", ["mag_zero", "sd_huge", "n_huge"])
+def test_no_numpy_warnings_before_the_one_line_error(tmp_path, capsys, change):
+    """Issue 9 item 10: all-zero magnetometer, sd or n of 1e308: exactly one line."""
+    log, _ = _sim(tmp_path)
+    lines = open(log).read().splitlines(True)
+    for i, ln in enumerate(lines):
+        if ln[0].isdigit():
+            f = ln.rstrip("\n").split(",")
+            if change == "mag_zero":
+                f[6:9] = ["0", "0", "0"]
+            elif change == "sd_huge":
+                f[12] = "1e308"
+            else:
+                f[2] = "1e308"
+            lines[i] = ",".join(f) + "\n"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("".join(lines))
+    capsys.readouterr()
+    assert cli.main(["fit", str(bad), "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
+    err = _err_line(capsys)
+    assert "Warning" not in err and "bad.csv" in err
+
+
+def test_dev_zero_is_refused_with_the_reason(tmp_path, capsys):
+    """Issue 9 item 11."""
+    assert cli.main(["fit", "/dev/zero", "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
+    assert "/dev/zero: binary data (NUL bytes)" in _err_line(capsys)
+    long = tmp_path / "long.csv"
+    long.write_text("1," * 10000 + "\n")
+    assert cli.main(["fit", str(long), "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
+    assert "longer than %d bytes" % poses.MAX_LINE_BYTES in _err_line(capsys)
