@@ -46,7 +46,7 @@ class Parser(argparse.ArgumentParser):
     """argparse with a one-line usage error (exit 2)."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, "%s: error: %s (see %s --help)\n" % (self.prog, message, self.prog))
+        self.exit(EXIT_USAGE, "%s: error: %s (see %s --help)\n" % (self.prog, _printable(message), self.prog))
 
 
 def number(what, lo=None, hi=None, integer=False):
@@ -125,8 +125,13 @@ def main(argv=None):
     return 0 if result is None else int(result)
 
 
+def _printable(text):
+    """Control and line-breaking characters (a stray \\r in an argument) shown escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
 def _one_line(e):
-    return " ".join(str(e).split()) or type(e).__name__
+    return _printable(" ".join(str(e).split())) or type(e).__name__
 
 
 def _fail(command, text, code):
