@@ -86,6 +86,11 @@ def build_parser(names=None):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
+    for a in argv:
+        if "\x00" in a:   # no file name or number holds one; open() would raise ValueError
+            print("dipcal: error: argument %s holds a NUL byte (see dipcal --help)" % _printable(a)[:80],
+                  file=sys.stderr)
+            return EXIT_USAGE
     # Import only the module of the command being run (help lists all names).
     wanted = [a for a in argv if a in COMMANDS][:1]
     parser = build_parser(wanted if wanted else ())

@@ -23,7 +23,7 @@ from dipcal import cli, files, poses, simulate as S
 from dipcal.errors import DipcalError
 from dipcal_model import logfile
 
-EXAMPLES = int(os.environ.get("DIPCAL_FUZZ_EXAMPLES", "30"))
+EXAMPLES = int(os.environ.get("DIPCAL_FUZZ_EXAMPLES", "100"))
 SEED = int(os.environ.get("DIPCAL_FUZZ_SEED", "20261215"))
 
 
