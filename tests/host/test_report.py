@@ -51,3 +51,67 @@ def test_report_does_not_mark_poses_of_an_edited_log(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "rejected poses are not marked" in r.stdout
     assert "<tr class=bad>" not in (tmp_path / "rep" / "index.html").read_text()
+
+
+def test_convergence_ticks_are_whole_iterations():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from dipcal.commands import report
+    for solver in ({"cost_history": [3.0, 1.0, 0.5, 0.49], "iterations": 3, "method": "exact"},
+                   {"cost_history": [9.0] + [1.0 / k for k in range(1, 60)] + [0.001], "cost_history_every": 7,
+                    "iterations": 421, "method": "paper"}):
+        fig = report.convergence_figure(plt, solver)
+        ax = fig.axes[0]
+        fig.canvas.draw()
+        lo, hi = ax.get_xlim()
+        ticks = [t for t in ax.get_xticks() if lo <= t <= hi]
+        assert len(ticks) >= 2 and all(float(t).is_integer() for t in ticks), ticks
+        x = ax.lines[0].get_xdata()
+        assert x[0] == 0 and x[-1] == solver["iterations"] and all(float(v).is_integer() for v in x)
+        plt.close(fig)
+
+
+def test_report_shows_the_wmm_record_as_a_table(tmp_path):
+    log = tmp_path / "log.csv"
+    assert run_dipcal("simulate", "-o", log, "--truth", tmp_path / "t.json", "--seed", "2").returncode == 0
+    cal = tmp_path / "cal.json"
+    r = run_dipcal("fit", log, "-o", cal, "--lat", "37.978", "--lon", "23.783", "--date", "2025-06-01")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "rep"
+    assert run_dipcal("report", cal, log, "-o", out).returncode == 0
+    page = (out / "index.html").read_text()
+    assert "<table class=wmm>" in page and "<th>latitude</th><td>37.9780 deg</td>" in page
+    assert "World Magnetic Model, below" in page
+    assert "{'lat'" not in page and "&#x27;lat&#x27;" not in page
+
+
+def test_report_never_writes_over_an_input(tmp_path):
+    """The one output rule for report: a file it would write that is an input is refused first."""
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    log = rep / "index.html"
+    assert run_dipcal("simulate", "-o", log, "--truth", tmp_path / "t.json", "--seed", "2").returncode == 0
+    cal = tmp_path / "cal.json"
+    assert run_dipcal("fit", log, "-o", cal, "--dip", "54.9").returncode == 0
+    before = log.read_text()
+    r = run_dipcal("report", cal, log, "-o", rep)
+    assert r.returncode == 1 and "would be written over the input" in r.stderr
+    assert log.read_text() == before and not (rep / "coverage.png").exists()
+
+
+def test_rejected_rows_from_structured_and_legacy_records(tmp_path):
+    from dipcal import poses
+    from dipcal.commands import report
+    log = tmp_path / "log.csv"
+    assert run_dipcal("simulate", "-o", log, "--truth", tmp_path / "t.json", "--seed", "2").returncode == 0
+    P = poses.load([str(log)])
+    w5, w9 = P.where(5), P.where(9)
+    new = {"rows": len(P), "outliers": [dict(w5, reason="dip off", row=5), dict(w9, reason="moving", row=9)]}
+    old = {"rows": len(P), "outliers": [{"where": P.label(5), "reason": "dip off"}]}
+    said = []
+    assert list(report.rejected_mask({"solver": new}, P, said.append).nonzero()[0]) == [5, 9]
+    assert list(report.rejected_mask({"solver": old}, P, said.append).nonzero()[0]) == [5]
+    wrong = {"rows": len(P), "outliers": [dict(w5, pose=w5["pose"] + 1, reason="x")]}
+    assert not report.rejected_mask({"solver": wrong}, P, said.append).any()
+    assert said and "not in these logs" in said[-1]

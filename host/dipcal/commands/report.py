@@ -124,11 +124,33 @@ OUTPUT_NAMES = ("convergence.png", "accel_norm.png", "mag_norm.png", "dip.png", 
                 "residuals.png", "index.html")
 
 
+def convergence_figure(plt, solver):
+    """The cost per iteration (Fig. 3) with whole-number iteration ticks, or None without a history.
+
+    ``cost_history`` is at iterations 0, every, 2 every, ... and the last one, ``iterations``."""
+    from matplotlib.ticker import MaxNLocator
+    hist = solver.get("cost_history")
+    if not hist:
+        return None
+    every = solver.get("cost_history_every", 1) or 1
+    last = solver.get("iterations", (len(hist) - 1) * every)
+    it = np.minimum(np.arange(len(hist)) * every, last)
+    it[-1] = last
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=100)
+    ax.semilogy(it, hist, "o-" if len(hist) < 30 else "-", lw=1.5, ms=4)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("cost J(x)")
+    ax.set_title("Convergence (%s method)" % solver.get("method", "?"))
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
 def make_report(cal, log_paths, out_dir, cal_path="calibration", fmt=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
 
     P = load_rows(cal, log_paths, fmt)
     Ya, Ym = P.accel, P.mag
@@ -158,20 +180,8 @@ def make_report(cal, log_paths, out_dir, cal_path="calibration", fmt=None):
     expected = q.get("dip_expected_deg")
     pngs = []
 
-    hist = solver.get("cost_history")
-    if hist:
-        # Evenly subsampled, first and last kept: the last point is iteration `iterations`.
-        every = solver.get("cost_history_every", 1) or 1
-        last = solver.get("iterations", (len(hist) - 1) * every)
-        fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=100)
-        it = np.linspace(0, last, len(hist))
-        ax.semilogy(it, hist, "-", lw=1.5)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("iteration")
-        ax.set_ylabel("cost J(x)")
-        ax.set_title("Convergence (%s method)" % solver.get("method", "?"))
-        ax.grid(alpha=0.3, which="both")
-        fig.tight_layout()
+    fig = convergence_figure(plt, solver)
+    if fig is not None:
         fig.savefig(os.path.join(out_dir, "convergence.png"))
         plt.close(fig)
         pngs.append(("convergence.png", "Cost per iteration (the paper's Fig. 3)."))
