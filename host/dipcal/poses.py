@@ -26,6 +26,7 @@ Example::
 
 import io
 import os
+import stat
 import warnings
 
 import numpy as np
@@ -140,18 +141,29 @@ def read_bytes(path):
     try:
         with open(path, "rb") as fh:
             try:
-                size = os.fstat(fh.fileno()).st_size
+                st = os.fstat(fh.fileno())
+                regular, size = stat.S_ISREG(st.st_mode), st.st_size
             except OSError:
-                size = 0
+                regular, size = False, 0
             if size > MAX_LOG_BYTES:
                 raise DipcalError("%s: %d MB is larger than a log can be here (limit %d MB); split it "
                                   "into several logs" % (path, size >> 20, MAX_LOG_BYTES >> 20))
             head = fh.read(_HEAD_CHUNK)
             _check_head(head, path)
-            rest = fh.read(MAX_LOG_BYTES + 1 - len(head))
+            if regular:
+                fh.seek(0)
+                data = fh.read()          # one buffer of the file's size
+            else:                         # a pipe or a device: read up to the limit, no further
+                chunks, total = [head], len(head)
+                while total <= MAX_LOG_BYTES:
+                    chunk = fh.read(1 << 20)
+                    if not chunk:
+                        break
+                    chunks.append(chunk)
+                    total += len(chunk)
+                data = b"".join(chunks)
     except OSError as e:
         raise DipcalError("%s: cannot read (%s)" % (path, e.strerror or e))
-    data = head + rest
     if len(data) > MAX_LOG_BYTES:
         raise DipcalError("%s: larger than a log can be here (limit %d MB); split it into several logs"
                           % (path, MAX_LOG_BYTES >> 20))
@@ -566,15 +578,21 @@ def combine(parts, paths):
             PO.append(np.full(m, -1, np.int64))
         F.append(np.full(m, k, np.int32))
         L.append(part.lines.astype(np.int64))
+        if have_sd:
+            NN[-1] = NN[-1].copy()
         P.problems.extend((k, ln, why) for ln, why in part.problems)
-    P.accel = np.concatenate(A)
-    P.mag = np.concatenate(M)
+        part.cols = {}            # frees the file's table (72 MB at 10^6 rows) before stacking
+
+    def cat(xs):
+        return xs[0] if len(xs) == 1 else np.concatenate(xs)
+    P.accel = cat(A)
+    P.mag = cat(M)
     if have_sd:
-        P.sd_a, P.sd_m, P.n = np.concatenate(SA), np.concatenate(SM), np.concatenate(NN)
-    P.groups = np.concatenate(G)
-    P.file_index = np.concatenate(F)
-    P.line = np.concatenate(L)
-    P.pose = np.concatenate(PO)
+        P.sd_a, P.sd_m, P.n = cat(SA), cat(SM), cat(NN)
+    P.groups = cat(G)
+    P.file_index = cat(F)
+    P.line = cat(L)
+    P.pose = cat(PO)
     _check_units(P)
     _drop_failed_reads(P)
     return P
