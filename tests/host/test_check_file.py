@@ -102,3 +102,18 @@ def test_one_version_string():
     assert dipcal_device.__version__ == dipcal_model.__version__
     with open(os.path.join(root, "host", "dipcal", "__init__.py")) as fh:
         assert not re.search(r"__version__\s*=\s*['\"]", fh.read())
+
+
+def test_check_file_reads_other_formats_like_fit(tmp_path):
+    cap = tmp_path / "cap.txt"
+    cap.write_text("Adafruit AHRS - IMU Calibration!\nRaw:10,-20,8190,0,0,0,212,-31,-398\n"
+                   "Uni:0.01,-0.02,9.80,0.0,0.0,0.0,21.2,-3.1,-39.8\nRaw:8190,5,-3,1,1,1,150,300,-20\n")
+    r = _run("check-file", str(cap))
+    assert r.returncode == 0, r.stderr
+    assert "MotionCal Raw: stream, 2 samples, accel g, mag uT, no pose column" in r.stdout
+    nine = tmp_path / "nine.txt"
+    nine.write_text("1 2 1000 0 0 0 200 0 -400\n1000 2 1 0 0 0 100 200 -400\n")
+    r = _run("check-file", str(nine))
+    assert r.returncode == 0 and "headerless 9-column CSV, 2 samples" in r.stdout, r.stdout + r.stderr
+    r = _run("check-file", "--format", "dipcal", str(nine))
+    assert r.returncode == 1 and "--format plain" in r.stderr and len(r.stderr.splitlines()) == 1

@@ -14,6 +14,7 @@ Example::
 
 import inspect
 import os
+import sys
 
 from dipcal import files, poses, wmm
 from dipcal.cli import number
@@ -73,10 +74,31 @@ def _check_replace(path, force):
                           "replace it" % path)
 
 
+def _progress():
+    """A progress callback for a solver that reports progress: one line on a terminal's
+    stderr, rewritten in place (nothing when stderr is a file or a pipe)."""
+    if not sys.stderr.isatty():
+        return None
+
+    def show(*args, **kw):
+        if len(args) == 1 and isinstance(args[0], dict):
+            kw, args = dict(args[0], **kw), ()
+        if len(args) == 1 and isinstance(args[0], str):
+            text = args[0]
+        else:
+            text = ", ".join(["%.6g" % a if isinstance(a, float) else str(a) for a in args]
+                             + ["%s %s" % (k, ("%.6g" % v) if isinstance(v, float) else v) for k, v in kw.items()])
+        sys.stderr.write("\r  fitting: %-66s" % text[:66])
+        sys.stderr.flush()
+    return show
+
+
 def _fit_kwargs(P):
     """Pass ``groups``/``where`` to a solver that takes them, else per-row labels (older solver)."""
     params = inspect.signature(core.fit).parameters
     kw = {}
+    if "progress" in params:
+        kw["progress"] = _progress()
     if "groups" in params:
         kw["groups"] = P.groups
     if "where" in params:
@@ -129,10 +151,14 @@ def run(args):
             sensor_meta[k] = meta[k]
     kw = _fit_kwargs(P)
     try:
-        res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
-                       sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
-                       robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                       sensor_meta=sensor_meta, **kw)
+        try:
+            res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
+                           sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
+                           robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
+                           sensor_meta=sensor_meta, **kw)
+        finally:
+            if kw.get("progress") is not None:
+                sys.stderr.write("\r%78s\r" % "")
     except DipcalError as e:
         # name the log(s): the solver's messages are about the data, not the command line
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
