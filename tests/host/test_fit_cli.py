@@ -222,3 +222,29 @@ def test_dev_zero_is_refused_with_the_reason(tmp_path, capsys):
     long.write_text("1," * 10000 + "\n")
     assert cli.main(["fit", str(long), "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 1
     assert "longer than %d bytes" % poses.MAX_LINE_BYTES in _err_line(capsys)
+
+
+@pytest.mark.parametrize("argv,why", [(["--field", "-1"], "--field (gauss) -1 is outside 0.05 to 2"),
+                                      (["--moving", "2"], "--moving (a fraction) 2 is outside 0 to 1"),
+                                      (["--hand-error", "-5"], "--hand-error -5 is outside 0 to 90"),
+                                      (["--per-pose", "0"], "--per-pose 0 is outside 1 to"),
+                                      (["--per-pose", "1.5"], "not a whole number"),
+                                      (["--n", "0"], "--n 0 is outside"), (["--seed", "-1"], "--seed -1"),
+                                      (["--dip", "nan"], "finite"), (["--disturbed", "-2"], "--disturbed -2")])
+def test_simulate_arguments_are_validated(tmp_path, capsys, argv, why):
+    """Issue 9 item 9: usage errors that name the argument and its range, nothing written."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 2
+    err = _err_line(capsys)
+    assert why in err and err.startswith("dipcal simulate: error: argument")
+    assert not os.path.exists(log) and not os.path.exists(truth)
+
+
+@pytest.mark.parametrize("argv,why", [(["--poses", "0"], "--poses 0: give 1 to"), (["--poses", "x"], "--poses must be"),
+                                      (["--poses", "12", "--disturbed", "13"], "more than the 12 poses"),
+                                      (["--n", "10", "--poses", "12"], "not both")])
+def test_simulate_plans_that_do_not_go_together(tmp_path, capsys, argv, why):
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 1
+    assert why in _err_line(capsys)
+    assert not os.path.exists(log)
