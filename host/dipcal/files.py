@@ -25,6 +25,11 @@ def read_calibration(path):
         return calfile.loads(text, path)
     except ValueError as e:
         raise DipcalError(str(e))
+    except OverflowError:       # a safety net: the shared reader should say ValueError itself
+        raise DipcalError("%s: holds a number too large for a float; this is not a calibration "
+                          "`dipcal fit` wrote: fit again" % path)
+    except RecursionError:
+        raise DipcalError("%s: nested too deep to be a calibration; fit again" % path)
 
 
 def read_log(path):

@@ -142,6 +142,48 @@ def test_reader_with_random_numbers_in_every_field(changes):
     _reader_property("".join(lines).encode("utf-8", "surrogatepass"))
 
 
+def _calibration_property(data, folder):
+    path = os.path.join(folder, "c.json")
+    with open(path, "wb") as fh:
+        fh.write(data)
+    try:
+        cal = files.read_calibration(path)
+    except DipcalError as e:
+        assert str(e) and "\n" not in str(e).strip(), str(e)
+    else:
+        assert cal["version"] == 1 and len(cal["R"]) == 3
+
+
+_CAL_BYTES = open(os.path.join(_BASE, "cal.json"), "rb").read()
+
+
+@fuzz()
+@given(st.lists(_mutation, min_size=1, max_size=6))
+def test_calibration_reader_on_mutated_files(ops):
+    folder = tempfile.mkdtemp(prefix="dipcal-fuzz-")
+    try:
+        _calibration_property(_mutate(_CAL_BYTES, ops), folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@fuzz()
+@given(st.lists(st.tuples(st.integers(0, 10 ** 6), _token), min_size=1, max_size=8))
+def test_calibration_reader_with_random_numbers(changes):
+    import re
+    text = _CAL_BYTES.decode("utf-8")
+    spans = [m.span() for m in re.finditer(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", text)]
+    for pos, token in sorted(changes, reverse=True):
+        a, b = spans[pos % len(spans)]
+        text = text[:a] + token + text[b:]
+        spans = [m.span() for m in re.finditer(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", text)] or [(0, 0)]
+    folder = tempfile.mkdtemp(prefix="dipcal-fuzz-")
+    try:
+        _calibration_property(text.encode("utf-8", "surrogatepass"), folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 # ------------------------------------------------------------------------------ commands
 
 def _snapshot(folder):
