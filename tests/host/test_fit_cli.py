@@ -82,13 +82,14 @@ def test_outliers_are_listed_by_file_line_and_pose(tmp_path, capsys):
     text = capsys.readouterr().out
     lines = open(log).read().splitlines()
     listed = [o for o in files.read_calibration(out)["solver"]["outliers"]]
-    assert listed and {int(o["where"].split("(pose ")[1].rstrip(")")) for o in listed} <= bad
+    # structured records: {file, line, pose, reason, row}, no label to parse
+    assert listed and {o["pose"] for o in listed} <= bad
+    P = poses.load([log])
     for o in listed:
-        where = o["where"]                          # "s.csv:17 (pose 7)"
-        assert where.startswith("s.csv:") and where in text
-        line = int(where.split(":")[1].split()[0])
-        pose = int(where.split("(pose ")[1].rstrip(")"))
-        assert int(lines[line - 1].split(",")[1]) == pose      # the named line is that pose's row
+        assert set(o) == {"file", "line", "pose", "reason", "row"}, o
+        assert o["file"] == "s.csv" and P.where(o["row"]) == {"file": "s.csv", "line": o["line"], "pose": o["pose"]}
+        assert "s.csv:%d (pose %d): %s" % (o["line"], o["pose"], o["reason"]) in text
+        assert int(lines[o["line"] - 1].split(",")[1]) == o["pose"]      # the named line is that pose's row
         if o["reason"].startswith("dip"):
             assert "or moving?" in o["reason"]
     assert any(o["reason"].startswith("dip") for o in listed)

@@ -178,3 +178,15 @@ def test_describe_outlier_reads_both_record_shapes():
         "a.csv:7 (pose 3): r"
     assert poses.describe_outlier({"file": "a.csv", "line": 7, "pose": None, "reason": "r"}) == "a.csv:7: r"
     assert poses.describe_outlier({"where": "a.csv:7 (pose 3)", "reason": "r"}) == "a.csv:7 (pose 3): r"
+
+
+def test_labels_carry_their_row_so_old_records_become_structured(tmp_path):
+    P = poses.load([_write(tmp_path, "a.csv", HEAD + COLS + "".join(_rows(4)))])
+    lab = P.labels()[2]
+    assert lab == "a.csv:8 (pose 3)" and lab.row == 2
+    rec = poses.structured_outlier({"where": lab, "reason": "dip off"}, P)
+    assert rec == {"file": "a.csv", "line": 8, "pose": 3, "reason": "dip off", "row": 2}
+    done = {"file": "a.csv", "line": 8, "pose": 3, "reason": "x", "row": 2}
+    assert poses.structured_outlier(done, P) is done
+    plain = {"where": "row 3", "reason": "x"}        # not one of our labels: left as it is
+    assert poses.structured_outlier(plain, P) is plain

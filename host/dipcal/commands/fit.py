@@ -164,6 +164,11 @@ def run(args):
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
+    # outliers as records {file, line, pose, reason, row} (an older solver files them by label)
+    recs = [poses.structured_outlier(o, P) for o in (res.outliers or [])]
+    res.outliers = recs
+    if isinstance(cal.get("solver"), dict) and "outliers" in cal["solver"]:
+        cal["solver"]["outliers"] = [poses.structured_outlier(o, P) for o in cal["solver"]["outliers"]]
     if exp is not None:
         cal["quality"]["wmm"] = exp.as_dict()
     if q["verdict"] == "poor" and os.path.exists(args.output) and not args.force:
