@@ -240,8 +240,11 @@ def _first_lines(data, k=64):
 def detect(data):
     """'dipcal', 'motioncal' or 'plain' from the first lines."""
     lines = [x for x in _first_lines(data) if x]
-    if any(x.startswith("Raw:") or x.startswith("Uni:") for x in lines):
-        return "motioncal"
+    for x in lines:
+        if "-> " in x[:40]:
+            x = x.split("-> ", 1)[1].strip()
+        if x.startswith("Raw:") or x.startswith("Uni:"):
+            return "motioncal"
     for x in lines:
         if x.startswith("#"):
             if x[1:].strip().startswith(logfile.MARKER):
@@ -445,6 +448,8 @@ def _parse_motioncal(data, source):
     raw, uni = [], []
     for k, ln in enumerate(data.split(b"\n")):
         s = ln.strip()
+        if b"-> " in s[:40]:          # the Arduino IDE's serial monitor with timestamps: "12:00:01.123 -> Raw:..."
+            s = s.split(b"-> ", 1)[1].strip()
         if s.startswith(b"Raw:"):
             raw.append((k + 1, s[4:]))
         elif s.startswith(b"Uni:"):

@@ -117,3 +117,32 @@ def test_check_file_reads_other_formats_like_fit(tmp_path):
     assert r.returncode == 0 and "headerless 9-column CSV, 2 samples" in r.stdout, r.stdout + r.stderr
     r = _run("check-file", "--format", "dipcal", str(nine))
     assert r.returncode == 1 and "--format plain" in r.stderr and len(r.stderr.splitlines()) == 1
+
+
+def test_main_prints_one_line_whatever_the_command_does(monkeypatch, capsys):
+    """cli.main's guarantee: numpy warnings before an error are held back; a bug is one line."""
+    import numpy as np
+    from dipcal.commands import check_file
+    from dipcal.errors import DipcalError
+
+    def warns_then_fails(args):
+        np.float64(1.0) / np.zeros(3)              # RuntimeWarning: divide by zero
+        np.sqrt(-np.ones(2))                       # RuntimeWarning: invalid value
+        raise DipcalError("x.csv: the reason and the fix")
+    monkeypatch.setattr(check_file, "run", warns_then_fails)
+    assert cli.main(["check-file", "x"]) == 1
+    err = capsys.readouterr().err
+    assert err == "dipcal check-file: error: x.csv: the reason and the fix\n"
+
+    def bug(args):
+        raise KeyError("oops")
+    monkeypatch.setattr(check_file, "run", bug)
+    assert cli.main(["check-file", "x"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error" in err and "KeyError" in err
+
+    def ok_with_warning(args):
+        np.float64(1.0) / np.zeros(3)
+    monkeypatch.setattr(check_file, "run", ok_with_warning)
+    assert cli.main(["check-file", "x"]) == 0
+    assert capsys.readouterr().err == ""

@@ -50,7 +50,7 @@ def test_motioncal_raw_lines_detected_scaled_and_fitted(tmp_path, capsys):
     assert cli.main(["fit", str(log), "-o", str(ref), "--dip", "54.9"]) == 0
     assert cli.main(["fit", str(cap), "-o", str(cal), "--sensor", "lsm9ds1", "--dip", "54.9"]) == 0
     out = capsys.readouterr().out
-    assert "capture.txt: motioncal stream read as accel g, mag uT" in out
+    assert "capture.txt: motioncal stream read as accel g, mag uT; no pose column" in out
     c = files.read_calibration(str(cal))
     assert c["units"] == {"accel": "g", "mag": "uT"}
     # gauge-free: both calibrations give the same heading and dip on the same poses
@@ -58,6 +58,18 @@ def test_motioncal_raw_lines_detected_scaled_and_fitted(tmp_path, capsys):
     h2, d2 = _headings(c, Q.accel, Q.mag)
     dh = (h1 - h2 + 180) % 360 - 180
     assert np.sqrt(np.mean(dh ** 2)) < 0.5 and np.max(np.abs(d1 - d2)) < 0.5
+
+
+def test_motioncal_copied_from_the_arduino_serial_monitor_with_timestamps(tmp_path):
+    text = ("14:02:33.101 -> Adafruit AHRS - IMU Calibration!\n"
+            "14:02:33.456 -> Raw:10,-20,8190,0,0,0,212,-31,-398\n"
+            "14:02:33.457 -> Uni:0.01,-0.02,9.80,0.0,0.0,0.0,21.2,-3.1,-39.8\n"
+            "14:02:33.470 -> Raw:8190,5,-3,1,1,1,150,300,-20\n")
+    p = tmp_path / "monitor.txt"
+    p.write_text(text)
+    Q = poses.load([str(p)])
+    assert Q.formats == ["motioncal"] and len(Q) == 2 and list(Q.line) == [2, 4]
+    assert Q.mag[1, 1] == 30.0 and Q.accel[0, 2] == 8190 / 8192
 
 
 def test_motioncal_uni_lines_when_there_is_no_raw(tmp_path):

@@ -122,8 +122,8 @@ def run(args):
     meta = P.meta
     for k in range(len(P.paths)):
         if P.formats[k] != "dipcal":
-            print("note: %s: %s stream read as accel %s, mag %s; no pose column, so the still "
-                  "segments are found from the data" % (P.names[k], P.formats[k], units[0], units[1]))
+            print("note: %s: %s stream read as accel %s, mag %s; no pose column"
+                  % (P.names[k], P.formats[k], units[0], units[1]))
     sensor = args.sensor or meta.get("sensor")
     if sensor:
         try:
