@@ -403,3 +403,28 @@ def test_base_files_are_what_the_properties_assume():
     would only test refusals)."""
     assert len(poses.load([os.path.join(_BASE, "log.csv")])) == 12
     assert files.read_calibration(os.path.join(_BASE, "cal.json"))["version"] == 1
+
+
+@fuzz(scale=0.5)
+@given(st.one_of(st.binary(max_size=2000), st.lists(_mutation, min_size=1, max_size=4).map(
+    lambda ops: _mutate(VALID_BYTES, ops))))
+def test_pull_force_never_loses_the_local_log(board_bytes):
+    """Whatever the board holds, ``pull --force`` either replaces the local log by exactly the
+    board's bytes (a usable log) or keeps it and saves the bytes under a side name."""
+    folder = _folder()
+    try:
+        drive = os.path.join(folder, "CIRCUITPY")
+        os.mkdir(drive)
+        with open(os.path.join(drive, "dipcal_log.csv"), "wb") as fh:
+            fh.write(board_bytes)
+        rc, _, err = _run_property(["pull", "--circuitpy", "CIRCUITPY", "-o", "log.csv", "--force"], folder)
+        with open(os.path.join(folder, "log.csv"), "rb") as fh:
+            local = fh.read()
+        if rc == 0:
+            assert local == board_bytes
+        else:
+            assert local == VALID_BYTES
+            with open(os.path.join(folder, "log.csv.board-unusable"), "rb") as fh:
+                assert fh.read() == board_bytes
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
