@@ -146,30 +146,37 @@ def run(args):
     from dipcal.board import Board
     interrupted = False
     lost = None
-    with Board(args.port) as b:
-        have = b.exec("try:\n import dipcal_device.main_log\n print(1)\nexcept ImportError as e:\n print(e)\n",
-                      what="looking for the logger").strip()
-        if have != "1":
-            raise DipcalError("the board cannot import the logger (%s); run `dipcal install` (and "
-                              "`mpremote mip install lsm9ds1`) first" % have)
-        tmp = args.output + ".part"
-        try:
-            out = open(tmp, "w", encoding="utf-8")
-        except OSError as e:
-            raise DipcalError("cannot write %s (%s)" % (tmp, e.strerror or e))
-        with out:
-            rec = Recorder(out)
-            print("recording on %s (plan %s); Ctrl-C stops and keeps the poses taken" % (b.port, args.plan))
+    rec = None
+    tmp = args.output + ".part"
+    try:
+        with Board(args.port) as b:
+            have = b.exec("try:\n import dipcal_device.main_log\n print(1)\nexcept ImportError as e:\n print(e)\n",
+                          what="looking for the logger").strip()
+            if have != "1":
+                raise DipcalError("the board cannot import the logger (%s); run `dipcal install` (and "
+                                  "`mpremote mip install lsm9ds1`) first" % have)
             try:
-                b.exec(code, timeout=QUIET_S, what="the logging session", on_output=rec.feed)
-            except KeyboardInterrupt:
-                interrupted = True
+                out = open(tmp, "w", encoding="utf-8")
+            except OSError as e:
+                raise DipcalError("cannot write %s (%s)" % (tmp, e.strerror or e))
+            with out:
+                rec = Recorder(out)
+                try:
+                    print("recording on %s (plan %s); Ctrl-C stops and keeps the poses taken"
+                          % (b.port, args.plan))
+                    b.exec(code, timeout=QUIET_S, what="the logging session", on_output=rec.feed)
+                except KeyboardInterrupt:
+                    interrupted = True
+                    rec._clear_bar()
+                    print("stopping the board's session...")
+                    stop_session(b, rec)
+                except DipcalError as e:
+                    lost = e  # keep what came before the port went away
                 rec._clear_bar()
-                print("stopping the board's session...")
-                stop_session(b, rec)
-            except DipcalError as e:
-                lost = e  # keep what came before the port went away
-            rec._clear_bar()
+    except KeyboardInterrupt:
+        interrupted = True    # Ctrl-C while the session started or while the port closed
+    if rec is None:
+        rec = Recorder(None)
     # The one output rule: OUTPUT is replaced only by a log with at least one pose.
     n = _count_poses(tmp) if rec.log_lines else 0
     if n == 0:
