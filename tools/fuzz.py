@@ -44,7 +44,7 @@ def main(argv=None):
         err = [ln.strip() for ln in block.splitlines() if ln.startswith("E  ")][:6]
         print("\nFOUND in %s:" % name)
         for c in case[:1]:
-            print("  input: " + " ".join(c.split()))
+            print("  input: " + " ".join(ln.strip().lstrip("E").strip() for ln in c.splitlines()).strip())
         for ln in err:
             print("  " + ln)
     print("\nproperties (examples run; exit codes seen):")

@@ -428,3 +428,15 @@ def test_pull_force_never_loses_the_local_log(board_bytes):
                 assert fh.read() == board_bytes
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_tools_fuzz_runs_the_properties_and_reports():
+    """tools/fuzz.py (the long run) still runs; nothing is timed here."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    r = subprocess.run([sys.executable, "tools/fuzz.py", "--examples", "5", "--seed", "3", "-k", "reader_on_random"],
+                       cwd=root, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "fuzz: 5 examples per property, seed 3" in r.stdout
+    assert "test_reader_on_random_bytes" in r.stdout and "nothing found" in r.stdout

@@ -190,3 +190,15 @@ def test_labels_carry_their_row_so_old_records_become_structured(tmp_path):
     assert poses.structured_outlier(done, P) is done
     plain = {"where": "row 3", "reason": "x"}        # not one of our labels: left as it is
     assert poses.structured_outlier(plain, P) is plain
+
+
+def test_bench_io_runs():
+    """tools/bench_io.py still runs (its numbers are quoted in docs/io.md; nothing is timed here)."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    r = subprocess.run([sys.executable, "tools/bench_io.py", "--sizes", "2000,4000"], cwd=root,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "load average" in r.stdout and "growth 2000 -> 4000 rows (x2)" in r.stdout
+    assert r.stdout.count("verdict:") == 2
