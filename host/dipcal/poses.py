@@ -359,7 +359,7 @@ def _fast_table(data, start, first_line, ncol, delim):
     return arr, lines
 
 
-def _slow_table(log, text_lines, source):
+def _slow_table(text_lines, source):
     """Line-by-line reading with the shared reader (reports every bad line)."""
     parsed = logfile.parse(text_lines, source)
     numeric = [c in logfile.NUMERIC for c in parsed.columns]
@@ -389,7 +389,7 @@ def _parse_dipcal(data, source, ends):
                                  % (source, int(first_line), part.problems[0][0], part.problems[0][1]))
     else:
         text = data.decode("utf-8")
-        log, arr, cols, lines = _slow_table(log, text.splitlines(True), source)
+        log, arr, cols, lines = _slow_table(text.splitlines(True), source)
         part.problems.extend(log.problems)
     part.meta = logfile.typed_meta(log)
     part.meta_lines = log.meta_lines
@@ -431,9 +431,11 @@ def _parse_plain(data, source, ends):
     else:
         # the shared reader with a header line put in front (line numbers shifted back by one)
         text = data.decode("utf-8").lstrip("\ufeff")
-        parsed, arr, cols, rows = _slow_table(None, [",".join(names) + "\n"] + text.splitlines(True), source)
+        parsed, arr, cols, rows = _slow_table([",".join(names) + "\n"] + text.splitlines(True), source)
         rows = rows - 1
         part.problems.extend((ln - 1, why) for ln, why in parsed.problems)
+        for key in parsed.meta_lines:
+            parsed.meta_lines[key] -= 1
         log = parsed
     part.meta = logfile.typed_meta(log)
     part.units = (log.unit("accel"), log.unit("mag"))

@@ -135,3 +135,12 @@ def test_detection_and_forcing(tmp_path):
     with pytest.raises(poses.DipcalError) as e:
         poses.load([str(q)], fmt="dipcal")
     assert "--format plain" in str(e.value)
+
+
+@pytest.mark.parametrize("body", ["1,2,3,4,5,6\n", "1,2,3,4,5,6\n1,2,3\n"])   # fast and line-by-line path
+def test_plain_stream_metadata_errors_name_the_right_line(tmp_path, body):
+    p = tmp_path / "p.csv"
+    p.write_text("# accel_unit: g\n# accel_range_g: x\n" + body)
+    with pytest.raises(poses.DipcalError) as e:
+        poses.load([str(p)])
+    assert "p.csv:2: accel_range_g is 'x'" in str(e.value)
