@@ -18,7 +18,22 @@ except ImportError:
     np = None
 
 from dipcal_model import model
-from dipcal_device import store
+
+DEFAULT_PATH = "calibration.json"  # store.DEFAULT_PATH
+
+
+def _load(path):
+    """store.load, with the reader imported only for the load (a small heap keeps none of it)."""
+    import sys
+    mods = ("dipcal_device.store", "dipcal_model.calcheck", "dipcal_device.fs")
+    had = [m for m in mods if m in sys.modules]
+    from dipcal_device import store
+    try:
+        return store.load(path)
+    finally:
+        for m in mods:
+            if m not in had and m in sys.modules:
+                del sys.modules[m]
 
 
 class Calibrator(model.Model):
@@ -37,28 +52,32 @@ class Calibrator(model.Model):
             self._np = (A.transpose(), a0, B.transpose(), b0)
 
     @classmethod
-    def load(cls, path=store.DEFAULT_PATH, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
-        return cls(store.load(path), axis, declination_deg)
+    def load(cls, path=DEFAULT_PATH, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
+        """Read, check and apply ``path``; ValueError (naming the file and the fix) otherwise."""
+        return cls(_load(path), axis, declination_deg)
 
     def has_ulab(self):
         return self._np is not None
 
-    def apply_batch(self, accel_rows, mag_rows):
-        """Calibrate N samples at once with ulab: returns (F, B), N x 3 ndarrays."""
-        if self._np is None:
+    if np is None:
+        def apply_batch(self, accel_rows, mag_rows):
             raise ValueError("apply_batch needs ulab; this firmware has none: call apply() per sample")
-        At, a0, Bt, b0 = self._np
-        Ya = accel_rows if isinstance(accel_rows, np.ndarray) else np.array(accel_rows)
-        Ym = mag_rows if isinstance(mag_rows, np.ndarray) else np.array(mag_rows)
-        if Ya.shape != Ym.shape or len(Ya.shape) != 2 or Ya.shape[1] != 3:
-            raise ValueError("apply_batch wants two N x 3 arrays of the same N, got %s and %s"
-                             % (Ya.shape, Ym.shape))
-        return np.dot(Ya, At) - a0, np.dot(Ym, Bt) - b0
 
-    def dips_deg(self, F, B):
-        """Per-row dip (degrees, WMM sign) of batch results, with ulab."""
-        d = np.sum(F * B, axis=1)
-        c0 = F[:, 1] * B[:, 2] - F[:, 2] * B[:, 1]
-        c1 = F[:, 2] * B[:, 0] - F[:, 0] * B[:, 2]
-        c2 = F[:, 0] * B[:, 1] - F[:, 1] * B[:, 0]
-        return np.degrees(np.arctan2(-d, np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)))
+    else:
+        def apply_batch(self, accel_rows, mag_rows):
+            """Calibrate N samples at once with ulab: returns (F, B), N x 3 ndarrays."""
+            At, a0, Bt, b0 = self._np
+            Ya = accel_rows if isinstance(accel_rows, np.ndarray) else np.array(accel_rows)
+            Ym = mag_rows if isinstance(mag_rows, np.ndarray) else np.array(mag_rows)
+            if Ya.shape != Ym.shape or len(Ya.shape) != 2 or Ya.shape[1] != 3:
+                raise ValueError("apply_batch wants two N x 3 arrays of the same N, got %s and %s"
+                                 % (Ya.shape, Ym.shape))
+            return np.dot(Ya, At) - a0, np.dot(Ym, Bt) - b0
+
+        def dips_deg(self, F, B):
+            """Per-row dip (degrees, WMM sign) of batch results, with ulab."""
+            d = np.sum(F * B, axis=1)
+            c0 = F[:, 1] * B[:, 2] - F[:, 2] * B[:, 1]
+            c1 = F[:, 2] * B[:, 0] - F[:, 0] * B[:, 2]
+            c2 = F[:, 0] * B[:, 1] - F[:, 1] * B[:, 0]
+            return np.degrees(np.arctan2(-d, np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)))

@@ -31,7 +31,7 @@ Example::
     plans.coverage([(0, 0, 1.0)])  # (covered, total, gap_deg, missing_names)
 """
 
-import math
+from dipcal_model.linalg3 import angle_deg, unit  # noqa: F401  (plans.unit, plans.angle_deg)
 
 HEADINGS = ("away from you", "to your left", "toward you", "to your right")
 _AXIS_WORDS = {"X": "front edge (+X) pointing", "Y": "left edge (+Y) pointing",
@@ -121,23 +121,6 @@ def get(name):
 
 
 # --- geometry ---
-
-def unit(v):
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if n == 0.0:
-        raise ValueError("zero vector has no direction")
-    return (v[0] / n, v[1] / n, v[2] / n)
-
-
-def angle_deg(u, v):
-    """Angle between two unit vectors, degrees (robust near 0 and 180)."""
-    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    if d > 1.0:
-        d = 1.0
-    elif d < -1.0:
-        d = -1.0
-    return math.degrees(math.acos(d))
-
 
 # 26 reference directions: 6 faces, 12 edges, 8 corners of a cube.
 def _refs():

@@ -18,39 +18,54 @@ try:
 except ImportError:  # pragma: no cover - every MicroPython port has os (or uos)
     import uos as os
 
-from dipcal_model import calfile
-from dipcal_device.fs import exists as _exists, remove as _remove
+from dipcal_model import calcheck
+from dipcal_device.fs import exists as _exists, remove as _remove, size as _size
 
 DEFAULT_PATH = "calibration.json"
+_PUSH = "push a calibration with `dipcal push`"
+
+
+def _read(path):
+    """The file's bytes, refused before reading when larger than a board copy can be."""
+    n = _size(path)
+    if n > calcheck.BOARD_MAX_BYTES:
+        raise ValueError("%s: %d bytes, more than a board calibration has (%d); %s"
+                         % (path, n, calcheck.BOARD_MAX_BYTES, _PUSH))
+    with open(path, "rb") as fh:
+        return fh.read()
+
+
+def _check(path):
+    """Read and validate ``path``; every failure is the documented ValueError."""
+    try:
+        return calcheck.board_copy(calcheck.loads(_read(path), path))
+    except OSError as e:
+        raise ValueError("%s: cannot read calibration (%s); %s" % (path, e, _PUSH))
+    except MemoryError:
+        raise ValueError("%s: too large for this board's free memory; %s" % (path, _PUSH))
+    except RuntimeError:  # recursion: nesting no calibration has
+        raise ValueError("%s: nested too deeply to be a calibration; %s" % (path, _PUSH))
 
 
 def load(path=DEFAULT_PATH):
     """Read and validate a calibration file; ValueError names the file and the problem.
 
-    When ``path`` is missing but a complete ``.tmp`` or ``.bak`` of it validates (a power
-    cut in the middle of ``commit`` on a filesystem whose rename cannot replace), that one
-    is put back in place and loaded.
+    Returns its board copy (``calcheck.board_copy``).  When ``path`` is missing but a
+    complete ``.tmp`` or ``.bak`` of it validates (a power cut in the middle of ``commit``
+    on a filesystem whose rename cannot replace), that one is put back and loaded.
     """
     if not _exists(path):
         for spare in (path + ".tmp", path + ".bak"):
             if _exists(spare):
                 try:
-                    calfile.loads(_read(spare), spare)
-                except (ValueError, OSError):
+                    _check(spare)
+                except ValueError:
                     continue
                 os.rename(spare, path)
                 break
-    try:
-        with open(path) as fh:
-            text = fh.read()
-    except OSError as e:
-        raise ValueError("%s: cannot read calibration (%s); push one with `dipcal push`" % (path, e))
-    return calfile.loads(text, path)
-
-
-def _read(path):
-    with open(path) as fh:
-        return fh.read()
+    if not _exists(path):
+        raise ValueError("%s: no calibration on this board; %s" % (path, _PUSH))
+    return _check(path)
 
 
 def _is_dir(path):
@@ -62,11 +77,16 @@ def _is_dir(path):
 
 def save(path, cal):
     """Validate ``cal`` (dict or JSON text), write it atomically, return the validated dict."""
-    if isinstance(cal, str):
-        checked = calfile.loads(cal, path)
-    else:
-        checked = calfile.validate(cal, path)
-    text = calfile.dumps(checked)
+    try:
+        if isinstance(cal, str):
+            checked = calcheck.loads(cal, path)
+        else:
+            checked = calcheck.validate(cal, path)
+        from dipcal_model.calfile import dumps
+        text = dumps(checked)
+    except MemoryError:
+        raise ValueError("%s: this calibration does not fit in the board's free memory; "
+                         "push its board copy with `dipcal push`" % path)
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
         fh.write(text)
@@ -90,9 +110,9 @@ def commit(tmp, path=DEFAULT_PATH):
         _remove(tmp)
         raise ValueError("%s: a calibration goes into a .json file, not a folder or %r" % (tmp, path))
     try:
-        checked = calfile.loads(_read(tmp), tmp)
+        checked = _check(tmp)
     except Exception:
-        _remove(tmp)  # never leave a bad or half-read file behind (MemoryError included)
+        _remove(tmp)  # never leave a bad or half-read file behind
         raise
     try:
         os.rename(tmp, path)

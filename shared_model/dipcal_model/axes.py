@@ -18,6 +18,8 @@ Example::
     map_vector(P, (0.2, 0.1, -0.4))   # [-0.2, 0.1, -0.4]
 """
 
+from dipcal_model.linalg3 import mat_vec
+
 # Sensor name (upper case) -> signed permutation, rows, mag axes -> accel axes.
 AXIS_MAPS = {
     "LSM9DS1": ((-1, 0, 0), (0, 1, 0), (0, 0, 1)),
@@ -35,35 +37,5 @@ def axis_map(sensor):
     return AXIS_MAPS[key]
 
 
-def is_signed_permutation(P):
-    """True if P (3 rows of 3) has exactly one +-1 per row and column and zeros elsewhere."""
-    if len(P) != 3:
-        return False
-    cols = [0, 0, 0]
-    for row in P:
-        if len(row) != 3:
-            return False
-        nz = 0
-        for c in range(3):
-            v = row[c]
-            if v == 0:
-                continue
-            if v != 1 and v != -1:
-                return False
-            nz += 1
-            cols[c] += 1
-        if nz != 1:
-            return False
-    return cols == [1, 1, 1]
-
-
-def map_vector(P, v):
-    """P v for a signed permutation P."""
-    return [P[r][0] * v[0] + P[r][1] * v[1] + P[r][2] * v[2] for r in range(3)]
-
-
-def map_det(P):
-    """Determinant (+1 rotation, -1 reflection) of a signed permutation."""
-    return (P[0][0] * (P[1][1] * P[2][2] - P[1][2] * P[2][1])
-            - P[0][1] * (P[1][0] * P[2][2] - P[1][2] * P[2][0])
-            + P[0][2] * (P[1][0] * P[2][1] - P[1][1] * P[2][0]))
+# P v for a signed permutation P (the one matrix-vector product, in linalg3).
+map_vector = mat_vec

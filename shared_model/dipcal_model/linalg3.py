@@ -60,6 +60,24 @@ def norm(v):
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
+def unit(v):
+    """v / |v| as a tuple; ValueError for a zero vector."""
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n == 0.0:
+        raise ValueError("zero vector has no direction")
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def angle_deg(u, v):
+    """Angle between two unit vectors, degrees (clamped: robust near 0 and 180)."""
+    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    if d > 1.0:
+        d = 1.0
+    elif d < -1.0:
+        d = -1.0
+    return math.degrees(math.acos(d))
+
+
 def frobenius(M):
     return math.sqrt(sum(M[r][c] * M[r][c] for r in range(3) for c in range(3)))
 
@@ -68,10 +86,6 @@ def orthonormality_error(M):
     """Largest absolute entry of M M^T - I."""
     P = matmul3(M, transpose3(M))
     return max(abs(P[r][c] - (1.0 if r == c else 0.0)) for r in range(3) for c in range(3))
-
-
-def identity3():
-    return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
 
 
 def rotation_angle_deg(M):

@@ -20,8 +20,7 @@ Example::
 import math
 from array import array
 
-from dipcal_model.calfile import board_copy
-from dipcal_model.linalg3 import inv3, matmul3, mat_vec
+from dipcal_model.linalg3 import inv3, matmul3, mat_vec, norm
 
 _RAD = 180.0 / math.pi
 
@@ -105,10 +104,6 @@ def dip_deg(f, b):
     return math.atan2(-d, math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)) * _RAD
 
 
-def norm3(v):
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
 class Model:
     """A calibration ready to apply: precomputes the inverse model once.
 
@@ -117,7 +112,7 @@ class Model:
     """
 
     def __init__(self, cal, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
-        self.cal = board_copy(cal)  # what apply needs; not the solver's records
+        self.cal = cal  # on the board: store.load's board copy (no solver records)
         # A tuple of floats: reading a coefficient allocates nothing (array('f') would box it).
         self.c = tuple(coefficients(cal))
         self.f = array("f", [0.0, 0.0, 1.0])
@@ -147,7 +142,7 @@ class Model:
 
     def magnitudes(self):
         """(|f|, |b|): 1.0 each for a good calibration in a clean field."""
-        return norm3(self.f), norm3(self.b)
+        return norm(self.f), norm(self.b)
 
     def check(self):
         """What a user reads to judge a calibration at the current pose."""

@@ -3,6 +3,10 @@
 import math
 
 
+def identity3():
+    return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+
+
 def rot_zyx(yaw_deg, pitch_deg, roll_deg):
     """Rotation matrix (rows) Rz(yaw) Ry(pitch) Rx(roll)."""
     y = math.radians(yaw_deg)

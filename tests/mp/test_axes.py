@@ -2,13 +2,36 @@
 
 from _mptest import raises
 from dipcal_model import axes
+from dipcal_model.linalg3 import det3
+
+
+def is_signed_permutation(P):
+    """True if P (3 rows of 3) has exactly one +-1 per row and column and zeros elsewhere."""
+    if len(P) != 3:
+        return False
+    cols = [0, 0, 0]
+    for row in P:
+        if len(row) != 3:
+            return False
+        nz = 0
+        for c in range(3):
+            v = row[c]
+            if v == 0:
+                continue
+            if v != 1 and v != -1:
+                return False
+            nz += 1
+            cols[c] += 1
+        if nz != 1:
+            return False
+    return cols == [1, 1, 1]
 
 
 def test_lsm9ds1_magnetometer_x_is_reversed():
     P = axes.axis_map("LSM9DS1")
     if axes.map_vector(P, (0.2, 0.1, -0.4)) != [-0.2, 0.1, -0.4]:
         raise AssertionError("LSM9DS1 map must reverse X only")
-    if axes.map_det(P) != -1:
+    if det3(P) != -1:
         raise AssertionError("the LSM9DS1 map is a reflection")
     if axes.axis_map("lsm9ds1") is not P:
         raise AssertionError("names are case-insensitive")
@@ -17,7 +40,7 @@ def test_lsm9ds1_magnetometer_x_is_reversed():
 def test_every_map_is_a_signed_permutation():
     for name in axes.AXIS_MAPS:
         P = axes.AXIS_MAPS[name]
-        if not axes.is_signed_permutation(P):
+        if not is_signed_permutation(P):
             raise AssertionError(name)
         # A signed permutation is its own inverse-transpose: P P^T = I.
         for r in range(3):
@@ -30,7 +53,7 @@ def test_every_map_is_a_signed_permutation():
 def test_is_signed_permutation_rejects():
     for bad in (((1, 0, 0), (1, 0, 0), (0, 0, 1)), ((2, 0, 0), (0, 1, 0), (0, 0, 1)),
                 ((1, 0, 0), (0, 1, 0)), ((1, 1, 0), (0, 0, 0), (0, 0, 1))):
-        if axes.is_signed_permutation(bad):
+        if is_signed_permutation(bad):
             raise AssertionError(repr(bad))
 
 

@@ -3,9 +3,9 @@
 import math
 
 from _mptest import assert_close, raises
-from _calfixtures import example_cal, rot_zyx
+from _calfixtures import example_cal, identity3, rot_zyx
 from dipcal_model import calfile, model
-from dipcal_model.linalg3 import mat_vec, transpose3, inv3, matmul3, identity3
+from dipcal_model.linalg3 import mat_vec, transpose3, inv3, matmul3
 
 DIP = 54.6
 
