@@ -4,7 +4,7 @@ import json
 
 from _mptest import raises
 from _calfixtures import example_cal, copy_cal
-from dipcal_model import calfile
+from dipcal_model import calcheck, calfile
 
 
 def _rejects(cal, *words):
@@ -230,3 +230,79 @@ def test_loads_a_bom_and_refuses_deep_nesting():
     e = raises(ValueError, calfile.loads, "[" * 3000 + "]" * 3000, "deep.json")
     if not str(e).startswith("deep.json: "):
         raise AssertionError(str(e))
+
+
+# --- issue 9: one reading rule on host and board ---------------------------------------
+
+def _text():
+    return calfile.dumps(calfile.validate(example_cal()))
+
+
+def test_rejects_duplicate_keys():
+    text = _text().replace('"inclination_deg": 54.6', '"inclination_deg": 54.6, "inclination_deg": 10.0')
+    e = raises(ValueError, calfile.loads, text, "dup.json")
+    if not str(e).startswith("dup.json: ") or "appears twice" not in str(e):
+        raise AssertionError(str(e))
+
+
+def test_rejects_a_reflected_accelerometer():
+    cal = example_cal()
+    cal["accel"]["T"][0] = [-x for x in cal["accel"]["T"][0]]
+    _rejects(cal, "accel.T has det")
+
+
+def test_one_json_rule_trailing_comma_nul_padding_and_depth():
+    good = _text()
+    for bad, word in ((good.replace('"gauss"', '"gauss",', 1), "trailing comma"),
+                      (good + "\x00" * 64, "control byte 0x00"),
+                      ('{"format": "dipcal-calibration", "x": ' + "[" * 995 + "]" * 995 + "}", "nested"),
+                      ('{"a": ' + "[" * 2000 + "]" * 2000 + "}", "nested")):
+        e = raises(ValueError, calfile.loads, bad, "c.json")
+        if not str(e).startswith("c.json: ") or word not in str(e) or "\n" in str(e):
+            raise AssertionError(str(e))
+
+
+def test_rejects_non_utf8_and_erased_flash():
+    for data in (b"\xff" * 512, _text().encode("utf-8").replace(b"gauss", b"g\xe9uss")):
+        e = raises(ValueError, calcheck.loads, data, "cal.json")
+        if not str(e).startswith("cal.json: ") or "UTF-8" not in str(e) or "dipcal push" not in str(e):
+            raise AssertionError(str(e))
+
+
+def test_integers_too_large_for_a_float():
+    big = "1" + "0" * 400
+    for old, new in (('"inclination_deg": 54.6', '"inclination_deg": ' + big),
+                     ('"version": 1', '"version": ' + big),
+                     ('"gravity": 1.0', '"gravity": ' + big),
+                     ("[1.012,", "[" + big + ",")):
+        text = _text()
+        if old not in text:
+            raise AssertionError("fixture lacks " + old)
+        e = raises(ValueError, calfile.loads, text.replace(old, new), "big.json")
+        if not str(e).startswith("big.json: ") or "\n" in str(e) or len(str(e)) > 300:
+            raise AssertionError(str(e))
+
+
+def test_disturbance_is_optional_checked_and_kept_in_the_board_copy():
+    cal = example_cal()
+    cal["disturbance"] = {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}
+    out = calfile.validate(cal)
+    if calfile.board_copy(out)["disturbance"] != {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}:
+        raise AssertionError(repr(out.get("disturbance")))
+    if calfile.loads(calfile.dumps(out))["disturbance"]["dip_deg"] != 5.0:
+        raise AssertionError("disturbance lost in a round trip")
+    for bad, word in (({"accel_norm": -1.0}, ">= 0"), ({"mag_norm": "x"}, "must be a number"),
+                      ({"other": 1.0}, "not one of"), ([1.0], "must be an object")):
+        cal = example_cal()
+        cal["disturbance"] = bad
+        _rejects(cal, word)
+
+
+def test_dumps_refuses_deep_nesting_with_the_documented_error():
+    cal = calfile.validate(example_cal())
+    v = []
+    for i in range(500):
+        v = [v]
+    cal["sensor"] = {"deep": v}
+    raises(ValueError, calfile.dumps, cal)
+    raises(ValueError, calfile.validate, cal)

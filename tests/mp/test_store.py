@@ -121,3 +121,64 @@ def test_load_recovers_from_a_cut_in_a_non_atomic_replace():
     os.rename(p, p + ".bak")
     if store.load(p)["inclination_deg"] != 54.6 or not _exists(p):
         raise AssertionError("not recovered from .bak")
+
+
+# --- issue 9: erased flash, oversized and deeply nested files ---------------------------
+
+def _write(path, data):
+    with open(path, "wb") as fh:
+        fh.write(data)
+
+
+def test_erased_flash_names_the_file_and_the_fix_everywhere():
+    from dipcal_device.apply import Calibrator
+    d = tmpdir()
+    p = d + "/calibration.json"
+    _write(p, b"\xff" * 1024)
+    for fn, args in ((store.load, (p,)), (Calibrator.load, (p,))):
+        e = raises(ValueError, fn, *args)
+        if "calibration.json" not in str(e) or "UTF-8" not in str(e) or "dipcal push" not in str(e):
+            raise AssertionError(str(e))
+    good = d + "/good.json"
+    store.save(good, example_cal())
+    _write(good + ".tmp", b"\xff" * 1024)
+    e = raises(ValueError, store.commit, good + ".tmp", good)
+    if "good.json.tmp" not in str(e) or "UTF-8" not in str(e) or _exists(good + ".tmp"):
+        raise AssertionError(str(e))
+    if store.load(good)["inclination_deg"] != 54.6:
+        raise AssertionError("the previous calibration was lost")
+
+
+def test_too_large_files_are_refused_before_reading():
+    d = tmpdir()
+    p = d + "/calibration.json"
+    text = calfile.dumps(calfile.validate(example_cal()))
+    _write(p, (text + " " * (calfile.BOARD_MAX_BYTES + 1)).encode())
+    e = raises(ValueError, store.load, p)
+    if "more than a board calibration has" not in str(e) or "calibration.json" not in str(e):
+        raise AssertionError(str(e))
+
+
+def test_nesting_and_trailing_garbage_refused_and_the_loaded_one_keeps_working():
+    from dipcal_device.apply import Calibrator
+    d = tmpdir()
+    p = d + "/calibration.json"
+    store.save(p, example_cal())
+    cal = Calibrator.load(p)
+    f0, b0 = cal.apply((0.02, -0.01, 1.0), (0.2, -0.1, -0.4))
+    ref = (list(f0), list(b0))
+    text = calfile.dumps(calfile.validate(example_cal()))
+    for bad in ('{"a": ' + "[" * 500 + "]" * 500 + "}", text + "\x00" * 100, text.replace("]", ",]", 1)):
+        _write(p + ".tmp", bad.encode())
+        e = raises(ValueError, store.commit, p + ".tmp", p)
+        if "calibration.json.tmp" not in str(e):
+            raise AssertionError(str(e))
+    deep = example_cal()
+    v = []
+    for i in range(500):
+        v = [v]
+    deep["sensor"] = {"x": v}
+    raises(ValueError, store.save, p, deep)
+    f, b = cal.apply((0.02, -0.01, 1.0), (0.2, -0.1, -0.4))
+    if [list(f), list(b)] != [ref[0], ref[1]] or store.load(p)["inclination_deg"] != 54.6:
+        raise AssertionError("the loaded calibration changed")
