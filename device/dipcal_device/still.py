@@ -104,10 +104,25 @@ class StillDetector:
         for c in range(6):
             self.drift_max[c] = K_DRIFT * tolerance * math.sqrt(self.var_max[c]) / k * 2.0 / math.sqrt(window_n)
         self.bias_relearned = 0
+        self._vm16 = zeros(self.k)  # (4 * k_var sd)^2: a sample this far off restarts the shadow
+        for c in range(self.k):
+            self._vm16[c] = 16.0 * self.var_max[c]
         self._ring = zeros(window_n * self.k)
+        # Running sums about ``_ref`` (per channel): s1 = sum(x - ref), s2 = sum((x - ref)^2),
+        # ha / hb = sum(x - ref) over the window's oldest / newest half (accel and mag).
+        # A shadow copy (t*) accumulates each epoch of n pushes about a fresh reference and
+        # replaces them when the epoch ends: exact again in O(channels) per sample, no loop
+        # over the window, so single-precision boards keep their accuracy.
         self._s1 = zeros(self.k)
         self._s2 = zeros(self.k)
         self._ref = zeros(self.k)
+        self._ha = zeros(6)
+        self._hb = zeros(6)
+        self._t1 = zeros(self.k)
+        self._t2 = zeros(self.k)
+        self._tref = zeros(self.k)
+        self._ta = zeros(6)
+        self._tb = zeros(6)
         self.bias = zeros(3)
         self.bias_known = False
         self.reset()
@@ -120,6 +135,9 @@ class StillDetector:
         for c in range(self.k):
             self._s1[c] = 0.0
             self._s2[c] = 0.0
+        for c in range(6):
+            self._ha[c] = 0.0
+            self._hb[c] = 0.0
 
     def set_bias(self, gx, gy, gz):
         self.bias[0] = gx
@@ -127,54 +145,93 @@ class StillDetector:
         self.bias[2] = gz
         self.bias_known = True
 
-    def _resync(self):
-        k = self.k
-        ring = self._ring
-        newest = ((self._head - 1) % self.n) * k
-        for c in range(k):
-            r = ring[newest + c]
-            self._ref[c] = r
-            s1 = 0.0
-            s2 = 0.0
-            for j in range(self.count):
-                d = ring[j * k + c] - r
-                s1 += d
-                s2 += d * d
-            self._s1[c] = s1
-            self._s2[c] = s2
-        self._since = 0
-
     def push(self, sample):
         """Add one sample (sequence of 6 or 9 floats); return 0 if the window is still,
-        else a bit set of FILLING, ACCEL, MAG, GYRO_VAR, GYRO_RATE."""
+        else a bit set of FILLING, ACCEL, MAG, GYRO_VAR, GYRO_RATE, DRIFT."""
         k = self.k
+        n = self.n
+        h = n // 2
         ring = self._ring
         s1 = self._s1
         s2 = self._s2
         ref = self._ref
-        base = self._head * k
-        if self.count == 0:
+        ha = self._ha
+        hb = self._hb
+        t1 = self._t1
+        t2 = self._t2
+        tref = self._tref
+        cnt = self.count
+        since = self._since
+        head = self._head
+        base = head * k
+        full = cnt == n
+        if cnt == 0:
             for c in range(k):
                 ref[c] = sample[c]
-        full = self.count == self.n
+        if since == 0:  # a new epoch: the shadow sums start about this sample
+            for c in range(k):
+                tref[c] = sample[c]
+                t1[c] = 0.0
+                t2[c] = 0.0
+            for c in range(6):
+                self._ta[c] = 0.0
+                self._tb[c] = 0.0
+        # Ring slots of the samples that leave the halves (W[0] leaves the window and the
+        # oldest half, W[h] joins the oldest half, W[cnt-h] leaves the newest half).
+        i_h = ((head + h) % n) * k
+        vm16 = self._vm16
+        fresh = True
+        i_out = ((head - h) % n) * k
         for c in range(k):
             x = sample[c]
+            r = ref[c]
+            if c < 6:
+                if full:
+                    ha[c] += ring[i_h + c] - ring[base + c]
+                elif cnt < h:
+                    ha[c] += x - r
+                if cnt >= h:
+                    hb[c] -= ring[i_out + c] - r
+                hb[c] += x - r
             if full:
-                d = ring[base + c] - ref[c]
+                d = ring[base + c] - r
                 s1[c] -= d
                 s2[c] -= d * d
             ring[base + c] = x
-            d = x - ref[c]
+            d = x - r
             s1[c] += d
             s2[c] += d * d
-        self._head += 1
-        if self._head == self.n:
-            self._head = 0
+            d = x - tref[c]
+            t1[c] += d
+            t2[c] += d * d
+            if d * d > vm16[c]:
+                fresh = False
+            if c < 6:
+                if since < h:
+                    self._ta[c] += d
+                if since >= n - h:
+                    self._tb[c] += d
+        head += 1
+        if head == n:
+            head = 0
+        self._head = head
         if not full:
-            self.count += 1
-        self._since += 1
-        if self._since >= self.n:
-            self._resync()
+            self.count = cnt + 1
+        since += 1
+        if not fresh:
+            # The board moved away from the epoch's reference: start the shadow sums again
+            # about the next sample, so that the epoch which completes (and is swapped in)
+            # holds only samples near its reference: exact small sums when the board rests.
+            since = 0
+        elif since >= n:
+            since = 0
+            if self.count == n:  # the epoch is exactly the window: swap the sums in
+                self._s1, self._t1 = t1, s1
+                self._s2, self._t2 = t2, s2
+                self._ref, self._tref = tref, ref
+                self._ha, self._ta = self._ta, ha
+                self._hb, self._tb = self._tb, hb
+        self._since = since
         return self.reason()
 
     def variance(self, c):
@@ -223,19 +280,10 @@ class StillDetector:
 
     def _drifting(self):
         """True if an accel or mag axis mean differs between the window's two halves."""
-        n = self.n
-        h = n // 2
-        k = self.k
-        ring = self._ring
-        oldest = self._head  # the ring is full: the oldest sample is at the head
-        channels = 6 if self.use_mag else 3
-        for c in range(channels):
-            a = 0.0
-            b = 0.0
-            for j in range(h):
-                a += ring[((oldest + j) % n) * k + c]
-                b += ring[((oldest + n - h + j) % n) * k + c]
-            if abs(a - b) / h > self.drift_max[c]:
+        h = self.n // 2
+        dm = self.drift_max
+        for c in range(6 if self.use_mag else 3):
+            if abs(self._ha[c] - self._hb[c]) / h > dm[c]:
                 return True
         return False
 
@@ -249,21 +297,12 @@ class StillDetector:
         return out
 
     def stats(self, mean, sd):
-        """Two-pass mean and sd (n-1) of the window into ``mean`` / ``sd`` (length k)."""
+        """Mean and sd (n-1) of the window into ``mean`` / ``sd`` (length k), from the
+        running sums (O(channels), whatever the window length)."""
         n = self.count
-        k = self.k
-        ring = self._ring
-        for c in range(k):
-            s = 0.0
-            for j in range(n):
-                s += ring[j * k + c]
-            m = s / n
-            v = 0.0
-            for j in range(n):
-                d = ring[j * k + c] - m
-                v += d * d
-            mean[c] = m
-            sd[c] = math.sqrt(v / (n - 1)) if n > 1 else 0.0
+        for c in range(self.k):
+            mean[c] = self._ref[c] + self._s1[c] / n
+            sd[c] = math.sqrt(self.variance(c))
         return n
 
     def sample(self, j, out):

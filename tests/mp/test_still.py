@@ -4,6 +4,7 @@ import array
 import math
 
 from dipcal_device import still
+from dipcal_model.buf import zeros
 from sim_lsm9ds1 import Rng
 
 NOISE = {"accel": 0.003, "mag": 0.003, "gyro": 0.2}
@@ -148,3 +149,53 @@ def test_bad_arguments():
         except ValueError:
             continue
         raise AssertionError("no ValueError for %r" % (args,))
+
+
+def _direct(det, n_used):
+    """Mean, sd and the two half means of the window, straight from its samples."""
+    k = det.k
+    rows = []
+    out = zeros(k)
+    for j in range(det.count):
+        det.sample(j, out)
+        rows.append([out[c] for c in range(k)])
+    n = len(rows)
+    mean = [sum([r[c] for r in rows]) / n for c in range(k)]
+    sd = [math.sqrt(sum([(r[c] - mean[c]) ** 2 for r in rows]) / (n - 1)) for c in range(k)]
+    h = n // 2
+    ha = [sum([r[c] for r in rows[:h]]) for c in range(6)]
+    hb = [sum([r[c] for r in rows[n - h:]]) for c in range(6)]
+    return mean, sd, ha, hb
+
+
+def test_running_sums_match_the_window_at_every_length():
+    # Turns, rests and resets, for odd and even windows: the O(channels) sums must equal
+    # a direct pass over the window's samples (the drift test and stats use them).
+    for n in (3, 7, 25, 50, 101):
+        rng = Rng(n)
+        det = still.StillDetector(n, {"accel": 0.003, "mag": 0.003, "gyro": 0.2}, True)
+        x = [0.0, 0.0, 1.0, 0.2, -0.1, -0.4, 1.0, -2.0, 0.5]
+        s = zeros(9)
+        mean = zeros(9)
+        sd = zeros(9)
+        for i in range(7 * n + 13):
+            moving = (i // n) % 3 == 1
+            for c in range(9):
+                step = 0.01 if moving else 0.0
+                x[c] += step * (c + 1) / 9.0
+                s[c] = x[c] + 0.002 * rng.gauss()
+            det.push(s)
+            if i == 4 * n + 2:
+                det.reset()
+            if det.count < 2:
+                continue
+            det.stats(mean, sd)
+            m2, sd2, ha, hb = _direct(det, det.count)
+            for c in range(9):
+                if abs(mean[c] - m2[c]) > 2e-5 or abs(sd[c] - sd2[c]) > 2e-4:
+                    raise AssertionError((n, i, c, mean[c], m2[c], sd[c], sd2[c]))
+            if det.count == n:
+                for c in range(6):
+                    if abs(det._ha[c] - (ha[c] - (n // 2) * det._ref[c])) > 1e-3 or \
+                            abs(det._hb[c] - (hb[c] - (n // 2) * det._ref[c])) > 1e-3:
+                        raise AssertionError(("half", n, i, c))
