@@ -2,10 +2,13 @@
 
 The last ``window_n`` samples (still time / sample period, default 1 s) sit in one
 preallocated ring buffer (array 'f', window_n x channels).  Running sums of
-(x - ref) and (x - ref)^2 per channel give the window variance in O(channels) per
-sample; ``ref`` is re-set to a recent sample and the sums recomputed from the ring
-every ``window_n`` samples, so single-precision floats (RP2040, nRF52840, ESP32) keep
-their accuracy: still data sit within a few noise sd of ``ref``.
+(x - ref) and (x - ref)^2 per channel, and of (x - ref) over each half of the window,
+give the variance, the mean and the drift test in O(channels) per sample, whatever
+the window length.  Shadow sums about a fresh reference accumulate every epoch of
+``window_n`` samples and replace them when it ends; an epoch restarts at a sample far
+from its reference (the board moved), and the window is called still only on sums
+swapped in since, so single-precision floats (RP2040, nRF52840, ESP32) keep their
+accuracy: still data sit within a few noise sd of ``ref``.
 
 The window is still when, for every axis c,
 
@@ -106,7 +109,7 @@ class StillDetector:
         self.bias_relearned = 0
         self._vm16 = zeros(self.k)  # (4 * k_var sd)^2: a sample this far off restarts the shadow
         for c in range(self.k):
-            self._vm16[c] = 16.0 * self.var_max[c]
+            self._vm16[c] = 16.0 * self.var_max[c] if (use_mag or not 3 <= c < 6) else 1e30
         self._ring = zeros(window_n * self.k)
         # Running sums about ``_ref`` (per channel): s1 = sum(x - ref), s2 = sum((x - ref)^2),
         # ha / hb = sum(x - ref) over the window's oldest / newest half (accel and mag).
@@ -132,6 +135,7 @@ class StillDetector:
         self.count = 0
         self._head = 0
         self._since = 0
+        self._clean = True  # the sums hold no sample far from their reference
         for c in range(self.k):
             self._s1[c] = 0.0
             self._s2[c] = 0.0
@@ -220,10 +224,18 @@ class StillDetector:
         since += 1
         if not fresh:
             # The board moved away from the epoch's reference: start the shadow sums again
-            # about the next sample, so that the epoch which completes (and is swapped in)
-            # holds only samples near its reference: exact small sums when the board rests.
-            since = 0
-        elif since >= n:
+            # about this sample, so that the epoch which completes (and is swapped in the
+            # moment the window holds only samples after the move) has exact small sums.
+            for c in range(k):
+                tref[c] = sample[c]
+                t1[c] = 0.0
+                t2[c] = 0.0
+            for c in range(6):
+                self._ta[c] = 0.0
+                self._tb[c] = 0.0
+            since = 1
+            self._clean = False
+        if since >= n:
             since = 0
             if self.count == n:  # the epoch is exactly the window: swap the sums in
                 self._s1, self._t1 = t1, s1
@@ -231,6 +243,7 @@ class StillDetector:
                 self._ref, self._tref = tref, ref
                 self._ha, self._ta = self._ta, ha
                 self._hb, self._tb = self._tb, hb
+                self._clean = True
         self._since = since
         return self.reason()
 
@@ -262,6 +275,10 @@ class StillDetector:
                     break
         if code == 0 and self._drifting():
             code |= DRIFT
+        if code == 0 and not self._clean:
+            # Still by sums that still carry a sample from before the last move (their
+            # rounding is that of the move): wait until the shadow sums are swapped in.
+            return FILLING
         if self.has_gyro and self.bias_known:
             n = self.n
             r2 = 0.0

@@ -169,8 +169,10 @@ def _direct(det, n_used):
 
 
 def test_running_sums_match_the_window_at_every_length():
-    # Turns, rests and resets, for odd and even windows: the O(channels) sums must equal
-    # a direct pass over the window's samples (the drift test and stats use them).
+    # Turns, rests and resets, for odd and even windows: whenever the detector can call
+    # the window still (its sums hold no sample from before the last move), the
+    # O(channels) sums equal a direct pass over the window's samples.
+    checked = [0]
     for n in (3, 7, 25, 50, 101):
         rng = Rng(n)
         det = still.StillDetector(n, {"accel": 0.003, "mag": 0.003, "gyro": 0.2}, True)
@@ -187,8 +189,9 @@ def test_running_sums_match_the_window_at_every_length():
             det.push(s)
             if i == 4 * n + 2:
                 det.reset()
-            if det.count < 2:
+            if det.count < 2 or not det._clean:
                 continue
+            checked[0] += 1
             det.stats(mean, sd)
             m2, sd2, ha, hb = _direct(det, det.count)
             for c in range(9):
@@ -199,3 +202,4 @@ def test_running_sums_match_the_window_at_every_length():
                     if abs(det._ha[c] - (ha[c] - (n // 2) * det._ref[c])) > 1e-3 or \
                             abs(det._hb[c] - (hb[c] - (n // 2) * det._ref[c])) > 1e-3:
                         raise AssertionError(("half", n, i, c))
+    assert checked[0] > 500, checked
