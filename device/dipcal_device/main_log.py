@@ -12,7 +12,7 @@ CircuitPython (``circup install adafruit_lsm9ds1``)::
 
 Any other IMU: ``main_log.run(sensor=sensors.FunctionSensor(fn, ...))``.
 Every other keyword goes to ``logger.Session`` (out, path, still_ms, led, append, raw, ...).
-Returns the session summary (dict); the console protocol is in logger.py.
+Returns the session summary (dict); the console protocol is dipcal_model.console.
 """
 
 import sys
@@ -46,8 +46,8 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
         console = logger.StdinCommands()
     elif console is False:
         console = None
+    sess = logger.Session(sensor, plan=plan, console=console, **session_kw)
     try:
-        sess = logger.Session(sensor, plan=plan, console=console, **session_kw)
         return sess.run(max_ms)
     except OSError:
-        return None  # the ERROR line was printed
+        return sess.summary()  # the ERROR and DONE lines were printed; reason 'error'

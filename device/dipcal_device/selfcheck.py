@@ -16,9 +16,19 @@ from dipcal_model.buf import zeros
 
 from dipcal_device.apply import Calibrator
 from dipcal_model import calfile, logfile
+from dipcal_model.console import CHECK_PREFIX as PREFIX
 
 LOG_FILE = "dipcal_log.csv"
-PREFIX = "DIPCAL-CHECK "
+
+
+def _json(d):
+    """JSON text of the record; a non-finite number (a dead sensor) becomes null, never
+    the bare ``nan`` that MicroPython's json.dumps prints and no JSON reader accepts."""
+    for k in d:
+        v = d[k]
+        if isinstance(v, float) and (v != v or v in (float("inf"), float("-inf"))):
+            d[k] = None
+    return json.dumps(d)
 
 
 def _log_meta(path):
@@ -44,7 +54,7 @@ def board_settings(log_file=LOG_FILE):
 
 
 def print_settings():
-    print(PREFIX + json.dumps({"settings": board_settings()}))
+    print(PREFIX + _json({"settings": board_settings()}))
 
 
 def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
@@ -77,7 +87,7 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
             chk = {"note": "the sensor's readings give no direction (%s): is it connected?" % e}
         for k in chk:
             result[k] = chk[k]
-    print(PREFIX + json.dumps(result))
+    print(PREFIX + _json(result))
     return result
 
 

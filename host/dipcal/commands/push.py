@@ -15,9 +15,9 @@ import os
 from dipcal import files
 from dipcal.errors import DipcalError
 from dipcal_model import calfile, logfile
+from dipcal_model.console import CHECK_PREFIX
 
 DEFAULT_REMOTE = "calibration.json"
-CHECK_PREFIX = "DIPCAL-CHECK "
 
 
 def add_arguments(p):

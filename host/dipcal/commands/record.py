@@ -10,7 +10,7 @@ import os
 import sys
 
 from dipcal.errors import DipcalError
-from dipcal_model import logfile
+from dipcal_model import console, logfile
 
 # Longest silence allowed from the board: the logger prints at least every 20 s.
 QUIET_S = 60.0
@@ -71,7 +71,7 @@ class Recorder:
             self.say(text)
 
     def line(self, line):
-        tag, _, text = line.partition(" ")
+        tag, text, fields = console.split(line)
         if tag == "LOG":
             self.out.write(text + "\n")
             self.out.flush()
@@ -79,7 +79,6 @@ class Recorder:
             return
         if tag in ("RAW", "STATS", ""):
             return
-        fields = dict(kv.split("=", 1) for kv in text.split() if "=" in kv)
         self._clear_bar()
         if tag == "PROMPT":
             self.say(">> " + text)

@@ -1,0 +1,206 @@
+"""File and stream output of the logger: open (a new log, or continue one), write and
+flush rows, raw samples, close.  Continuing a log reads it with dipcal_model.logfile,
+the same reader the host uses.  A filesystem the code cannot write (CircuitPython's
+default) turns ``out='auto'|'both'`` into streaming; ``'file'`` gets ERROR and OSError.
+
+Functions take the logger's Session (dipcal_device.logger), whose output state they keep.
+
+Example (what Session.start does)::
+
+    from dipcal_device import logio
+    logio.open_log(sess)
+    logio.write(sess, "t_ms,pose,...\\n")
+"""
+
+import sys
+
+try:
+    import os
+except ImportError:  # pragma: no cover
+    import uos as os
+
+from dipcal_model import logfile
+from dipcal_device import logfiles
+from dipcal_device.fs import exists as _exists, size as _size
+
+# Header keys that must agree to append to an existing log.
+MATCH_KEYS = ("sensor", "accel_unit", "mag_unit", "gyro_unit", "accel_range_g", "mag_range_gauss",
+              "gyro_range_dps", "accel_odr_hz", "mag_odr_hz")
+
+
+def streaming(s):
+    return s.out in ("serial", "both")
+
+
+def flush(f):
+    f.flush()
+    sync = getattr(os, "sync", None)
+    if sync is not None and sys.implementation.name != "cpython":
+        sync()
+
+
+def write(s, text, raw=False, flush_now=True):
+    """Write log text to the file (flushed unless told) and/or stream it."""
+    f = s._raw_file if raw else s._file
+    if f is not None:
+        f.write(text)
+        if flush_now:
+            flush(f)
+        s._bytes += len(text)
+    if streaming(s):
+        tag = "RAW " if raw else "LOG "
+        start = 0
+        while start < len(text):
+            end = text.find("\n", start)
+            if end < 0:
+                end = len(text)
+            s.printer(tag + text[start:end])
+            start = end + 1
+
+
+def write_raw(s, pid, t_end, n):
+    """The pose window's samples, one row each, flushed once per pose (flash wear)."""
+    if s._raw_file is None and not streaming(s):
+        return
+    if not s._raw_header:
+        if s._raw_file is None or s._raw_file.tell() == 0:
+            m = s.header_meta()
+            m["kind"] = "raw samples of the pose windows"
+            cols = ["t_ms", "pose"] + s.columns[4:4 + s.k]
+            write(s, logfile.header_text(m, cols), True)
+        s._raw_header = True
+    row = s._raw_row
+    for j in range(n):
+        s.det.sample(j, row)
+        vals = [t_end - (n - 1 - j) * s.sample_ms, pid]
+        for c in range(s.k):
+            vals.append(row[c])
+        write(s, logfile.format_row(vals), True, flush_now=False)
+    if s._raw_file is not None:
+        flush(s._raw_file)
+
+
+def estimate_bytes(s):
+    per_pose = 11 * len(s.columns) + 8
+    if s.raw:
+        per_pose += s.window_n * (11 * (s.k + 2) + 2)
+    return 2048 + s.max_poses * per_pose
+
+
+def open_log(s):
+    """Check the room on flash and open the log (and raw log); may switch to streaming."""
+    if s.out == "serial":
+        return
+    need = estimate_bytes(s)
+    if need > s.max_bytes:
+        need = s.max_bytes
+    free = logfiles.free_bytes(s.path, s.statvfs)
+    if free is not None and free < need + s.reserve_bytes:
+        msg = ("flash nearly full: %d bytes free, this session needs up to %d (+%d reserve); "
+               "delete old logs (%s) or stream over serial (out='serial')"
+               % (free, need, s.reserve_bytes, logfiles.old_name(s.path)))
+        if s.out in ("auto", "both"):  # the stream carries the log anyway
+            s.say("WARN", msg + "; streaming instead")
+            s.out = "serial"
+            return
+        s.say("ERROR", msg)
+        raise OSError(msg)
+    appended = False
+    try:
+        if s.append and _exists(s.path):
+            appended = load_existing(s)
+        elif _exists(s.path):
+            old = logfiles.keep_previous(s.path)
+            if old:
+                s.say("INFO", "previous log kept as %s" % old)
+        s._file = open(s.path, "a" if appended else "w")
+    except OSError as e:
+        return _open_failed(s, e)
+    s._bytes = _size(s.path) if appended else 0
+    if s.raw:
+        try:
+            s._raw_file = open(s.raw_path, "a" if (appended and _exists(s.raw_path)) else "w")
+        except OSError as e:
+            s.say("WARN", "cannot write %s (%s); raw samples not saved" % (s.raw_path, e))
+
+
+def _open_failed(s, e):
+    s.poses.reset()
+    s.pose_id = 0
+    if s.out in ("auto", "both"):  # the stream carries the log anyway
+        s.say("WARN", "cannot write %s (%s): the drive is read-only to code (CircuitPython "
+                      "without a boot.py remount); streaming over serial instead" % (s.path, e))
+        s.out = "serial"
+        s._file = None
+        return
+    msg = "cannot write %s: %s" % (s.path, e)
+    s.say("ERROR", msg)
+    raise OSError(msg)
+
+
+def _ends_with_newline(path):
+    n = _size(path)
+    if n == 0:
+        return True
+    with open(path, "rb") as fh:
+        fh.seek(n - 1)
+        return fh.read(1) == b"\n"
+
+
+def load_existing(s):
+    """Read an existing log (dipcal_model.logfile) to continue it; True if appending."""
+    try:
+        with open(s.path) as fh:
+            log = logfile.parse(fh, s.path)
+    except ValueError as e:  # no usable pose, a foreign file, a newer version
+        s.say("WARN", "cannot continue %s (%s); starting a new log" % (s.path, e))
+        return _start_new(s)
+    if log.columns != s.columns:
+        s.say("WARN", "%s has other columns (%s); starting a new log" % (s.path, ",".join(log.columns)))
+        return _start_new(s)
+    mine = s.header_meta()
+    for key in MATCH_KEYS:
+        a = log.meta.get(key)
+        b = mine.get(key)
+        if (a is not None or b is not None) and str(a) != str(b):
+            s.say("WARN", "%s was made with %s=%s, now %s; starting a new log" % (s.path, key, a, b))
+            return _start_new(s)
+    ia = log.index("ax")
+    ix = log.index("mx")
+    ip = log.index("pose")
+    it = log.index("target")
+    for r in log.rows:
+        s.poses.remember((r[ia], r[ia + 1], r[ia + 2]), (r[ix], r[ix + 1], r[ix + 2]))
+        if r[ip] > s.pose_id:
+            s.pose_id = int(r[ip])
+        t = r[it]
+        if s.guided and t.isdigit() and 0 < int(t) <= len(s.poses.done):
+            s.poses.done[int(t) - 1] = 1
+    cut = not _ends_with_newline(s.path)
+    with open(s.path, "a") as fh:
+        if cut:
+            # close off a line cut by a power cut so it can never parse as a pose
+            fh.write(",#cut\n")
+        fh.write("# appended session, %d poses before\n" % s.poses.n)
+    s.say("INFO", "continuing %s: %d poses already" % (s.path, s.poses.n))
+    return True
+
+
+def _start_new(s):
+    s.poses.reset()
+    s.pose_id = 0
+    old = logfiles.keep_previous(s.path)
+    if old:
+        s.say("INFO", "previous log kept as %s" % old)
+    return False
+
+
+def close(s):
+    for f in (s._file, s._raw_file):
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass
+    s._file = None
+    s._raw_file = None
