@@ -215,3 +215,30 @@ def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
     assert cap.lines[-1].startswith("DONE reason=error")
     log = _parse(sess.path)
     assert 1 <= len(log.rows) == res["poses"] < 5
+
+
+def test_append_on_a_filesystem_code_cannot_write():
+    # CircuitPython's drive is read-only to code; here the "log" is a folder, which
+    # open() refuses with OSError just the same (issue 9, item 15).
+    from dipcal_device import main_log
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(3000)
+    d = sim.tmp_dir("ro")
+    path = d + "/log.csv"
+    os.mkdir(path)
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="auto", append=True, path=path)
+    res = sess.run(max_ms=2500)
+    assert [w for w in cap.tagged("WARN") if "streaming over serial instead" in w], cap.lines[:5]
+    assert res["poses"] == 1 and len(cap.tagged("LOG")) > 5 and cap.tagged("DONE")
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="file", append=True, path=path)
+    try:
+        sess.run(max_ms=2500)
+    except OSError:
+        pass
+    else:
+        raise AssertionError("out='file' on a folder did not fail")
+    assert cap.tagged("ERROR") and cap.tagged("DONE")[0].startswith("reason=error"), cap.lines
+    clock, chip, bus = _board(motion)
+    cap = sim.Capture()
+    res = main_log.run(plan="free", sensor=_mip(bus), console=False, max_ms=2500, out="file",
+                       append=True, path=path, clock=clock, printer=cap)
+    assert isinstance(res, dict) and res["reason"] == "error", res
