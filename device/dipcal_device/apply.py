@@ -34,6 +34,11 @@ def _load(path):
         for m in mods:
             if m not in had and m in sys.modules:
                 del sys.modules[m]
+                pkg, _, name = m.partition(".")
+                try:  # the package keeps its submodule as an attribute too
+                    delattr(sys.modules[pkg], name)
+                except (AttributeError, KeyError, TypeError):
+                    pass
 
 
 class Calibrator(model.Model):

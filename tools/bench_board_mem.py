@@ -1,0 +1,170 @@
+"""Heap of the board package: what its entry points retain on a 32-bit MicroPython, and
+whether a whole logging session runs in a small heap.
+
+    python3 tools/bench_board_mem.py                  # all figures
+    python3 tools/bench_board_mem.py --form mpy       # only the mpy-cross form
+    python3 tools/bench_board_mem.py --heap 64K --no-wasm
+
+1. On the WebAssembly MicroPython in tools/node (micropython.wasm, a 32-bit build, no
+   ulab): ``gc.mem_alloc()`` after minus before ``import dipcal_device.apply`` /
+   ``import dipcal_device.main_log`` (each after gc.collect(), each in a fresh
+   interpreter), from .py sources and from mpy-cross bytecode; also apply after
+   ``Calibrator.load`` and the heap one ``apply()`` call allocates.
+2. On the MicroPython unix port (.venv/bin/micropython, 64-bit) with ``-X heapsize``:
+   a guided 12-pose session on the simulated LSM9DS1 (still detection, log written to
+   a file) from .mpy, and whether it completes.
+
+Needs: python3 tools/dev.py setup (the venv's micropython and mpy-cross, tools/node).
+"""
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VBIN = os.path.join(ROOT, ".venv", "bin")
+
+_PROBE_IMPORT = """
+import gc
+gc.collect(); a = gc.mem_alloc()
+import {mod}
+gc.collect(); b = gc.mem_alloc()
+print("RESULT", b - a)
+"""
+
+_PROBE_APPLY = """
+import gc, json
+cal = {cal}
+with open("calibration.json", "w") as fh:
+    fh.write(json.dumps(cal))
+del cal
+gc.collect(); a = gc.mem_alloc()
+from dipcal_device.apply import Calibrator
+gc.collect(); b = gc.mem_alloc()
+c = Calibrator.load("calibration.json")
+gc.collect(); d = gc.mem_alloc()
+ya = (0.02, -0.01, 1.0)
+ym = (0.2, -0.1, -0.4)
+c.apply(ya, ym)
+gc.collect()
+gc.disable()
+e = gc.mem_alloc()
+c.apply(ya, ym)
+f = gc.mem_alloc()
+gc.enable()
+print("RESULT", b - a, d - a, f - e)
+"""
+
+_SESSION = """
+import sys
+sys.path.insert(0, {mpy!r})
+sys.path.append({sim!r})
+import gc
+gc.collect()
+from dipcal_device import logger, plans, sensors
+gc.collect()
+imported = gc.mem_alloc()
+import sim_lsm9ds1 as sim
+motion = sim.guided_motion(plans.get("12").targets)
+clock, chip, bus = sim.make_board(motion)
+drv, real = sim.driver_class()
+hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+gc.collect()
+s = logger.Session(hw, plan="12", out="file", path={path!r}, clock=clock, printer=lambda t: None,
+                   heap_probe=True)
+r = s.run(max_ms=motion.duration_ms + 3000)
+total = gc.mem_free() + gc.mem_alloc()
+print("RESULT", r["reason"], r["poses"], total, total - r["heap_free_min"], imported)
+"""
+
+
+def _example_cal():
+    sys.path.insert(0, os.path.join(ROOT, "tests", "mp"))
+    sys.path.insert(0, os.path.join(ROOT, "shared_model"))
+    from _calfixtures import example_cal
+    from dipcal_model import calfile
+    return calfile.board_copy(calfile.validate(example_cal()))
+
+
+def _compile(dest):
+    exe = os.path.join(VBIN, "mpy-cross")
+    if not os.path.exists(exe):
+        exe = shutil.which("mpy-cross")
+    if exe is None:
+        raise SystemExit("bench_board_mem: mpy-cross not found (python3 tools/dev.py setup)")
+    for top, pkg in (("shared_model", "dipcal_model"), ("device", "dipcal_device")):
+        os.makedirs(os.path.join(dest, pkg))
+        for name in sorted(os.listdir(os.path.join(ROOT, top, pkg))):
+            if name.endswith(".py"):
+                subprocess.run([exe, "-O3", "-o", os.path.join(dest, pkg, name[:-3] + ".mpy"),
+                                os.path.join(ROOT, top, pkg, name)], check=True)
+
+
+def _wasm(code, mpy_dir, tmp):
+    node = shutil.which("node")
+    if node is None:
+        raise SystemExit("bench_board_mem: node not found")
+    script = os.path.join(tmp, "probe.py")
+    with open(script, "w") as fh:
+        fh.write(code)
+    cmd = [node, os.path.join(ROOT, "tools", "ulab_runner.mjs"), "--plain", "--exec", script]
+    if mpy_dir:
+        cmd[3:3] = ["--mpy", mpy_dir]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    for line in r.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return line.split()[1:]
+    raise SystemExit("bench_board_mem: the wasm probe failed:\n%s%s" % (r.stdout, r.stderr))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--form", choices=("py", "mpy", "both"), default="both",
+                   help="source form for the wasm figures (default both)")
+    p.add_argument("--heap", default="64K", help="unix-port heap for the session (default 64K)")
+    p.add_argument("--no-wasm", action="store_true", help="skip the 32-bit import figures")
+    p.add_argument("--no-session", action="store_true", help="skip the unix-port session")
+    args = p.parse_args(argv)
+    tmp = tempfile.mkdtemp(prefix="dipcal-mem-")
+    try:
+        mpy = os.path.join(tmp, "mpy")
+        _compile(mpy)
+        if not args.no_wasm:
+            print("32-bit MicroPython (micropython.wasm, no ulab), gc.mem_alloc() retained:")
+            forms = ("py", "mpy") if args.form == "both" else (args.form,)
+            cal = repr(_example_cal())
+            for form in forms:
+                d = mpy if form == "mpy" else None
+                for mod in ("dipcal_device.apply", "dipcal_device.main_log"):
+                    n = int(_wasm(_PROBE_IMPORT.format(mod=mod), d, tmp)[0])
+                    print("  %-4s import %-24s %7d bytes (%.1f KB)" % (form, mod, n, n / 1024.0))
+                imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp)]
+                print("  %-4s apply: import + Calibrator.load %7d bytes (%.1f KB); one apply() "
+                      "allocates %d bytes" % (form, loaded, loaded / 1024.0, per))
+        if not args.no_session:
+            mp = os.path.join(VBIN, "micropython")
+            log = os.path.join(tmp, "log12.csv")
+            code = _SESSION.format(mpy=mpy, sim=os.path.join(ROOT, "host", "dipcal", "simboard", "sensor"),
+                                   path=log)
+            r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c", code], capture_output=True,
+                               text=True, timeout=600, cwd=tmp)
+            res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+            print("unix port (64-bit), -X heapsize=%s, .mpy, guided 12-pose session to a file:" % args.heap)
+            if res:
+                reason, poses, total, peak, imported = res[0].split()[1:]
+                print("  %s, %s poses; heap %s bytes, peak live %s, after imports %s"
+                      % (reason, poses, total, peak, imported))
+            else:
+                err = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["?"])[-1]
+                print("  did not run to the end: %s" % err)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
