@@ -2,7 +2,14 @@
 
     micropython -X heapsize=512K tools/bench_logger.py     # from the repo root (.py sources)
     micropython -X heapsize=128K tools/bench_logger.py --path=DIR   # DIR: mpy-cross'd modules
-    python tools/bench_logger.py
+    python tools/bench_logger.py [--root=DIR] [--path=DIR] [--windows=500,1000,2000] [--help]
+
+Options (MicroPython has no argparse: --name=value only):
+  --root=DIR      the repository (default .)
+  --path=DIR      a folder searched first (e.g. mpy-cross compiled modules)
+  --windows=LIST  still windows in ms for the per-step figure (default 500,1000,2000):
+                  the step must cost the same at every window length
+  --help          this text
 
 The session runs on the simulated LSM9DS1 (host/dipcal/simboard/sensor/sim_lsm9ds1.py) with a fake clock, so
 only the logger's own processing time is measured (with time.ticks_us), never sleeps.
@@ -15,10 +22,27 @@ Three numbers separate the logger from the simulator:
 import sys
 import time
 
+USAGE = """usage: bench_logger.py [--root=DIR] [--path=DIR] [--windows=500,1000,2000] [--help]
+
+Loop time and heap of the pose logger on the simulated LSM9DS1 (fake clock).
+  --root=DIR      the repository (default .)
+  --path=DIR      a folder searched first (e.g. mpy-cross compiled modules)
+  --windows=LIST  still windows in ms for the per-step figure (default 500,1000,2000):
+                  the step must cost the same at every window length"""
+
 ROOT = "."
+WINDOWS = (500, 1000, 2000)
 for a in sys.argv[1:]:
+    if a in ("-h", "--help"):
+        print(USAGE)
+        sys.exit(0)
     if a.startswith("--root="):
         ROOT = a[7:]
+    elif a.startswith("--windows="):
+        WINDOWS = tuple([int(x) for x in a[10:].split(",")])
+    elif not a.startswith("--path="):
+        print("bench_logger: unknown option %s (see --help)" % a)
+        sys.exit(2)
 for p in ("shared_model", "device", "host/dipcal/simboard/sensor", "tests/mp"):
     sys.path.insert(0, ROOT + "/" + p)
 for a in sys.argv[1:]:
@@ -96,14 +120,17 @@ def main():
         return cache[k[0]]
 
     fs = sensors.FunctionSensor(fn)
-    clock = sim.SimClock()
     d = _fresh_dir()
-    sess = logger.Session(fs, plan="free", out="file", path=d + "/bench_log.csv", clock=clock,
-                          printer=lambda s: None, until_complete=False)
-    sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
-    s = sess.summary()
-    print("logger step, trivial sensor: mean %d us, max %d us over %d loops (max includes the pose: "
-          "stats + row write + flush)" % (s["loop_us_mean"], s["loop_us_max"], s["loops"]))
+    for still_ms in WINDOWS:
+        clock = sim.SimClock()
+        sess = logger.Session(fs, plan="free", out="file", path=d + "/bench_log%d.csv" % still_ms,
+                              clock=clock, printer=lambda s: None, until_complete=False,
+                              still_ms=still_ms)
+        sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
+        s = sess.summary()
+        print("logger step, trivial sensor, window %.1f s (%d samples): mean %d us, max %d us over %d "
+              "loops (max includes the pose: stats + row write + flush)"
+              % (still_ms / 1000.0, sess.window_n, s["loop_us_mean"], s["loop_us_max"], s["loops"]))
 
     # --- 2. simulated chip alone
     targets = plans.get("12").targets
