@@ -9,3 +9,23 @@ Load a calibration from flash and apply it in real time::
 """
 
 __version__ = "0.1.0"
+
+
+def loaded(names):
+    """Which of the module ``names`` are imported now (for ``unload``)."""
+    import sys
+    return [m for m in names if m in sys.modules]
+
+
+def unload(names, had):
+    """Forget the modules of ``names`` that were not in ``had``: code imported for one
+    call (a calibration reader, the board file, appending) leaves no heap behind."""
+    import sys
+    for m in names:
+        if m not in had and m in sys.modules:
+            del sys.modules[m]
+            i = m.rfind(".")
+            try:  # the package keeps its submodule as an attribute too
+                delattr(sys.modules[m[:i]], m[i + 1:])
+            except (AttributeError, KeyError):
+                pass

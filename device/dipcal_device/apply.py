@@ -24,21 +24,14 @@ DEFAULT_PATH = "calibration.json"  # store.DEFAULT_PATH
 
 def _load(path):
     """store.load, with the reader imported only for the load (a small heap keeps none of it)."""
-    import sys
+    import dipcal_device
     mods = ("dipcal_device.store", "dipcal_model.calcheck", "dipcal_device.fs")
-    had = [m for m in mods if m in sys.modules]
+    had = dipcal_device.loaded(mods)
     from dipcal_device import store
     try:
         return store.load(path)
     finally:
-        for m in mods:
-            if m not in had and m in sys.modules:
-                del sys.modules[m]
-                pkg, _, name = m.partition(".")
-                try:  # the package keeps its submodule as an attribute too
-                    delattr(sys.modules[pkg], name)
-                except (AttributeError, KeyError, TypeError):
-                    pass
+        dipcal_device.unload(mods, had)
 
 
 class Calibrator(model.Model):

@@ -1,6 +1,6 @@
 """File and stream output of the logger: open (a new log, or continue one), write and
 flush rows, raw samples, close.  Continuing a log reads it with dipcal_model.logfile,
-the same reader the host uses.  A filesystem the code cannot write (CircuitPython's
+the same reader the host uses (dipcal_device.logappend, imported only to append).  A filesystem the code cannot write (CircuitPython's
 default) turns ``out='auto'|'both'`` into streaming; ``'file'`` gets ERROR and OSError.
 
 Functions take the logger's Session (dipcal_device.logger), whose output state they keep.
@@ -22,11 +22,6 @@ except ImportError:  # pragma: no cover
 from dipcal_model import logfile
 from dipcal_device import logfiles
 from dipcal_device.fs import exists as _exists, size as _size
-
-# Header keys that must agree to append to an existing log.
-MATCH_KEYS = ("sensor", "accel_unit", "mag_unit", "gyro_unit", "accel_range_g", "mag_range_gauss",
-              "gyro_range_dps", "accel_odr_hz", "mag_odr_hz")
-
 
 def streaming(s):
     return s.out in ("serial", "both")
@@ -108,7 +103,7 @@ def open_log(s):
     appended = False
     try:
         if s.append and _exists(s.path):
-            appended = load_existing(s)
+            appended = _continue(s)
         elif _exists(s.path):
             old = logfiles.keep_previous(s.path)
             if old:
@@ -124,6 +119,27 @@ def open_log(s):
             s.say("WARN", "cannot write %s (%s); raw samples not saved" % (s.raw_path, e))
 
 
+def _continue(s):
+    """logappend.load_existing, imported for the call only (most sessions never append)."""
+    import dipcal_device
+    had = dipcal_device.loaded(("dipcal_device.logappend",))
+    from dipcal_device import logappend
+    try:
+        return logappend.load_existing(s)
+    finally:
+        dipcal_device.unload(("dipcal_device.logappend",), had)
+
+
+def start_new(s):
+    """Forget the poses read so far and move the old log aside."""
+    s.poses.reset()
+    s.pose_id = 0
+    old = logfiles.keep_previous(s.path)
+    if old:
+        s.say("INFO", "previous log kept as %s" % old)
+    return False
+
+
 def _open_failed(s, e):
     s.poses.reset()
     s.pose_id = 0
@@ -136,63 +152,6 @@ def _open_failed(s, e):
     msg = "cannot write %s: %s" % (s.path, e)
     s.say("ERROR", msg)
     raise OSError(msg)
-
-
-def _ends_with_newline(path):
-    n = _size(path)
-    if n == 0:
-        return True
-    with open(path, "rb") as fh:
-        fh.seek(n - 1)
-        return fh.read(1) == b"\n"
-
-
-def load_existing(s):
-    """Read an existing log (dipcal_model.logfile) to continue it; True if appending."""
-    try:
-        with open(s.path) as fh:
-            log = logfile.parse(fh, s.path)
-    except ValueError as e:  # no usable pose, a foreign file, a newer version
-        s.say("WARN", "cannot continue %s (%s); starting a new log" % (s.path, e))
-        return _start_new(s)
-    if log.columns != s.columns:
-        s.say("WARN", "%s has other columns (%s); starting a new log" % (s.path, ",".join(log.columns)))
-        return _start_new(s)
-    mine = s.header_meta()
-    for key in MATCH_KEYS:
-        a = log.meta.get(key)
-        b = mine.get(key)
-        if (a is not None or b is not None) and str(a) != str(b):
-            s.say("WARN", "%s was made with %s=%s, now %s; starting a new log" % (s.path, key, a, b))
-            return _start_new(s)
-    ia = log.index("ax")
-    ix = log.index("mx")
-    ip = log.index("pose")
-    it = log.index("target")
-    for r in log.rows:
-        s.poses.remember((r[ia], r[ia + 1], r[ia + 2]), (r[ix], r[ix + 1], r[ix + 2]))
-        if r[ip] > s.pose_id:
-            s.pose_id = int(r[ip])
-        t = r[it]
-        if s.guided and t.isdigit() and 0 < int(t) <= len(s.poses.done):
-            s.poses.done[int(t) - 1] = 1
-    cut = not _ends_with_newline(s.path)
-    with open(s.path, "a") as fh:
-        if cut:
-            # close off a line cut by a power cut so it can never parse as a pose
-            fh.write(",#cut\n")
-        fh.write("# appended session, %d poses before\n" % s.poses.n)
-    s.say("INFO", "continuing %s: %d poses already" % (s.path, s.poses.n))
-    return True
-
-
-def _start_new(s):
-    s.poses.reset()
-    s.pose_id = 0
-    old = logfiles.keep_previous(s.path)
-    if old:
-        s.say("INFO", "previous log kept as %s" % old)
-    return False
 
 
 def close(s):

@@ -17,8 +17,21 @@ Returns the session summary (dict); the console protocol is dipcal_model.console
 
 import sys
 
-from dipcal_device import config, logger
+from dipcal_device import logger
 from dipcal_device.sensors import make_sensor  # noqa: F401  (part of this module's API)
+
+BOARD_FILE = "dipcal_board.json"  # config.BOARD_FILE
+
+
+def _save_config(open_kw, settings):
+    """config.save with the module imported for the call only (the session's heap keeps none of it)."""
+    import dipcal_device
+    had = dipcal_device.loaded(("dipcal_device.config",))
+    from dipcal_device import config
+    try:
+        return config.save(open_kw, settings)
+    finally:
+        dipcal_device.unload(("dipcal_device.config",), had)
 
 
 def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_kw=None,
@@ -37,9 +50,9 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
             if scl is not None:
                 open_kw["scl"] = scl
                 open_kw["sda"] = sda
-        if not config.save(open_kw, sensor.meta):
+        if not _save_config(open_kw, sensor.meta):
             print("INFO cannot write %s (flash read-only or full): push cannot check "
-                  "the sensor settings" % config.BOARD_FILE)
+                  "the sensor settings" % BOARD_FILE)
     if "out" not in session_kw:
         session_kw["out"] = "auto" if sys.implementation.name == "circuitpython" else "file"
     if console is True:

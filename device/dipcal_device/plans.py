@@ -122,24 +122,27 @@ def get(name):
 
 # --- geometry ---
 
-# 26 reference directions: 6 faces, 12 edges, 8 corners of a cube.
-def _refs():
-    out = []
+COVER_DEG = 50.0
+N_REFERENCE = 26
+
+
+def references():
+    """The 26 reference directions (6 faces, 12 edges, 8 corners of a cube) as (unit
+    vector, components), made on demand: a table would keep 130 objects on the heap."""
     for x in (-1, 0, 1):
         for y in (-1, 0, 1):
             for z in (-1, 0, 1):
-                if x == 0 and y == 0 and z == 0:
-                    continue
-                name = ""
-                for s, a in ((x, "X"), (y, "Y"), (z, "Z")):
-                    if s:
-                        name += ("+" if s > 0 else "-") + a
-                out.append((unit((x, y, z)), name))
-    return tuple(out)
+                if x or y or z:
+                    yield unit((x, y, z)), (x, y, z)
 
 
-REFERENCE = _refs()
-COVER_DEG = 50.0
+def ref_name(xyz):
+    """'+X+Y-Z' for the reference direction with components (1, 1, -1)."""
+    name = ""
+    for i in range(3):
+        if xyz[i]:
+            name += ("+" if xyz[i] > 0 else "-") + "XYZ"[i]
+    return name
 
 
 def coverage(ups, count=None, cover_deg=COVER_DEG):
@@ -153,7 +156,7 @@ def coverage(ups, count=None, cover_deg=COVER_DEG):
     covered = 0
     gap = 0.0
     missing = []
-    for ref, name in REFERENCE:
+    for ref, xyz in references():
         best = 180.0
         for i in range(count):
             a = angle_deg(ref, ups[i])
@@ -162,7 +165,7 @@ def coverage(ups, count=None, cover_deg=COVER_DEG):
         if best <= cover_deg + 1e-6:
             covered += 1
         else:
-            missing.append(name)
+            missing.append(ref_name(xyz))
         if best > gap:
             gap = best
-    return covered, len(REFERENCE), gap, missing
+    return covered, N_REFERENCE, gap, missing

@@ -182,3 +182,22 @@ def test_nesting_and_trailing_garbage_refused_and_the_loaded_one_keeps_working()
     f, b = cal.apply((0.02, -0.01, 1.0), (0.2, -0.1, -0.4))
     if [list(f), list(b)] != [ref[0], ref[1]] or store.load(p)["inclination_deg"] != 54.6:
         raise AssertionError("the loaded calibration changed")
+
+
+def test_loading_leaves_no_reader_behind():
+    import sys
+    import dipcal_device
+    from dipcal_device.apply import Calibrator
+    d = tmpdir()
+    p = d + "/calibration.json"
+    store.save(p, example_cal())
+    names = ("dipcal_device.logappend",)
+    had = dipcal_device.loaded(names)
+    from dipcal_device import logappend  # noqa: F401
+    dipcal_device.unload(names, had)
+    if "dipcal_device.logappend" in sys.modules or hasattr(dipcal_device, "logappend"):
+        raise AssertionError("unload left the module")
+    # store is imported by this test module: a load must not unload it
+    Calibrator.load(p)
+    if "dipcal_device.store" not in sys.modules:
+        raise AssertionError("unload removed a module that was imported before")
