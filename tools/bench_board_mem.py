@@ -12,7 +12,8 @@ whether a whole logging session runs in a small heap.
    ``Calibrator.load`` and the heap one ``apply()`` call allocates.
 2. On the MicroPython unix port (.venv/bin/micropython, 64-bit) with ``-X heapsize``:
    a guided 12-pose session on the simulated LSM9DS1 (still detection, log written to
-   a file) from .mpy, and whether it completes.
+   a file) from .mpy (the simulator too, which a board does not carry: its heap is
+   part of the figure), and whether it completes.
 
 Needs: python3 tools/dev.py setup (the venv's micropython and mpy-cross, tools/node).
 """
@@ -60,24 +61,37 @@ print("RESULT", b - a, d - a, f - e)
 
 _SESSION = """
 import sys
-sys.path.insert(0, {mpy!r})
-sys.path.append({sim!r})
+if {mpy!r}:
+    sys.path.insert(0, {mpy!r})
 import gc
-gc.collect()
-from dipcal_device import logger, plans, sensors
-gc.collect()
-imported = gc.mem_alloc()
 import sim_lsm9ds1 as sim
+from dipcal_device import plans
 motion = sim.guided_motion(plans.get("12").targets)
 clock, chip, bus = sim.make_board(motion)
 drv, real = sim.driver_class()
-hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+del sys.modules["dipcal_device.plans"]
+import dipcal_device
+del dipcal_device.plans
 gc.collect()
-s = logger.Session(hw, plan="12", out="file", path={path!r}, clock=clock, printer=lambda t: None,
-                   heap_probe=True)
+base = gc.mem_alloc()   # the interpreter and the simulated board: not on a real board
+from dipcal_device import logger, sensors
+gc.collect()
+imported = gc.mem_alloc() - base
+hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+peak = [0]
+
+
+class S(logger.Session):
+    def _heap(self):  # every 50 samples: live heap after a collection
+        gc.collect()
+        a = gc.mem_alloc()
+        if a > peak[0]:
+            peak[0] = a
+
+
+s = S(hw, plan="12", out="file", path={path!r}, clock=clock, printer=lambda t: None)
 r = s.run(max_ms=motion.duration_ms + 3000)
-total = gc.mem_free() + gc.mem_alloc()
-print("RESULT", r["reason"], r["poses"], total, total - r["heap_free_min"], imported)
+print("RESULT", r["reason"], r["poses"], imported, peak[0] - base)
 """
 
 
@@ -95,11 +109,14 @@ def _compile(dest):
         exe = shutil.which("mpy-cross")
     if exe is None:
         raise SystemExit("bench_board_mem: mpy-cross not found (python3 tools/dev.py setup)")
-    for top, pkg in (("shared_model", "dipcal_model"), ("device", "dipcal_device")):
-        os.makedirs(os.path.join(dest, pkg))
+    for top, pkg in (("shared_model", "dipcal_model"), ("device", "dipcal_device"),
+                     ("host/dipcal/simboard", "sensor")):
+        out = os.path.join(dest, pkg) if pkg != "sensor" else dest
+        if not os.path.isdir(out):
+            os.makedirs(out)
         for name in sorted(os.listdir(os.path.join(ROOT, top, pkg))):
             if name.endswith(".py"):
-                subprocess.run([exe, "-O3", "-o", os.path.join(dest, pkg, name[:-3] + ".mpy"),
+                subprocess.run([exe, "-O3", "-o", os.path.join(out, name[:-3] + ".mpy"),
                                 os.path.join(ROOT, top, pkg, name)], check=True)
 
 
@@ -146,21 +163,21 @@ def main(argv=None):
                 print("  %-4s apply: import + Calibrator.load %7d bytes (%.1f KB); one apply() "
                       "allocates %d bytes" % (form, loaded, loaded / 1024.0, per))
         if not args.no_session:
+            log = "log12.csv"
+            print("guided 12-pose session on the simulated LSM9DS1, .mpy, log to a file (heap above "
+                  "the interpreter and the simulated board, which a real board does not carry):")
+            # (Not on the wasm build: its conservative collector keeps what the C stack
+            # once pointed to, so a live-heap figure after work there is no measurement.)
             mp = os.path.join(VBIN, "micropython")
-            log = os.path.join(tmp, "log12.csv")
-            code = _SESSION.format(mpy=mpy, sim=os.path.join(ROOT, "host", "dipcal", "simboard", "sensor"),
-                                   path=log)
-            r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c", code], capture_output=True,
-                               text=True, timeout=600, cwd=tmp)
+            r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c", _SESSION.format(mpy=mpy, path=log)],
+                               capture_output=True, text=True, timeout=600, cwd=tmp)
             res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
-            print("unix port (64-bit), -X heapsize=%s, .mpy, guided 12-pose session to a file:" % args.heap)
             if res:
-                reason, poses, total, peak, imported = res[0].split()[1:]
-                print("  %s, %s poses; heap %s bytes, peak live %s, after imports %s"
-                      % (reason, poses, total, peak, imported))
+                print("  64-bit unix port, -X heapsize=%s: %s, %s poses; after imports %s bytes, "
+                      "peak live %s bytes" % ((args.heap,) + tuple(res[0].split()[1:])))
             else:
                 err = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["?"])[-1]
-                print("  did not run to the end: %s" % err)
+                print("  64-bit unix port, -X heapsize=%s: did not run to the end: %s" % (args.heap, err))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

@@ -32,7 +32,6 @@ except ImportError:  # pragma: no cover
 from dipcal_model import console
 from dipcal_model.buf import zeros
 from dipcal_model.linalg3 import unit
-from dipcal_model import logfile
 from dipcal_device import logfiles, logio, plans, poses, shims, still
 
 try:
@@ -133,6 +132,9 @@ class Session:
         self._sd = zeros(self.k)
         self._raw_row = zeros(self.k)
         self._raw_header = False
+        self._raw_head = None
+        self._row_fmt = None
+        self._raw_fmt = None
         self.n_new = 0        # poses taken in this session
         self.pose_id = 0      # last pose number in the log
         self.current = 0      # index of the prompted target
@@ -286,7 +288,7 @@ class Session:
             vals.append(mean[c])
         for c in range(self.k):
             vals.append(self._sd[c])
-        row = logfile.format_row(vals)
+        row = self._row_fmt % tuple(vals)  # logfile.format_row's line (logio.prepare)
         if self._file is not None and self._bytes + len(row) > self.max_bytes:
             self.say("WARN", "log reached max_bytes=%d; stopping (poses so far are saved)" % self.max_bytes)
             self._finish("log_full")
@@ -418,8 +420,10 @@ class Session:
         clock = self.clock
         self._t0 = clock.ticks_ms()
         self._last_event = self._t0
+        head = logio.prepare(self)
         if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
-            logio.write(self, logfile.header_text(self.header_meta(), self.columns))
+            logio.write(self, head)
+        head = None
         where = self.path if self._file is not None else "serial console"
         self.say("INFO", "dipcal logger: plan %s, %s, still %d ms at %d ms/sample, log to %s" % (
             self.plan.name, self.sensor.meta.get("driver", "?"), self.still_ms, self.sample_ms, where))

@@ -19,7 +19,6 @@ try:
 except ImportError:  # pragma: no cover
     import uos as os
 
-from dipcal_model import logfile
 from dipcal_device import logfiles
 from dipcal_device.fs import exists as _exists, size as _size
 
@@ -59,20 +58,40 @@ def write_raw(s, pid, t_end, n):
         return
     if not s._raw_header:
         if s._raw_file is None or s._raw_file.tell() == 0:
-            m = s.header_meta()
-            m["kind"] = "raw samples of the pose windows"
-            cols = ["t_ms", "pose"] + s.columns[4:4 + s.k]
-            write(s, logfile.header_text(m, cols), True)
+            write(s, s._raw_head, True)
         s._raw_header = True
+        s._raw_head = None
     row = s._raw_row
+    fmt = s._raw_fmt
     for j in range(n):
         s.det.sample(j, row)
         vals = [t_end - (n - 1 - j) * s.sample_ms, pid]
         for c in range(s.k):
             vals.append(row[c])
-        write(s, logfile.format_row(vals), True, flush_now=False)
+        write(s, fmt % tuple(vals), True, flush_now=False)
     if s._raw_file is not None:
         flush(s._raw_file)
+
+
+def prepare(s):
+    """The log's header text, and the row formats of the log and raw log in the session
+    (``s._row_fmt % tuple(values)`` is ``logfile.format_row(values)``).  The format
+    module is imported for this call only: a session's heap keeps none of it."""
+    import dipcal_device
+    names = ("dipcal_model.logfile",)
+    had = dipcal_device.loaded(names)
+    from dipcal_model import logfile
+    try:
+        k = s.k
+        s._row_fmt = logfile.format_row(["%d", "%d", "%s", "%d"] + ["%.6g"] * (2 * k))
+        s._raw_fmt = logfile.format_row(["%d", "%d"] + ["%.6g"] * k)
+        if s.raw:
+            m = s.header_meta()
+            m["kind"] = "raw samples of the pose windows"
+            s._raw_head = logfile.header_text(m, ["t_ms", "pose"] + s.columns[4:4 + k])
+        return logfile.header_text(s.header_meta(), s.columns)
+    finally:
+        dipcal_device.unload(names, had)
 
 
 def estimate_bytes(s):
@@ -122,12 +141,13 @@ def open_log(s):
 def _continue(s):
     """logappend.load_existing, imported for the call only (most sessions never append)."""
     import dipcal_device
-    had = dipcal_device.loaded(("dipcal_device.logappend",))
+    names = ("dipcal_device.logappend", "dipcal_model.logfile")
+    had = dipcal_device.loaded(names)
     from dipcal_device import logappend
     try:
         return logappend.load_existing(s)
     finally:
-        dipcal_device.unload(("dipcal_device.logappend",), had)
+        dipcal_device.unload(names, had)
 
 
 def start_new(s):

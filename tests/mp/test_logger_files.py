@@ -14,7 +14,7 @@ import os
 import sys
 
 import sim_lsm9ds1 as sim
-from dipcal_device import fs, logger, plans, sensors
+from dipcal_device import fs, logger, logio, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
 
@@ -242,3 +242,20 @@ def test_append_on_a_filesystem_code_cannot_write():
     res = main_log.run(plan="free", sensor=_mip(bus), console=False, max_ms=2500, out="file",
                        append=True, path=path, clock=clock, printer=cap)
     assert isinstance(res, dict) and res["reason"] == "error", res
+
+
+def test_rows_are_logfile_format_rows():
+    # The session formats rows with templates made by logfile.format_row (logio.prepare):
+    # the same text as logfile.format_row itself, for every kind of number.
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(100)
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="serial", raw=True)
+    logio.prepare(sess)
+    k = sess.k
+    rng = sim.Rng(3)
+    for i in range(200):
+        floats = [rng.gauss() * 10.0 ** (i % 13 - 6) for c in range(2 * k)]
+        vals = [i * 997, i, str(i % 13) if i % 3 else "-", 50] + floats
+        assert sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals
+        raw = [i * 20 - 5000, i] + floats[:k]
+        assert sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw
+    assert sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head
