@@ -10,10 +10,12 @@ whether a whole logging session runs in a small heap.
    ``import dipcal_device.main_log`` (each after gc.collect(), each in a fresh
    interpreter), from .py sources and from mpy-cross bytecode; also apply after
    ``Calibrator.load`` and the heap one ``apply()`` call allocates.
-2. On the MicroPython unix port (.venv/bin/micropython, 64-bit) with ``-X heapsize``:
-   a guided 12-pose session on the simulated LSM9DS1 (still detection, log written to
-   a file) from .mpy (the simulator too, which a board does not carry: its heap is
-   part of the figure), and whether it completes.
+2. On the MicroPython unix port (.venv/bin/micropython, 64-bit: about twice a 32-bit
+   board's heap per object) with ``-X heapsize``: ``main_log.run`` logs a guided
+   12-pose session (still detection, log written to a file) from .mpy, fed by a small
+   synthetic sensor and a fake clock, and whether it completes.  (Not on the wasm
+   build: its conservative collector keeps what the C stack once pointed to, so a
+   live-heap figure after work there is no measurement.)
 
 Needs: python3 tools/dev.py setup (the venv's micropython and mpy-cross, tools/node).
 """
@@ -61,37 +63,73 @@ print("RESULT", b - a, d - a, f - e)
 
 _SESSION = """
 import sys
-if {mpy!r}:
-    sys.path.insert(0, {mpy!r})
+sys.path.insert(0, {mpy!r})
 import gc
-import sim_lsm9ds1 as sim
-from dipcal_device import plans
-motion = sim.guided_motion(plans.get("12").targets)
-clock, chip, bus = sim.make_board(motion)
-drv, real = sim.driver_class()
-del sys.modules["dipcal_device.plans"]
-import dipcal_device
-del dipcal_device.plans
 gc.collect()
-base = gc.mem_alloc()   # the interpreter and the simulated board: not on a real board
-from dipcal_device import logger, sensors
+base = gc.mem_alloc()
+from dipcal_device import main_log
 gc.collect()
 imported = gc.mem_alloc() - base
-hw = sensors.MipLSM9DS1(i2c=bus, driver_class=drv)
+
+
+class Clock:  # fake time: sleeping advances it, nothing waits
+    t = 0
+
+    def ticks_ms(self):
+        return self.t
+
+    def ticks_diff(self, a, b):
+        return a - b
+
+    def ticks_add(self, a, d):
+        return a + d
+
+    def sleep_ms(self, ms):
+        self.t += ms
+
+
+clock = Clock()
+UPS = ((0, 0, 1), (0, -1, 0), (0, 0, -1), (0, 1, 0), (-1, 0, 0), (1, 0, 0), (0.7071, 0.7071, 0),
+       (-0.7071, -0.7071, 0), (0.7071, 0, 0.7071), (-0.7071, 0, -0.7071), (0, 0.7071, 0.7071),
+       (0, -0.7071, -0.7071))
+seed = [12345]
+
+
+def noise(a):
+    seed[0] = (seed[0] * 1103515245 + 12345) & 0x3FFFFFFF
+    return a * (seed[0] / 536870912.0 - 1.0)
+
+
+def board():
+    # The plan's 12 orientations in order: 1.5 s turning toward each, 2.5 s resting.
+    i = clock.t // 4000
+    if i >= len(UPS):
+        i = len(UPS) - 1
+    u = UPS[i]
+    w = 0.3 if clock.t % 4000 < 1500 else 0.0
+    a = (u[0] + noise(w) + noise(0.002), u[1] + noise(w) + noise(0.002), u[2] + noise(w) + noise(0.002))
+    m = (0.2 * u[2] + noise(w) + noise(0.002), 0.1 + noise(w) + noise(0.002), -0.4 * u[0] + noise(0.002))
+    return a, m
+
+
 peak = [0]
 
 
-class S(logger.Session):
-    def _heap(self):  # every 50 samples: live heap after a collection
+def printer(line):
+    if line.startswith("STATS") or line.startswith("PROMPT"):
         gc.collect()
-        a = gc.mem_alloc()
+        a = gc.mem_alloc() - base
         if a > peak[0]:
             peak[0] = a
 
 
-s = S(hw, plan="12", out="file", path={path!r}, clock=clock, printer=lambda t: None)
-r = s.run(max_ms=motion.duration_ms + 3000)
-print("RESULT", r["reason"], r["poses"], imported, peak[0] - base)
+from dipcal_device.sensors import FunctionSensor
+fs = FunctionSensor(board)
+r = main_log.run(plan="12", sensor=fs, console=False, max_ms=60000, path={path!r}, clock=clock,
+                 printer=printer, heap_probe=True)
+gc.collect()
+total = gc.mem_free() + gc.mem_alloc()
+print("RESULT", r["reason"], r["poses"], imported, total - r["heap_free_min"] - base, peak[0])
 """
 
 
@@ -163,21 +201,19 @@ def main(argv=None):
                 print("  %-4s apply: import + Calibrator.load %7d bytes (%.1f KB); one apply() "
                       "allocates %d bytes" % (form, loaded, loaded / 1024.0, per))
         if not args.no_session:
-            log = "log12.csv"
-            print("guided 12-pose session on the simulated LSM9DS1, .mpy, log to a file (heap above "
-                  "the interpreter and the simulated board, which a real board does not carry):")
-            # (Not on the wasm build: its conservative collector keeps what the C stack
-            # once pointed to, so a live-heap figure after work there is no measurement.)
             mp = os.path.join(VBIN, "micropython")
-            r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c", _SESSION.format(mpy=mpy, path=log)],
+            r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c",
+                                _SESSION.format(mpy=mpy, path="log12.csv")],
                                capture_output=True, text=True, timeout=600, cwd=tmp)
             res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+            print("main_log.run: a guided 12-pose session (synthetic still poses, fake clock, log "
+                  "to a file), .mpy, 64-bit unix port, -X heapsize=%s:" % args.heap)
             if res:
-                print("  64-bit unix port, -X heapsize=%s: %s, %s poses; after imports %s bytes, "
-                      "peak live %s bytes" % ((args.heap,) + tuple(res[0].split()[1:])))
+                print("  %s, %s poses; heap above the bare interpreter: %s bytes after import, peak live "
+                      "%s (every 50 samples), %s (at prompts)" % tuple(res[0].split()[1:]))
             else:
                 err = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["?"])[-1]
-                print("  64-bit unix port, -X heapsize=%s: did not run to the end: %s" % (args.heap, err))
+                print("  did not run to the end: %s" % err)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

@@ -1,7 +1,7 @@
 """Continuing an existing log (``Session(..., append=True)``): read it with
 dipcal_model.logfile, the host's reader, check that it was made with the same sensor
 settings and columns, take over its poses and targets, and close off a line cut by a
-power cut.  Imported by dipcal_device.logio only while a session opens.
+power cut.  Imported by dipcal_device.logopen only while a session opens.
 
 Example::
 
@@ -10,7 +10,7 @@ Example::
 """
 
 from dipcal_model import logfile
-from dipcal_device import logio
+from dipcal_device import logopen
 from dipcal_device.fs import size as _size
 
 # Header keys that must agree to append to an existing log.
@@ -34,17 +34,17 @@ def load_existing(s):
             log = logfile.parse(fh, s.path)
     except ValueError as e:  # no usable pose, a foreign file, a newer version
         s.say("WARN", "cannot continue %s (%s); starting a new log" % (s.path, e))
-        return logio.start_new(s)
+        return logopen.start_new(s)
     if log.columns != s.columns:
         s.say("WARN", "%s has other columns (%s); starting a new log" % (s.path, ",".join(log.columns)))
-        return logio.start_new(s)
+        return logopen.start_new(s)
     mine = s.header_meta()
     for key in MATCH_KEYS:
         a = log.meta.get(key)
         b = mine.get(key)
         if (a is not None or b is not None) and str(a) != str(b):
             s.say("WARN", "%s was made with %s=%s, now %s; starting a new log" % (s.path, key, a, b))
-            return logio.start_new(s)
+            return logopen.start_new(s)
     ia = log.index("ax")
     ix = log.index("mx")
     ip = log.index("pose")

@@ -62,12 +62,6 @@ def keep_previous(path):
                   "them before a new session" % (MAX_OLD_LOGS, old_name(path), old_name(path, MAX_OLD_LOGS)))
 
 
-def raw_name(path):
-    if path.endswith(".csv"):
-        return path[:-4] + "_raw.csv"
-    return path + "_raw"
-
-
 def dir_of(path):
     i = path.rfind("/")
     if i < 0:

@@ -9,7 +9,8 @@ Runs unchanged on MicroPython, CircuitPython and CPython.  Example (MicroPython)
 
 The console line protocol (LOG, PROMPT, POSE ... DONE) is dipcal_model.console; the
 other jobs live in their own modules: shims (clock, work timer, LED, console commands),
-logfiles (rotation, free space), logio (file and stream output, continuing a log),
+led (status LED), logfiles (rotation, free space), logio (file and stream output),
+logopen and logappend (opening and continuing a log, imported only at the start),
 poses (pose table, matching, coverage), still (the still detector), plans.
 
 Console commands (one letter + Enter, when a console is attached): ``r`` take the next
@@ -32,7 +33,7 @@ except ImportError:  # pragma: no cover
 from dipcal_model import console
 from dipcal_model.buf import zeros
 from dipcal_model.linalg3 import unit
-from dipcal_device import logfiles, logio, plans, poses, shims, still
+from dipcal_device import logio, plans, poses, shims, still
 
 try:
     from dipcal_device import __version__ as _VERSION
@@ -41,11 +42,7 @@ except ImportError:  # pragma: no cover
 
 TAGS = console.TAGS  # the protocol, for older callers
 REASONS = console.REASONS
-_old_name = logfiles.old_name
-keep_previous = logfiles.keep_previous
-free_bytes = logfiles.free_bytes
 Clock = shims.Clock
-Led = shims.Led
 StdinCommands = shims.StdinCommands
 
 # Session options beyond sensor, plan, out, path, with their defaults (see Session).
@@ -112,14 +109,16 @@ class Session:
         self.guided = len(self.plan.targets) > 0
         self.out = out
         self.path = path
-        self.raw_path = self.raw_path or logfiles.raw_name(path)
+        if not self.raw_path:  # dipcal_log.csv -> dipcal_log_raw.csv
+            self.raw_path = path[:-4] + "_raw.csv" if path.endswith(".csv") else path + "_raw"
         ntarg = len(self.plan.targets)
         if self.max_poses is None:
             self.max_poses = 2 * ntarg if self.guided else 48
         if self.max_poses < 1:
             raise ValueError("max_poses must be >= 1")
-        if self.led is not None and not isinstance(self.led, shims.Led):
-            self.led = shims.Led(self.led)
+        if self.led is not None and not hasattr(self.led, "set"):
+            from dipcal_device.led import Led
+            self.led = Led(self.led)
         self.clock = self.clock or shims.Clock()
         self.printer = self.printer or print
         self.user_meta = self.meta or {}

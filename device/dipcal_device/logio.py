@@ -1,7 +1,6 @@
-"""File and stream output of the logger: open (a new log, or continue one), write and
-flush rows, raw samples, close.  Continuing a log reads it with dipcal_model.logfile,
-the same reader the host uses (dipcal_device.logappend, imported only to append).  A filesystem the code cannot write (CircuitPython's
-default) turns ``out='auto'|'both'`` into streaming; ``'file'`` gets ERROR and OSError.
+"""File and stream output of the logger: write and flush rows, raw samples, close.
+Opening (dipcal_device.logopen) and continuing a log (dipcal_device.logappend, with
+dipcal_model.logfile, the host's reader) are imported only while a session starts.
 
 Functions take the logger's Session (dipcal_device.logger), whose output state they keep.
 
@@ -19,8 +18,6 @@ try:
 except ImportError:  # pragma: no cover
     import uos as os
 
-from dipcal_device import logfiles
-from dipcal_device.fs import exists as _exists, size as _size
 
 def streaming(s):
     return s.out in ("serial", "both")
@@ -94,84 +91,17 @@ def prepare(s):
         dipcal_device.unload(names, had)
 
 
-def estimate_bytes(s):
-    per_pose = 11 * len(s.columns) + 8
-    if s.raw:
-        per_pose += s.window_n * (11 * (s.k + 2) + 2)
-    return 2048 + s.max_poses * per_pose
-
-
 def open_log(s):
-    """Check the room on flash and open the log (and raw log); may switch to streaming."""
-    if s.out == "serial":
-        return
-    need = estimate_bytes(s)
-    if need > s.max_bytes:
-        need = s.max_bytes
-    free = logfiles.free_bytes(s.path, s.statvfs)
-    if free is not None and free < need + s.reserve_bytes:
-        msg = ("flash nearly full: %d bytes free, this session needs up to %d (+%d reserve); "
-               "delete old logs (%s) or stream over serial (out='serial')"
-               % (free, need, s.reserve_bytes, logfiles.old_name(s.path)))
-        if s.out in ("auto", "both"):  # the stream carries the log anyway
-            s.say("WARN", msg + "; streaming instead")
-            s.out = "serial"
-            return
-        s.say("ERROR", msg)
-        raise OSError(msg)
-    appended = False
-    try:
-        if s.append and _exists(s.path):
-            appended = _continue(s)
-        elif _exists(s.path):
-            old = logfiles.keep_previous(s.path)
-            if old:
-                s.say("INFO", "previous log kept as %s" % old)
-        s._file = open(s.path, "a" if appended else "w")
-    except OSError as e:
-        return _open_failed(s, e)
-    s._bytes = _size(s.path) if appended else 0
-    if s.raw:
-        try:
-            s._raw_file = open(s.raw_path, "a" if (appended and _exists(s.raw_path)) else "w")
-        except OSError as e:
-            s.say("WARN", "cannot write %s (%s); raw samples not saved" % (s.raw_path, e))
-
-
-def _continue(s):
-    """logappend.load_existing, imported for the call only (most sessions never append)."""
+    """logopen.open_log (room on flash, rotation, appending, read-only drives), imported
+    for the call only: it runs once per session."""
     import dipcal_device
-    names = ("dipcal_device.logappend", "dipcal_model.logfile")
+    names = ("dipcal_device.logopen", "dipcal_device.logfiles")
     had = dipcal_device.loaded(names)
-    from dipcal_device import logappend
+    from dipcal_device import logopen
     try:
-        return logappend.load_existing(s)
+        return logopen.open_log(s)
     finally:
         dipcal_device.unload(names, had)
-
-
-def start_new(s):
-    """Forget the poses read so far and move the old log aside."""
-    s.poses.reset()
-    s.pose_id = 0
-    old = logfiles.keep_previous(s.path)
-    if old:
-        s.say("INFO", "previous log kept as %s" % old)
-    return False
-
-
-def _open_failed(s, e):
-    s.poses.reset()
-    s.pose_id = 0
-    if s.out in ("auto", "both"):  # the stream carries the log anyway
-        s.say("WARN", "cannot write %s (%s): the drive is read-only to code (CircuitPython "
-                      "without a boot.py remount); streaming over serial instead" % (s.path, e))
-        s.out = "serial"
-        s._file = None
-        return
-    msg = "cannot write %s: %s" % (s.path, e)
-    s.say("ERROR", msg)
-    raise OSError(msg)
 
 
 def close(s):

@@ -1,5 +1,5 @@
-"""Platform shims of the logger: real time, a microsecond work timer, a status LED and
-single-letter console commands, on MicroPython, CircuitPython and CPython.
+"""Platform shims of the logger: real time, a microsecond work timer and single-letter
+console commands, on MicroPython, CircuitPython and CPython (the status LED: led.py).
 
 Example::
 
@@ -84,31 +84,6 @@ def select_perf(tm=time, supervisor=None):
 
 
 perf_us, perf_diff = select_perf()
-
-
-class Led:
-    """Status LED on a machine.Pin (value(v)), a digitalio.DigitalInOut (.value = v), or a
-    pin number (MicroPython).  ``active_low`` for LEDs wired to 3V3."""
-
-    def __init__(self, pin, active_low=False):
-        if isinstance(pin, int):
-            import machine
-            pin = machine.Pin(pin, machine.Pin.OUT)
-        self.pin = pin
-        self.active_low = active_low
-        self._call = callable(getattr(pin, "value", None))
-        self.state = None
-
-    def set(self, on):
-        on = bool(on)
-        if on == self.state:
-            return
-        self.state = on
-        v = on != self.active_low
-        if self._call:
-            self.pin.value(1 if v else 0)
-        else:
-            self.pin.value = v
 
 
 class StdinCommands:

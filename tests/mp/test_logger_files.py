@@ -14,7 +14,7 @@ import os
 import sys
 
 import sim_lsm9ds1 as sim
-from dipcal_device import fs, logger, logio, plans, sensors
+from dipcal_device import fs, logfiles, logger, logio, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
 
@@ -180,17 +180,17 @@ def test_aborted_sessions_never_lose_an_earlier_log():
     for _ in range(2):   # and again, twice: the aborted logs are replaced, the old one stays
         s2, cap2, _, _, _ = _session(motion, path=path)
         s2.run(max_ms=100)
-    with open(logger._old_name(path)) as fh:
+    with open(logfiles.old_name(path)) as fh:
         assert fh.read() == precious
-    assert not fs.exists(logger._old_name(path, 2))
+    assert not fs.exists(logfiles.old_name(path, 2))
     # A session with poses is kept too, under the next free name.
     s3, _, _, _, _ = _session(motion, path=path)
     s3.run(max_ms=motion.duration_ms)
     s4, _, _, _, _ = _session(motion, path=path)
     s4.run(max_ms=100)
-    with open(logger._old_name(path, 2)) as fh:
+    with open(logfiles.old_name(path, 2)) as fh:
         assert len(logfile.parse(fh, "old2").rows) == 2
-    with open(logger._old_name(path)) as fh:
+    with open(logfiles.old_name(path)) as fh:
         assert fh.read() == precious
 
 
