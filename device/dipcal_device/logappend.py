@@ -38,7 +38,7 @@ def load_existing(s):
     if log.columns != s.columns:
         s.say("WARN", "%s has other columns (%s); starting a new log" % (s.path, ",".join(log.columns)))
         return logopen.start_new(s)
-    mine = s.header_meta()
+    mine = logopen.header_meta(s)
     for key in MATCH_KEYS:
         a = log.meta.get(key)
         b = mine.get(key)

@@ -23,8 +23,6 @@ is flushed at once; a power cut loses at most the line being written, which the 
 reader skips with a warning (and ``append=True`` closes off before continuing).
 """
 
-import sys
-
 try:
     import gc
 except ImportError:  # pragma: no cover
@@ -34,11 +32,6 @@ from dipcal_model import console
 from dipcal_model.buf import zeros
 from dipcal_model.linalg3 import unit
 from dipcal_device import logio, plans, poses, shims, still
-
-try:
-    from dipcal_device import __version__ as _VERSION
-except ImportError:  # pragma: no cover
-    _VERSION = "?"
 
 TAGS = console.TAGS  # the protocol, for older callers
 REASONS = console.REASONS
@@ -54,10 +47,6 @@ OPTIONS = {
     "printer": None, "statvfs": None, "meta": None, "remind_ms": 20000,
     "until_complete": True, "min_poses": 12, "heap_probe": False,
 }
-
-
-def _g(x):
-    return "%.6g" % x
 
 
 class Session:
@@ -177,30 +166,6 @@ class Session:
         if self.has_gyro:
             c += ["gx_sd", "gy_sd", "gz_sd"]
         return c
-
-    def header_meta(self):
-        m = {}
-        sm = self.sensor.meta
-        for key in sm:
-            m[key] = sm[key]
-        d = self.det
-        m["plan"] = self.plan.name
-        m["still_ms"] = self.still_ms
-        m["sample_ms"] = self.sample_ms
-        m["window_n"] = self.window_n
-        m["min_angle_deg"] = self.min_angle_deg
-        m["tolerance"] = self.tolerance
-        m["still_accel_sd_max"] = _g(d.sd_max[0])
-        m["still_mag_sd_max"] = _g(d.sd_max[1])
-        if self.has_gyro:
-            m["still_gyro_sd_max"] = _g(d.sd_max[2])
-            m["still_gyro_rate_max"] = _g(d.rate_max)
-        m["noise_accel"] = _g(self.sensor.noise["accel"])
-        m["noise_mag"] = _g(self.sensor.noise["mag"])
-        m["logger"] = "dipcal_device %s on %s" % (_VERSION, sys.implementation.name)
-        for key in self.user_meta:
-            m[key] = self.user_meta[key]
-        return m
 
     def _remaining(self):
         return [t.index for t in self.plan.targets if not self._done[t.index - 1]]
@@ -415,11 +380,10 @@ class Session:
     # ------------------------------------------------------------------ main loop
     def start(self):
         """Check the flash, open the log, write the header, print the first prompt."""
-        logio.open_log(self)
+        head = logio.open_log(self)
         clock = self.clock
         self._t0 = clock.ticks_ms()
         self._last_event = self._t0
-        head = logio.prepare(self)
         if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
             logio.write(self, head)
         head = None

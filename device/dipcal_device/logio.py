@@ -70,36 +70,16 @@ def write_raw(s, pid, t_end, n):
         flush(s._raw_file)
 
 
-def prepare(s):
-    """The log's header text, and the row formats of the log and raw log in the session
-    (``s._row_fmt % tuple(values)`` is ``logfile.format_row(values)``).  The format
-    module is imported for this call only: a session's heap keeps none of it."""
-    import dipcal_device
-    names = ("dipcal_model.logfile",)
-    had = dipcal_device.loaded(names)
-    from dipcal_model import logfile
-    try:
-        k = s.k
-        s._row_fmt = logfile.format_row(["%d", "%d", "%s", "%d"] + ["%.6g"] * (2 * k))
-        s._raw_fmt = logfile.format_row(["%d", "%d"] + ["%.6g"] * k)
-        if s.raw:
-            m = s.header_meta()
-            m["kind"] = "raw samples of the pose windows"
-            s._raw_head = logfile.header_text(m, ["t_ms", "pose"] + s.columns[4:4 + k])
-        return logfile.header_text(s.header_meta(), s.columns)
-    finally:
-        dipcal_device.unload(names, had)
-
-
 def open_log(s):
-    """logopen.open_log (room on flash, rotation, appending, read-only drives), imported
-    for the call only: it runs once per session."""
+    """logopen.open_log (room on flash, rotation, appending, read-only drives) and the
+    header text (logopen.prepare), imported for the call only: it runs once per session."""
     import dipcal_device
-    names = ("dipcal_device.logopen", "dipcal_device.logfiles")
+    names = ("dipcal_device.logopen", "dipcal_device.logfiles", "dipcal_model.logfile")
     had = dipcal_device.loaded(names)
     from dipcal_device import logopen
     try:
-        return logopen.open_log(s)
+        logopen.open_log(s)
+        return logopen.prepare(s)
     finally:
         dipcal_device.unload(names, had)
 

@@ -9,8 +9,60 @@ Example::
     logopen.open_log(sess)        # sess: a dipcal_device.logger.Session
 """
 
+import sys
+
+from dipcal_model import logfile
 from dipcal_device import logfiles
 from dipcal_device.fs import exists as _exists, size as _size
+
+try:
+    from dipcal_device import __version__ as _VERSION
+except ImportError:  # pragma: no cover
+    _VERSION = "?"
+
+
+def _g(x):
+    return "%.6g" % x
+
+
+def header_meta(s):
+    """The metadata block of the log: sensor settings, plan, thresholds, versions."""
+    m = {}
+    sm = s.sensor.meta
+    for key in sm:
+        m[key] = sm[key]
+    d = s.det
+    m["plan"] = s.plan.name
+    m["still_ms"] = s.still_ms
+    m["sample_ms"] = s.sample_ms
+    m["window_n"] = s.window_n
+    m["min_angle_deg"] = s.min_angle_deg
+    m["tolerance"] = s.tolerance
+    m["still_accel_sd_max"] = _g(d.sd_max[0])
+    m["still_mag_sd_max"] = _g(d.sd_max[1])
+    if s.has_gyro:
+        m["still_gyro_sd_max"] = _g(d.sd_max[2])
+        m["still_gyro_rate_max"] = _g(d.rate_max)
+    m["noise_accel"] = _g(s.sensor.noise["accel"])
+    m["noise_mag"] = _g(s.sensor.noise["mag"])
+    m["logger"] = "dipcal_device %s on %s" % (_VERSION, sys.implementation.name)
+    for key in s.user_meta:
+        m[key] = s.user_meta[key]
+    return m
+
+
+def prepare(s):
+    """The log's header text, and the row formats of the log and raw log in the session
+    (``s._row_fmt % tuple(values)`` is ``logfile.format_row(values)``, made once here:
+    the session's heap keeps no format module)."""
+    k = s.k
+    s._row_fmt = logfile.format_row(["%d", "%d", "%s", "%d"] + ["%.6g"] * (2 * k))
+    s._raw_fmt = logfile.format_row(["%d", "%d"] + ["%.6g"] * k)
+    if s.raw:
+        m = header_meta(s)
+        m["kind"] = "raw samples of the pose windows"
+        s._raw_head = logfile.header_text(m, ["t_ms", "pose"] + s.columns[4:4 + k])
+    return logfile.header_text(header_meta(s), s.columns)
 
 
 def estimate_bytes(s):
@@ -60,7 +112,7 @@ def open_log(s):
 def _continue(s):
     """logappend.load_existing, imported for the call only (most sessions never append)."""
     import dipcal_device
-    names = ("dipcal_device.logappend", "dipcal_model.logfile")
+    names = ("dipcal_device.logappend",)
     had = dipcal_device.loaded(names)
     from dipcal_device import logappend
     try:

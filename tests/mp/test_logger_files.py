@@ -14,7 +14,7 @@ import os
 import sys
 
 import sim_lsm9ds1 as sim
-from dipcal_device import fs, logfiles, logger, logio, plans, sensors
+from dipcal_device import fs, logfiles, logger, logopen, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
 
@@ -245,11 +245,11 @@ def test_append_on_a_filesystem_code_cannot_write():
 
 
 def test_rows_are_logfile_format_rows():
-    # The session formats rows with templates made by logfile.format_row (logio.prepare):
+    # The session formats rows with templates made by logfile.format_row (logopen.prepare):
     # the same text as logfile.format_row itself, for every kind of number.
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(100)
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="serial", raw=True)
-    logio.prepare(sess)
+    logopen.prepare(sess)
     k = sess.k
     rng = sim.Rng(3)
     for i in range(200):
