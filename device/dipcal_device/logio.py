@@ -74,7 +74,7 @@ def open_log(s):
     """logopen.open_log (room on flash, rotation, appending, read-only drives) and the
     header text (logopen.prepare), imported for the call only: it runs once per session."""
     import dipcal_device
-    names = ("dipcal_device.logopen", "dipcal_device.logfiles", "dipcal_model.logfile")
+    names = ("dipcal_device.logopen", "dipcal_device.logfiles", "dipcal_model.logfile", "dipcal_device.fs")
     had = dipcal_device.loaded(names)
     from dipcal_device import logopen
     try:

@@ -17,7 +17,7 @@ Example::
 import json
 import math
 
-from dipcal_model.linalg3 import det3, inv3, matmul3
+from dipcal_model.linalg3 import det3, frobenius, inv3, orthonormality_error
 
 FORMAT = "dipcal-calibration"
 VERSION = 1
@@ -87,11 +87,8 @@ def _section(source, cal, key):
         _fail(source, "missing object %r with 'T' (3x3) and 'h' (3)%s" % (key, _FIX))
     T = _matrix3(source, key + ".T", s.get("T"))
     h = _vector3(source, key + ".h", s.get("h"))
-    f = 0.0
-    for row in T:
-        for x in row:
-            f += x * x
-    f3 = f * math.sqrt(f)  # |T|_F^3
+    f = frobenius(T)
+    f3 = f * f * f
     d = det3(T)
     if not _finite(f3) or not _finite(d):
         _fail(source, "%s.T has entries so large that its inverse is not representable%s" % (key, _FIX))
@@ -163,13 +160,7 @@ def validate(cal, source="calibration"):
     out["accel"] = _section(source, cal, "accel")
     out["mag"] = _section(source, cal, "mag")
     R = _matrix3(source, "R", cal.get("R"))
-    P = matmul3(R, [[R[c][r] for c in range(3)] for r in range(3)])
-    err = 0.0
-    for r in range(3):
-        for c in range(3):
-            e = abs(P[r][c] - (1.0 if r == c else 0.0))
-            if e > err:
-                err = e
+    err = orthonormality_error(R)
     if err > R_TOL:
         _fail(source, "R is not orthonormal (|R R^T - I| = %.2g > %.0e)%s" % (err, R_TOL, _FIX))
     dR = det3(R)
