@@ -52,7 +52,11 @@ class Calibrator(model.Model):
     @classmethod
     def load(cls, path=DEFAULT_PATH, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
         """Read, check and apply ``path``; ValueError (naming the file and the fix) otherwise."""
-        return cls(_load(path), axis, declination_deg)
+        try:
+            return cls(_load(path), axis, declination_deg)
+        except MemoryError:
+            raise ValueError("%s: not enough free memory to load it; load the calibration "
+                             "before the rest of the program" % path)
 
     def has_ulab(self):
         return self._np is not None

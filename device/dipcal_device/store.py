@@ -42,7 +42,8 @@ def _check(path):
     except OSError as e:
         raise ValueError("%s: cannot read calibration (%s); %s" % (path, e, _PUSH))
     except MemoryError:
-        raise ValueError("%s: too large for this board's free memory; %s" % (path, _PUSH))
+        raise ValueError("%s: not enough free memory to read it; load the calibration before the "
+                         "rest of the program, or %s" % (path, _PUSH))
     except RuntimeError:  # recursion: nesting no calibration has
         raise ValueError("%s: nested too deeply to be a calibration; %s" % (path, _PUSH))
 

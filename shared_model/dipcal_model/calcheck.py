@@ -197,50 +197,144 @@ def validate(cal, source="calibration"):
     return out
 
 
+def _bad(source, what, i):
+    _fail(source, "not valid JSON (%s at byte %d); push the calibration again with "
+                  "`dipcal push`, or re-run `dipcal fit`" % (what, i))
+
+
+_NUM = b"0123456789"
+
+
+def _number_ok(t):
+    """Strict JSON number: -?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?"""
+    i = 0
+    n = len(t)
+    if i < n and t[i] == 0x2D:
+        i += 1
+    if i >= n or t[i] not in _NUM:
+        return False
+    if t[i] == 0x30:
+        i += 1
+    else:
+        while i < n and t[i] in _NUM:
+            i += 1
+    if i < n and t[i] == 0x2E:
+        i += 1
+        if i >= n or t[i] not in _NUM:
+            return False
+        while i < n and t[i] in _NUM:
+            i += 1
+    if i < n and t[i] in b"eE":
+        i += 1
+        if i < n and t[i] in b"+-":
+            i += 1
+        if i >= n or t[i] not in _NUM:
+            return False
+        while i < n and t[i] in _NUM:
+            i += 1
+    return i == n
+
+
 def scan(data, source="calibration"):
-    """Apply the JSON rule to ``data`` (bytes); return it decoded as text, or ValueError."""
+    """Apply the JSON rule to ``data`` (bytes); return it decoded as text, or ValueError.
+
+    Strict RFC 8259 grammar (MicroPython's json accepts missing commas, leading zeros
+    and stray colons; CPython's accepts NaN): no trailing commas, no duplicate keys in
+    an object, no control bytes, nesting at most MAX_DEPTH.
+    """
     try:
         text = data.decode("utf-8")
     except UnicodeError:
         _fail(source, "not UTF-8 text (an erased or damaged flash reads 0xFF); push the "
                       "calibration again with `dipcal push`")
-    depth = 0
-    keys = []  # per open bracket: list of keys seen (object) or None (array)
-    last = 0  # last significant byte outside strings
+    # state: 0 value, 1 key or '}', 2 key (after ','), 3 ':', 4 ',' or end, 5 value or ']',
+    # 6 value (after ',' in an array), 7 done
+    state = 0
+    stack = []  # per open bracket: list of keys (object) or None (array)
     i = 0
     n = len(data)
     while i < n:
         b = data[i]
-        if b == 0x22:  # a string: find its end, skipping escapes
+        if b == 0x20 or b == 0x0A or b == 0x0D or b == 0x09:
+            i += 1
+            continue
+        if b < 0x20:
+            _fail(source, "not valid JSON (control byte 0x%02x at byte %d: padding or a damaged "
+                          "file); push the calibration again with `dipcal push`" % (b, i))
+        if b == 0x22:  # a string
             j = i + 1
-            while j < n and data[j] != 0x22:
-                j += 2 if data[j] == 0x5C else 1
-            if keys and keys[-1] is not None and (last == 0x7B or last == 0x2C):
+            while True:
+                if j >= n:
+                    _bad(source, "unterminated string", i)
+                c = data[j]
+                if c == 0x22:
+                    break
+                if c < 0x20:
+                    _bad(source, "control byte 0x%02x in a string" % c, j)
+                if c == 0x5C:
+                    e = data[j + 1] if j + 1 < n else 0
+                    if e == 0x75:  # \uXXXX
+                        h = data[j + 2:j + 6]
+                        if len(h) != 4 or [x for x in h if x not in b"0123456789abcdefABCDEF"]:
+                            _bad(source, "bad \\u escape", j)
+                        j += 6
+                        continue
+                    if e not in b'"\\/bfnrt':
+                        _bad(source, "bad escape", j)
+                    j += 2
+                    continue
+                j += 1
+            if state == 1 or state == 2:
                 k = data[i + 1:j]
-                if k in keys[-1]:
+                if k in stack[-1]:
                     _fail(source, "key %s appears twice in one object: a calibration is a "
                                   "contract; remove one%s" % (k.decode("utf-8"), _FIX))
-                keys[-1].append(k)
-            last = b
+                stack[-1].append(k)
+                state = 3
+            elif state == 0 or state == 5 or state == 6:
+                state = 4 if stack else 7
+            else:
+                _bad(source, "unexpected string", i)
             i = j + 1
             continue
         if b == 0x7B or b == 0x5B:  # { [
-            depth += 1
-            if depth > MAX_DEPTH:
+            if not (state == 0 or state == 5 or state == 6):
+                _bad(source, "unexpected '%s'" % chr(b), i)
+            if len(stack) >= MAX_DEPTH:
                 _fail(source, "JSON nested more than %d deep: not a calibration%s" % (MAX_DEPTH, _FIX))
-            keys.append([] if b == 0x7B else None)
+            stack.append([] if b == 0x7B else None)
+            state = 1 if b == 0x7B else 5
         elif b == 0x7D or b == 0x5D:  # } ]
-            if last == 0x2C:
-                _fail(source, "not valid JSON (trailing comma at byte %d)%s" % (i, _FIX))
-            depth -= 1
-            if keys:
-                keys.pop()
-        elif b < 0x20 and b != 0x20 and b != 0x09 and b != 0x0A and b != 0x0D:
-            _fail(source, "not valid JSON (control byte 0x%02x at byte %d: padding or a damaged "
-                          "file); push the calibration again with `dipcal push`" % (b, i))
-        if b > 0x20:
-            last = b
+            obj = b == 0x7D
+            if state == 2 or state == 6:
+                _bad(source, "trailing comma", i)
+            if not stack or (stack[-1] is not None) != obj or not (state == 4 or state == (1 if obj else 5)):
+                _bad(source, "unexpected '%s'" % chr(b), i)
+            stack.pop()
+            state = 4 if stack else 7
+        elif b == 0x3A:  # :
+            if state != 3:
+                _bad(source, "unexpected ':'", i)
+            state = 0
+        elif b == 0x2C:  # ,
+            if state != 4:
+                _bad(source, "unexpected ','", i)
+            state = 2 if stack[-1] is not None else 6
+        else:  # a number or a literal, up to the next delimiter
+            j = i
+            while j < n and data[j] not in b' \t\r\n,:[]{}"':
+                j += 1
+            t = data[i:j]
+            if not (state == 0 or state == 5 or state == 6):
+                _bad(source, "unexpected value", i)
+            if t != b"true" and t != b"false" and t != b"null" and not _number_ok(t):
+                _bad(source, "%r is not a JSON value" % t.decode("utf-8")[:20], i)
+            state = 4 if stack else 7
+            i = j
+            continue
         i += 1
+    if state != 7:
+        _bad(source, "the text ends early", n)
     return text
 
 
