@@ -70,3 +70,8 @@ def test_open_sensor_refuses_a_record_without_bus_description():
     e = raises(ValueError, config.open_sensor, p)
     if "I2C bus object" not in str(e):
         raise AssertionError(str(e))
+
+
+def test_main_log_names_the_board_file_as_config_does():
+    from dipcal_device import main_log
+    assert main_log.BOARD_FILE == config.BOARD_FILE
