@@ -33,10 +33,6 @@ from dipcal_model.buf import zeros
 from dipcal_model.linalg3 import unit
 from dipcal_device import logio, plans, poses, shims, still
 
-TAGS = console.TAGS  # the protocol, for older callers
-REASONS = console.REASONS
-Clock = shims.Clock
-StdinCommands = shims.StdinCommands
 
 # Session options beyond sensor, plan, out, path, with their defaults (see Session).
 OPTIONS = {

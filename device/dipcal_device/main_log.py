@@ -17,7 +17,7 @@ Returns the session summary (dict); the console protocol is dipcal_model.console
 
 import sys
 
-from dipcal_device import logger
+from dipcal_device import logger, shims
 from dipcal_device.sensors import make_sensor  # noqa: F401  (part of this module's API)
 
 BOARD_FILE = "dipcal_board.json"  # config.BOARD_FILE
@@ -56,7 +56,7 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
     if "out" not in session_kw:
         session_kw["out"] = "auto" if sys.implementation.name == "circuitpython" else "file"
     if console is True:
-        console = logger.StdinCommands()
+        console = shims.StdinCommands()
     elif console is False:
         console = None
     sess = logger.Session(sensor, plan=plan, console=console, **session_kw)

@@ -37,26 +37,25 @@ HEADINGS = ("away from you", "to your left", "toward you", "to your right")
 _AXIS_WORDS = {"X": "front edge (+X) pointing", "Y": "left edge (+Y) pointing",
                "Z": "chip side (+Z) facing"}
 
-_S = 0.7071067811865476
-
-# (up in board axes, placement, horizontal reference axis)
+# (up in board axes, placement, horizontal reference axis).  Small integers: a float
+# constant is a heap object on most ports; targets get unit vectors (floats) when made.
 FACES = (
-    ((0.0, 0.0, 1.0), "lay the board flat, chip side up", "X"),
-    ((0.0, -1.0, 0.0), "stand the board on its left edge", "Z"),
-    ((0.0, 0.0, -1.0), "lay the board flat, chip side down", "X"),
-    ((0.0, 1.0, 0.0), "stand the board on its right edge", "Z"),
-    ((-1.0, 0.0, 0.0), "stand the board on its front edge", "Z"),
-    ((1.0, 0.0, 0.0), "stand the board on its back edge", "Z"),
+    ((0, 0, 1), "lay the board flat, chip side up", "X"),
+    ((0, -1, 0), "stand the board on its left edge", "Z"),
+    ((0, 0, -1), "lay the board flat, chip side down", "X"),
+    ((0, 1, 0), "stand the board on its right edge", "Z"),
+    ((-1, 0, 0), "stand the board on its front edge", "Z"),
+    ((1, 0, 0), "stand the board on its back edge", "Z"),
 )
 
 _PLAN12 = (
     (FACES[0], 0), (FACES[1], 1), (FACES[2], 2), (FACES[3], 3), (FACES[4], 0), (FACES[5], 2),
-    (((_S, _S, 0.0), "stand the board on its back-right corner, tilted 45 deg", "Z"), 1),
-    (((-_S, -_S, 0.0), "stand the board on its front-left corner, tilted 45 deg", "Z"), 3),
-    (((_S, 0.0, _S), "chip side up, tilted 45 deg resting on its back edge", "Y"), 0),
-    (((-_S, 0.0, -_S), "chip side down, tilted 45 deg resting on its front edge", "Y"), 2),
-    (((0.0, _S, _S), "chip side up, tilted 45 deg resting on its right edge", "X"), 1),
-    (((0.0, -_S, -_S), "chip side down, tilted 45 deg resting on its left edge", "X"), 3),
+    (((1, 1, 0), "stand the board on its back-right corner, tilted 45 deg", "Z"), 1),
+    (((-1, -1, 0), "stand the board on its front-left corner, tilted 45 deg", "Z"), 3),
+    (((1, 0, 1), "chip side up, tilted 45 deg resting on its back edge", "Y"), 0),
+    (((-1, 0, -1), "chip side down, tilted 45 deg resting on its front edge", "Y"), 2),
+    (((0, 1, 1), "chip side up, tilted 45 deg resting on its right edge", "X"), 1),
+    (((0, -1, -1), "chip side down, tilted 45 deg resting on its left edge", "X"), 3),
 )
 
 
@@ -96,7 +95,7 @@ def plan12():
     t = []
     for i in range(len(_PLAN12)):
         (up, text, ref), h = _PLAN12[i]
-        t.append(Target(i + 1, up, text, ref, h))
+        t.append(Target(i + 1, unit(up), text, ref, h))
     return Plan("12", tuple(t), False)
 
 
@@ -104,6 +103,7 @@ def plan24():
     t = []
     for f in range(len(FACES)):
         up, text, ref = FACES[f]
+        up = unit(up)
         for h in range(4):
             t.append(Target(len(t) + 1, up, text, ref, h, f))
     return Plan("24", tuple(t), True)

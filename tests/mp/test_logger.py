@@ -13,7 +13,7 @@ import sys
 
 import sim_lsm9ds1 as sim
 from dipcal_device import logger, plans, sensors
-from dipcal_model import logfile
+from dipcal_model import console, logfile
 from _loggerkit import DRIVER, REAL_DRIVER, MICROPYTHON, _board, _mip, _session, _parse, _col, _check_means  # noqa: F401
 
 
@@ -43,7 +43,7 @@ def test_guided12_session():
     assert prompts[0].startswith("pose 1/12: lay the board flat, chip side up"), prompts[0]
     assert prompts[1].startswith("pose 2/12: stand the board on its left edge"), prompts[1]
     for ln in cap.lines:
-        assert ln.split(" ")[0] in logger.TAGS, ln
+        assert ln.split(" ")[0] in console.TAGS, ln
     assert cap.tagged("DONE")[0].startswith("reason=complete poses=12")
     assert cap.tagged("PROGRESS")[-1].startswith("done=12 total=12")
     assert res["late"] == 0
