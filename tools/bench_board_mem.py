@@ -141,7 +141,7 @@ def _example_cal():
     return calfile.board_copy(calfile.validate(example_cal()))
 
 
-def _compile(dest):
+def _compile(dest, root):
     exe = os.path.join(VBIN, "mpy-cross")
     if not os.path.exists(exe):
         exe = shutil.which("mpy-cross")
@@ -152,22 +152,25 @@ def _compile(dest):
         out = os.path.join(dest, pkg) if pkg != "sensor" else dest
         if not os.path.isdir(out):
             os.makedirs(out)
-        for name in sorted(os.listdir(os.path.join(ROOT, top, pkg))):
+        if not os.path.isdir(os.path.join(root, top, pkg)):
+            continue
+        for name in sorted(os.listdir(os.path.join(root, top, pkg))):
             if name.endswith(".py"):
                 subprocess.run([exe, "-O3", "-o", os.path.join(out, name[:-3] + ".mpy"),
-                                os.path.join(ROOT, top, pkg, name)], check=True)
+                                os.path.join(root, top, pkg, name)], check=True)
 
 
-def _wasm(code, mpy_dir, tmp):
+def _wasm(code, mpy_dir, tmp, root):
     node = shutil.which("node")
     if node is None:
         raise SystemExit("bench_board_mem: node not found")
     script = os.path.join(tmp, "probe.py")
     with open(script, "w") as fh:
         fh.write(code)
-    cmd = [node, os.path.join(ROOT, "tools", "ulab_runner.mjs"), "--plain", "--exec", script]
+    cmd = [node, os.path.join(ROOT, "tools", "ulab_runner.mjs"), "--root", root, "--plain",
+           "--exec", script]
     if mpy_dir:
-        cmd[3:3] = ["--mpy", mpy_dir]
+        cmd[2:2] = ["--mpy", mpy_dir]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     for line in r.stdout.splitlines():
         if line.startswith("RESULT "):
@@ -183,11 +186,15 @@ def main(argv=None):
     p.add_argument("--heap", default="64K", help="unix-port heap for the session (default 64K)")
     p.add_argument("--no-wasm", action="store_true", help="skip the 32-bit import figures")
     p.add_argument("--no-session", action="store_true", help="skip the unix-port session")
+    p.add_argument("--root", default=ROOT, help="the tree whose shared_model/ and device/ are "
+                   "measured, e.g. an older commit's `git archive` (default: this one)")
     args = p.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="dipcal-mem-")
     try:
         mpy = os.path.join(tmp, "mpy")
-        _compile(mpy)
+        root = os.path.abspath(args.root)
+        _compile(mpy, root)
+        print("sources: %s" % root)
         if not args.no_wasm:
             print("32-bit MicroPython (micropython.wasm, no ulab), gc.mem_alloc() retained:")
             forms = ("py", "mpy") if args.form == "both" else (args.form,)
@@ -195,11 +202,22 @@ def main(argv=None):
             for form in forms:
                 d = mpy if form == "mpy" else None
                 for mod in ("dipcal_device.apply", "dipcal_device.main_log"):
-                    n = int(_wasm(_PROBE_IMPORT.format(mod=mod), d, tmp)[0])
+                    n = int(_wasm(_PROBE_IMPORT.format(mod=mod), d, tmp, root)[0])
                     print("  %-4s import %-24s %7d bytes (%.1f KB)" % (form, mod, n, n / 1024.0))
-                imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp)]
-                print("  %-4s apply: import + Calibrator.load %7d bytes (%.1f KB); one apply() "
-                      "allocates %d bytes" % (form, loaded, loaded / 1024.0, per))
+                imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp, root)]
+                print("  %-4s one apply() call allocates %d bytes (its float results and "
+                      "intermediates, no other object)" % (form, per))
+            # After a load, on the unix port: the wasm build's conservative collector keeps
+            # what the C stack once pointed to, so a live figure after work there is no measure.
+            mp = os.path.join(VBIN, "micropython")
+            code = "import sys\nsys.path.insert(0, %r)\n" % mpy + _PROBE_APPLY.format(cal=cal)
+            r = subprocess.run([mp, "-X", "heapsize=256K", "-c", code], capture_output=True, text=True,
+                               timeout=300, cwd=tmp)
+            res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+            if res:
+                imp, loaded, per = [int(x) for x in res[0].split()[1:]]
+                print("64-bit unix port, .mpy: import dipcal_device.apply %d bytes, after "
+                      "Calibrator.load %d bytes retained (the loaded calibration included)" % (imp, loaded))
         if not args.no_session:
             mp = os.path.join(VBIN, "micropython")
             r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c",

@@ -22,16 +22,19 @@ Three numbers separate the logger from the simulator:
 import sys
 import time
 
-USAGE = """usage: bench_logger.py [--root=DIR] [--path=DIR] [--windows=500,1000,2000] [--help]
+USAGE = """usage: bench_logger.py [--root=DIR] [--path=DIR] [--windows=500,1000,2000] [--repeat=3] [--help]
 
 Loop time and heap of the pose logger on the simulated LSM9DS1 (fake clock).
   --root=DIR      the repository (default .)
   --path=DIR      a folder searched first (e.g. mpy-cross compiled modules)
   --windows=LIST  still windows in ms for the per-step figure (default 500,1000,2000):
-                  the step must cost the same at every window length"""
+                  the step must cost the same at every window length
+  --repeat=N      sessions per window; the best mean is printed (other jobs on the
+                  machine only ever add time)"""
 
 ROOT = "."
 WINDOWS = (500, 1000, 2000)
+REPEAT = 3
 for a in sys.argv[1:]:
     if a in ("-h", "--help"):
         print(USAGE)
@@ -40,6 +43,8 @@ for a in sys.argv[1:]:
         ROOT = a[7:]
     elif a.startswith("--windows="):
         WINDOWS = tuple([int(x) for x in a[10:].split(",")])
+    elif a.startswith("--repeat="):
+        REPEAT = int(a[9:])
     elif not a.startswith("--path="):
         print("bench_logger: unknown option %s (see --help)" % a)
         sys.exit(2)
@@ -122,15 +127,20 @@ def main():
     fs = sensors.FunctionSensor(fn)
     d = _fresh_dir()
     for still_ms in WINDOWS:
-        clock = sim.SimClock()
-        sess = logger.Session(fs, plan="free", out="file", path=d + "/bench_log%d.csv" % still_ms,
-                              clock=clock, printer=lambda s: None, until_complete=False,
-                              still_ms=still_ms)
-        sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
-        s = sess.summary()
+        best = None
+        for rep in range(REPEAT):
+            clock = sim.SimClock()
+            sess = logger.Session(fs, plan="free", out="file",
+                                  path=d + "/bench_log%d_%d.csv" % (still_ms, rep), clock=clock,
+                                  printer=lambda s: None, until_complete=False, still_ms=still_ms)
+            sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
+            s = sess.summary()
+            if best is None or s["loop_us_mean"] < best["loop_us_mean"]:
+                best = s
         print("logger step, trivial sensor, window %.1f s (%d samples): mean %d us, max %d us over %d "
-              "loops (max includes the pose: stats + row write + flush)"
-              % (still_ms / 1000.0, sess.window_n, s["loop_us_mean"], s["loop_us_max"], s["loops"]))
+              "loops, best of %d (max includes the pose: stats + row write + flush)"
+              % (still_ms / 1000.0, sess.window_n, best["loop_us_mean"], best["loop_us_max"],
+                 best["loops"], REPEAT))
 
     # --- 2. simulated chip alone
     targets = plans.get("12").targets

@@ -1,8 +1,10 @@
 """Preallocated float buffers for the sampling loops.
 
-``zeros(n)`` makes an ``array('f')`` of n zeros from a bytearray: building it from
-``[0.0] * n`` would first allocate a list of n pointers (8n bytes on a 64-bit port) that
-fragments a small heap.
+``zeros(n)`` makes an ``array('f')`` of n zeros in one heap block.  The array
+constructor reads the length of ``range(n)`` first and allocates exactly n floats;
+``array('f', bytearray(4 * n))`` would need a second block of the same size at the
+same moment (the bytearray), and ``[0.0] * n`` a list of n pointers: both fragment a
+small heap, where a 1,800-byte ring buffer must find one free run.
 
 Example::
 
@@ -14,5 +16,8 @@ from array import array
 
 
 def zeros(n):
-    """array('f') of n zeros, without a temporary list."""
-    return array("f", bytearray(4 * n))
+    """array('f') of n zeros, allocated once, without a temporary of its size."""
+    a = array("f", range(n))
+    for i in range(n):
+        a[i] = 0.0
+    return a
