@@ -29,25 +29,14 @@ except ImportError:  # pragma: no cover
     gc = None
 
 from dipcal_model import console
-from dipcal_model.buf import zeros
 from dipcal_model.linalg3 import unit
-from dipcal_device import logio, plans, poses, shims, still
-
-
-# Session options beyond sensor, plan, out, path, with their defaults (see Session).
-OPTIONS = {
-    "still_ms": 1000, "sample_ms": 20, "min_angle_deg": 20.0, "min_heading_deg": 45.0,
-    "field_h_gauss": 0.2, "match_deg": 30.0, "tolerance": None, "use_mag": True,
-    "extras": False, "raw": False, "raw_path": None, "max_poses": None, "max_bytes": 65536,
-    "reserve_bytes": 8192, "append": False, "led": None, "console": None, "clock": None,
-    "printer": None, "statvfs": None, "meta": None, "remind_ms": 20000,
-    "until_complete": True, "min_poses": 12, "heap_probe": False,
-}
+from dipcal_device import logio, plans, shims, still
+from dipcal_device import poses  # noqa: F401  (the session's pose table: kept for the session)
 
 
 class Session:
     """One logging session: ``Session(sensor, plan, out, path, **options)``, every option a
-    keyword with its default in OPTIONS (an unknown one is refused).  The main ones:
+    keyword with its default in logsetup.OPTIONS (an unknown one is refused).  The main ones:
 
     sensor       an adapter from dipcal_device.sensors (read(out), has_gyro, meta, noise)
     plan         '12', '24' or 'free'
@@ -68,78 +57,13 @@ class Session:
     """
 
     def __init__(self, sensor, plan="12", out="file", path="dipcal_log.csv", **options):
-        for k in options:
-            if k not in OPTIONS:
-                raise ValueError("unknown logger option %r; known: %s" % (k, ", ".join(sorted(OPTIONS))))
-        for k in OPTIONS:
-            setattr(self, k, options.get(k, OPTIONS[k]))
-        if out not in ("file", "serial", "both", "auto"):
-            raise ValueError("out must be 'file', 'serial', 'both' or 'auto', got %r" % (out,))
-        sample_ms = self.sample_ms
-        if sample_ms < 1:
-            raise ValueError("sample_ms must be >= 1, got %r" % (sample_ms,))
-        if self.still_ms < 3 * sample_ms:
-            raise ValueError("still_ms (%d) must cover at least 3 samples of %d ms" % (self.still_ms, sample_ms))
-        self.sensor = sensor
-        self.has_gyro = bool(getattr(sensor, "has_gyro", False))
-        self.k = 9 if self.has_gyro else 6
-        self.window_n = int(self.still_ms // sample_ms)
-        # Long-lived buffers first (the ring is the largest block), then everything else.
-        if self.tolerance is None:
-            self.tolerance = 3.0 if str(plan) == "free" else 1.0
-        self._sample = zeros(9)
-        self.det = still.StillDetector(self.window_n, sensor.noise, self.has_gyro, self.tolerance,
-                                       self.use_mag)
-        self.plan = plans.get(plan)
-        self.guided = len(self.plan.targets) > 0
-        self.out = out
-        self.path = path
-        if not self.raw_path:  # dipcal_log.csv -> dipcal_log_raw.csv
-            self.raw_path = path[:-4] + "_raw.csv" if path.endswith(".csv") else path + "_raw"
-        ntarg = len(self.plan.targets)
-        if self.max_poses is None:
-            self.max_poses = 2 * ntarg if self.guided else 48
-        if self.max_poses < 1:
-            raise ValueError("max_poses must be >= 1")
-        if self.led is not None and not hasattr(self.led, "set"):
-            from dipcal_device.led import Led
-            self.led = Led(self.led)
-        self.clock = self.clock or shims.Clock()
-        self.printer = self.printer or print
-        self.user_meta = self.meta or {}
-        self.poses = poses.Poses(self.plan, self.max_poses, sensor.meta.get("sensor", "IDENTITY"),
-                                 self.field_h_gauss * getattr(sensor, "mag_per_gauss", 1.0),
-                                 self.min_heading_deg)
-        self._plan_cover = None
-        self._bias_relearned = 0
-        self._mean = zeros(self.k)
-        self._sd = zeros(self.k)
-        self._raw_row = zeros(self.k)
-        self._raw_header = False
-        self._raw_head = None
-        self._row_fmt = None
-        self._raw_fmt = None
-        self.n_new = 0        # poses taken in this session
-        self.pose_id = 0      # last pose number in the log
-        self.current = 0      # index of the prompted target
-        self.reason = None
-        self._stop = False
-        self._repeat = False
-        self._armed = True
-        self._file = None
-        self._raw_file = None
-        self._bytes = 0
-        self._t0 = 0
-        self._last_event = 0
-        self._mag_warned = False
-        self._blink_until = None
-        # loop statistics
-        self.loops = 0
-        self.work_us_sum = 0
-        self.work_us_max = 0
-        self.late = 0
-        self.heap_free_min = None
-        self.columns = self._columns()
+        import dipcal_device
+        had = dipcal_device.loaded(("dipcal_device.logsetup",))
+        from dipcal_device import logsetup  # run once: its code leaves no heap behind
+        try:
+            logsetup.setup(self, sensor, plan, out, path, options)
+        finally:
+            dipcal_device.unload(("dipcal_device.logsetup",), had)
 
     @property
     def n_poses(self):
@@ -153,15 +77,6 @@ class Session:
     # ------------------------------------------------------------------ output
     def say(self, tag, text):
         self.printer(tag + " " + text)
-
-    def _columns(self):
-        c = ["t_ms", "pose", "target", "n", "ax", "ay", "az", "mx", "my", "mz"]
-        if self.has_gyro:
-            c += ["gx", "gy", "gz"]
-        c += ["ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd"]
-        if self.has_gyro:
-            c += ["gx_sd", "gy_sd", "gz_sd"]
-        return c
 
     def _remaining(self):
         return [t.index for t in self.plan.targets if not self._done[t.index - 1]]

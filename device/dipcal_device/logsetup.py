@@ -1,0 +1,108 @@
+"""Setting up a logger Session (dipcal_device.logger): options checked against their
+defaults, buffers allocated (the still detector's ring first: it is the largest block),
+the plan and pose table made.  Imported by Session.__init__ for that call only.
+
+Example::
+
+    from dipcal_device import logsetup
+    sorted(logsetup.OPTIONS)      # every Session keyword beyond sensor, plan, out, path
+"""
+
+from dipcal_model.buf import zeros
+from dipcal_device import plans, poses, shims, still
+
+# Session options beyond sensor, plan, out, path, with their defaults (see Session).
+OPTIONS = {
+    "still_ms": 1000, "sample_ms": 20, "min_angle_deg": 20.0, "min_heading_deg": 45.0,
+    "field_h_gauss": 0.2, "match_deg": 30.0, "tolerance": None, "use_mag": True,
+    "extras": False, "raw": False, "raw_path": None, "max_poses": None, "max_bytes": 65536,
+    "reserve_bytes": 8192, "append": False, "led": None, "console": None, "clock": None,
+    "printer": None, "statvfs": None, "meta": None, "remind_ms": 20000,
+    "until_complete": True, "min_poses": 12, "heap_probe": False,
+}
+
+
+def setup(s, sensor, plan, out, path, options):
+    """Fill in the new Session ``s``; ValueError for an unknown option or a bad value."""
+    for k in options:
+        if k not in OPTIONS:
+            raise ValueError("unknown logger option %r; known: %s" % (k, ", ".join(sorted(OPTIONS))))
+    for k in OPTIONS:
+        setattr(s, k, options.get(k, OPTIONS[k]))
+    if out not in ("file", "serial", "both", "auto"):
+        raise ValueError("out must be 'file', 'serial', 'both' or 'auto', got %r" % (out,))
+    sample_ms = s.sample_ms
+    if sample_ms < 1:
+        raise ValueError("sample_ms must be >= 1, got %r" % (sample_ms,))
+    if s.still_ms < 3 * sample_ms:
+        raise ValueError("still_ms (%d) must cover at least 3 samples of %d ms" % (s.still_ms, sample_ms))
+    s.sensor = sensor
+    s.has_gyro = bool(getattr(sensor, "has_gyro", False))
+    s.k = 9 if s.has_gyro else 6
+    s.window_n = int(s.still_ms // sample_ms)
+    # Long-lived buffers first (the ring is the largest block), then everything else.
+    if s.tolerance is None:
+        s.tolerance = 3.0 if str(plan) == "free" else 1.0
+    s._sample = zeros(9)
+    s.det = still.StillDetector(s.window_n, sensor.noise, s.has_gyro, s.tolerance,
+                                   s.use_mag)
+    s.plan = plans.get(plan)
+    s.guided = len(s.plan.targets) > 0
+    s.out = out
+    s.path = path
+    if not s.raw_path:  # dipcal_log.csv -> dipcal_log_raw.csv
+        s.raw_path = path[:-4] + "_raw.csv" if path.endswith(".csv") else path + "_raw"
+    ntarg = len(s.plan.targets)
+    if s.max_poses is None:
+        s.max_poses = 2 * ntarg if s.guided else 48
+    if s.max_poses < 1:
+        raise ValueError("max_poses must be >= 1")
+    if s.led is not None and not hasattr(s.led, "set"):
+        from dipcal_device.led import Led
+        s.led = Led(s.led)
+    s.clock = s.clock or shims.Clock()
+    s.printer = s.printer or print
+    s.user_meta = s.meta or {}
+    s.poses = poses.Poses(s.plan, s.max_poses, sensor.meta.get("sensor", "IDENTITY"),
+                             s.field_h_gauss * getattr(sensor, "mag_per_gauss", 1.0),
+                             s.min_heading_deg)
+    s._plan_cover = None
+    s._bias_relearned = 0
+    s._mean = zeros(s.k)
+    s._sd = zeros(s.k)
+    s._raw_row = zeros(s.k)
+    s._raw_header = False
+    s._raw_head = None
+    s._row_fmt = None
+    s._raw_fmt = None
+    s.n_new = 0        # poses taken in this session
+    s.pose_id = 0      # last pose number in the log
+    s.current = 0      # index of the prompted target
+    s.reason = None
+    s._stop = False
+    s._repeat = False
+    s._armed = True
+    s._file = None
+    s._raw_file = None
+    s._bytes = 0
+    s._t0 = 0
+    s._last_event = 0
+    s._mag_warned = False
+    s._blink_until = None
+    # loop statistics
+    s.loops = 0
+    s.work_us_sum = 0
+    s.work_us_max = 0
+    s.late = 0
+    s.heap_free_min = None
+    s.columns = columns(s)
+
+
+def columns(s):
+    c = ["t_ms", "pose", "target", "n", "ax", "ay", "az", "mx", "my", "mz"]
+    if s.has_gyro:
+        c += ["gx", "gy", "gz"]
+    c += ["ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd"]
+    if s.has_gyro:
+        c += ["gx_sd", "gy_sd", "gz_sd"]
+    return c
