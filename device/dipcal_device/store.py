@@ -9,9 +9,11 @@ file is moved to ``NAME.bak`` first and restored on failure.)
 Example::
 
     from dipcal_device import store
-    store.save("calibration.json", cal)     # cal: a dict, validated before writing
+    store.save("calibration.json", cal)     # cal: a dict, validated; its board copy is written
     cal = store.load("calibration.json")
 """
+
+import json
 
 try:
     import os
@@ -77,14 +79,19 @@ def _is_dir(path):
 
 
 def save(path, cal):
-    """Validate ``cal`` (dict or JSON text), write it atomically, return the validated dict."""
+    """Validate ``cal`` (dict or JSON text), write its board copy atomically, return it.
+
+    The board copy (``calcheck.board_copy``: no solver records) is written with the
+    firmware's ``json.dumps``: the host's pretty writer (``calfile.dumps``) is not
+    needed to read it back, and a 64 KB heap has no room for it.
+    """
     try:
         if isinstance(cal, str):
             checked = calcheck.loads(cal, path)
         else:
             checked = calcheck.validate(cal, path)
-        from dipcal_model.calfile import dumps
-        text = dumps(checked)
+        text = json.dumps(calcheck.board_copy(checked))
+        checked = None
     except MemoryError:
         raise ValueError("%s: this calibration does not fit in the board's free memory; "
                          "push its board copy with `dipcal push`" % path)

@@ -10,6 +10,7 @@ and the installed file keeps loading when a commit is refused.
 """
 
 import gc
+import json
 
 class Out:
     """The mutated file, built in one buffer allocated before the run (a 64 KB heap
@@ -226,5 +227,56 @@ def main(seed=1, count=200, folder="fuzzcal", verbose=False):
     print("fuzz: seed %d, %d cases, %d accepted, %d refused (%d for lack of memory), %d failures"
           % (seed, count, accepted, refused, memory, len(fails)))
     for line in fails[:20]:
+        print("FUZZFAIL " + line)
+    return fails
+
+
+def _full_calibration():
+    cal = json.loads(GOOD)
+    cal["quality"] = {"verdict": "good", "heading_error_deg": 0.8,
+                      "residuals": [0.001 * i for i in range(120)]}
+    cal["solver"] = {"method": "exact", "cost": [1.0 / (i + 1) for i in range(120)]}
+    return cal
+
+
+def save_full(as_text=False, folder="fuzzsave"):
+    """store.save of a host's full calibration (solver records, about 4 KB as text):
+    it writes the board copy, or refuses with ValueError and leaves the file as it was.
+    Run it in a fresh interpreter (it is about the heap)."""
+    import os
+    cal = _full_calibration()
+    if as_text:
+        cal = json.dumps(cal)
+    try:
+        os.mkdir(folder)
+    except OSError:
+        pass
+    path = folder + "/calibration.json"
+    with open(path, "wb") as fh:
+        fh.write(GOOD)
+    fails = []
+    gc.collect()
+    try:
+        saved = store.save(path, cal)
+        cal = None
+        if "solver" in saved and "cost" in saved["solver"]:
+            fails.append("save kept the solver records on the board")
+        saved = None
+        gc.collect()
+        try:
+            if store.load(path)["inclination_deg"] != 54.6:
+                fails.append("the saved calibration reads back wrong")
+        except ValueError as e:
+            if "free memory" not in str(e):
+                fails.append("the saved calibration does not load: %s" % e)
+    except ValueError as e:
+        if not str(e).startswith(path):
+            fails.append("save message %r" % str(e)[:200])
+        if not OUT.same_file(path, GOOD):
+            fails.append("a refused save changed the file on flash")
+    except Exception as e:
+        fails.append("save: %s: %s" % (type(e).__name__, e))
+    print("save_full: %s, %d failures" % ("text" if as_text else "dict", len(fails)))
+    for line in fails:
         print("FUZZFAIL " + line)
     return fails

@@ -43,7 +43,8 @@ def _mpy_tree(dest, root):
                         os.path.join(root, "tests", "mp", name + ".py")], check=True)
 
 
-def test_corpus_on_the_unix_port_at_a_64k_heap_as_mpy():
+def _on_the_unix_port(heap, code):
+    """Run ``code`` under the MicroPython unix port with ``heap``, from .mpy; its stdout."""
     if not CPYTHON:
         raise SkipTest("started from CPython: it runs the MicroPython unix port itself")
     import os
@@ -59,11 +60,23 @@ def test_corpus_on_the_unix_port_at_a_64k_heap_as_mpy():
         work = os.path.join(tmp, "work")
         os.mkdir(work)
         env = dict(os.environ, MICROPYPATH=tree)
-        r = subprocess.run([mp, "-X", "heapsize=" + MPY_HEAP, "-c",
-                            "import _fuzzcal\n_fuzzcal.main(1, %d)" % MPY_CASES],
+        r = subprocess.run([mp, "-X", "heapsize=" + heap, "-c", code],
                            cwd=work, env=env, capture_output=True, text=True, timeout=120)
-    out = r.stdout + r.stderr
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("fuzz: ")]
-    assert r.returncode == 0 and lines, out[-2000:]
-    assert lines[-1].endswith(" 0 failures"), out[-2000:]
+    assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+    return r.stdout
+
+
+def test_corpus_on_the_unix_port_at_a_64k_heap_as_mpy():
+    out = _on_the_unix_port(MPY_HEAP, "import _fuzzcal\n_fuzzcal.main(1, %d)" % MPY_CASES)
+    lines = [ln for ln in out.splitlines() if ln.startswith("fuzz: ")]
+    assert lines and lines[-1].endswith(" 0 failures"), out[-2000:]
     assert "%d cases" % MPY_CASES in lines[-1], lines[-1]
+
+
+def test_save_of_a_full_calibration_on_a_small_heap():
+    # The host's full file (solver records, ~4 KB): the board writes its board copy or
+    # refuses with ValueError, never MemoryError.  80K: on the 64-bit port a 64K heap
+    # holds the reader but not a 4 KB calibration dict built beside it by the test.
+    for form in ("False", "True"):
+        out = _on_the_unix_port("80K", "import _fuzzcal\n_fuzzcal.save_full(%s)" % form)
+        assert "save_full:" in out and out.strip().splitlines()[-1].endswith(" 0 failures"), out
