@@ -27,5 +27,5 @@ def unload(names, had):
             i = m.rfind(".")
             try:  # the package keeps its submodule as an attribute too
                 delattr(sys.modules[m[:i]], m[i + 1:])
-            except (AttributeError, KeyError):
+            except Exception:  # a port that cannot delete it: the module just stays
                 pass
