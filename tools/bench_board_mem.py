@@ -8,7 +8,8 @@ whether a whole logging session runs in a small heap.
 1. On the WebAssembly MicroPython in tools/node (micropython.wasm, a 32-bit build, no
    ulab): ``gc.mem_alloc()`` after minus before ``import dipcal_device.apply`` /
    ``import dipcal_device.main_log`` (each after gc.collect(), each in a fresh
-   interpreter), from .py sources and from mpy-cross bytecode; also apply after
+   interpreter; selfcheck too, the post-push check), from .py sources and from
+   mpy-cross bytecode; also apply after
    ``Calibrator.load`` and the heap one ``apply()`` call allocates.
 2. On the MicroPython unix port (.venv/bin/micropython, 64-bit: about twice a 32-bit
    board's heap per object) with ``-X heapsize``: ``main_log.run`` logs a guided
@@ -201,7 +202,7 @@ def main(argv=None):
             cal = repr(_example_cal())
             for form in forms:
                 d = mpy if form == "mpy" else None
-                for mod in ("dipcal_device.apply", "dipcal_device.main_log"):
+                for mod in ("dipcal_device.apply", "dipcal_device.main_log", "dipcal_device.selfcheck"):
                     n = int(_wasm(_PROBE_IMPORT.format(mod=mod), d, tmp, root)[0])
                     print("  %-4s import %-24s %7d bytes (%.1f KB)" % (form, mod, n, n / 1024.0))
                 imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp, root)]

@@ -15,7 +15,7 @@ import time
 from dipcal_model.buf import zeros
 
 from dipcal_device.apply import Calibrator
-from dipcal_model import calfile, logfile
+from dipcal_model import logfile, settings
 from dipcal_model.console import CHECK_PREFIX as PREFIX
 
 LOG_FILE = "dipcal_log.csv"
@@ -63,7 +63,7 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
     c = Calibrator.load(cal_path)
     result = {"file": cal_path, "inclination_deg": c.inclination_deg, "ulab": c.has_ulab()}
     if sensor is not None:
-        errors, warnings = calfile.settings_mismatch(c.cal, calfile.sensor_from_meta(sensor.meta))
+        errors, warnings = settings.settings_mismatch(c.cal, settings.sensor_from_meta(sensor.meta))
         result["settings_errors"] = errors
         result["settings_warnings"] = warnings
         buf = zeros(9)
