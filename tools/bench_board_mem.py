@@ -6,11 +6,11 @@ whether a whole logging session runs in a small heap.
     python3 tools/bench_board_mem.py --heap 64K --no-wasm
 
 1. On the WebAssembly MicroPython in tools/node (micropython.wasm, a 32-bit build, no
-   ulab): ``gc.mem_alloc()`` after minus before ``import dipcal_device.apply`` /
-   ``import dipcal_device.main_log`` (each after gc.collect(), each in a fresh
-   interpreter; selfcheck too, the post-push check), from .py sources and from
-   mpy-cross bytecode; also apply after
-   ``Calibrator.load`` and the heap one ``apply()`` call allocates.
+   ulab): ``gc.mem_alloc()`` after minus before ``import dipcal_device.apply``,
+   ``import dipcal_device.main_log`` and ``import dipcal_device.selfcheck`` (the
+   post-push check), each after gc.collect() and in a fresh interpreter, from .py
+   sources and from mpy-cross bytecode; and the heap one ``apply()`` call allocates.
+   Apply after ``Calibrator.load`` is measured on the unix port (see below).
 2. On the MicroPython unix port (.venv/bin/micropython, 64-bit: about twice a 32-bit
    board's heap per object) with ``-X heapsize``: ``main_log.run`` logs a guided
    12-pose session (still detection, log written to a file) from .mpy, fed by a small
