@@ -21,12 +21,15 @@ from dipcal_model.console import CHECK_PREFIX as PREFIX
 LOG_FILE = "dipcal_log.csv"
 
 
+def _bad_number(v):
+    return isinstance(v, float) and (v != v or v in (float("inf"), float("-inf")))
+
+
 def _json(d):
     """JSON text of the record; a non-finite number (a dead sensor) becomes null, never
     the bare ``nan`` that MicroPython's json.dumps prints and no JSON reader accepts."""
     for k in d:
-        v = d[k]
-        if isinstance(v, float) and (v != v or v in (float("inf"), float("-inf"))):
+        if _bad_number(d[k]):
             d[k] = None
     return json.dumps(d)
 
@@ -85,6 +88,8 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
         except (ValueError, ZeroDivisionError) as e:
             # A dead or unplugged sensor reads zeros: say so instead of failing the push.
             chk = {"note": "the sensor's readings give no direction (%s): is it connected?" % e}
+        if [k for k in chk if _bad_number(chk[k])]:
+            chk = {"note": "the sensor's readings are not finite numbers: is it connected?"}
         for k in chk:
             result[k] = chk[k]
     print(PREFIX + _json(result))

@@ -14,3 +14,24 @@ def test_non_finite_numbers_become_null():
     back = json.loads(text)
     assert back == {"accel_norm": None, "mag_norm": None, "dip_deg": None, "ok": 1.5}, back
     assert selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK "
+
+
+class _NanSensor:
+    """A sensor whose reads are not numbers (a driver that failed mid-read)."""
+    has_gyro = False
+    meta = {"sensor": "LSM9DS1", "accel_unit": "g", "mag_unit": "gauss"}
+
+    def read(self, out):
+        for i in range(len(out)):
+            out[i] = float("nan")
+
+
+def test_a_sensor_reading_nan_gives_a_note_not_numbers():
+    from _calfixtures import example_cal
+    from _mptest import tmpdir
+    from dipcal_device import store
+    p = tmpdir() + "/calibration.json"
+    store.save(p, example_cal())
+    res = selfcheck.run(p, _NanSensor(), n=2, dt_ms=0)
+    assert "note" in res and "accel_norm" not in res, res
+    assert json.loads(selfcheck._json(dict(res)))["file"] == p
