@@ -7,8 +7,8 @@ Functions take the logger's Session (dipcal_device.logger), whose output state t
 Example (what Session.start does)::
 
     from dipcal_device import logio
-    logio.open_log(sess)
-    logio.write(sess, "t_ms,pose,...\\n")
+    head = logio.open_log(sess)     # the log's header text
+    logio.write(sess, head)
 """
 
 import sys
