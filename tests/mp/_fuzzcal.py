@@ -280,3 +280,22 @@ def save_full(as_text=False, folder="fuzzsave"):
     for line in fails:
         print("FUZZFAIL " + line)
     return fails
+
+
+def verdicts(seed=5, count=2000):
+    """'1' (accepted) or '0' (refused) per mutated file under calcheck.loads, the rule
+    both ends apply: the host and the board must print the same string."""
+    from dipcal_model import calcheck
+    r = Rand(seed)
+    out = OUT
+    marks = bytearray(count)
+    for case in range(count):
+        mutate(GOOD, r, out)
+        if out.count:  # padding: only the size-independent part matters here
+            out.add(out.pad * min(out.count, 600))
+        try:
+            calcheck.loads(bytes(out.mv[:out.n]), "x")
+            marks[case] = 0x31
+        except ValueError:
+            marks[case] = 0x30
+    return marks.decode()

@@ -80,3 +80,14 @@ def test_save_of_a_full_calibration_on_a_small_heap():
     for form in ("False", "True"):
         out = _on_the_unix_port("80K", "import _fuzzcal\n_fuzzcal.save_full(%s)" % form)
         assert "save_full:" in out and out.strip().splitlines()[-1].endswith(" 0 failures"), out
+
+
+def test_host_and_board_give_the_same_verdict_on_every_mutated_file():
+    # The one rule (issue 9, item 14): CPython here, MicroPython there, same bytes.
+    want = _fuzzcal.verdicts(5, 2000)
+    out = _on_the_unix_port("512K", "import _fuzzcal\nprint('V', _fuzzcal.verdicts(5, 2000))")
+    got = [ln[2:] for ln in out.splitlines() if ln.startswith("V ")]
+    assert got and len(got[0]) == 2000, out[-500:]
+    diff = [i for i in range(2000) if got[0][i] != want[i]]
+    assert not diff, "cases %s differ (host %s, board %s)" % (diff[:10], want[diff[0]], got[0][diff[0]])
+    assert 50 < want.count("1") < 1950, want.count("1")
