@@ -14,13 +14,26 @@ A driver you have instead: ``sensor_kw={"driver": "lsm9ds1"}`` (or "adafruit_lsm
 
 Any other IMU: ``main_log.run(sensor=sensors.FunctionSensor(fn, ...))``.
 Every other keyword goes to ``logger.Session`` (out, path, still_ms, led, append, raw, ...).
-Returns the session summary (dict); the console protocol is in logger.py.
+Returns the session summary (dict); the console protocol is dipcal_model.console.
 """
 
 import sys
 
-from dipcal_device import config, logger
+from dipcal_device import logger, shims
 from dipcal_device.sensors import make_sensor  # noqa: F401  (part of this module's API)
+
+BOARD_FILE = "dipcal_board.json"  # config.BOARD_FILE
+
+
+def _save_config(open_kw, settings):
+    """config.save with the module imported for the call only (the session's heap keeps none of it)."""
+    import dipcal_device
+    had = dipcal_device.loaded(("dipcal_device.config",))
+    from dipcal_device import config
+    try:
+        return config.save(open_kw, settings)
+    finally:
+        dipcal_device.unload(("dipcal_device.config",), had)
 
 
 def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_kw=None,
@@ -39,17 +52,17 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
             if scl is not None:
                 open_kw["scl"] = scl
                 open_kw["sda"] = sda
-        if not config.save(open_kw, sensor.meta):
+        if not _save_config(open_kw, sensor.meta):
             print("INFO cannot write %s (flash read-only or full): push cannot check "
-                  "the sensor settings" % config.BOARD_FILE)
+                  "the sensor settings" % BOARD_FILE)
     if "out" not in session_kw:
         session_kw["out"] = "auto" if sys.implementation.name == "circuitpython" else "file"
     if console is True:
-        console = logger.StdinCommands()
+        console = shims.StdinCommands()
     elif console is False:
         console = None
+    sess = logger.Session(sensor, plan=plan, console=console, **session_kw)
     try:
-        sess = logger.Session(sensor, plan=plan, console=console, **session_kw)
         return sess.run(max_ms)
     except OSError:
-        return None  # the ERROR line was printed
+        return sess.summary()  # the ERROR and DONE lines were printed; reason 'error'

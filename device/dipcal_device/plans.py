@@ -31,32 +31,31 @@ Example::
     plans.coverage([(0, 0, 1.0)])  # (covered, total, gap_deg, missing_names)
 """
 
-import math
+from dipcal_model.linalg3 import angle_deg, unit  # noqa: F401  (plans.unit, plans.angle_deg)
 
 HEADINGS = ("away from you", "to your left", "toward you", "to your right")
 _AXIS_WORDS = {"X": "front edge (+X) pointing", "Y": "left edge (+Y) pointing",
                "Z": "chip side (+Z) facing"}
 
-_S = 0.7071067811865476
-
-# (up in board axes, placement, horizontal reference axis)
+# (up in board axes, placement, horizontal reference axis).  Small integers: a float
+# constant is a heap object on most ports; targets get unit vectors (floats) when made.
 FACES = (
-    ((0.0, 0.0, 1.0), "lay the board flat, chip side up", "X"),
-    ((0.0, -1.0, 0.0), "stand the board on its left edge", "Z"),
-    ((0.0, 0.0, -1.0), "lay the board flat, chip side down", "X"),
-    ((0.0, 1.0, 0.0), "stand the board on its right edge", "Z"),
-    ((-1.0, 0.0, 0.0), "stand the board on its front edge", "Z"),
-    ((1.0, 0.0, 0.0), "stand the board on its back edge", "Z"),
+    ((0, 0, 1), "lay the board flat, chip side up", "X"),
+    ((0, -1, 0), "stand the board on its left edge", "Z"),
+    ((0, 0, -1), "lay the board flat, chip side down", "X"),
+    ((0, 1, 0), "stand the board on its right edge", "Z"),
+    ((-1, 0, 0), "stand the board on its front edge", "Z"),
+    ((1, 0, 0), "stand the board on its back edge", "Z"),
 )
 
 _PLAN12 = (
     (FACES[0], 0), (FACES[1], 1), (FACES[2], 2), (FACES[3], 3), (FACES[4], 0), (FACES[5], 2),
-    (((_S, _S, 0.0), "stand the board on its back-right corner, tilted 45 deg", "Z"), 1),
-    (((-_S, -_S, 0.0), "stand the board on its front-left corner, tilted 45 deg", "Z"), 3),
-    (((_S, 0.0, _S), "chip side up, tilted 45 deg resting on its back edge", "Y"), 0),
-    (((-_S, 0.0, -_S), "chip side down, tilted 45 deg resting on its front edge", "Y"), 2),
-    (((0.0, _S, _S), "chip side up, tilted 45 deg resting on its right edge", "X"), 1),
-    (((0.0, -_S, -_S), "chip side down, tilted 45 deg resting on its left edge", "X"), 3),
+    (((1, 1, 0), "stand the board on its back-right corner, tilted 45 deg", "Z"), 1),
+    (((-1, -1, 0), "stand the board on its front-left corner, tilted 45 deg", "Z"), 3),
+    (((1, 0, 1), "chip side up, tilted 45 deg resting on its back edge", "Y"), 0),
+    (((-1, 0, -1), "chip side down, tilted 45 deg resting on its front edge", "Y"), 2),
+    (((0, 1, 1), "chip side up, tilted 45 deg resting on its right edge", "X"), 1),
+    (((0, -1, -1), "chip side down, tilted 45 deg resting on its left edge", "X"), 3),
 )
 
 
@@ -96,7 +95,7 @@ def plan12():
     t = []
     for i in range(len(_PLAN12)):
         (up, text, ref), h = _PLAN12[i]
-        t.append(Target(i + 1, up, text, ref, h))
+        t.append(Target(i + 1, unit(up), text, ref, h))
     return Plan("12", tuple(t), False)
 
 
@@ -104,6 +103,7 @@ def plan24():
     t = []
     for f in range(len(FACES)):
         up, text, ref = FACES[f]
+        up = unit(up)
         for h in range(4):
             t.append(Target(len(t) + 1, up, text, ref, h, f))
     return Plan("24", tuple(t), True)
@@ -122,41 +122,27 @@ def get(name):
 
 # --- geometry ---
 
-def unit(v):
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if n == 0.0:
-        raise ValueError("zero vector has no direction")
-    return (v[0] / n, v[1] / n, v[2] / n)
+COVER_DEG = 50.0
+N_REFERENCE = 26
 
 
-def angle_deg(u, v):
-    """Angle between two unit vectors, degrees (robust near 0 and 180)."""
-    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    if d > 1.0:
-        d = 1.0
-    elif d < -1.0:
-        d = -1.0
-    return math.degrees(math.acos(d))
-
-
-# 26 reference directions: 6 faces, 12 edges, 8 corners of a cube.
-def _refs():
-    out = []
+def references():
+    """The 26 reference directions (6 faces, 12 edges, 8 corners of a cube) as (unit
+    vector, components), made on demand: a table would keep 130 objects on the heap."""
     for x in (-1, 0, 1):
         for y in (-1, 0, 1):
             for z in (-1, 0, 1):
-                if x == 0 and y == 0 and z == 0:
-                    continue
-                name = ""
-                for s, a in ((x, "X"), (y, "Y"), (z, "Z")):
-                    if s:
-                        name += ("+" if s > 0 else "-") + a
-                out.append((unit((x, y, z)), name))
-    return tuple(out)
+                if x or y or z:
+                    yield unit((x, y, z)), (x, y, z)
 
 
-REFERENCE = _refs()
-COVER_DEG = 50.0
+def ref_name(xyz):
+    """'+X+Y-Z' for the reference direction with components (1, 1, -1)."""
+    name = ""
+    for i in range(3):
+        if xyz[i]:
+            name += ("+" if xyz[i] > 0 else "-") + "XYZ"[i]
+    return name
 
 
 def coverage(ups, count=None, cover_deg=COVER_DEG):
@@ -170,7 +156,7 @@ def coverage(ups, count=None, cover_deg=COVER_DEG):
     covered = 0
     gap = 0.0
     missing = []
-    for ref, name in REFERENCE:
+    for ref, xyz in references():
         best = 180.0
         for i in range(count):
             a = angle_deg(ref, ups[i])
@@ -179,7 +165,7 @@ def coverage(ups, count=None, cover_deg=COVER_DEG):
         if best <= cover_deg + 1e-6:
             covered += 1
         else:
-            missing.append(name)
+            missing.append(ref_name(xyz))
         if best > gap:
             gap = best
-    return covered, len(REFERENCE), gap, missing
+    return covered, N_REFERENCE, gap, missing

@@ -15,10 +15,23 @@ import time
 from dipcal_model.buf import zeros
 
 from dipcal_device.apply import Calibrator
-from dipcal_model import calfile, logfile
+from dipcal_model import logfile, settings
+from dipcal_model.console import CHECK_PREFIX as PREFIX
 
 LOG_FILE = "dipcal_log.csv"
-PREFIX = "DIPCAL-CHECK "
+
+
+def _bad_number(v):
+    return isinstance(v, float) and (v != v or v in (float("inf"), float("-inf")))
+
+
+def _json(d):
+    """JSON text of the record; a non-finite number (a dead sensor) becomes null, never
+    the bare ``nan`` that MicroPython's json.dumps prints and no JSON reader accepts."""
+    for k in d:
+        if _bad_number(d[k]):
+            d[k] = None
+    return json.dumps(d)
 
 
 def _log_meta(path):
@@ -44,7 +57,7 @@ def board_settings(log_file=LOG_FILE):
 
 
 def print_settings():
-    print(PREFIX + json.dumps({"settings": board_settings()}))
+    print(PREFIX + _json({"settings": board_settings()}))
 
 
 def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
@@ -53,7 +66,7 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
     c = Calibrator.load(cal_path)
     result = {"file": cal_path, "inclination_deg": c.inclination_deg, "ulab": c.has_ulab()}
     if sensor is not None:
-        errors, warnings = calfile.settings_mismatch(c.cal, calfile.sensor_from_meta(sensor.meta))
+        errors, warnings = settings.settings_mismatch(c.cal, settings.sensor_from_meta(sensor.meta))
         result["settings_errors"] = errors
         result["settings_warnings"] = warnings
         buf = zeros(9)
@@ -75,9 +88,11 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
         except (ValueError, ZeroDivisionError) as e:
             # A dead or unplugged sensor reads zeros: say so instead of failing the push.
             chk = {"note": "the sensor's readings give no direction (%s): is it connected?" % e}
+        if [k for k in chk if _bad_number(chk[k])]:
+            chk = {"note": "the sensor's readings are not finite numbers: is it connected?"}
         for k in chk:
             result[k] = chk[k]
-    print(PREFIX + json.dumps(result))
+    print(PREFIX + _json(result))
     return result
 
 

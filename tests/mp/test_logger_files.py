@@ -11,7 +11,7 @@ import os
 import sys
 
 import sim_lsm9ds1 as sim
-from dipcal_device import fs, logger, plans, sensors
+from dipcal_device import fs, logfiles, logger, logopen, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
 
@@ -177,17 +177,17 @@ def test_aborted_sessions_never_lose_an_earlier_log():
     for _ in range(2):   # and again, twice: the aborted logs are replaced, the old one stays
         s2, cap2, _, _, _ = _session(motion, path=path)
         s2.run(max_ms=100)
-    with open(logger._old_name(path)) as fh:
+    with open(logfiles.old_name(path)) as fh:
         assert fh.read() == precious
-    assert not fs.exists(logger._old_name(path, 2))
+    assert not fs.exists(logfiles.old_name(path, 2))
     # A session with poses is kept too, under the next free name.
     s3, _, _, _, _ = _session(motion, path=path)
     s3.run(max_ms=motion.duration_ms)
     s4, _, _, _, _ = _session(motion, path=path)
     s4.run(max_ms=100)
-    with open(logger._old_name(path, 2)) as fh:
+    with open(logfiles.old_name(path, 2)) as fh:
         assert len(logfile.parse(fh, "old2").rows) == 2
-    with open(logger._old_name(path)) as fh:
+    with open(logfiles.old_name(path)) as fh:
         assert fh.read() == precious
 
 
@@ -212,3 +212,47 @@ def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
     assert cap.lines[-1].startswith("DONE reason=error")
     log = _parse(sess.path)
     assert 1 <= len(log.rows) == res["poses"] < 5
+
+
+def test_append_on_a_filesystem_code_cannot_write():
+    # CircuitPython's drive is read-only to code; here the "log" is a folder, which
+    # open() refuses with OSError just the same (issue 9, item 15).
+    from dipcal_device import main_log
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(3000)
+    d = sim.tmp_dir("ro")
+    path = d + "/log.csv"
+    os.mkdir(path)
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="auto", append=True, path=path)
+    res = sess.run(max_ms=2500)
+    assert [w for w in cap.tagged("WARN") if "streaming over serial instead" in w], cap.lines[:5]
+    assert res["poses"] == 1 and len(cap.tagged("LOG")) > 5 and cap.tagged("DONE")
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="file", append=True, path=path)
+    try:
+        sess.run(max_ms=2500)
+    except OSError:
+        pass
+    else:
+        raise AssertionError("out='file' on a folder did not fail")
+    assert cap.tagged("ERROR") and cap.tagged("DONE")[0].startswith("reason=error"), cap.lines
+    clock, chip, bus = _board(motion)
+    cap = sim.Capture()
+    res = main_log.run(plan="free", sensor=_mip(bus), console=False, max_ms=2500, out="file",
+                       append=True, path=path, clock=clock, printer=cap)
+    assert isinstance(res, dict) and res["reason"] == "error", res
+
+
+def test_rows_are_logfile_format_rows():
+    # The session formats rows with templates made by logfile.format_row (logopen.prepare):
+    # the same text as logfile.format_row itself, for every kind of number.
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(100)
+    sess, cap, chip, bus, clock = _session(motion, plan="free", out="serial", raw=True)
+    logopen.prepare(sess)
+    k = sess.k
+    rng = sim.Rng(3)
+    for i in range(200):
+        floats = [rng.gauss() * 10.0 ** (i % 13 - 6) for c in range(2 * k)]
+        vals = [i * 997, i, str(i % 13) if i % 3 else "-", 50] + floats
+        assert sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals
+        raw = [i * 20 - 5000, i] + floats[:k]
+        assert sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw
+    assert sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head
