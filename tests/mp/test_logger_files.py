@@ -236,7 +236,7 @@ def test_append_on_a_filesystem_code_cannot_write():
     assert cap.tagged("ERROR") and cap.tagged("DONE")[0].startswith("reason=error"), cap.lines
     clock, chip, bus = _board(motion)
     cap = sim.Capture()
-    res = main_log.run(plan="free", sensor=_mip(bus), console=False, max_ms=2500, out="file",
+    res = main_log.run(plan="free", sensor=_reader(bus), console=False, max_ms=2500, out="file",
                        append=True, path=path, clock=clock, printer=cap)
     assert isinstance(res, dict) and res["reason"] == "error", res
 
