@@ -189,9 +189,11 @@ def validate(cal, source="calibration"):
         for key in dist:
             if key not in DISTURBANCE_KEYS:
                 _fail(source, "disturbance.%s is not one of %s%s" % (key, ", ".join(DISTURBANCE_KEYS), _FIX))
-            v = _number(source, "disturbance." + key, dist[key])
-            if v < 0:
-                _fail(source, "disturbance.%s must be >= 0, got %r%s" % (key, v, _FIX))
+        for key in DISTURBANCE_KEYS:
+            # all three, each > 0: a zero threshold would flag every sample
+            v = _number(source, "disturbance." + key, dist.get(key))
+            if v <= 0:
+                _fail(source, "disturbance.%s must be positive, got %r%s" % (key, v, _FIX))
             d[key] = v
         out["disturbance"] = d
     return out

@@ -291,8 +291,10 @@ def test_disturbance_is_optional_checked_and_kept_in_the_board_copy():
         raise AssertionError(repr(out.get("disturbance")))
     if calfile.loads(calfile.dumps(out))["disturbance"]["dip_deg"] != 5.0:
         raise AssertionError("disturbance lost in a round trip")
-    for bad, word in (({"accel_norm": -1.0}, ">= 0"), ({"mag_norm": "x"}, "must be a number"),
-                      ({"other": 1.0}, "not one of"), ([1.0], "must be an object")):
+    full = {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}
+    for bad, word in ((dict(full, accel_norm=-1.0), "must be positive"), (dict(full, dip_deg=0.0), "must be positive"),
+                      (dict(full, mag_norm="x"), "must be a number"), ({"accel_norm": 0.05}, "disturbance.mag_norm"),
+                      (dict(full, other=1.0), "not one of"), ([1.0], "must be an object")):
         cal = example_cal()
         cal["disturbance"] = bad
         _rejects(cal, word)
