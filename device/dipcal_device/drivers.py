@@ -8,9 +8,12 @@ through the same I2C bus (``lsm9ds1reg.configure``), reads it back, records the 
 with the datasheet sensitivities.  That works around the micropython-lib driver's defects
 (v1.0.0) from outside:
 
-* its magnetometer rate write ``0x40 | (magnet_odr << 2)`` overflows a byte (MicroPython keeps
-  the low byte: 0x40 = 0.625 Hz): the adapter constructs it with
-  ``magnet_odr=20`` (0x50, fits) and rewrites CTRL_REG1_M / CTRL_REG4_M;
+* it writes the five magnetometer control registers in one transfer without the sub-address
+  MSB, which the magnetometer needs to auto-increment (datasheet 5.1.1), and its rate byte
+  ``0x40 | (magnet_odr << 2)`` overflows for 80 Hz: the magnetometer ends at 0.625 Hz or
+  powered down, depending on the die, with its range unset.  The adapter constructs it with
+  ``magnet_odr=20`` (fits a byte) and rewrites all five magnetometer control registers one
+  byte at a time, with the ranges the driver was given;
 * its sensitivities are 32768/full-scale (gauss x0.872, dps x0.853, +-16 g x0.667): unused,
   counts are converted here;
 * its 2000 dps setting writes FS_G=0b10 (not a valid code): rewritten as 0b11;
@@ -63,6 +66,11 @@ class MipLSM9DS1(LSM9DS1):
                                gyro_odr=xg_odr_hz, gyro_scale=gyro_scale, accel_odr=xg_odr_hz,
                                accel_scale=accel_scale, magnet_odr=20, magnet_scale=magnet_scale)
             ranges = (accel_scale, gyro_scale, magnet_scale)
+        else:
+            # the ranges the user gave the driver (its scale factors are 32768/full scale); the
+            # magnetometer's may never have reached the chip (see the module docstring)
+            ranges = (round(32768 / imu.accel_scale), round(32768 / imu.gyro_scale),
+                      round(32768 / imu.scale_factor_magnet))
         self.imu = imu
         self._setup(MemRegs(imu.bus), imu.address_imu, imu.address_magnet, counts, noise,
                     xg_odr_hz, mag_odr_hz, ranges[0], ranges[1], ranges[2])

@@ -59,20 +59,39 @@ CHECKS = {
         print("driver", lsm9ds1.__file__)
     """ % DRIVER_DIR,
     "mag_odr": """
-        # The driver's default magnet_odr=80: 0x40 | (80 << 2) keeps only its low byte, 0x40
-        clock, chip, bus = board()
-        imu = lsm9ds1.LSM9DS1(bus)
-        assert bus.writes_to(0x1E, 0x20)[0] == 0x40 and chip.mag_odr() == 0.625
-        s = drivers.MipLSM9DS1(imu=imu)
-        assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0 and chip.m[0x23] == 0x0C
-        assert s.meta["mag_odr_hz"] == 80.0 and s.meta["mag_mode"] == "ultra-high-performance"
-        assert s.meta["accel_odr_hz"] == 59.5 and chip.xg_odr() == 59.5   # the driver's 952 Hz
-        # Built by the adapter: magnet_odr=20 (0x50 fits a byte), then the logger's 0x7C
-        clock, chip, bus = board()
-        s = drivers.MipLSM9DS1(i2c=bus)
-        w = bus.writes_to(0x1E, 0x20)
-        assert w[0] == 0x50 and w[-1] == 0x7C, w
-        assert s.meta["driver"] == "micropython-lib lsm9ds1" and type(s.imu) is lsm9ds1.LSM9DS1
+        # Both magnetometer write rules: the datasheet's (no auto-increment without the
+        # sub-address MSB, the default) and auto-increment on every multi-byte write.
+        for autoinc in (False, True):
+            clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0.2, -0.3, 0.93))).still(2000),
+                                              mag_write_autoinc=autoinc)
+            # The driver's default magnet_odr=80: 0x40 | (80 << 2) keeps only its low byte, 0x40
+            imu = lsm9ds1.LSM9DS1(bus, magnet_scale=8)
+            if autoinc:
+                assert chip.m[0x20] == 0x40 and chip.mag_odr() == 0.625 and chip.mag_on()
+                assert chip.m[0x21] == 0x20                      # its 8 gauss arrived
+            else:
+                # all five bytes land in CTRL_REG1_M, the last (0x00) stays: 0.625 Hz, and
+                # CTRL_REG3_M keeps its reset value 0x03: powered down; range never set
+                assert bus.writes_to(0x1E, 0x20) == [0x40, 0x20, 0x00, 0x08, 0x00]
+                assert chip.m[0x20] == 0x00 and chip.m[0x22] == 0x03 and not chip.mag_on()
+                assert chip.m[0x21] == 0x00
+            s = drivers.MipLSM9DS1(imu=imu)
+            assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0 and chip.m[0x23] == 0x0C
+            assert chip.mag_on() and chip.m[0x21] == 0x20 and s.meta["mag_range_gauss"] == 8
+            assert s.meta["mag_odr_hz"] == 80.0 and s.meta["mag_mode"] == "ultra-high-performance"
+            assert s.meta["accel_odr_hz"] == 59.5 and chip.xg_odr() == 59.5   # the driver's 952 Hz
+            # every magnetometer write of the adapter is one byte
+            n = len(bus.writes)
+            s2 = drivers.MipLSM9DS1(imu=imu)
+            assert [w for w in bus.writes[n:] if w[0] == 0x1E and len(w[2]) != 1] == []
+            # Built by the adapter: magnet_odr=20 (0x50 fits a byte), then the logger's 0x7C
+            clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0, 0, 1))).still(500),
+                                              mag_write_autoinc=autoinc)
+            s = drivers.MipLSM9DS1(i2c=bus)
+            w = bus.writes_to(0x1E, 0x20)
+            assert w[0] == 0x50 and w[-1] == 0x7C, w
+            assert s.meta["driver"] == "micropython-lib lsm9ds1" and type(s.imu) is lsm9ds1.LSM9DS1
+            print("mag write autoinc", autoinc, "ok")
     """,
     "sensitivities": """
         clock, chip, bus = board()
@@ -155,6 +174,8 @@ def _micropython(code, tmp_path):
 def test_adapter_with_the_real_driver_under_micropython(name, tmp_path):
     r = _micropython(CHECKS[name], tmp_path)
     assert r.returncode == 0 and "CHECK OK" in r.stdout, r.stdout + r.stderr
+    if name == "mag_odr":
+        assert "mag write autoinc False ok" in r.stdout and "mag write autoinc True ok" in r.stdout
     if name == "calibrate_magnet":
         assert "calibrate_magnet raises" in r.stdout
 

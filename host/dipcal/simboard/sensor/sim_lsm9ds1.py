@@ -12,7 +12,9 @@
   (a dict with accel/mag T and h, like a calibration file).
 * ``SimLSM9DS1``: the two I2C devices (accel/gyro 0x6B|0x6A, mag 0x1E|0x1C) with their
   register files, reset values, soft reset, WHO_AM_I, auto-increment (XG: IF_ADD_INC;
-  mag: sub-address MSB on reads), FS and ODR bits used for the conversion and the sample
+  mag: sub-address MSB, for reads and writes as datasheet section 5.1.1 says;
+  ``mag_write_autoinc=True`` makes every multi-byte mag write auto-increment instead),
+  FS and ODR bits used for the conversion and the sample
   rate, FIFO_SRC (unread samples while FIFO_EN and a FIFO mode are on, each accel read
   takes one; 0 in bypass mode; the OUT registers always hold the newest sample).
 * ``SimBus``: one bus object speaking both machine.I2C (``readfrom_mem_into``,
@@ -372,8 +374,12 @@ def _put16(regs, at, v):
 class SimLSM9DS1:
     """The two LSM9DS1 dies on one bus, driven by a Motion, an ErrorModel and a SimClock."""
 
-    def __init__(self, motion, model=None, clock=None, xg_address=0x6B, mag_address=0x1E):
+    def __init__(self, motion, model=None, clock=None, xg_address=0x6B, mag_address=0x1E,
+                 mag_write_autoinc=False):
         self.motion = motion
+        # False: the datasheet (5.1.1): a multi-byte magnetometer write auto-increments only
+        # with the sub-address MSB set; without it every byte lands in the same register.
+        self.mag_write_autoinc = mag_write_autoinc
         self.model = model or ErrorModel()
         self.clock = clock or SimClock()
         self.xg_address = xg_address
@@ -478,12 +484,14 @@ class SimLSM9DS1:
             self._fifo_sync(int(self.clock.t_us / 1000.0 * odr / 1000.0) if odr else 0)
         else:
             r = reg & 0x7F
-            for b in data:  # mag writes observed to auto-increment
+            inc = self.mag_write_autoinc or reg & 0x80
+            for b in data:
                 self.m[r] = b
                 if r == 0x21 and b & 0x04:  # SOFT_RST
                     self.reset_mag()
                     self.m[0x21] = (b & ~0x0C) & 0xFF
-                r = (r + 1) & 0x7F
+                if inc:
+                    r = (r + 1) & 0x7F
 
     def read(self, addr, reg, n):
         self._update()
@@ -615,12 +623,20 @@ class SimBus:
         pass
 
     def writes_to(self, addr, reg):
-        """Recorded writes touching register ``reg`` of ``addr`` (value landing there), in order,
-        assuming auto-increment across multi-byte writes."""
+        """Recorded values landing in register ``reg`` of ``addr``, in order: accel/gyro writes
+        taken as auto-incrementing (IF_ADD_INC, on after reset), magnetometer writes as the
+        chip's rule says (sub-address MSB, or ``mag_write_autoinc``)."""
         out = []
+        chip = self.chip
         for a, r, data in self.writes:
+            if a != addr:
+                continue
+            inc = a != chip.mag_address or chip.mag_write_autoinc or r & 0x80
             r &= 0x7F
-            if a == addr and r <= reg < r + len(data):
+            if not inc:
+                if r == reg:
+                    out.extend(data)
+            elif r <= reg < r + len(data):
                 out.append(data[reg - r])
         return out
 
@@ -650,10 +666,10 @@ def guided_motion(targets, hold_ms=2500, move_ms=1500, first_hold_ms=None):
     return m
 
 
-def make_board(motion, params=None, seed=1, xg_address=0x6B, mag_address=0x1E):
-    """(clock, chip, bus) for a motion."""
+def make_board(motion, params=None, seed=1, xg_address=0x6B, mag_address=0x1E, **chip_kw):
+    """(clock, chip, bus) for a motion; ``chip_kw`` go to SimLSM9DS1 (mag_write_autoinc)."""
     clock = SimClock()
-    chip = SimLSM9DS1(motion, ErrorModel(params, seed), clock, xg_address, mag_address)
+    chip = SimLSM9DS1(motion, ErrorModel(params, seed), clock, xg_address, mag_address, **chip_kw)
     return clock, chip, SimBus(chip, clock)
 
 
