@@ -130,16 +130,26 @@ def check_ids(regs, addr_xg, addr_mag):
                       "check wiring and addresses" % (addr_xg, addr_mag, xg, mag))
 
 
-def reset(regs, addr_xg, addr_mag):
-    """Software reset of both dies (registers to their datasheet defaults)."""
-    regs.write(addr_xg, _CTRL_REG8, _SW_RESET)
-    regs.write(addr_mag, _CTRL_REG2_M, _SOFT_RST)
+def _wait_clear(regs, addr, reg, bit, die):
+    # the reset bit clears itself when the die is done: poll it, ~50 ms at most
     import time
-    sleep_ms = getattr(time, "sleep_ms", None)
-    if sleep_ms is not None:
-        sleep_ms(2)
-    else:
-        time.sleep(0.002)
+    for _ in range(50):
+        if not regs.read(addr, reg) & bit:
+            return
+        if hasattr(time, "sleep_ms"):
+            time.sleep_ms(1)
+        else:
+            time.sleep(0.001)
+    raise OSError("LSM9DS1 %s at 0x%02x did not finish its reset within 50 ms; check its power "
+                  "and wiring" % (die, addr))
+
+
+def reset(regs, addr_xg, addr_mag):
+    """Software reset of both dies (registers to their datasheet defaults), waiting for each."""
+    regs.write(addr_xg, _CTRL_REG8, _SW_RESET)
+    _wait_clear(regs, addr_xg, _CTRL_REG8, 0x01, "accel/gyro")
+    regs.write(addr_mag, _CTRL_REG2_M, _SOFT_RST)
+    _wait_clear(regs, addr_mag, _CTRL_REG2_M, _SOFT_RST, "magnetometer")
 
 
 def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode=3,
@@ -186,7 +196,8 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode
     for addr, reg, val in plan:
         back = regs.read(addr, reg)
         if back != val:
-            raise OSError("LSM9DS1 register 0x%02x at 0x%02x reads 0x%02x after writing 0x%02x"
+            raise OSError("LSM9DS1 register 0x%02x at 0x%02x reads 0x%02x after writing 0x%02x; "
+                          "check power and wiring, and that no other program uses the bus"
                           % (reg, addr, back, val))
     # Settings as read back from the chip
     g1 = regs.read(addr_xg, _CTRL_REG1_G)

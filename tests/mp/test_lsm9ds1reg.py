@@ -57,6 +57,44 @@ def test_resets_then_writes_and_reads_back_the_logger_settings():
     assert s.has_gyro and s.mag_per_gauss == 1.0
 
 
+def test_reset_waits_for_the_self_clearing_bits():
+    # each reset bit reads 1 for 3 ms after its write (every bus read costs ~0.1 ms here)
+    clock, chip, bus = _board(reset_us=3000)
+    n0 = bus.reads
+    LSM9DS1(bus)
+    assert bus.reads - n0 > 40, bus.reads - n0       # polled, not a fixed wait
+    assert chip.xg[0x22] == 0x44 and chip.m[0x21] == 0x00 and chip.m[0x20] == 0x7C
+    # a fixed 2 ms would have read the registers while the dies were still resetting
+    clock, chip, bus = _board(reset_us=3000)
+    bus.writeto_mem(0x6B, 0x22, bytes([0x05]))
+    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01
+    clock.sleep_ms(3)
+    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04
+
+
+def test_a_reset_that_never_ends_names_the_die():
+    clock, chip, bus = _board(reset_us=(None, 60))
+    e = raises(OSError, LSM9DS1, bus)
+    assert "accel/gyro at 0x6b did not finish its reset within 50 ms" in str(e), e
+    clock, chip, bus = _board(reset_us=(60, None))
+    e = raises(OSError, LSM9DS1, bus)
+    assert "magnetometer at 0x1e did not finish its reset" in str(e) and "power" in str(e), e
+
+
+def test_a_register_that_does_not_read_back_says_what_to_check():
+    clock, chip, bus = _board()
+    write = chip.write
+
+    def stuck(addr, reg, data):       # CTRL_REG1_M keeps what another program wrote
+        write(addr, reg, data)
+        if addr == 0x1E and reg & 0x7F == 0x20:
+            chip.m[0x20] = 0x10
+    chip.write = stuck
+    e = raises(OSError, LSM9DS1, bus)
+    assert "register 0x20 at 0x1e reads 0x10 after writing 0x7c" in str(e), e
+    assert "power and wiring" in str(e) and "no other program uses the bus" in str(e), e
+
+
 def test_datasheet_sensitivities_at_every_range():
     for a_g, m_g, g_dps, ka, km, kg in ((2, 4, 245, 0.061, 0.14, 8.75), (4, 8, 500, 0.122, 0.29, 17.5),
                                           (8, 12, 2000, 0.244, 0.43, 70.0), (16, 16, 245, 0.732, 0.58, 8.75)):

@@ -375,11 +375,17 @@ class SimLSM9DS1:
     """The two LSM9DS1 dies on one bus, driven by a Motion, an ErrorModel and a SimClock."""
 
     def __init__(self, motion, model=None, clock=None, xg_address=0x6B, mag_address=0x1E,
-                 mag_write_autoinc=False):
+                 mag_write_autoinc=False, reset_us=60):
         self.motion = motion
         # False: the datasheet (5.1.1): a multi-byte magnetometer write auto-increments only
         # with the sub-address MSB set; without it every byte lands in the same register.
         self.mag_write_autoinc = mag_write_autoinc
+        # The reset bits (CTRL_REG8 SW_RESET, CTRL_REG2_M SOFT_RST) read 1 until the reset is
+        # done, reset_us after the write; None: a die that never finishes (stuck); a pair
+        # (accel/gyro, magnetometer) gives each die its own.
+        self.reset_us = reset_us if isinstance(reset_us, tuple) else (reset_us, reset_us)
+        self._rst_xg = None
+        self._rst_m = None
         self.model = model or ErrorModel()
         self.clock = clock or SimClock()
         self.xg_address = xg_address
@@ -437,7 +443,21 @@ class SimLSM9DS1:
     def mag_on(self):
         return (self.m[0x22] & 3) == 0
 
+    def _reset_clock(self):
+        t = self.clock.t_us
+        if self._rst_xg is not None and t >= self._rst_xg:
+            self.xg[0x22] &= 0xFE
+            self._rst_xg = None
+        if self._rst_m is not None and t >= self._rst_m:
+            self.m[0x21] &= 0xFB
+            self._rst_m = None
+
+    def _reset_end(self, die):
+        us = self.reset_us[die]
+        return float("inf") if us is None else self.clock.t_us + us
+
     def _update(self):
+        self._reset_clock()
         t_ms = self.clock.t_us / 1000.0
         odr = self.xg_odr()
         if odr:
@@ -475,9 +495,10 @@ class SimLSM9DS1:
             inc = self.xg[0x22] & 0x04
             for b in data:
                 self.xg[r] = b
-                if r == 0x22 and b & 0x01:  # SW_RESET
+                if r == 0x22 and b & 0x01:  # SW_RESET: self-clearing
                     self.reset_xg()
-                    self.xg[0x22] = (b & ~0x01) & 0xFF
+                    self.xg[0x22] = b
+                    self._rst_xg = self._reset_end(0)
                 if inc:
                     r = (r + 1) & 0x7F
             odr = self.xg_odr()
@@ -487,9 +508,10 @@ class SimLSM9DS1:
             inc = self.mag_write_autoinc or reg & 0x80
             for b in data:
                 self.m[r] = b
-                if r == 0x21 and b & 0x04:  # SOFT_RST
+                if r == 0x21 and b & 0x04:  # SOFT_RST: self-clearing
                     self.reset_mag()
-                    self.m[0x21] = (b & ~0x0C) & 0xFF
+                    self.m[0x21] = (b & ~0x08) & 0xFF
+                    self._rst_m = self._reset_end(1)
                 if inc:
                     r = (r + 1) & 0x7F
 
