@@ -59,7 +59,7 @@ class MipLSM9DS1(LSM9DS1):
                     from lsm9ds1 import LSM9DS1 as driver_class
                 except ImportError:
                     raise ImportError("micropython-lib driver lsm9ds1 missing: mpremote mip install "
-                                      "lsm9ds1, or name no driver: dipcal's own reader needs none")
+                                      "lsm9ds1, or leave out --driver (dipcal's own reader needs none)")
             # magnet_odr=20: the driver's 0x40 | (odr << 2) fits a byte only for odr <= 40;
             # the magnetometer registers are rewritten by configure anyway.
             imu = driver_class(i2c, address_imu=address_imu, address_magnet=address_magnet,
@@ -93,8 +93,8 @@ class AdafruitLSM9DS1(LSM9DS1):
             try:
                 import adafruit_lsm9ds1
             except ImportError:
-                raise ImportError("adafruit_lsm9ds1 missing: circup install adafruit_lsm9ds1, or name no "
-                                  "driver: dipcal's own reader needs none")
+                raise ImportError("adafruit_lsm9ds1 missing: circup install adafruit_lsm9ds1, or leave "
+                                  "out driver= (dipcal's own reader needs none)")
             lsm = adafruit_lsm9ds1.LSM9DS1_I2C(i2c, mag_address=mag_address, xg_address=xg_address)
         self.lsm = lsm
         from dipcal_device.cpbus import BusioRegs

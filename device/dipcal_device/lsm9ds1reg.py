@@ -79,8 +79,9 @@ def _code_of(table, value, what):
             continue
         if abs(v - value) < 1e-6 * max(1.0, abs(value)):
             return i
-        vals.append(str(v))
-    raise ValueError("%s %r is not one of %s" % (what, value, ", ".join(vals)))
+        vals.append(v)
+    vals.sort()
+    raise ValueError("%s %r is not one of %s" % (what, value, ", ".join([str(v) for v in vals])))
 
 
 def _quant_noise(noise, lsb):
@@ -117,17 +118,33 @@ def regs_for(i2c):
     raise TypeError("%r is not an I2C bus (needs readfrom_mem_into or writeto_then_readfrom)" % (i2c,))
 
 
-def check_ids(regs, addr_xg, addr_mag):
-    """OSError naming what answered when either WHO_AM_I is not the LSM9DS1's."""
-    try:
-        xg = regs.read(addr_xg, _WHO_AM_I)
-        mag = regs.read(addr_mag, _WHO_AM_I)
-    except OSError as e:
-        raise OSError("no LSM9DS1 answers at 0x%02x/0x%02x (%s); check wiring, power and the "
-                      "addresses (0x6B or 0x6A, 0x1E or 0x1C)" % (addr_xg, addr_mag, e))
-    if xg != _XG_ID or mag != _MAG_ID:
-        raise OSError("no LSM9DS1 at 0x%02x/0x%02x: WHO_AM_I reads 0x%02x/0x%02x, not 0x68/0x3d; "
-                      "check wiring and addresses" % (addr_xg, addr_mag, xg, mag))
+XG_ADDRESSES = (0x6B, 0x6A)    # SDO_AG pin high, low
+MAG_ADDRESSES = (0x1E, 0x1C)   # SDO_M pin high, low
+
+
+def _find(regs, addrs, want, die, pin):
+    seen = []
+    for a in addrs:
+        try:
+            v = regs.read(a, _WHO_AM_I)
+        except OSError:
+            seen.append("nothing at 0x%02x" % a)
+            continue
+        if v == want:
+            return a
+        seen.append("WHO_AM_I 0x%02x at 0x%02x" % (v, a))
+    raise OSError("no LSM9DS1 %s (WHO_AM_I 0x%02x): %s; check power and wiring (the %s pin "
+                  "selects 0x%02x or 0x%02x)" % (die, want, ", ".join(seen), pin,
+                                                 XG_ADDRESSES[0] if want == _XG_ID else MAG_ADDRESSES[0],
+                                                 XG_ADDRESSES[1] if want == _XG_ID else MAG_ADDRESSES[1]))
+
+
+def check_ids(regs, addr_xg=None, addr_mag=None):
+    """(accel/gyro, magnetometer) addresses: those given, else whichever of each pair
+    answers with the LSM9DS1's WHO_AM_I; OSError saying what answered otherwise."""
+    xg = _find(regs, (addr_xg,) if addr_xg else XG_ADDRESSES, _XG_ID, "accel/gyro", "SDO_AG")
+    mag = _find(regs, (addr_mag,) if addr_mag else MAG_ADDRESSES, _MAG_ID, "magnetometer", "SDO_M")
+    return xg, mag
 
 
 def _wait_clear(regs, addr, reg, bit, die):
@@ -222,6 +239,8 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode
 class LSM9DS1:
     """The LSM9DS1 on ``i2c`` (machine.I2C or busio.I2C), configured for the logger.
 
+    Addresses: ``xg_address`` 0x6B|0x6A, ``mag_address`` 0x1E|0x1C (SDO_AG / SDO_M pins);
+    left out, each is found by its WHO_AM_I (``meta["i2c_addresses"]`` says which).
     Ranges: ``accel_range_g`` 2|4|8|16, ``gyro_range_dps`` 245|500|2000, ``mag_range_gauss``
     4|8|12|16; rates: accel/gyro ``xg_odr_hz`` 14.9..952, magnetometer ``mag_odr_hz``
     0.625..80 (ultra-high-performance mode).  ``counts=True`` logs raw counts (sensitivities
@@ -232,10 +251,10 @@ class LSM9DS1:
     has_gyro = True
     driver = "dipcal lsm9ds1reg"
 
-    def __init__(self, i2c, xg_address=0x6B, mag_address=0x1E, accel_range_g=4, gyro_range_dps=245,
+    def __init__(self, i2c, xg_address=None, mag_address=None, accel_range_g=4, gyro_range_dps=245,
                  mag_range_gauss=4, xg_odr_hz=59.5, mag_odr_hz=80.0, counts=False, noise=None):
         regs = regs_for(i2c)
-        check_ids(regs, xg_address, mag_address)
+        xg_address, mag_address = check_ids(regs, xg_address, mag_address)
         reset(regs, xg_address, mag_address)
         self._setup(regs, xg_address, mag_address, counts, noise, xg_odr_hz, mag_odr_hz,
                     accel_range_g, gyro_range_dps, mag_range_gauss)

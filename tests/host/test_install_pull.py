@@ -1,6 +1,7 @@
 """`dipcal install` and `dipcal pull` against a real mpremote session on the unix port."""
 
 import os
+import re
 import sys
 
 from conftest import run_dipcal
@@ -152,7 +153,8 @@ def test_install_mpy_for_circuitpy_refuses_micropythons_compiler(tmp_path):
     assert err.count("\n") == 0, err
     assert "CircuitPython 9.2.1 reads CircuitPython .mpy v6 files" in err, err
     assert "writes MicroPython .mpy v6" in err and "incompatible .mpy file" in err, err
-    assert "mpy-cross-multi 2.0.0" in err and "--mpy-cross EXE" in err, err
+    assert "mpy-cross and mpy-cross-multi both compile for MicroPython only" in err, err
+    assert "--mpy-cross EXE" in err and not re.search(r"\d+\.\d+\.\d+\.post|multi \d", err), err
     assert not (drive / "lib" / "dipcal_device").exists()   # nothing half-installed
 
 

@@ -156,24 +156,39 @@ def test_busio_bus_gives_the_same_readings():
 def test_other_addresses():
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(500)
     clock, chip, bus = sim.make_board(motion, xg_address=0x6A, mag_address=0x1C)
-    e = raises(OSError, LSM9DS1, bus)
-    assert "0x6b/0x1e" in str(e) and "0x6A" in str(e), e
-    s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
+    # found by probing both addresses of each die (SDO pins low)
+    s = LSM9DS1(bus)
     assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C
+    s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c"
+    # mixed pins: accel/gyro high, magnetometer low
+    clock, chip, bus = sim.make_board(motion, xg_address=0x6B, mag_address=0x1C)
+    assert LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c"
+    # an address given is the only one tried
+    e = raises(OSError, LSM9DS1, bus, mag_address=0x1E)
+    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): nothing at 0x1e" in str(e), e
+    assert "SDO_M pin selects 0x1e or 0x1c" in str(e), e
+
+
+def test_nothing_at_either_address_says_what_was_tried():
+    clock, chip, bus = _board(xg_address=0x55)
+    e = raises(OSError, LSM9DS1, bus)
+    assert "no LSM9DS1 accel/gyro (WHO_AM_I 0x68): nothing at 0x6b, nothing at 0x6a" in str(e), e
+    assert "check power and wiring" in str(e) and bus.writes == []
 
 
 def test_who_am_i_mismatch_is_refused_before_any_write():
     clock, chip, bus = _board()
     chip.m[0x0F] = 0x3C   # another chip
     e = raises(OSError, LSM9DS1, bus)
-    assert "WHO_AM_I reads 0x68/0x3c" in str(e), e
+    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): WHO_AM_I 0x3c at 0x1e, nothing at 0x1c" in str(e), e
     assert bus.writes == []
 
 
 def test_bad_settings_name_the_choices():
     clock, chip, bus = _board()
     e = raises(ValueError, LSM9DS1, bus, accel_range_g=3)
-    assert "accel range (g) 3 is not one of 2, 16, 4, 8" in str(e), e
+    assert "accel range (g) 3 is not one of 2, 4, 8, 16" in str(e), e
     e = raises(ValueError, LSM9DS1, bus, mag_odr_hz=100)
     assert "0.625" in str(e) and "80" in str(e), e
     e = raises(ValueError, LSM9DS1, bus, gyro_range_dps=1000)
@@ -219,5 +234,5 @@ def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
 def test_a_driver_asked_for_but_absent_says_how_to_get_it():
     clock, chip, bus = _board()
     e = raises(ImportError, sensors.make_sensor, i2c=bus, driver="lsm9ds1")
-    assert "mpremote mip install lsm9ds1" in str(e) and "own reader needs none" in str(e), e
+    assert "mpremote mip install lsm9ds1" in str(e) and "leave out --driver" in str(e), e
     assert bus.writes == []

@@ -32,8 +32,8 @@ DRIVERS = {
 CIRCUITPY_MPY = {7: b"C\x05", 8: b"C\x05", 9: b"C\x06", 10: b"C\x06"}
 # What the registries offer, checked with `pip index versions` / `pip download` (see
 # docs/driver.md): MicroPython's compilers only; all write "M" headers.
-REGISTRY_NOTE = ("no package registry has CircuitPython's mpy-cross (PyPI's mpy-cross 1.29.0.post2 "
-                 "and mpy-cross-multi 2.0.0 both compile for MicroPython only)")
+REGISTRY_NOTE = ("no package registry has CircuitPython's mpy-cross (PyPI's mpy-cross and "
+                 "mpy-cross-multi both compile for MicroPython only)")
 
 
 def add_arguments(p):
