@@ -1,24 +1,13 @@
-"""dipcal's own register-level LSM9DS1 reader (MicroPython machine.I2C or CircuitPython busio.I2C).
-
-No driver package is needed: the reader checks both WHO_AM_I registers (accel/gyro 0x68,
-magnetometer 0x3D), resets both dies, writes the logger's configuration, reads every
-register back, and converts raw counts with the datasheet sensitivities (DocID025715
-Table 3: accel 0.061/0.122/0.244/0.732 mg/LSB for +-2/4/8/16 g, mag 0.14/0.29/0.43/0.58
-mgauss/LSB for +-4/8/12/16 gauss, gyro 8.75/17.5/70 mdps/LSB for 245/500/2000 dps).
-Reads go through one preallocated 6-byte buffer with ``readfrom_mem_into``
-(``writeto_then_readfrom`` on busio).
+"""dipcal's own LSM9DS1 reader (machine.I2C or busio.I2C): WHO_AM_I checks, reset, the
+logger's settings written and read back, datasheet sensitivities, one 6-byte buffer.
 
 Example::
 
     from machine import I2C, Pin
     from dipcal_device.lsm9ds1reg import LSM9DS1
     imu = LSM9DS1(I2C(0, scl=Pin(5), sda=Pin(4)))   # CircuitPython: LSM9DS1(board.I2C())
-    print(imu.accel(), imu.magnet(), imu.gyro())    # g, gauss, dps (die axes)
     out = [0.0] * 9
-    imu.read(out)                                   # the logger's interface, no allocation
-
-The object is also the logger's sensor adapter (``read(out)``, ``has_gyro``, ``meta``,
-``noise``, ``mag_per_gauss``; see ``dipcal_device.sensors``).
+    imu.read(out)        # accel g, mag gauss (die axes), gyro dps; no allocation
 """
 
 import math
@@ -29,7 +18,7 @@ except ImportError:
     def const(x):
         return x
 
-# --- registers (datasheet DocID025715, Tables 21 and 22) ---
+# registers: datasheet DocID025715, Tables 21 and 22; sensitivities: Table 3
 _WHO_AM_I = const(0x0F)
 _CTRL_REG1_G = const(0x10)
 _CTRL_REG4 = const(0x1E)
@@ -46,7 +35,7 @@ _CTRL_REG3_M = const(0x22)
 _CTRL_REG4_M = const(0x23)
 _CTRL_REG5_M = const(0x24)
 _OUT_M = const(0x28)
-_AUTO_INC = const(0x80)   # sub-address MSB: multi-byte read (needed by the magnetometer)
+_AUTO_INC = const(0x80)   # sub-address MSB: magnetometer multi-byte access
 _XG_ID = const(0x68)
 _MAG_ID = const(0x3D)
 _SW_RESET = const(0x05)   # CTRL_REG8: IF_ADD_INC | SW_RESET
@@ -56,15 +45,12 @@ _SOFT_RST = const(0x04)   # CTRL_REG2_M: SOFT_RST
 ODR_XG_HZ = (0.0, 14.9, 59.5, 119.0, 238.0, 476.0, 952.0)
 # DO code (bits 4:2 of CTRL_REG1_M) -> Hz
 ODR_MAG_HZ = (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0, 80.0)
-MAG_MODES = ("low-power", "medium-performance", "high-performance", "ultra-high-performance")
 # FS code -> (full scale, datasheet sensitivity)
 ACCEL_FS = ((2, 0.061), (16, 0.732), (4, 0.122), (8, 0.244))          # g, mg/LSB
 GYRO_FS = ((245, 8.75), (500, 17.5), (None, None), (2000, 70.0))      # dps, mdps/LSB
 MAG_FS = ((4, 0.14), (8, 0.29), (12, 0.43), (16, 0.58))               # gauss, mgauss/LSB
 
-# Assumed per-axis RMS noise at the rates configured here (accel/gyro 59.5 Hz, mag 80 Hz in
-# ultra-high-performance mode).  Typical, conservative values for tabletop use; pass noise=
-# to override with what your board shows (the logger prints the limiting sd when never still).
+# Assumed per-axis RMS noise at the rates set here (typical, conservative); noise= overrides.
 NOISE_ACCEL_G = 0.003
 NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
@@ -90,7 +76,7 @@ def _quant_noise(noise, lsb):
 
 
 class MemRegs:
-    """Register access through a machine.I2C-style bus (writeto_mem / readfrom_mem_into)."""
+    """Registers through machine.I2C (writeto_mem, readfrom_mem_into)."""
 
     def __init__(self, i2c):
         self.i2c = i2c
@@ -109,7 +95,7 @@ class MemRegs:
 
 
 def regs_for(i2c):
-    """MemRegs for a machine.I2C, ``cpbus.BusioRegs`` for a busio.I2C."""
+    """MemRegs for machine.I2C, cpbus.BusioRegs for busio.I2C."""
     if hasattr(i2c, "readfrom_mem_into"):
         return MemRegs(i2c)
     if hasattr(i2c, "writeto_then_readfrom"):
@@ -133,17 +119,16 @@ def _find(regs, addrs, want, die, pin):
         if v == want:
             return a
         seen.append("WHO_AM_I 0x%02x at 0x%02x" % (v, a))
-    raise OSError("no LSM9DS1 %s (WHO_AM_I 0x%02x): %s; check power and wiring (the %s pin "
-                  "selects 0x%02x or 0x%02x)" % (die, want, ", ".join(seen), pin,
-                                                 XG_ADDRESSES[0] if want == _XG_ID else MAG_ADDRESSES[0],
-                                                 XG_ADDRESSES[1] if want == _XG_ID else MAG_ADDRESSES[1]))
+    raise OSError("no LSM9DS1 %s (WHO_AM_I 0x%02x): %s; check power and wiring (the %s"
+                  % (die, want, ", ".join(seen), pin))
 
 
 def check_ids(regs, addr_xg=None, addr_mag=None):
-    """(accel/gyro, magnetometer) addresses: those given, else whichever of each pair
-    answers with the LSM9DS1's WHO_AM_I; OSError saying what answered otherwise."""
-    xg = _find(regs, (addr_xg,) if addr_xg else XG_ADDRESSES, _XG_ID, "accel/gyro", "SDO_AG")
-    mag = _find(regs, (addr_mag,) if addr_mag else MAG_ADDRESSES, _MAG_ID, "magnetometer", "SDO_M")
+    """(xg, mag) addresses: those given, else which of each pair has the WHO_AM_I."""
+    xg = _find(regs, (addr_xg,) if addr_xg else XG_ADDRESSES, _XG_ID, "accel/gyro",
+               "SDO_AG pin selects 0x6b or 0x6a)")
+    mag = _find(regs, (addr_mag,) if addr_mag else MAG_ADDRESSES, _MAG_ID, "magnetometer",
+                "SDO_M pin selects 0x1e or 0x1c)")
     return xg, mag
 
 
@@ -162,27 +147,22 @@ def _wait_clear(regs, addr, reg, bit, die):
 
 
 def reset(regs, addr_xg, addr_mag):
-    """Software reset of both dies (registers to their datasheet defaults), waiting for each."""
+    """Software reset of both dies, waiting for each."""
     regs.write(addr_xg, _CTRL_REG8, _SW_RESET)
     _wait_clear(regs, addr_xg, _CTRL_REG8, 0x01, "accel/gyro")
     regs.write(addr_mag, _CTRL_REG2_M, _SOFT_RST)
     _wait_clear(regs, addr_mag, _CTRL_REG2_M, _SOFT_RST, "magnetometer")
 
 
-def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode=3,
+def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0,
               accel_range_g=None, gyro_range_dps=None, mag_range_gauss=None):
-    """Write the logger's configuration, read it back and return the settings as configured.
-
-    Ranges left as None keep what is set (fixing an invalid gyro code 0b10 to 2000 dps).
-    Raises OSError if a register does not read back as written (wiring, wrong address).
-    """
+    """Write the logger's settings, read them back (OSError if one differs), return them.
+    Ranges left None keep what is set (an invalid gyro code 0b10 becomes 2000 dps)."""
     check_ids(regs, addr_xg, addr_mag)
     odr = _code_of(ODR_XG_HZ, xg_odr_hz, "accel/gyro data rate (Hz)")
     if odr == 0:
         raise ValueError("accel/gyro data rate 0 is power-down; choose 14.9 .. 952 Hz")
     do = _code_of(ODR_MAG_HZ, mag_odr_hz, "magnetometer data rate (Hz)")
-    if mag_mode < 0 or mag_mode > 3:
-        raise ValueError("mag_mode must be 0..3 (%s)" % ", ".join(MAG_MODES))
     fs_g = (regs.read(addr_xg, _CTRL_REG1_G) >> 3) & 3
     if gyro_range_dps is not None:
         fs_g = _code_of(GYRO_FS, gyro_range_dps, "gyro range (dps)")
@@ -202,10 +182,10 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode
         (addr_xg, _CTRL_REG5_XL, 0x38),           # accel X, Y, Z on, no decimation
         (addr_xg, _CTRL_REG1_G, (odr << 5) | (fs_g << 3)),
         (addr_xg, _CTRL_REG6_XL, (odr << 5) | (fs_a << 3)),
-        (addr_mag, _CTRL_REG1_M, (mag_mode << 5) | (do << 2)),
+        (addr_mag, _CTRL_REG1_M, 0x60 | (do << 2)),   # X/Y ultra-high-performance
         (addr_mag, _CTRL_REG2_M, fs_m << 5),
         (addr_mag, _CTRL_REG3_M, 0x00),           # continuous conversion
-        (addr_mag, _CTRL_REG4_M, mag_mode << 2),  # Z axis in the same mode as X/Y
+        (addr_mag, _CTRL_REG4_M, 0x0C),           # Z ultra-high-performance
         (addr_mag, _CTRL_REG5_M, 0x40),           # BDU
     )
     for addr, reg, val in plan:
@@ -216,37 +196,26 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0, mag_mode
             raise OSError("LSM9DS1 register 0x%02x at 0x%02x reads 0x%02x after writing 0x%02x; "
                           "check power and wiring, and that no other program uses the bus"
                           % (reg, addr, back, val))
-    # Settings as read back from the chip
+    # settings as read back from the chip
     g1 = regs.read(addr_xg, _CTRL_REG1_G)
-    a6 = regs.read(addr_xg, _CTRL_REG6_XL)
-    m1 = regs.read(addr_mag, _CTRL_REG1_M)
-    m2 = regs.read(addr_mag, _CTRL_REG2_M)
-    ar, asens = ACCEL_FS[(a6 >> 3) & 3]
+    ar, asens = ACCEL_FS[(regs.read(addr_xg, _CTRL_REG6_XL) >> 3) & 3]
     gr, gsens = GYRO_FS[(g1 >> 3) & 3]
-    mr, msens = MAG_FS[(m2 >> 5) & 3]
+    mr, msens = MAG_FS[(regs.read(addr_mag, _CTRL_REG2_M) >> 5) & 3]
     return {
         "accel_range_g": ar, "accel_sensitivity_mg_lsb": asens,
-        "accel_odr_hz": ODR_XG_HZ[(g1 >> 5) & 7],
+        "accel_odr_hz": ODR_XG_HZ[g1 >> 5], "gyro_odr_hz": ODR_XG_HZ[g1 >> 5],
         "gyro_range_dps": gr, "gyro_sensitivity_mdps_lsb": gsens,
-        "gyro_odr_hz": ODR_XG_HZ[(g1 >> 5) & 7],
         "mag_range_gauss": mr, "mag_sensitivity_mgauss_lsb": msens,
-        "mag_odr_hz": ODR_MAG_HZ[(m1 >> 2) & 7], "mag_mode": MAG_MODES[(m1 >> 5) & 3],
-        "regs": "CTRL_REG1_G=0x%02x CTRL_REG6_XL=0x%02x CTRL_REG1_M=0x%02x CTRL_REG2_M=0x%02x"
-                % (g1, a6, m1, m2),
+        "mag_odr_hz": ODR_MAG_HZ[(regs.read(addr_mag, _CTRL_REG1_M) >> 2) & 7],
+        "mag_mode": "ultra-high-performance",
     }
 
 
 class LSM9DS1:
-    """The LSM9DS1 on ``i2c`` (machine.I2C or busio.I2C), configured for the logger.
-
-    Addresses: ``xg_address`` 0x6B|0x6A, ``mag_address`` 0x1E|0x1C (SDO_AG / SDO_M pins);
-    left out, each is found by its WHO_AM_I (``meta["i2c_addresses"]`` says which).
-    Ranges: ``accel_range_g`` 2|4|8|16, ``gyro_range_dps`` 245|500|2000, ``mag_range_gauss``
-    4|8|12|16; rates: accel/gyro ``xg_odr_hz`` 14.9..952, magnetometer ``mag_odr_hz``
-    0.625..80 (ultra-high-performance mode).  ``counts=True`` logs raw counts (sensitivities
-    recorded in ``meta``) instead of g / gauss / dps.  ``noise`` overrides the assumed RMS
-    noise per axis ({"accel": .., "mag": .., "gyro": ..} in the logged units).
-    """
+    """The LSM9DS1 on ``i2c`` set up for the logger.  xg_address 0x6B|0x6A, mag_address
+    0x1E|0x1C (found when left out); accel_range_g 2|4|8|16, gyro_range_dps 245|500|2000,
+    mag_range_gauss 4|8|12|16; xg_odr_hz 14.9..952, mag_odr_hz 0.625..80; counts=True logs
+    raw counts; noise={"accel":, "mag":, "gyro":} per-axis RMS in the logged units."""
 
     has_gyro = True
     driver = "dipcal lsm9ds1reg"
@@ -265,13 +234,12 @@ class LSM9DS1:
         self.addr_xg = addr_xg
         self.addr_mag = addr_mag
         self._buf = bytearray(6)
-        cfg = configure(regs, addr_xg, addr_mag, xg_odr_hz, mag_odr_hz, 3,
+        cfg = configure(regs, addr_xg, addr_mag, xg_odr_hz, mag_odr_hz,
                         accel_range_g, gyro_range_dps, mag_range_gauss)
         self.settings = cfg
         a_lsb = cfg["accel_sensitivity_mg_lsb"] * 0.001   # g per count
         m_lsb = cfg["mag_sensitivity_mgauss_lsb"] * 0.001  # gauss per count
         g_lsb = cfg["gyro_sensitivity_mdps_lsb"] * 0.001   # dps per count
-        self._g = (a_lsb, m_lsb, g_lsb)                    # for accel(), magnet(), gyro()
         if counts:
             self._ka, self._km, self._kg = 1.0, 1.0, 1.0
             units = ("counts", "counts", "counts")
@@ -309,24 +277,7 @@ class LSM9DS1:
             i += 1
 
     def read(self, out):
-        """out[0:3] accel, out[3:6] mag, out[6:9] gyro, in the logged units."""
+        """out[0:3] accel, out[3:6] mag, out[6:9] gyro."""
         self._read3(self.addr_xg, _OUT_XL | _AUTO_INC, out, 0, self._ka)
         self._read3(self.addr_mag, _OUT_M | _AUTO_INC, out, 3, self._km)
         self._read3(self.addr_xg, _OUT_G | _AUTO_INC, out, 6, self._kg)
-
-    def _vec(self, addr, reg, k):
-        v = [0.0, 0.0, 0.0]
-        self._read3(addr, reg | _AUTO_INC, v, 0, k)
-        return (v[0], v[1], v[2])
-
-    def accel(self):
-        """(x, y, z) in g."""
-        return self._vec(self.addr_xg, _OUT_XL, self._g[0])
-
-    def magnet(self):
-        """(x, y, z) in gauss (magnetometer die axes)."""
-        return self._vec(self.addr_mag, _OUT_M, self._g[1])
-
-    def gyro(self):
-        """(x, y, z) in dps."""
-        return self._vec(self.addr_xg, _OUT_G, self._g[2])

@@ -115,15 +115,13 @@ def test_datasheet_sensitivities_at_every_range():
             assert abs(out[i] - acc[i]) < 0.02 and abs(out[3 + i] - mag[i]) < 0.03
 
 
-def test_accel_magnet_gyro_tuples_match_read():
+def test_only_the_logger_interface_ships():
+    # trimmed for small boards: no per-call tuple helpers, no register dump in the header
     clock, chip, bus = _board()
     s = LSM9DS1(bus)
-    clock.sleep_ms(50)
-    out = [0.0] * 9
-    s.read(out)
-    a, m, g = s.accel(), s.magnet(), s.gyro()
-    assert isinstance(a, tuple) and len(a) == 3
-    assert list(a) + list(m) + list(g) == out
+    for name in ("accel", "magnet", "gyro", "_vec"):
+        assert not hasattr(s, name), name
+    assert "regs" not in s.meta and not hasattr(lsm9ds1reg, "MAG_MODES")
 
 
 def test_counts_mode():
