@@ -33,9 +33,32 @@ NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
-_DRIVER_NAMES = (("accel_scale", "accel_range_g"), ("gyro_scale", "gyro_range_dps"),
-                 ("magnet_scale", "mag_range_gauss"), ("address_imu", "xg_address"),
-                 ("address_magnet", "mag_address"))
+# make_sensor's keywords: (dipcal's name, micropython-lib's name).  Either is taken for every
+# driver and handed on under the name that driver's adapter uses (the micropython-lib one
+# for driver="lsm9ds1", dipcal's for the others).
+_KEYWORDS = (("accel_range_g", "accel_scale"), ("gyro_range_dps", "gyro_scale"),
+             ("mag_range_gauss", "magnet_scale"), ("xg_address", "address_imu"),
+             ("mag_address", "address_magnet"), ("xg_odr_hz", None), ("mag_odr_hz", None),
+             ("counts", None), ("noise", None))
+# keywords only one adapter has: its driver object (or class)
+_OWN_KEYWORDS = {"lsm9ds1": ("imu", "driver_class"), "adafruit_lsm9ds1": ("lsm",)}
+
+
+def _sensor_kw(driver, kw):
+    mip = driver == "lsm9ds1"
+    extra = _OWN_KEYWORDS.get(driver, ())
+    out = {}
+    for k in kw:
+        name = k if k in extra else None
+        for ours, theirs in _KEYWORDS:
+            if k == ours or k == theirs:
+                name = theirs if mip and theirs else ours
+        if name is None:
+            names = [n for n, _ in _KEYWORDS] + [n for _, n in _KEYWORDS if n] + list(extra)
+            names.sort()
+            raise ValueError("sensor keyword %r unknown; use one of %s" % (k, ", ".join(names)))
+        out[name] = kw[k]
+    return out
 
 
 _DEFAULT_NOISE = {
@@ -112,12 +135,12 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
 
-    ``driver`` None or "dipcal": dipcal's own reader (``lsm9ds1reg.LSM9DS1``; keywords
-    accel_range_g, gyro_range_dps, mag_range_gauss, xg_odr_hz, mag_odr_hz, xg_address,
-    mag_address, counts, noise; micropython-lib's names accel_scale, gyro_scale,
-    magnet_scale, address_imu, address_magnet are taken too).  "lsm9ds1": the micropython-lib
-    driver, "adafruit_lsm9ds1": Adafruit's (keywords of their adapters in
-    ``dipcal_device.drivers``)."""
+    ``driver`` None or "dipcal": dipcal's own reader (``lsm9ds1reg.LSM9DS1``); "lsm9ds1":
+    micropython-lib's driver; "adafruit_lsm9ds1": Adafruit's (adapters in
+    ``dipcal_device.drivers``).  Keywords for all three: accel_range_g, gyro_range_dps,
+    mag_range_gauss, xg_address, mag_address (or micropython-lib's accel_scale, gyro_scale,
+    magnet_scale, address_imu, address_magnet), xg_odr_hz, mag_odr_hz, counts, noise; also
+    imu / driver_class for "lsm9ds1", lsm for "adafruit_lsm9ds1".  ValueError for others."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
@@ -134,18 +157,15 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
                 i2c = I2C(i2c_id, scl=Pin(scl), sda=Pin(sda), freq=freq)
             else:
                 i2c = I2C(i2c_id, freq=freq)
+    kw = _sensor_kw(driver, sensor_kw)
     if driver == "lsm9ds1":
         from dipcal_device.drivers import MipLSM9DS1
-        return MipLSM9DS1(i2c=i2c, **sensor_kw)
+        return MipLSM9DS1(i2c=i2c, **kw)
     if driver == "adafruit_lsm9ds1":
         from dipcal_device.drivers import AdafruitLSM9DS1
-        return AdafruitLSM9DS1(i2c, **sensor_kw)
-    for old, new in _DRIVER_NAMES:
-        # a board file or call written for micropython-lib's names
-        if old in sensor_kw:
-            sensor_kw[new] = sensor_kw.pop(old)
+        return AdafruitLSM9DS1(i2c, **kw)
     from dipcal_device.lsm9ds1reg import LSM9DS1
-    return LSM9DS1(i2c, **sensor_kw)
+    return LSM9DS1(i2c, **kw)
 
 
 def __getattr__(name):

@@ -159,6 +159,24 @@ CHECKS = {
         s = sensors.make_sensor(i2c=bus, driver="lsm9ds1", accel_scale=8)
         assert isinstance(s, drivers.MipLSM9DS1) and s.meta["accel_range_g"] == 8
         assert s.meta["driver"] == "micropython-lib lsm9ds1"
+        # dipcal's names reach the driver too, translated to its own
+        clock, chip, bus = board()
+        s = sensors.make_sensor(i2c=bus, driver="lsm9ds1", accel_range_g=16, mag_range_gauss=12,
+                                gyro_range_dps=500, xg_address=0x6B)
+        assert s.meta["accel_range_g"] == 16 and s.meta["mag_range_gauss"] == 12
+        assert s.meta["gyro_range_dps"] == 500 and s.imu.accel_scale == 32768 / 16
+        try:
+            sensors.make_sensor(i2c=bus, driver="lsm9ds1", lsm=None)
+        except ValueError as e:
+            assert "sensor keyword 'lsm' unknown; use one of " in str(e) and "driver_class" in str(e), e
+        else:
+            raise AssertionError("lsm= accepted for the micropython-lib driver")
+        # and through main_log, as a board file gives them
+        from dipcal_device import main_log
+        clock, chip, bus = board(4000)
+        r = main_log.run(plan="12", i2c=bus, sensor_kw={"driver": "lsm9ds1", "accel_range_g": 8},
+                         clock=clock, console=False, max_ms=200)
+        assert r is not None and chip.xg[0x20] >> 3 & 3 == 3, r   # FS_XL 0b11: 8 g
     """,
 }
 

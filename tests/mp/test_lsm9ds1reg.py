@@ -216,7 +216,10 @@ def test_make_sensor_takes_the_micropython_lib_names_too():
     s = sensors.make_sensor(i2c=bus, accel_scale=2, magnet_scale=8, gyro_scale=500)
     assert s.meta["accel_range_g"] == 2 and s.meta["mag_range_gauss"] == 8
     assert s.meta["gyro_range_dps"] == 500
-    raises(TypeError, sensors.make_sensor, i2c=bus, accel_g=2)
+    e = raises(ValueError, sensors.make_sensor, i2c=bus, accel_g=2)
+    assert "sensor keyword 'accel_g' unknown; use one of accel_range_g, accel_scale," in str(e), e
+    assert " imu" not in str(e) and " lsm" not in str(e), e   # the other adapters' own keywords
+    raises(ValueError, sensors.make_sensor, i2c=bus, imu=None)
 
 
 def test_main_log_reports_a_sensor_it_cannot_open_and_returns():

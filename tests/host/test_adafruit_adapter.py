@@ -1,0 +1,34 @@
+"""``drivers.AdafruitLSM9DS1`` with the real ``adafruit-circuitpython-lsm9ds1`` (CPython, on the
+simulated bus): keyword names through ``make_sensor``, addresses of a driver object you made,
+and dipcal's sensitivities checked against the library's own constants (a second source)."""
+
+import os
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+for p in ("shared_model", "device", os.path.join("host", "dipcal", "simboard", "sensor")):
+    if os.path.join(ROOT, p) not in sys.path:
+        sys.path.insert(0, os.path.join(ROOT, p))
+
+adafruit_lsm9ds1 = pytest.importorskip("adafruit_lsm9ds1", reason="pip install -e .[test]")
+
+import sim_lsm9ds1 as sim  # noqa: E402
+from dipcal_device import drivers, sensors  # noqa: E402
+
+
+def _board(**kw):
+    return sim.make_board(sim.Motion(sim.orientation((0.2, -0.3, 0.93))).still(2000), **kw)
+
+
+def test_make_sensor_translates_either_name_for_the_adafruit_adapter():
+    clock, chip, bus = _board()
+    s = sensors.make_sensor(i2c=bus, driver="adafruit_lsm9ds1", accel_scale=8, magnet_scale=12,
+                            gyro_range_dps=500)
+    assert isinstance(s, drivers.AdafruitLSM9DS1)
+    assert s.meta["accel_range_g"] == 8 and s.meta["mag_range_gauss"] == 12
+    assert s.meta["gyro_range_dps"] == 500 and chip.xg[0x20] >> 3 & 3 == 3
+    with pytest.raises(ValueError) as e:
+        sensors.make_sensor(i2c=bus, driver="adafruit_lsm9ds1", imu=None)
+    assert "sensor keyword 'imu' unknown; use one of " in str(e.value) and "lsm" in str(e.value)
