@@ -19,8 +19,8 @@ with the datasheet sensitivities.  That works around the micropython-lib driver'
 * its 2000 dps setting writes FS_G=0b10 (not a valid code): rewritten as 0b11;
 * it leaves the FIFO on (OUT registers would lag by up to 32 samples): FIFO switched off,
   block data update on;
-* ``calibrate_magnet`` raises (``struct.pack`` of a list): never called, and the offset
-  registers are left at zero.
+* ``calibrate_magnet`` raises (``struct.pack`` of a list): never called; the offset
+  registers are cleared and read back as zero.
 
 Example::
 
@@ -33,7 +33,7 @@ Example::
     main_log.run(sensor=drivers.AdafruitLSM9DS1(board.I2C()))
 """
 
-from dipcal_device.lsm9ds1reg import LSM9DS1, MemRegs
+from dipcal_device.lsm9ds1reg import LSM9DS1, MemRegs, check_ids
 
 
 class MipLSM9DS1(LSM9DS1):
@@ -79,25 +79,38 @@ class MipLSM9DS1(LSM9DS1):
 class AdafruitLSM9DS1(LSM9DS1):
     """CircuitPython ``adafruit_lsm9ds1`` (``circup install adafruit_lsm9ds1``).
 
-    Give ``i2c`` (busio.I2C, e.g. ``board.I2C()``); ``lsm`` (an ``LSM9DS1_I2C`` you made) is
-    optional.  The driver's own ranges are kept unless accel_range_g / mag_range_gauss /
-    gyro_range_dps are given.  Counts are read with the driver's ``read_*_raw``.
+    Give ``i2c`` (busio.I2C, e.g. ``board.I2C()``; the dies are looked for at both
+    addresses unless xg_address / mag_address are given) or ``lsm`` (an ``LSM9DS1_I2C`` you
+    made: its bus and addresses are used).  The driver's own ranges are kept unless
+    accel_range_g / mag_range_gauss / gyro_range_dps are given.  Counts are read with the
+    driver's ``read_*_raw``.
     """
 
     driver = "adafruit_lsm9ds1"
 
-    def __init__(self, i2c, lsm=None, mag_address=0x1E, xg_address=0x6B, accel_range_g=None,
+    def __init__(self, i2c=None, lsm=None, mag_address=None, xg_address=None, accel_range_g=None,
                  gyro_range_dps=None, mag_range_gauss=None, xg_odr_hz=59.5, mag_odr_hz=80.0,
                  counts=False, noise=None):
+        from dipcal_device.cpbus import BusioRegs
         if lsm is None:
+            if i2c is None:
+                raise ValueError("give i2c= (a busio.I2C, e.g. board.I2C()) or lsm= (an LSM9DS1_I2C)")
             try:
                 import adafruit_lsm9ds1
             except ImportError:
                 raise ImportError("adafruit_lsm9ds1 missing: circup install adafruit_lsm9ds1, or leave "
                                   "out driver= (dipcal's own reader needs none)")
+            # the addresses where the dies answer (both SDO pin settings tried when not given)
+            xg_address, mag_address = check_ids(BusioRegs(i2c), xg_address, mag_address)
             lsm = adafruit_lsm9ds1.LSM9DS1_I2C(i2c, mag_address=mag_address, xg_address=xg_address)
+        else:
+            # the bus and addresses the driver object was made with
+            xg_dev = lsm._xg_device
+            xg_address = xg_dev.device_address
+            mag_address = lsm._mag_device.device_address
+            if i2c is None:
+                i2c = xg_dev.i2c
         self.lsm = lsm
-        from dipcal_device.cpbus import BusioRegs
         self._setup(BusioRegs(i2c), xg_address, mag_address, counts, noise,
                     xg_odr_hz, mag_odr_hz, accel_range_g, gyro_range_dps, mag_range_gauss)
 

@@ -35,6 +35,7 @@ _CTRL_REG3_M = const(0x22)
 _CTRL_REG4_M = const(0x23)
 _CTRL_REG5_M = const(0x24)
 _OUT_M = const(0x28)
+_OFFSET_M = const(0x05)
 _AUTO_INC = const(0x80)   # sub-address MSB: magnetometer multi-byte access
 _XG_ID = const(0x68)
 _MAG_ID = const(0x3D)
@@ -188,6 +189,10 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0,
         (addr_mag, _CTRL_REG4_M, 0x0C),           # Z ultra-high-performance
         (addr_mag, _CTRL_REG5_M, 0x40),           # BDU
     )
+    # hard-iron offset registers OFFSET_X_REG_L_M..OFFSET_Z_REG_H_M cleared: the calibration
+    # is dipcal's, a value left there by another program would shift every reading
+    for reg in range(_OFFSET_M, _OFFSET_M + 6):
+        plan += ((addr_mag, reg, 0),)
     for addr, reg, val in plan:
         regs.write(addr, reg, val)
     for addr, reg, val in plan:

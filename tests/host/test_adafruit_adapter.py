@@ -32,3 +32,26 @@ def test_make_sensor_translates_either_name_for_the_adafruit_adapter():
     with pytest.raises(ValueError) as e:
         sensors.make_sensor(i2c=bus, driver="adafruit_lsm9ds1", imu=None)
     assert "sensor keyword 'imu' unknown; use one of " in str(e.value) and "lsm" in str(e.value)
+
+
+def test_a_driver_object_you_made_gives_its_bus_and_addresses():
+    clock, chip, bus = _board(xg_address=0x6A, mag_address=0x1C)
+    lsm = adafruit_lsm9ds1.LSM9DS1_I2C(bus, mag_address=0x1C, xg_address=0x6A)
+    s = drivers.AdafruitLSM9DS1(lsm=lsm)            # no i2c, no addresses given
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C
+    s = drivers.AdafruitLSM9DS1(bus, lsm=lsm)
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c"
+    # without a driver object the dies are looked for at both addresses
+    s = drivers.AdafruitLSM9DS1(bus)
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c"
+    with pytest.raises(ValueError):
+        drivers.AdafruitLSM9DS1()
+
+
+def test_the_adapter_clears_the_magnetometer_offset_registers():
+    clock, chip, bus = _board()
+    lsm = adafruit_lsm9ds1.LSM9DS1_I2C(bus)
+    for i in range(6):
+        chip.m[0x05 + i] = 0x40 + i
+    drivers.AdafruitLSM9DS1(lsm=lsm)
+    assert bytes(chip.m[0x05:0x0B]) == bytes(6)

@@ -124,9 +124,12 @@ def test_own_reader_on_busio_agrees_with_the_adafruit_driver():
     clock.sleep_ms(100)
     a = [0.0] * 9
     b = [0.0] * 9
+    c = [0.0] * 9
     own.read(a)
     ada.read(b)
-    assert a == b
+    own.read(c)
+    # the same sample, unless a new one arrived between the two reads (then b is the next)
+    assert b in (a, c), (a, b, c)
 
 
 def test_own_reader_guided_session_over_busio(tmp_path):

@@ -143,16 +143,24 @@ CHECKS = {
     """,
     "calibrate_magnet": """
         clock, chip, bus = board()
-        s = drivers.MipLSM9DS1(i2c=bus)
+        imu = lsm9ds1.LSM9DS1(bus, magnet_odr=20)
         try:
-            s.imu.calibrate_magnet((0.1, 0.1, 0.1))
-        except Exception as e:
+            imu.calibrate_magnet((0.1, 0.1, 0.1))
+        except TypeError as e:
+            assert "list" in str(e), e
+            # struct.pack("<HHH", list): MicroPython's message for a list where ints go
             print("calibrate_magnet raises", type(e).__name__, e)
         else:
             raise AssertionError("the driver's calibrate_magnet worked: the adapter may use it")
-        # nothing the adapter did touched the hard-iron offset registers (0x05..0x0A)
-        assert [w for w in bus.writes if w[0] == 0x1E and (w[1] & 0x7F) < 0x0B] == []
+        # the hard-iron offset registers (0x05..0x0A), set by another program, are cleared by
+        # the adapter and read back as zero
+        for i in range(6):
+            chip.m[0x05 + i] = 0x11 + i
+        n = len(bus.writes)
+        s = drivers.MipLSM9DS1(imu=imu)
         assert bytes(chip.m[0x05:0x0B]) == bytes(6)
+        assert [(w[1], w[2]) for w in bus.writes[n:] if w[0] == 0x1E and w[1] < 0x0B] == \
+            [(r, bytes(1)) for r in range(0x05, 0x0B)]
     """,
     "make_sensor_driver_option": """
         clock, chip, bus = board()
