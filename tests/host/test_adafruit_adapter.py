@@ -55,3 +55,28 @@ def test_the_adapter_clears_the_magnetometer_offset_registers():
         chip.m[0x05 + i] = 0x40 + i
     drivers.AdafruitLSM9DS1(lsm=lsm)
     assert bytes(chip.m[0x05:0x0B]) == bytes(6)
+
+
+def test_sensitivities_and_range_codes_agree_with_adafruits_constants():
+    """A second source for the datasheet's Table 3: the library's own constants."""
+    from dipcal_device import lsm9ds1reg
+    a = adafruit_lsm9ds1
+    checked = 0
+    for g in (2, 4, 8, 16):
+        code = getattr(a, "ACCELRANGE_%dG" % g) >> 3
+        assert lsm9ds1reg.ACCEL_FS[code] == (g, getattr(a, "_LSM9DS1_ACCEL_MG_LSB_%dG" % g)), g
+        checked += 1
+    for gauss in (4, 8, 12, 16):
+        code = getattr(a, "MAGGAIN_%dGAUSS" % gauss) >> 5
+        assert lsm9ds1reg.MAG_FS[code] == (gauss, getattr(a, "_LSM9DS1_MAG_MGAUSS_%dGAUSS" % gauss)), gauss
+        checked += 1
+    for dps in (245, 500, 2000):
+        code = getattr(a, "GYROSCALE_%dDPS" % dps) >> 3
+        rng, mdps = lsm9ds1reg.GYRO_FS[code]
+        assert rng == dps and abs(mdps * 0.001 - getattr(a, "_LSM9DS1_GYRO_DPS_DIGIT_%dDPS" % dps)) < 1e-12
+        checked += 1
+    assert checked == 11
+    # and the simulator converts with the same numbers (a third copy, so check it too)
+    assert sim._ACC_SENS == tuple(s for _, s in lsm9ds1reg.ACCEL_FS)
+    assert sim._MAG_SENS == tuple(s for _, s in lsm9ds1reg.MAG_FS)
+    assert (sim._GYR_SENS[0], sim._GYR_SENS[1], sim._GYR_SENS[3]) == (8.75, 17.5, 70.0)
