@@ -237,3 +237,15 @@ def test_a_driver_asked_for_but_absent_says_how_to_get_it():
     e = raises(ImportError, sensors.make_sensor, i2c=bus, driver="lsm9ds1")
     assert "mpremote mip install lsm9ds1" in str(e) and "leave out --driver" in str(e), e
     assert bus.writes == []
+
+
+def test_the_fits_axis_map_agrees_with_the_simulators_figure_1_geometry():
+    from dipcal_model.axes import axis_map
+    P = sim.die_map()
+    assert [list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")]
+    assert sim.ErrorModel().P == P
+    # the geometry is not a trivial identity: mag X opposite accel X, a reflection
+    assert P[0][0] == -1 and P[1][1] == 1 and P[2][2] == 1
+    # a swapped figure would give a different map
+    other = {"accel_gyro": sim.FIGURE1_AXES["accel_gyro"], "mag": ((0, 1, 0), (1, 0, 0), (0, 0, 1))}
+    assert [list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")]

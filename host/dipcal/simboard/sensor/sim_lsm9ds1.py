@@ -6,7 +6,8 @@
   disturbance), rotations between orientations at a constant body rate, bumps.
 * ``ErrorModel``: the sensor's errors in the calibration-file convention
   (``y_a = T_a f + h_a``, ``y_m = T_m m + h_m`` with |f| = |m| = 1 at rest, m in
-  magnetometer die axes = P^T R^T B_world, P = axis_map('LSM9DS1')), gyro bias, Gaussian
+  magnetometer die axes = P^T R^T B_world, P = die_map() from the datasheet's Figure 1,
+  written here independently of dipcal_model.axes), gyro bias, Gaussian
   noise from a tiny xorshift PRNG, quantisation to counts and saturation at the configured
   full scale.  ``ErrorModel.from_calibration(cal)`` injects the truth of another simulator
   (a dict with accel/mag T and h, like a calibration file).
@@ -29,7 +30,24 @@
 import math
 import struct
 
-from dipcal_model.axes import axis_map
+
+# The LSM9DS1 package as datasheet DocID025715 Figure 1 ("Pin connections") draws it: the
+# directions of each die's X, Y, Z axes in one frame fixed to the package (top view, the
+# accelerometer/gyro axes drawn as x right, y up, z out of the top face; the magnetometer's X
+# arrow points the other way, its Y and Z the same).  Written here from the figure, not taken
+# from dipcal_model.axes, so that a test can hold the fit's axis map against it.
+FIGURE1_AXES = {
+    "accel_gyro": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    "mag": ((-1, 0, 0), (0, 1, 0), (0, 0, 1)),
+}
+
+
+def die_map(axes=FIGURE1_AXES):
+    """P with v_accel = P v_mag: P[i][j] = (accel axis i) . (mag axis j)."""
+    A = axes["accel_gyro"]
+    M = axes["mag"]
+    return tuple(tuple(A[i][0] * M[j][0] + A[i][1] * M[j][1] + A[i][2] * M[j][2] for j in range(3))
+                 for i in range(3))
 
 G_WORLD = (0.0, 0.0, 1.0)  # specific force at rest points up (world: x east, y north, z up)
 HEADING_DIRS = ((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0))
@@ -284,7 +302,13 @@ class ErrorModel:
         inc = math.radians(p["inclination_deg"])
         self.field_gauss = p["field_gauss"]
         self.b_world = [0.0, math.cos(inc), -math.sin(inc)]  # unit, north and down
-        self.P = axis_map(p.get("sensor", "LSM9DS1"))
+        sensor = str(p.get("sensor", "LSM9DS1")).upper()
+        if sensor == "LSM9DS1":
+            self.P = die_map()
+        elif sensor == "IDENTITY":   # dies sharing axes
+            self.P = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+        else:
+            raise ValueError("the simulator knows the dies of LSM9DS1 (or IDENTITY), not %r" % sensor)
         self.rng = Rng(seed)
 
     @staticmethod
