@@ -2,8 +2,9 @@
 
 The driver is loaded from ``../shared/thirdparty/micropython-lib/lsm9ds1/`` beside the repository
 (its own folder, with its licence and commit; on a board it comes from ``mpremote mip
-install lsm9ds1``).  Nothing of it is in this project, and no other test reads that folder.
-Without it, every test here is skipped with that reason.
+install lsm9ds1``).  Nothing of it is in this project, and no other test reads that folder
+(tests/host/test_no_shared_reads.py, which always runs, checks that).  Without it, every
+test here is skipped with that reason.
 
 * Under the MicroPython unix port, on the simulated bus: ``dipcal_device.drivers.MipLSM9DS1``
   with the real driver, and each of its defects worked around (magnetometer ODR, sensitivities,
@@ -107,13 +108,16 @@ CHECKS = {
             assert abs(out[6 + i] - c16(chip.xg, 0x18 + 2 * i) * 0.0175) < 1e-9
         # the driver's own 32768/full-scale: +-16 g x0.667, gauss x0.842 at 8 gauss, dps x0.872
         a, m, g = s.imu.accel(), s.imu.magnet(), s.imu.gyro()
+        # every one of the 9 ratios is checked: the pose and the gyro bias make each value
+        # large enough that quantisation does not blur its ratio
+        checked = 0
         for i in range(3):
-            if abs(out[i]) > 0.05:
-                assert abs(a[i] / out[i] - (16 / 32.768) / 0.732) < 1e-3, (a[i], out[i])
-            if abs(out[3 + i]) > 0.02:
-                assert abs(m[i] / out[3 + i] - (8 / 32.768) / 0.29) < 1e-3
-            if abs(out[6 + i]) > 0.2:
-                assert abs(g[i] / out[6 + i] - (500 / 32.768) / 17.5) < 1e-3
+            assert abs(out[i]) > 0.05 and abs(out[3 + i]) > 0.02 and abs(out[6 + i]) > 0.2, out
+            assert abs(a[i] / out[i] - (16 / 32.768) / 0.732) < 1e-3, (a[i], out[i])
+            assert abs(m[i] / out[3 + i] - (8 / 32.768) / 0.29) < 1e-3, (m[i], out[3 + i])
+            assert abs(g[i] / out[6 + i] - (500 / 32.768) / 17.5) < 1e-3, (g[i], out[6 + i])
+            checked += 3
+        assert checked == 9
         # and the adapter's numbers are the simulated truth
         acc, mag = chip.model.expected(sim.orientation((0.2, -0.3, 0.93)))
         for i in range(3):
@@ -272,20 +276,3 @@ def test_whole_session_with_the_real_driver_as_accurate_as_the_default_path(tmp_
     # same accuracy: the real driver's path is within a factor 2 (+0.05 deg) of the default's
     a, b = results["real driver"], results["own reader"]
     assert a["heading_rms_deg"] < 2 * b["heading_rms_deg"] + 0.05, results
-
-
-def test_nothing_else_in_the_suite_reads_shared():
-    here = os.path.abspath(__file__)
-    hits = []
-    for top in ("tests", "tools", ".ci"):      # the suite and what runs it
-        for dirpath, _, names in os.walk(os.path.join(ROOT, top)):
-            if "node_modules" in dirpath:
-                continue
-            for n in names:
-                p = os.path.join(dirpath, n)
-                if (n.endswith((".py", ".mjs", ".sh")) or n == "run") and p != here:
-                    with open(p, encoding="utf-8") as fh:
-                        text = fh.read()
-                    if "thirdparty" in text or re.search(r"\.\./shared|\"shared\"", text):
-                        hits.append(os.path.relpath(p, ROOT))
-    assert hits == [], hits
