@@ -95,7 +95,7 @@ CHECKS = {
             print("mag write autoinc", autoinc, "ok")
     """,
     "sensitivities": """
-        clock, chip, bus = board()
+        clock, chip, bus = board(up=(0.5, -0.4, 0.77))
         s = drivers.MipLSM9DS1(i2c=bus, accel_scale=16, gyro_scale=500, magnet_scale=8)
         assert s.meta["accel_sensitivity_mg_lsb"] == 0.732 and s.meta["gyro_sensitivity_mdps_lsb"] == 17.5
         assert s.meta["mag_sensitivity_mgauss_lsb"] == 0.29
@@ -112,14 +112,14 @@ CHECKS = {
         # large enough that quantisation does not blur its ratio
         checked = 0
         for i in range(3):
-            assert abs(out[i]) > 0.05 and abs(out[3 + i]) > 0.02 and abs(out[6 + i]) > 0.2, out
+            assert abs(out[i]) > 0.05 and abs(out[3 + i]) > 0.05 and abs(out[6 + i]) > 0.2, out
             assert abs(a[i] / out[i] - (16 / 32.768) / 0.732) < 1e-3, (a[i], out[i])
             assert abs(m[i] / out[3 + i] - (8 / 32.768) / 0.29) < 1e-3, (m[i], out[3 + i])
             assert abs(g[i] / out[6 + i] - (500 / 32.768) / 17.5) < 1e-3, (g[i], out[6 + i])
             checked += 3
         assert checked == 9
         # and the adapter's numbers are the simulated truth
-        acc, mag = chip.model.expected(sim.orientation((0.2, -0.3, 0.93)))
+        acc, mag = chip.model.expected(sim.orientation((0.5, -0.4, 0.77)))
         for i in range(3):
             assert abs(out[i] - acc[i]) < 0.03 and abs(out[3 + i] - mag[i]) < 0.03
     """,
