@@ -185,17 +185,84 @@ def test_no_registry_compiler_writes_circuitpythons_format(tmp_path):
         assert out.read_bytes()[:1] == b"M", mp
 
 
+def _cp_compiler(tmp_path):
+    """A stand-in for CircuitPython's mpy-cross (in no registry): writes a 'C' v6 header."""
+    fake = tmp_path / "cp-mpy-cross"
+    fake.write_text("#!%s\nimport sys\nargs = sys.argv[1:]\nout = args[args.index('-o') + 1]\n"
+                    "open(out, 'wb').write(b'C\\x06\\x00\\x1f' + open(args[-1], 'rb').read())\n"
+                    % sys.executable)
+    fake.chmod(0o755)
+    return fake
+
+
+class _CircuitPythonBoard:
+    """A board on --port that answers as CircuitPython 9.2.1 does (no CircuitPython interpreter
+    runs here); files written are kept in ``files``."""
+
+    port = "fake-cp"
+
+    def __init__(self):
+        self.files = {}
+        self.execs = []
+
+    def eval(self, expr, what=""):
+        if expr == "__import__('sys').path":
+            return ["", "/", ".frozen", "/lib"]
+        if "implementation.name" in expr:
+            return "circuitpython"
+        if "implementation.version" in expr:
+            return (9, 2, 1)
+        if "__version__" in expr:
+            return "test"
+        raise AssertionError("unexpected eval %r" % expr)
+
+    def exec(self, code, what=""):
+        self.execs.append(code)
+        return "0\n" if "print(1)" in code else ""
+
+    def mkdirs(self, folder):
+        pass
+
+    def write_file(self, path, data, what=""):
+        self.files[path] = data
+
+
+def test_install_port_mpy_on_a_circuitpython_board(tmp_path):
+    from dipcal.commands import install
+    from dipcal.errors import DipcalError
+    import pytest
+    b = _CircuitPythonBoard()
+    said = []
+    install.install_board(b, say=said.append, mpy=True, mpy_cross=str(_cp_compiler(tmp_path)))
+    assert b.files and all(p.startswith("/lib/") and p.endswith(".mpy") for p in b.files), sorted(b.files)
+    assert b.files["/lib/dipcal_device/apply.mpy"][:2] == b"C\x06"
+    assert any("/lib/dipcal_device/apply.py" in c for c in b.execs)   # the stale .py removed
+    assert any(".mpy files into /lib" in line for line in said), said
+    # MicroPython's mpy-cross (PyPI's, in this venv) is refused for it, before anything is written
+    b = _CircuitPythonBoard()
+    with pytest.raises(DipcalError) as e:
+        install.install_board(b, say=said.append, mpy=True)
+    assert "CircuitPython 9.2.1 reads CircuitPython .mpy v6 files" in str(e.value), e.value
+    assert "writes MicroPython .mpy" in str(e.value) and b.files == {}
+
+
+def test_install_mpy_on_micropython_refuses_circuitpythons_compiler(board, tmp_path):
+    r = run_dipcal("install", "--port", board.port, "--mpy", "--mpy-cross", _cp_compiler(tmp_path))
+    assert r.returncode == 1, r.stdout + r.stderr
+    err = r.stderr.strip()
+    assert err.count("\n") == 0, err
+    assert "writes CircuitPython .mpy v6 files, not MicroPython's" in err, err
+    assert "give MicroPython's mpy-cross, or leave out --mpy" in err, err
+    assert not os.path.exists(os.path.join(board.flash, "lib", "dipcal_device"))
+
+
 def test_install_mpy_for_circuitpy_with_a_compiler_that_writes_its_format(tmp_path):
     """CircuitPython's own mpy-cross is not in any registry, so this stand-in (a script that
     writes a 'C' v6 header) shows the install path once the probe accepts a compiler."""
     drive = _circuitpy(tmp_path)
     (drive / "lib" / "dipcal_device").mkdir()
     (drive / "lib" / "dipcal_device" / "apply.py").write_text("# an older install\n")
-    fake = tmp_path / "cp-mpy-cross"
-    fake.write_text("#!%s\nimport sys\nargs = sys.argv[1:]\nout = args[args.index('-o') + 1]\n"
-                    "open(out, 'wb').write(b'C\\x06\\x00\\x1f' + open(args[-1], 'rb').read())\n"
-                    % sys.executable)
-    fake.chmod(0o755)
+    fake = _cp_compiler(tmp_path)
     r = run_dipcal("install", "--circuitpy", drive, "--mpy", "--mpy-cross", fake)
     assert r.returncode == 0, r.stderr
     assert ".mpy files into" in r.stdout

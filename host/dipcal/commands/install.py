@@ -244,9 +244,10 @@ def install_board(b, say=print, mpy=False, mpy_cross=None):
     elif mpy:
         import tempfile
         exe = mpy_cross or _mpy_cross()
-        if mpy_header(exe)[:1] != b"M":
+        header = mpy_header(exe)
+        if header[:1] != b"M":
             raise DipcalError("%s writes %s files, not MicroPython's; give MicroPython's mpy-cross, "
-                              "or leave out --mpy" % (exe, _describe(mpy_header(exe))))
+                              "or leave out --mpy" % (exe, _describe(header)))
         board_mpy = b.eval("getattr(__import__('sys').implementation, '_mpy', 0) & 0xff",
                            what="asking the firmware's .mpy version")
         have = mpy_cross_version(exe)
