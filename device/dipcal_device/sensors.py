@@ -131,6 +131,12 @@ class FunctionSensor:
             out[8] = g[2]
 
 
+def _circuitpython():
+    # the platform test, one place (tests run the CircuitPython branch under CPython with it)
+    import sys
+    return sys.implementation.name == "circuitpython"
+
+
 def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
     """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
@@ -144,8 +150,7 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
-        import sys
-        if sys.implementation.name == "circuitpython":
+        if _circuitpython():
             import board
             import busio
             import digitalio
