@@ -33,31 +33,31 @@ NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
-# make_sensor's keywords: (dipcal's name, micropython-lib's name).  Either is taken for every
-# driver and handed on under the name that driver's adapter uses (the micropython-lib one
-# for driver="lsm9ds1", dipcal's for the others).
-_KEYWORDS = (("accel_range_g", "accel_scale"), ("gyro_range_dps", "gyro_scale"),
-             ("mag_range_gauss", "magnet_scale"), ("xg_address", "address_imu"),
-             ("mag_address", "address_magnet"), ("xg_odr_hz", None), ("mag_odr_hz", None),
-             ("counts", None), ("noise", None))
-# keywords only one adapter has: its driver object (or class)
-_OWN_KEYWORDS = {"lsm9ds1": ("imu", "driver_class"), "adafruit_lsm9ds1": ("lsm",)}
+# make_sensor's keywords, pairs of dipcal's name and micropython-lib's ("-": none).  Either is
+# taken for every driver and handed on under the name that driver's adapter uses (the
+# micropython-lib one for driver="lsm9ds1", dipcal's for the others).  One string: split
+# only when called.
+_KEYWORDS = ("accel_range_g accel_scale gyro_range_dps gyro_scale mag_range_gauss magnet_scale "
+             "xg_address address_imu mag_address address_magnet xg_odr_hz - mag_odr_hz - "
+             "counts - noise -")
 
 
 def _sensor_kw(driver, kw):
-    mip = driver == "lsm9ds1"
-    extra = _OWN_KEYWORDS.get(driver, ())
+    names = _KEYWORDS.split()
+    extra = ("imu driver_class" if driver == "lsm9ds1" else
+             "lsm" if driver == "adafruit_lsm9ds1" else "").split()
     out = {}
     for k in kw:
-        name = k if k in extra else None
-        for ours, theirs in _KEYWORDS:
-            if k == ours or k == theirs:
-                name = theirs if mip and theirs else ours
-        if name is None:
-            names = [n for n, _ in _KEYWORDS] + [n for _, n in _KEYWORDS if n] + list(extra)
-            names.sort()
-            raise ValueError("sensor keyword %r unknown; use one of %s" % (k, ", ".join(names)))
-        out[name] = kw[k]
+        if k in extra:
+            out[k] = kw[k]
+            continue
+        if k == "-" or k not in names:
+            ok = [n for n in names if n != "-"] + extra
+            ok.sort()
+            raise ValueError("sensor keyword %r unknown; use one of %s" % (k, ", ".join(ok)))
+        i = names.index(k) & ~1
+        theirs = names[i + 1]
+        out[theirs if driver == "lsm9ds1" and theirs != "-" else names[i]] = kw[k]
     return out
 
 
@@ -141,12 +141,9 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
 
-    ``driver`` None or "dipcal": dipcal's own reader (``lsm9ds1reg.LSM9DS1``); "lsm9ds1":
-    micropython-lib's driver; "adafruit_lsm9ds1": Adafruit's (adapters in
-    ``dipcal_device.drivers``).  Keywords for all three: accel_range_g, gyro_range_dps,
-    mag_range_gauss, xg_address, mag_address (or micropython-lib's accel_scale, gyro_scale,
-    magnet_scale, address_imu, address_magnet), xg_odr_hz, mag_odr_hz, counts, noise; also
-    imu / driver_class for "lsm9ds1", lsm for "adafruit_lsm9ds1".  ValueError for others."""
+    ``driver`` None or "dipcal": dipcal's own reader; "lsm9ds1" / "adafruit_lsm9ds1": that
+    driver through its adapter in ``dipcal_device.drivers``.  Keywords: see _KEYWORDS (either
+    name of a pair, for every driver), imu / driver_class ("lsm9ds1"), lsm ("adafruit_lsm9ds1")."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
