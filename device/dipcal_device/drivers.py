@@ -36,6 +36,12 @@ Example::
 from dipcal_device.lsm9ds1reg import LSM9DS1, MemRegs, check_ids
 
 
+def _full_scale(imu, name):
+    # micropython-lib keeps 32768 / full scale; None (keep the chip's) if this version does not
+    k = getattr(imu, name, None)
+    return round(32768 / k) if k else None
+
+
 class MipLSM9DS1(LSM9DS1):
     """micropython-lib ``lsm9ds1`` driver (``mpremote mip install lsm9ds1``).
 
@@ -69,8 +75,8 @@ class MipLSM9DS1(LSM9DS1):
         else:
             # the ranges the user gave the driver (its scale factors are 32768/full scale); the
             # magnetometer's may never have reached the chip (see the module docstring)
-            ranges = (round(32768 / imu.accel_scale), round(32768 / imu.gyro_scale),
-                      round(32768 / imu.scale_factor_magnet))
+            ranges = (_full_scale(imu, "accel_scale"), _full_scale(imu, "gyro_scale"),
+                      _full_scale(imu, "scale_factor_magnet"))
         self.imu = imu
         self._setup(MemRegs(imu.bus), imu.address_imu, imu.address_magnet, counts, noise,
                     xg_odr_hz, mag_odr_hz, ranges[0], ranges[1], ranges[2])

@@ -93,6 +93,13 @@ CHECKS = {
             assert w[0] == 0x50 and w[-1] == 0x7C, w
             assert s.meta["driver"] == "micropython-lib lsm9ds1" and type(s.imu) is lsm9ds1.LSM9DS1
             print("mag write autoinc", autoinc, "ok")
+        # a driver object without the scale attributes (another version): the chip's ranges kept
+        class Bare:
+            pass
+        bare = Bare()
+        bare.bus, bare.address_imu, bare.address_magnet = bus, 0x6B, 0x1E
+        s = drivers.MipLSM9DS1(imu=bare)
+        assert s.meta["mag_range_gauss"] == 4 and s.meta["mag_odr_hz"] == 80.0
     """,
     "sensitivities": """
         clock, chip, bus = board(up=(0.5, -0.4, 0.77))
