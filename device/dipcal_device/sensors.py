@@ -33,9 +33,32 @@ NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
-_DRIVER_NAMES = (("accel_scale", "accel_range_g"), ("gyro_scale", "gyro_range_dps"),
-                 ("magnet_scale", "mag_range_gauss"), ("address_imu", "xg_address"),
-                 ("address_magnet", "mag_address"))
+# make_sensor's keywords, pairs of dipcal's name and micropython-lib's ("-": none).  Either is
+# taken for every driver and handed on under the name that driver's adapter uses (the
+# micropython-lib one for driver="lsm9ds1", dipcal's for the others).  One string: split
+# only when called.
+_KEYWORDS = ("accel_range_g accel_scale gyro_range_dps gyro_scale mag_range_gauss magnet_scale "
+             "xg_address address_imu mag_address address_magnet xg_odr_hz - mag_odr_hz - "
+             "counts - noise -")
+
+
+def _sensor_kw(driver, kw):
+    names = _KEYWORDS.split()
+    extra = ("imu driver_class" if driver == "lsm9ds1" else
+             "lsm" if driver == "adafruit_lsm9ds1" else "").split()
+    out = {}
+    for k in kw:
+        if k in extra:
+            out[k] = kw[k]
+            continue
+        if k == "-" or k not in names:
+            ok = [n for n in names if n != "-"] + extra
+            ok.sort()
+            raise ValueError("sensor keyword %r unknown; use one of %s" % (k, ", ".join(ok)))
+        i = names.index(k) & ~1
+        theirs = names[i + 1]
+        out[theirs if driver == "lsm9ds1" and theirs != "-" else names[i]] = kw[k]
+    return out
 
 
 _DEFAULT_NOISE = {
@@ -108,21 +131,23 @@ class FunctionSensor:
             out[8] = g[2]
 
 
+def _circuitpython():
+    # the platform test, one place (tests run the CircuitPython branch under CPython with it)
+    import sys
+    return sys.implementation.name == "circuitpython"
+
+
 def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
     """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
 
-    ``driver`` None or "dipcal": dipcal's own reader (``lsm9ds1reg.LSM9DS1``; keywords
-    accel_range_g, gyro_range_dps, mag_range_gauss, xg_odr_hz, mag_odr_hz, xg_address,
-    mag_address, counts, noise; micropython-lib's names accel_scale, gyro_scale,
-    magnet_scale, address_imu, address_magnet are taken too).  "lsm9ds1": the micropython-lib
-    driver, "adafruit_lsm9ds1": Adafruit's (keywords of their adapters in
-    ``dipcal_device.drivers``)."""
+    ``driver`` None or "dipcal": dipcal's own reader; "lsm9ds1" / "adafruit_lsm9ds1": that
+    driver through its adapter in ``dipcal_device.drivers``.  Keywords: see _KEYWORDS (either
+    name of a pair, for every driver), imu / driver_class ("lsm9ds1"), lsm ("adafruit_lsm9ds1")."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
-        import sys
-        if sys.implementation.name == "circuitpython":
+        if _circuitpython():
             import board
             import busio
             import digitalio
@@ -134,18 +159,15 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
                 i2c = I2C(i2c_id, scl=Pin(scl), sda=Pin(sda), freq=freq)
             else:
                 i2c = I2C(i2c_id, freq=freq)
+    kw = _sensor_kw(driver, sensor_kw)
     if driver == "lsm9ds1":
         from dipcal_device.drivers import MipLSM9DS1
-        return MipLSM9DS1(i2c=i2c, **sensor_kw)
+        return MipLSM9DS1(i2c=i2c, **kw)
     if driver == "adafruit_lsm9ds1":
         from dipcal_device.drivers import AdafruitLSM9DS1
-        return AdafruitLSM9DS1(i2c, **sensor_kw)
-    for old, new in _DRIVER_NAMES:
-        # a board file or call written for micropython-lib's names
-        if old in sensor_kw:
-            sensor_kw[new] = sensor_kw.pop(old)
+        return AdafruitLSM9DS1(i2c, **kw)
     from dipcal_device.lsm9ds1reg import LSM9DS1
-    return LSM9DS1(i2c, **sensor_kw)
+    return LSM9DS1(i2c, **kw)
 
 
 def __getattr__(name):

@@ -2,8 +2,9 @@
 
 The driver is loaded from ``../shared/thirdparty/micropython-lib/lsm9ds1/`` beside the repository
 (its own folder, with its licence and commit; on a board it comes from ``mpremote mip
-install lsm9ds1``).  Nothing of it is in this project, and no other test reads that folder.
-Without it, every test here is skipped with that reason.
+install lsm9ds1``).  Nothing of it is in this project, and no other test reads that folder
+(tests/host/test_no_shared_reads.py, which always runs, checks that).  Without it, every
+test here is skipped with that reason.
 
 * Under the MicroPython unix port, on the simulated bus: ``dipcal_device.drivers.MipLSM9DS1``
   with the real driver, and each of its defects worked around (magnetometer ODR, sensitivities,
@@ -59,23 +60,49 @@ CHECKS = {
         print("driver", lsm9ds1.__file__)
     """ % DRIVER_DIR,
     "mag_odr": """
-        # The driver's default magnet_odr=80: 0x40 | (80 << 2) keeps only its low byte, 0x40
-        clock, chip, bus = board()
-        imu = lsm9ds1.LSM9DS1(bus)
-        assert bus.writes_to(0x1E, 0x20)[0] == 0x40 and chip.mag_odr() == 0.625
-        s = drivers.MipLSM9DS1(imu=imu)
-        assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0 and chip.m[0x23] == 0x0C
-        assert s.meta["mag_odr_hz"] == 80.0 and s.meta["mag_mode"] == "ultra-high-performance"
-        assert s.meta["accel_odr_hz"] == 59.5 and chip.xg_odr() == 59.5   # the driver's 952 Hz
-        # Built by the adapter: magnet_odr=20 (0x50 fits a byte), then the logger's 0x7C
-        clock, chip, bus = board()
-        s = drivers.MipLSM9DS1(i2c=bus)
-        w = bus.writes_to(0x1E, 0x20)
-        assert w[0] == 0x50 and w[-1] == 0x7C, w
-        assert s.meta["driver"] == "micropython-lib lsm9ds1" and type(s.imu) is lsm9ds1.LSM9DS1
+        # Both magnetometer write rules: the datasheet's (no auto-increment without the
+        # sub-address MSB, the default) and auto-increment on every multi-byte write.
+        for autoinc in (False, True):
+            clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0.2, -0.3, 0.93))).still(2000),
+                                              mag_write_autoinc=autoinc)
+            # The driver's default magnet_odr=80: 0x40 | (80 << 2) keeps only its low byte, 0x40
+            imu = lsm9ds1.LSM9DS1(bus, magnet_scale=8)
+            if autoinc:
+                assert chip.m[0x20] == 0x40 and chip.mag_odr() == 0.625 and chip.mag_on()
+                assert chip.m[0x21] == 0x20                      # its 8 gauss arrived
+            else:
+                # all five bytes land in CTRL_REG1_M, the last (0x00) stays: 0.625 Hz, and
+                # CTRL_REG3_M keeps its reset value 0x03: powered down; range never set
+                assert bus.writes_to(0x1E, 0x20) == [0x40, 0x20, 0x00, 0x08, 0x00]
+                assert chip.m[0x20] == 0x00 and chip.m[0x22] == 0x03 and not chip.mag_on()
+                assert chip.m[0x21] == 0x00
+            s = drivers.MipLSM9DS1(imu=imu)
+            assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0 and chip.m[0x23] == 0x0C
+            assert chip.mag_on() and chip.m[0x21] == 0x20 and s.meta["mag_range_gauss"] == 8
+            assert s.meta["mag_odr_hz"] == 80.0 and s.meta["mag_mode"] == "ultra-high-performance"
+            assert s.meta["accel_odr_hz"] == 59.5 and chip.xg_odr() == 59.5   # the driver's 952 Hz
+            # every magnetometer write of the adapter is one byte
+            n = len(bus.writes)
+            s2 = drivers.MipLSM9DS1(imu=imu)
+            assert [w for w in bus.writes[n:] if w[0] == 0x1E and len(w[2]) != 1] == []
+            # Built by the adapter: magnet_odr=20 (0x50 fits a byte), then the logger's 0x7C
+            clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0, 0, 1))).still(500),
+                                              mag_write_autoinc=autoinc)
+            s = drivers.MipLSM9DS1(i2c=bus)
+            w = bus.writes_to(0x1E, 0x20)
+            assert w[0] == 0x50 and w[-1] == 0x7C, w
+            assert s.meta["driver"] == "micropython-lib lsm9ds1" and type(s.imu) is lsm9ds1.LSM9DS1
+            print("mag write autoinc", autoinc, "ok")
+        # a driver object without the scale attributes (another version): the chip's ranges kept
+        class Bare:
+            pass
+        bare = Bare()
+        bare.bus, bare.address_imu, bare.address_magnet = bus, 0x6B, 0x1E
+        s = drivers.MipLSM9DS1(imu=bare)
+        assert s.meta["mag_range_gauss"] == 4 and s.meta["mag_odr_hz"] == 80.0
     """,
     "sensitivities": """
-        clock, chip, bus = board()
+        clock, chip, bus = board(up=(0.5, -0.4, 0.77))
         s = drivers.MipLSM9DS1(i2c=bus, accel_scale=16, gyro_scale=500, magnet_scale=8)
         assert s.meta["accel_sensitivity_mg_lsb"] == 0.732 and s.meta["gyro_sensitivity_mdps_lsb"] == 17.5
         assert s.meta["mag_sensitivity_mgauss_lsb"] == 0.29
@@ -88,15 +115,18 @@ CHECKS = {
             assert abs(out[6 + i] - c16(chip.xg, 0x18 + 2 * i) * 0.0175) < 1e-9
         # the driver's own 32768/full-scale: +-16 g x0.667, gauss x0.842 at 8 gauss, dps x0.872
         a, m, g = s.imu.accel(), s.imu.magnet(), s.imu.gyro()
+        # every one of the 9 ratios is checked: the pose and the gyro bias make each value
+        # large enough that quantisation does not blur its ratio
+        checked = 0
         for i in range(3):
-            if abs(out[i]) > 0.05:
-                assert abs(a[i] / out[i] - (16 / 32.768) / 0.732) < 1e-3, (a[i], out[i])
-            if abs(out[3 + i]) > 0.02:
-                assert abs(m[i] / out[3 + i] - (8 / 32.768) / 0.29) < 1e-3
-            if abs(out[6 + i]) > 0.2:
-                assert abs(g[i] / out[6 + i] - (500 / 32.768) / 17.5) < 1e-3
+            assert abs(out[i]) > 0.05 and abs(out[3 + i]) > 0.05 and abs(out[6 + i]) > 0.2, out
+            assert abs(a[i] / out[i] - (16 / 32.768) / 0.732) < 1e-3, (a[i], out[i])
+            assert abs(m[i] / out[3 + i] - (8 / 32.768) / 0.29) < 1e-3, (m[i], out[3 + i])
+            assert abs(g[i] / out[6 + i] - (500 / 32.768) / 17.5) < 1e-3, (g[i], out[6 + i])
+            checked += 3
+        assert checked == 9
         # and the adapter's numbers are the simulated truth
-        acc, mag = chip.model.expected(sim.orientation((0.2, -0.3, 0.93)))
+        acc, mag = chip.model.expected(sim.orientation((0.5, -0.4, 0.77)))
         for i in range(3):
             assert abs(out[i] - acc[i]) < 0.03 and abs(out[3 + i] - mag[i]) < 0.03
     """,
@@ -124,22 +154,48 @@ CHECKS = {
     """,
     "calibrate_magnet": """
         clock, chip, bus = board()
-        s = drivers.MipLSM9DS1(i2c=bus)
+        imu = lsm9ds1.LSM9DS1(bus, magnet_odr=20)
         try:
-            s.imu.calibrate_magnet((0.1, 0.1, 0.1))
-        except Exception as e:
+            imu.calibrate_magnet((0.1, 0.1, 0.1))
+        except TypeError as e:
+            assert "list" in str(e), e
+            # struct.pack("<HHH", list): MicroPython's message for a list where ints go
             print("calibrate_magnet raises", type(e).__name__, e)
         else:
             raise AssertionError("the driver's calibrate_magnet worked: the adapter may use it")
-        # nothing the adapter did touched the hard-iron offset registers (0x05..0x0A)
-        assert [w for w in bus.writes if w[0] == 0x1E and (w[1] & 0x7F) < 0x0B] == []
+        # the hard-iron offset registers (0x05..0x0A), set by another program, are cleared by
+        # the adapter and read back as zero
+        for i in range(6):
+            chip.m[0x05 + i] = 0x11 + i
+        n = len(bus.writes)
+        s = drivers.MipLSM9DS1(imu=imu)
         assert bytes(chip.m[0x05:0x0B]) == bytes(6)
+        assert [(w[1], w[2]) for w in bus.writes[n:] if w[0] == 0x1E and w[1] < 0x0B] == \
+            [(r, bytes(1)) for r in range(0x05, 0x0B)]
     """,
     "make_sensor_driver_option": """
         clock, chip, bus = board()
         s = sensors.make_sensor(i2c=bus, driver="lsm9ds1", accel_scale=8)
         assert isinstance(s, drivers.MipLSM9DS1) and s.meta["accel_range_g"] == 8
         assert s.meta["driver"] == "micropython-lib lsm9ds1"
+        # dipcal's names reach the driver too, translated to its own
+        clock, chip, bus = board()
+        s = sensors.make_sensor(i2c=bus, driver="lsm9ds1", accel_range_g=16, mag_range_gauss=12,
+                                gyro_range_dps=500, xg_address=0x6B)
+        assert s.meta["accel_range_g"] == 16 and s.meta["mag_range_gauss"] == 12
+        assert s.meta["gyro_range_dps"] == 500 and s.imu.accel_scale == 32768 / 16
+        try:
+            sensors.make_sensor(i2c=bus, driver="lsm9ds1", lsm=None)
+        except ValueError as e:
+            assert "sensor keyword 'lsm' unknown; use one of " in str(e) and "driver_class" in str(e), e
+        else:
+            raise AssertionError("lsm= accepted for the micropython-lib driver")
+        # and through main_log, as a board file gives them
+        from dipcal_device import main_log
+        clock, chip, bus = board(4000)
+        r = main_log.run(plan="12", i2c=bus, sensor_kw={"driver": "lsm9ds1", "accel_range_g": 8},
+                         clock=clock, console=False, max_ms=200)
+        assert r is not None and chip.xg[0x20] >> 3 & 3 == 3, r   # FS_XL 0b11: 8 g
     """,
 }
 
@@ -155,6 +211,8 @@ def _micropython(code, tmp_path):
 def test_adapter_with_the_real_driver_under_micropython(name, tmp_path):
     r = _micropython(CHECKS[name], tmp_path)
     assert r.returncode == 0 and "CHECK OK" in r.stdout, r.stdout + r.stderr
+    if name == "mag_odr":
+        assert "mag write autoinc False ok" in r.stdout and "mag write autoinc True ok" in r.stdout
     if name == "calibrate_magnet":
         assert "calibrate_magnet raises" in r.stdout
 
@@ -225,20 +283,3 @@ def test_whole_session_with_the_real_driver_as_accurate_as_the_default_path(tmp_
     # same accuracy: the real driver's path is within a factor 2 (+0.05 deg) of the default's
     a, b = results["real driver"], results["own reader"]
     assert a["heading_rms_deg"] < 2 * b["heading_rms_deg"] + 0.05, results
-
-
-def test_nothing_else_in_the_suite_reads_shared():
-    here = os.path.abspath(__file__)
-    hits = []
-    for top in ("tests", "tools", ".ci"):      # the suite and what runs it
-        for dirpath, _, names in os.walk(os.path.join(ROOT, top)):
-            if "node_modules" in dirpath:
-                continue
-            for n in names:
-                p = os.path.join(dirpath, n)
-                if (n.endswith((".py", ".mjs", ".sh")) or n == "run") and p != here:
-                    with open(p, encoding="utf-8") as fh:
-                        text = fh.read()
-                    if "thirdparty" in text or re.search(r"\.\./shared|\"shared\"", text):
-                        hits.append(os.path.relpath(p, ROOT))
-    assert hits == [], hits

@@ -57,6 +57,44 @@ def test_resets_then_writes_and_reads_back_the_logger_settings():
     assert s.has_gyro and s.mag_per_gauss == 1.0
 
 
+def test_reset_waits_for_the_self_clearing_bits():
+    # each reset bit reads 1 for 3 ms after its write (every bus read costs ~0.1 ms here)
+    clock, chip, bus = _board(reset_us=3000)
+    n0 = bus.reads
+    LSM9DS1(bus)
+    assert bus.reads - n0 > 40, bus.reads - n0       # polled, not a fixed wait
+    assert chip.xg[0x22] == 0x44 and chip.m[0x21] == 0x00 and chip.m[0x20] == 0x7C
+    # a fixed 2 ms would have read the registers while the dies were still resetting
+    clock, chip, bus = _board(reset_us=3000)
+    bus.writeto_mem(0x6B, 0x22, bytes([0x05]))
+    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01
+    clock.sleep_ms(3)
+    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04
+
+
+def test_a_reset_that_never_ends_names_the_die():
+    clock, chip, bus = _board(reset_us=(None, 60))
+    e = raises(OSError, LSM9DS1, bus)
+    assert "accel/gyro at 0x6b did not finish its reset within 50 ms" in str(e), e
+    clock, chip, bus = _board(reset_us=(60, None))
+    e = raises(OSError, LSM9DS1, bus)
+    assert "magnetometer at 0x1e did not finish its reset" in str(e) and "power" in str(e), e
+
+
+def test_a_register_that_does_not_read_back_says_what_to_check():
+    clock, chip, bus = _board()
+    write = chip.write
+
+    def stuck(addr, reg, data):       # CTRL_REG1_M keeps what another program wrote
+        write(addr, reg, data)
+        if addr == 0x1E and reg & 0x7F == 0x20:
+            chip.m[0x20] = 0x10
+    chip.write = stuck
+    e = raises(OSError, LSM9DS1, bus)
+    assert "register 0x20 at 0x1e reads 0x10 after writing 0x7c" in str(e), e
+    assert "power and wiring" in str(e) and "no other program uses the bus" in str(e), e
+
+
 def test_datasheet_sensitivities_at_every_range():
     for a_g, m_g, g_dps, ka, km, kg in ((2, 4, 245, 0.061, 0.14, 8.75), (4, 8, 500, 0.122, 0.29, 17.5),
                                           (8, 12, 2000, 0.244, 0.43, 70.0), (16, 16, 245, 0.732, 0.58, 8.75)):
@@ -77,15 +115,13 @@ def test_datasheet_sensitivities_at_every_range():
             assert abs(out[i] - acc[i]) < 0.02 and abs(out[3 + i] - mag[i]) < 0.03
 
 
-def test_accel_magnet_gyro_tuples_match_read():
+def test_only_the_logger_interface_ships():
+    # trimmed for small boards: no per-call tuple helpers, no register dump in the header
     clock, chip, bus = _board()
     s = LSM9DS1(bus)
-    clock.sleep_ms(50)
-    out = [0.0] * 9
-    s.read(out)
-    a, m, g = s.accel(), s.magnet(), s.gyro()
-    assert isinstance(a, tuple) and len(a) == 3
-    assert list(a) + list(m) + list(g) == out
+    for name in ("accel", "magnet", "gyro", "_vec"):
+        assert not hasattr(s, name), name
+    assert "regs" not in s.meta and not hasattr(lsm9ds1reg, "MAG_MODES")
 
 
 def test_counts_mode():
@@ -118,24 +154,39 @@ def test_busio_bus_gives_the_same_readings():
 def test_other_addresses():
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(500)
     clock, chip, bus = sim.make_board(motion, xg_address=0x6A, mag_address=0x1C)
-    e = raises(OSError, LSM9DS1, bus)
-    assert "0x6b/0x1e" in str(e) and "0x6A" in str(e), e
-    s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
+    # found by probing both addresses of each die (SDO pins low)
+    s = LSM9DS1(bus)
     assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C
+    s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
+    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c"
+    # mixed pins: accel/gyro high, magnetometer low
+    clock, chip, bus = sim.make_board(motion, xg_address=0x6B, mag_address=0x1C)
+    assert LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c"
+    # an address given is the only one tried
+    e = raises(OSError, LSM9DS1, bus, mag_address=0x1E)
+    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): nothing at 0x1e" in str(e), e
+    assert "SDO_M pin selects 0x1e or 0x1c" in str(e), e
+
+
+def test_nothing_at_either_address_says_what_was_tried():
+    clock, chip, bus = _board(xg_address=0x55)
+    e = raises(OSError, LSM9DS1, bus)
+    assert "no LSM9DS1 accel/gyro (WHO_AM_I 0x68): nothing at 0x6b, nothing at 0x6a" in str(e), e
+    assert "check power and wiring" in str(e) and bus.writes == []
 
 
 def test_who_am_i_mismatch_is_refused_before_any_write():
     clock, chip, bus = _board()
     chip.m[0x0F] = 0x3C   # another chip
     e = raises(OSError, LSM9DS1, bus)
-    assert "WHO_AM_I reads 0x68/0x3c" in str(e), e
+    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): WHO_AM_I 0x3c at 0x1e, nothing at 0x1c" in str(e), e
     assert bus.writes == []
 
 
 def test_bad_settings_name_the_choices():
     clock, chip, bus = _board()
     e = raises(ValueError, LSM9DS1, bus, accel_range_g=3)
-    assert "accel range (g) 3 is not one of 2, 16, 4, 8" in str(e), e
+    assert "accel range (g) 3 is not one of 2, 4, 8, 16" in str(e), e
     e = raises(ValueError, LSM9DS1, bus, mag_odr_hz=100)
     assert "0.625" in str(e) and "80" in str(e), e
     e = raises(ValueError, LSM9DS1, bus, gyro_range_dps=1000)
@@ -165,7 +216,10 @@ def test_make_sensor_takes_the_micropython_lib_names_too():
     s = sensors.make_sensor(i2c=bus, accel_scale=2, magnet_scale=8, gyro_scale=500)
     assert s.meta["accel_range_g"] == 2 and s.meta["mag_range_gauss"] == 8
     assert s.meta["gyro_range_dps"] == 500
-    raises(TypeError, sensors.make_sensor, i2c=bus, accel_g=2)
+    e = raises(ValueError, sensors.make_sensor, i2c=bus, accel_g=2)
+    assert "sensor keyword 'accel_g' unknown; use one of accel_range_g, accel_scale," in str(e), e
+    assert " imu" not in str(e) and " lsm" not in str(e), e   # the other adapters' own keywords
+    raises(ValueError, sensors.make_sensor, i2c=bus, imu=None)
 
 
 def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
@@ -181,5 +235,17 @@ def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
 def test_a_driver_asked_for_but_absent_says_how_to_get_it():
     clock, chip, bus = _board()
     e = raises(ImportError, sensors.make_sensor, i2c=bus, driver="lsm9ds1")
-    assert "mpremote mip install lsm9ds1" in str(e) and "own reader needs none" in str(e), e
+    assert "mpremote mip install lsm9ds1" in str(e) and "leave out --driver" in str(e), e
     assert bus.writes == []
+
+
+def test_the_fits_axis_map_agrees_with_the_simulators_figure_1_geometry():
+    from dipcal_model.axes import axis_map
+    P = sim.die_map()
+    assert [list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")]
+    assert sim.ErrorModel().P == P
+    # the geometry is not a trivial identity: mag X opposite accel X, a reflection
+    assert P[0][0] == -1 and P[1][1] == 1 and P[2][2] == 1
+    # a swapped figure would give a different map
+    other = {"accel_gyro": sim.FIGURE1_AXES["accel_gyro"], "mag": ((0, 1, 0), (1, 0, 0), (0, 0, 1))}
+    assert [list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")]

@@ -32,8 +32,8 @@ DRIVERS = {
 CIRCUITPY_MPY = {7: b"C\x05", 8: b"C\x05", 9: b"C\x06", 10: b"C\x06"}
 # What the registries offer, checked with `pip index versions` / `pip download` (see
 # docs/driver.md): MicroPython's compilers only; all write "M" headers.
-REGISTRY_NOTE = ("no package registry has CircuitPython's mpy-cross (PyPI's mpy-cross 1.29.0.post2 "
-                 "and mpy-cross-multi 2.0.0 both compile for MicroPython only)")
+REGISTRY_NOTE = ("no package registry has CircuitPython's mpy-cross (PyPI's mpy-cross and "
+                 "mpy-cross-multi both compile for MicroPython only)")
 
 
 def add_arguments(p):
@@ -244,9 +244,10 @@ def install_board(b, say=print, mpy=False, mpy_cross=None):
     elif mpy:
         import tempfile
         exe = mpy_cross or _mpy_cross()
-        if mpy_header(exe)[:1] != b"M":
+        header = mpy_header(exe)
+        if header[:1] != b"M":
             raise DipcalError("%s writes %s files, not MicroPython's; give MicroPython's mpy-cross, "
-                              "or leave out --mpy" % (exe, _describe(mpy_header(exe))))
+                              "or leave out --mpy" % (exe, _describe(header)))
         board_mpy = b.eval("getattr(__import__('sys').implementation, '_mpy', 0) & 0xff",
                            what="asking the firmware's .mpy version")
         have = mpy_cross_version(exe)

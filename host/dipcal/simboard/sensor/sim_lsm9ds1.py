@@ -6,13 +6,16 @@
   disturbance), rotations between orientations at a constant body rate, bumps.
 * ``ErrorModel``: the sensor's errors in the calibration-file convention
   (``y_a = T_a f + h_a``, ``y_m = T_m m + h_m`` with |f| = |m| = 1 at rest, m in
-  magnetometer die axes = P^T R^T B_world, P = axis_map('LSM9DS1')), gyro bias, Gaussian
+  magnetometer die axes = P^T R^T B_world, P = die_map() from the datasheet's Figure 1,
+  written here independently of dipcal_model.axes), gyro bias, Gaussian
   noise from a tiny xorshift PRNG, quantisation to counts and saturation at the configured
   full scale.  ``ErrorModel.from_calibration(cal)`` injects the truth of another simulator
   (a dict with accel/mag T and h, like a calibration file).
 * ``SimLSM9DS1``: the two I2C devices (accel/gyro 0x6B|0x6A, mag 0x1E|0x1C) with their
   register files, reset values, soft reset, WHO_AM_I, auto-increment (XG: IF_ADD_INC;
-  mag: sub-address MSB on reads), FS and ODR bits used for the conversion and the sample
+  mag: sub-address MSB, for reads and writes as datasheet section 5.1.1 says;
+  ``mag_write_autoinc=True`` makes every multi-byte mag write auto-increment instead),
+  FS and ODR bits used for the conversion and the sample
   rate, FIFO_SRC (unread samples while FIFO_EN and a FIFO mode are on, each accel read
   takes one; 0 in bypass mode; the OUT registers always hold the newest sample).
 * ``SimBus``: one bus object speaking both machine.I2C (``readfrom_mem_into``,
@@ -27,7 +30,24 @@
 import math
 import struct
 
-from dipcal_model.axes import axis_map
+
+# The LSM9DS1 package as datasheet DocID025715 Figure 1 ("Pin connections") draws it: the
+# directions of each die's X, Y, Z axes in one frame fixed to the package (top view, the
+# accelerometer/gyro axes drawn as x right, y up, z out of the top face; the magnetometer's X
+# arrow points the other way, its Y and Z the same).  Written here from the figure, not taken
+# from dipcal_model.axes, so that a test can hold the fit's axis map against it.
+FIGURE1_AXES = {
+    "accel_gyro": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    "mag": ((-1, 0, 0), (0, 1, 0), (0, 0, 1)),
+}
+
+
+def die_map(axes=FIGURE1_AXES):
+    """P with v_accel = P v_mag: P[i][j] = (accel axis i) . (mag axis j)."""
+    A = axes["accel_gyro"]
+    M = axes["mag"]
+    return tuple(tuple(A[i][0] * M[j][0] + A[i][1] * M[j][1] + A[i][2] * M[j][2] for j in range(3))
+                 for i in range(3))
 
 G_WORLD = (0.0, 0.0, 1.0)  # specific force at rest points up (world: x east, y north, z up)
 HEADING_DIRS = ((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0))
@@ -282,7 +302,13 @@ class ErrorModel:
         inc = math.radians(p["inclination_deg"])
         self.field_gauss = p["field_gauss"]
         self.b_world = [0.0, math.cos(inc), -math.sin(inc)]  # unit, north and down
-        self.P = axis_map(p.get("sensor", "LSM9DS1"))
+        sensor = str(p.get("sensor", "LSM9DS1")).upper()
+        if sensor == "LSM9DS1":
+            self.P = die_map()
+        elif sensor == "IDENTITY":   # dies sharing axes
+            self.P = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+        else:
+            raise ValueError("the simulator knows the dies of LSM9DS1 (or IDENTITY), not %r" % sensor)
         self.rng = Rng(seed)
 
     @staticmethod
@@ -372,8 +398,18 @@ def _put16(regs, at, v):
 class SimLSM9DS1:
     """The two LSM9DS1 dies on one bus, driven by a Motion, an ErrorModel and a SimClock."""
 
-    def __init__(self, motion, model=None, clock=None, xg_address=0x6B, mag_address=0x1E):
+    def __init__(self, motion, model=None, clock=None, xg_address=0x6B, mag_address=0x1E,
+                 mag_write_autoinc=False, reset_us=60):
         self.motion = motion
+        # False: the datasheet (5.1.1): a multi-byte magnetometer write auto-increments only
+        # with the sub-address MSB set; without it every byte lands in the same register.
+        self.mag_write_autoinc = mag_write_autoinc
+        # The reset bits (CTRL_REG8 SW_RESET, CTRL_REG2_M SOFT_RST) read 1 until the reset is
+        # done, reset_us after the write; None: a die that never finishes (stuck); a pair
+        # (accel/gyro, magnetometer) gives each die its own.
+        self.reset_us = reset_us if isinstance(reset_us, tuple) else (reset_us, reset_us)
+        self._rst_xg = None
+        self._rst_m = None
         self.model = model or ErrorModel()
         self.clock = clock or SimClock()
         self.xg_address = xg_address
@@ -431,7 +467,21 @@ class SimLSM9DS1:
     def mag_on(self):
         return (self.m[0x22] & 3) == 0
 
+    def _reset_clock(self):
+        t = self.clock.t_us
+        if self._rst_xg is not None and t >= self._rst_xg:
+            self.xg[0x22] &= 0xFE
+            self._rst_xg = None
+        if self._rst_m is not None and t >= self._rst_m:
+            self.m[0x21] &= 0xFB
+            self._rst_m = None
+
+    def _reset_end(self, die):
+        us = self.reset_us[die]
+        return float("inf") if us is None else self.clock.t_us + us
+
     def _update(self):
+        self._reset_clock()
         t_ms = self.clock.t_us / 1000.0
         odr = self.xg_odr()
         if odr:
@@ -469,21 +519,25 @@ class SimLSM9DS1:
             inc = self.xg[0x22] & 0x04
             for b in data:
                 self.xg[r] = b
-                if r == 0x22 and b & 0x01:  # SW_RESET
+                if r == 0x22 and b & 0x01:  # SW_RESET: self-clearing
                     self.reset_xg()
-                    self.xg[0x22] = (b & ~0x01) & 0xFF
+                    self.xg[0x22] = b
+                    self._rst_xg = self._reset_end(0)
                 if inc:
                     r = (r + 1) & 0x7F
             odr = self.xg_odr()
             self._fifo_sync(int(self.clock.t_us / 1000.0 * odr / 1000.0) if odr else 0)
         else:
             r = reg & 0x7F
-            for b in data:  # mag writes observed to auto-increment
+            inc = self.mag_write_autoinc or reg & 0x80
+            for b in data:
                 self.m[r] = b
-                if r == 0x21 and b & 0x04:  # SOFT_RST
+                if r == 0x21 and b & 0x04:  # SOFT_RST: self-clearing
                     self.reset_mag()
-                    self.m[0x21] = (b & ~0x0C) & 0xFF
-                r = (r + 1) & 0x7F
+                    self.m[0x21] = (b & ~0x08) & 0xFF
+                    self._rst_m = self._reset_end(1)
+                if inc:
+                    r = (r + 1) & 0x7F
 
     def read(self, addr, reg, n):
         self._update()
@@ -615,12 +669,20 @@ class SimBus:
         pass
 
     def writes_to(self, addr, reg):
-        """Recorded writes touching register ``reg`` of ``addr`` (value landing there), in order,
-        assuming auto-increment across multi-byte writes."""
+        """Recorded values landing in register ``reg`` of ``addr``, in order: accel/gyro writes
+        taken as auto-incrementing (IF_ADD_INC, on after reset), magnetometer writes as the
+        chip's rule says (sub-address MSB, or ``mag_write_autoinc``)."""
         out = []
+        chip = self.chip
         for a, r, data in self.writes:
+            if a != addr:
+                continue
+            inc = a != chip.mag_address or chip.mag_write_autoinc or r & 0x80
             r &= 0x7F
-            if a == addr and r <= reg < r + len(data):
+            if not inc:
+                if r == reg:
+                    out.extend(data)
+            elif r <= reg < r + len(data):
                 out.append(data[reg - r])
         return out
 
@@ -650,10 +712,10 @@ def guided_motion(targets, hold_ms=2500, move_ms=1500, first_hold_ms=None):
     return m
 
 
-def make_board(motion, params=None, seed=1, xg_address=0x6B, mag_address=0x1E):
-    """(clock, chip, bus) for a motion."""
+def make_board(motion, params=None, seed=1, xg_address=0x6B, mag_address=0x1E, **chip_kw):
+    """(clock, chip, bus) for a motion; ``chip_kw`` go to SimLSM9DS1 (mag_write_autoinc)."""
     clock = SimClock()
-    chip = SimLSM9DS1(motion, ErrorModel(params, seed), clock, xg_address, mag_address)
+    chip = SimLSM9DS1(motion, ErrorModel(params, seed), clock, xg_address, mag_address, **chip_kw)
     return clock, chip, SimBus(chip, clock)
 
 
