@@ -211,7 +211,7 @@ def test_arduino_example_logic_as_plain_c(fitted, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     ya, ym = samples(cal, 1000, seed=1)
-    from dipcal_device import sensors
+    from dipcal_device import lsm9ds1reg as sensors
     a_lsb = dict(sensors.ACCEL_FS)[4] * 1e-3
     m_lsb = dict(sensors.MAG_FS)[8] * 1e-3
     ca = np.clip(np.round(ya / a_lsb), -32768, 32767).astype(int)

@@ -61,8 +61,8 @@ class LinearForm:
 
     def per_lsb(self):
         """(accel units per count, mag units per count) from the LSM9DS1 datasheet table for
-        the recorded ranges, as ``dipcal_device.sensors`` converts them; None where unknown."""
-        from dipcal_device import sensors
+        the recorded ranges, as ``dipcal_device.lsm9ds1reg`` converts them; None where unknown."""
+        from dipcal_device import lsm9ds1reg as sensors
         out = []
         for unit, key, table, scale in (
                 (self.units["accel"], "accel_range_g", sensors.ACCEL_FS, {"g": 1e-3, "m/s2": 9.80665e-3}),
