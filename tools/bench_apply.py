@@ -124,9 +124,12 @@ def _mp_main(argv):
     free0 = gc.mem_free()
     used0 = gc.mem_alloc()
     from dipcal_device.apply import Calibrator
-    from dipcal_model import calfile
     gc.collect()
     import_bytes = gc.mem_alloc() - used0
+    # the full validator is host-side weight: import it only to build the test calibration
+    import dipcal_device
+    had = list(sys.modules)
+    from dipcal_model import calfile
     cal = calfile.validate({
         "format": "dipcal-calibration", "version": 1, "units": {"accel": "g", "mag": "gauss"},
         "accel": {"T": [[1.01, 0.004, -0.003], [0.0, 0.99, 0.006], [0.0, 0.0, 1.004]],
@@ -135,6 +138,8 @@ def _mp_main(argv):
                 "h": [0.13, -0.22, 0.05]},
         "R": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "inclination_deg": 54.6})
     c = Calibrator(cal)
+    del calfile
+    dipcal_device.unload([m for m in sys.modules if m not in had], had)
     gc.collect()
     cal_bytes = gc.mem_alloc() - used0 - import_bytes
     ya = (0.02, -0.01, 1.03)
