@@ -185,6 +185,9 @@ def main(argv=None):
     p.add_argument("--form", choices=("py", "mpy", "both"), default="both",
                    help="source form for the wasm figures (default both)")
     p.add_argument("--heap", default="64K", help="unix-port heap for the session (default 64K)")
+    p.add_argument("--micropython", default=os.path.join(VBIN, "micropython"), metavar="EXE",
+                   help="unix-port executable for the session (default: the venv's, 64-bit; a unix port "
+                   "you built with MICROPY_FORCE_32BIT=1 gives a 32-bit board's figure)")
     p.add_argument("--no-wasm", action="store_true", help="skip the 32-bit import figures")
     p.add_argument("--no-session", action="store_true", help="skip the unix-port session")
     p.add_argument("--root", default=ROOT, help="the tree whose shared_model/ and device/ are "
@@ -220,13 +223,18 @@ def main(argv=None):
                 print("64-bit unix port, .mpy: import dipcal_device.apply %d bytes, after "
                       "Calibrator.load %d bytes retained (the loaded calibration included)" % (imp, loaded))
         if not args.no_session:
-            mp = os.path.join(VBIN, "micropython")
+            mp = args.micropython
+            if not os.path.exists(mp):
+                print("bench_board_mem: --micropython %s does not exist" % mp)
+                return 2
+            bits = subprocess.run([mp, "-c", "import sys; print(64 if sys.maxsize > 2**32 else 32)"],
+                                  capture_output=True, text=True, timeout=60).stdout.strip() or "?"
             r = subprocess.run([mp, "-X", "heapsize=" + args.heap, "-c",
                                 _SESSION.format(mpy=mpy, path="log12.csv")],
                                capture_output=True, text=True, timeout=600, cwd=tmp)
             res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
             print("main_log.run: a guided 12-pose session (synthetic still poses, fake clock, log "
-                  "to a file), .mpy, 64-bit unix port, -X heapsize=%s:" % args.heap)
+                  "to a file), .mpy, %s-bit unix port (%s), -X heapsize=%s:" % (bits, mp, args.heap))
             if res:
                 print("  %s, %s poses; heap above the bare interpreter: %s bytes after import, peak live "
                       "%s (every 50 samples), %s (at prompts)" % tuple(res[0].split()[1:]))
