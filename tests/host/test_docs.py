@@ -20,11 +20,16 @@ import re
 
 import pytest
 
-from dipcal import board, cli, simulate
+from dipcal import board, cli, export, poses, simulate
+from dipcal.commands import fit as fit_cmd
+from dipcal.commands import live as live_cmd
 from dipcal.errors import DipcalError
-from dipcal.solver import core, exact, init, paper, quality
-from dipcal_device import config, logger, plans, sensors, still
-from dipcal_model import axes, calfile, logfile
+from dipcal.export import disturbance
+from dipcal.live import stream as live_stream
+from dipcal.solver import core, exact, init, lm, paper, quality, segments
+from dipcal_device import config, disturb, logfiles, logger, logsetup, lsm9ds1reg, plans, sensors, still
+from dipcal_device import live as device_live
+from dipcal_model import axes, calcheck, calfile, console, logfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DOCS = ["README.md"] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
@@ -54,6 +59,14 @@ def literal(func, pattern):
     return float(m.group(1))
 
 
+def literals(func, pattern):
+    """The numbers a regex with several groups finds in the source of func."""
+    m = re.search(pattern, inspect.getsource(func))
+    assert m, "pattern %r not found in the source of %s: the code changed, re-point the check" % (
+        pattern, func.__qualname__)
+    return tuple(float(g) for g in m.groups())
+
+
 def _module(rel, name):
     spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, rel))
     mod = importlib.util.module_from_spec(spec)
@@ -70,7 +83,18 @@ def _npm_version():
         return json.load(fh)["dependencies"]["@micropython/micropython-webassembly-pyscript"]
 
 
-SESSION = logger.Session.__init__
+OPTION = logsetup.OPTIONS       # every logger Session option and its default
+
+
+def _n_reference():
+    """The cube directions the coverage counts (made on demand by plans.references)."""
+    n = len(list(plans.references()))
+    return n if n == plans.N_REFERENCE else "references() gives %d, N_REFERENCE is %d" % (n, plans.N_REFERENCE)
+
+
+def _statuses(s):
+    """The status column of a markdown table (flattened): | -2 | ... | 0 | ... -> (-2, 0, ...)."""
+    return tuple(sorted(int(x) for x in re.findall(r"\| (-?\d+) \|", s)))
 
 
 # --- how a quoted value is read ---------------------------------------------------------------
@@ -92,6 +116,8 @@ def alts(s):
 # (document, pattern with groups, the code's value(s), reader of a group)
 R, D, F, L, A, C, T = ("README.md", "docs/design.md", "docs/formats.md", "docs/logger.md",
                        "docs/apply.md", "docs/conventions.md", "docs/testing.md")
+RB, IO, BD, EX, LV, DR = ("docs/robust.md", "docs/io.md", "docs/board.md", "docs/export.md", "docs/live.md",
+                          "docs/driver.md")
 QUOTES = [
     # exit codes (README)
     (R, r"\| (\d+) \| an error, reported in one line", lambda: DipcalError("x").code, num),
@@ -106,26 +132,16 @@ QUOTES = [
     (D, r"\|∇J\| ≤ ([\de.-]+) \(1 \+ J\)",
      lambda: literal(paper.gradient_descent, r"<= ([\de.-]+) \* \(1\.0 \+ J\)"), num),
     (D, r"Armijo backtracking along −∇J \(c = ([\de.-]+), halving", lambda: paper.ARMIJO_C, num),
+    (D, r"or (\d+) s of wall-clock time \(`paper.MAX_TIME_S`\)", lambda: paper.MAX_TIME_S, num),
+    (D, r"shows progress every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
     # the exact solver
     (D, r"(\d+) global unknowns", lambda: exact.NG, num),
     (D, r"relative cost decrease is below ([\de.-]+) with a step below √([\de.-]+) = ([\de.-]+), "
         r"when the step is below ([\de.-]+), when the gradient is below ([\de.-]+)·max\(1, cost\)",
      lambda: (default(exact.solve, "ftol"), default(exact.solve, "xtol"), default(exact.solve, "xtol") ** 0.5,
-              default(exact.solve, "xtol"), literal(exact.fast_solve, r"gnorm <= ([\de.-]+) \* max")), num),
+              default(exact.solve, "xtol"), default(lm.levenberg_marquardt, "gtol")), num),
     (D, r"less than rounding; at most (\d+) iterations",
      lambda: (default(exact.solve, "max_iter")), num),
-    (D, r"floored at (\d+) % of that part", lambda: 100 * literal(core.fit, r"np\.maximum\(extra, ([\d.]+) \* prop\)"),
-     num),
-    # outliers
-    (D, r"more than (\d+) robust σ \(and ([\d.]+) %, ([\d.]+) %, ([\d.]+)°\) off",
-     lambda: (core.OUTLIER_Z,
-              100 * literal(quality.row_outliers, r'"gravity magnitude", ([\d.]+)'),
-              100 * literal(quality.row_outliers, r'"field magnitude", ([\d.]+)'),
-              literal(quality.row_outliers, r"math\.radians\(([\d.]+)\)")), num),
-    (D, r"at least half as far out as the worst",
-     lambda: literal(core.fit, r"sc >= ([\d.]+) \* top") == 0.5 or None, None),
-    (D, r"explains again \(within (\d+) σ\) come back", lambda: core.OUTLIER_Z_READMIT, num),
-    (D, r"until nothing changes \(at most (\d+) fits\)", lambda: core.MAX_PASSES, num),
     # the history and the quality
     (D, r"evenly subsampled to at most (\d+) points", lambda: core.HISTORY_POINTS, num),
     (F, r"`cost_history` \(at most (\d+) points", lambda: core.HISTORY_POINTS, num),
@@ -146,8 +162,6 @@ QUOTES = [
               100 * literal(quality.assess, r"abs\(ratio - 1\.0\) > ([\d.]+):")), num),
     # before the fine fit
     (D, r"gravity must show ≥ (\d+) distinct directions", lambda: core.MIN_DISTINCT, num),
-    (D, r"leaves a row > (\d+) % off",
-     lambda: 100 * literal(init.robust_ellipsoid_fit, r"np\.max\(np\.abs\(r - med\)\) <= ([\d.]+)"), num),
     # the simulator
     (D, r"accel bias ±(\d+) mg, scale (\d+) %, cross-coupling ([\d.]+) %; mag hard iron ±([\d.]+) gauss, "
         r"soft iron (\d+) %, scale (\d+) %, cross-coupling (\d+) %",
@@ -190,27 +204,30 @@ QUOTES = [
     (F, r"\| `units` \| `accel` ∈ (.*?); `mag` ∈ (.*?) \|", lambda: (calfile.ACCEL_UNITS, calfile.MAG_UNITS), ticks),
     (F, r"orthonormal within ([\de.-]+), det \+1", lambda: calfile.R_TOL, num),
     (F, r"refuses a board copy larger than (\d+) bytes", lambda: calfile.BOARD_MAX_BYTES, num),
-    (F, r"the keys (`format`.*?`field`); of `quality`",
+    (F, r"the keys (`format`.*?`disturbance`); of `quality`",
      lambda: tuple(sorted(calfile.BOARD_KEYS + ("T", "h"))), lambda s: tuple(sorted(ticks(s)))),
     (F, r"of `quality` only (.*?); of `solver` only (`method`)",
      lambda: (tuple(sorted(calfile.BOARD_QUALITY)), ("method",)), lambda s: tuple(sorted(ticks(s)))),
     (F, r"`open` says how to open the sensor again \(keys (.*?);", lambda: tuple(sorted(config._OPEN_KEYS)),
      lambda s: tuple(sorted(ticks(s)))),
-    (F, r"`DONE reason=([a-z_\\|]+) poses=", lambda: logger.REASONS, alts),
-    (F, r"`COVERAGE covered=\.\. total=(\d+)", lambda: len(plans.REFERENCE), num),
+    (F, r"`DONE reason=([a-z_\\|]+) poses=", lambda: console.REASONS, alts),
+    (F, r"`COVERAGE covered=\.\. total=(\d+)", _n_reference, num),
+    (F, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
+    (F, r"at most (\d+) MB, lines under (\d+) bytes",
+     lambda: (poses.MAX_LOG_BYTES / 2 ** 20, poses.MAX_LINE_BYTES), num),
     # the logger
-    (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (default(SESSION, "sample_ms"),
-                                                                 1000 / default(SESSION, "sample_ms")), num),
-    (L, r"still for (\d+) ms", lambda: default(SESSION, "still_ms"), num),
-    (L, r"up to (\d+) old logs", lambda: logger.MAX_OLD_LOGS, num),
-    (L, r"`field_h_gauss=([\d.]+)`", lambda: default(SESSION, "field_h_gauss"), num),
-    (L, r"`min_heading_deg=(\d+)`", lambda: default(SESSION, "min_heading_deg"), num),
-    (L, r"≥(\d+)° \(`min_angle_deg`\)", lambda: default(SESSION, "min_angle_deg"), num),
-    (L, r"within (\d+)° \(`match_deg`\)", lambda: default(SESSION, "match_deg"), num),
-    (L, r"stillness thresholds ×(\d+)", lambda: literal(SESSION, r"1\.0 if self\.guided else ([\d.]+)"), num),
+    (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (OPTION["sample_ms"], 1000 / OPTION["sample_ms"]),
+     num),
+    (L, r"still for (\d+) ms", lambda: OPTION["still_ms"], num),
+    (L, r"up to (\d+) old logs", lambda: logfiles.MAX_OLD_LOGS, num),
+    (L, r"`field_h_gauss=([\d.]+)`", lambda: OPTION["field_h_gauss"], num),
+    (L, r"`min_heading_deg=(\d+)`", lambda: OPTION["min_heading_deg"], num),
+    (L, r"≥(\d+)° \(`min_angle_deg`\)", lambda: OPTION["min_angle_deg"], num),
+    (L, r"within (\d+)° \(`match_deg`\)", lambda: OPTION["match_deg"], num),
+    (L, r"stillness thresholds ×(\d+)", lambda: literal(logsetup.setup, r'([\d.]+) if str\(plan\) == "free" else 1\.0'), num),
     (L, r"have a pose within (\d+)°, the largest gap", lambda: plans.COVER_DEG, num),
-    (L, r"how many of the (\d+) cube directions", lambda: len(plans.REFERENCE), num),
-    (L, r"at least (\d+) poses taken", lambda: default(SESSION, "min_poses"), num),
+    (L, r"how many of the (\d+) cube directions", _n_reference, num),
+    (L, r"at least (\d+) poses taken", lambda: OPTION["min_poses"], num),
     (L, r"blinks fast for ([\d.]+) s when a pose", lambda: literal(logger.Session, r"ticks_add\(now, (\d+)\)") / 1000,
      num),
     (L, r"must stay below \((\d+)·σ·tolerance\)²", lambda: still.K_VAR, num),
@@ -222,9 +239,9 @@ QUOTES = [
               1000 * still.K_VAR * sensors.NOISE_ACCEL_G, 1000 * still.K_VAR * sensors.NOISE_MAG_GAUSS,
               still.K_VAR * sensors.NOISE_GYRO_DPS,
               round(still.K_RATE * sensors.NOISE_GYRO_DPS * math.sqrt(3), 1)), num),
-    (L, r"which limit is exceeded every (\d+) s", lambda: default(SESSION, "remind_ms") / 1000, num),
-    (L, r"plus an (\d+) KB reserve", lambda: default(SESSION, "reserve_bytes") / 1024, num),
-    (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: default(SESSION, "max_bytes") / 1024, num),
+    (L, r"which limit is exceeded every (\d+) s", lambda: OPTION["remind_ms"] / 1000, num),
+    (L, r"plus an (\d+) KB reserve", lambda: OPTION["reserve_bytes"] / 1024, num),
+    (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: OPTION["max_bytes"] / 1024, num),
     # applying
     (A, r"(\d+) per `apply`", lambda: literal(_module("tests/mp/test_apply.py", "_dipcal_test_apply_for_docs"),
                                              r"per > (\d+) \* per_float"), num),
@@ -269,7 +286,7 @@ def test_console_tags_are_the_loggers():
     section = text[text.index("## Console line protocol"):]
     rows = re.findall(r"^\| ((?:`[A-Z]+`(?:, )?)+) \|", section, re.M)
     tags = [t for r in rows for t in ticks(r)]
-    assert sorted(tags) == sorted(logger.TAGS)
+    assert sorted(tags) == sorted(console.TAGS)
 
 
 @pytest.mark.parametrize("doc", [R, L])
