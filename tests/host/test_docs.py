@@ -242,6 +242,76 @@ QUOTES = [
     (L, r"which limit is exceeded every (\d+) s", lambda: OPTION["remind_ms"] / 1000, num),
     (L, r"plus an (\d+) KB reserve", lambda: OPTION["reserve_bytes"] / 1024, num),
     (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: OPTION["max_bytes"] / 1024, num),
+    # the robust fit (docs/robust.md)
+    (RB, r"\\\|Δy\\\| > ([\d.]+)·√2·σ_step", lambda: segments.JUMP_Z, num),
+    (RB, r"a row more than ([\d.]+) σ_step from the piece's mean", lambda: segments.JUMP_Z, num),
+    (RB, r"segments shorter than (\d+) rows are left as single rows", lambda: segments.MIN_ROWS, num),
+    (RB, r"σ_step > (\d+) % of \\\|g\\\|", lambda: 100 * segments.MAX_NOISE_REL, num),
+    (RB, r"\\\|r\\\|/√\(σ_r² \+ τ²\) > max\((\d+), √χ²₁\.isf\(([\d.]+)/G\)\)",
+     lambda: (init.Z_FLOOR, default(segments.gross_z, "alpha"))
+     if "max(Z_FLOOR, segments.gross_z(G, k=1))" in inspect.getsource(init.robust_ellipsoid_fit) else "other rule",
+     num),
+    (RB, r"w = 1/\(1 \+ \(t/(\d+)\)²\)", lambda: core.CAUCHY_C, num),
+    (RB, r"t > max\((\d+), √χ²₃\.isf\(([\d.]+)/N\)\)",
+     lambda: (core.GROSS_FLOOR, default(segments.gross_z, "alpha")), num),
+    (RB, r"\(t < ([\d.]+)× the threshold\) come back", lambda: core.READMIT, num),
+    (RB, r"is < (\d+)× the smallest \(which is the noise\) \*\*and\*\* < (\d+) % of the largest",
+     lambda: (core.MIN_GAP, 100 * core.MIN_SV_RATIO), num),
+    (RB, r"the robust scatter of \\\|g\\\| in the used rows is > (\d+) %", lambda: 100 * core.MOTION_SCATTER, num),
+    (RB, r"\| status \| meaning \| \|---\|---\| ((?:\| -?\d+ \| [^|]+ \| )+)",
+     lambda: tuple(sorted(lm.TERMINATION_MESSAGES)), _statuses),
+    (RB, r"status table: (\d+) for the ([\d,]+)-iteration limit, (\d+) gradient, (\d+) window ftol, (\d+) line "
+         r"search failed, and (-\d+) for the `MAX_TIME_S` = (\d+) s",
+     lambda: (0, paper.MAX_ITER, 1, 2, 4, -2, paper.MAX_TIME_S)
+     if sorted(paper.TERMINATION_MESSAGES) == [-2, 0, 1, 2, 4] else "other statuses", num),
+    (RB, r"time limit reached before convergence \((\d+) s", lambda: paper.MAX_TIME_S, num),
+    (RB, r"`progress\(iteration, cost\)` is called every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
+    (RB, r"wall-clock limit \(default (\d+) s\)",
+     lambda: paper.MAX_TIME_S if default(core.fit, "max_time_s") is None else default(core.fit, "max_time_s"), num),
+    # reading logs (docs/io.md)
+    (IO, r"`MAX_LOG_BYTES` = (\d+) MB", lambda: poses.MAX_LOG_BYTES / 2 ** 20, num),
+    (IO, r"\(limit (\d+) MB\)", lambda: poses.MAX_LOG_BYTES / 2 ** 20, num),
+    (IO, r"`MAX_LINE_BYTES` = (\d+) bytes", lambda: poses.MAX_LINE_BYTES, num),
+    (IO, r"refused after the first (\d+) KB at most", lambda: poses._HEAD_CHUNK / 1024, num),
+    (IO, r"`n` < 1 or > ([\de]+); `\*_sd` < 0 or > ([\de]+)", lambda: (poses.N_MAX, poses.SD_MAX), num),
+    (IO, r"`--dip` and `--lat` must lie in \[(-?\d+), (\d+)\], `--lon` in \[(-?\d+), (\d+)\], and `--alt` in "
+         r"\[(-?\d+), (\d+)\] km",
+     lambda: (literals(fit_cmd.add_arguments, r'number\("dip", (-?[\d.]+), (-?[\d.]+)\)')
+              if literals(fit_cmd.add_arguments, r'number\("dip", (-?[\d.]+), (-?[\d.]+)\)')
+              == literals(fit_cmd.add_arguments, r'number\("latitude", (-?[\d.]+), (-?[\d.]+)\)') else ("differ",))
+     + literals(fit_cmd.add_arguments, r'number\("longitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("altitude \(km\)", (-?[\d.]+), (-?[\d.]+)\)'), num),
+    # calibration files on the board (docs/board.md)
+    (BD, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
+    (BD, r"`calfile.BOARD_MAX_BYTES` \((\d+)\)", lambda: calfile.BOARD_MAX_BYTES, num),
+    # export (docs/export.md)
+    (EX, r"\| target \| file \(default name\) \| consumer it was tested with \| \| --- \| --- \| --- \| "
+         r"((?:\| `[a-z_]+` \| [^|]+ \| [^|]+ \| ?)+)",
+     lambda: tuple(sorted(export.TARGETS)), lambda s: tuple(sorted(re.findall(r"\| `([a-z_]+)` \|", s)))),
+    # the live view and the disturbance flags (docs/live.md)
+    (LV, r"\[--hz (\d+)\.\.(\d+)\]", lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (LV, r"(\d+) updates a second by default \(`--hz`, (\d+)\.\.(\d+)\)",
+     lambda: (literal(live_cmd.add_arguments, r'"--hz", type=int, default=(\d+)'),)
+     + literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (LV, r"each the mean of (\d+) raw samples", lambda: default(live_stream, "avg")
+     if default(live_stream, "avg") == default(device_live.run, "avg") else "host and board differ", num),
+    (LV, r'"disturbance": \{"accel_norm": ([\d.]+), "mag_norm": ([\d.]+), "dip_deg": ([\d.]+)\}',
+     lambda: tuple(disturbance.FLOOR[k] for k in calcheck.DISTURBANCE_KEYS), num),
+    (LV, r"Each is \*\*(\d+) x\*\* the fit's residual RMS", lambda: disturbance.K, num),
+    (LV, r"\*\*floors\*\* of ([\d.]+), ([\d.]+) and ([\d.]+) deg",
+     lambda: tuple(disturbance.FLOOR[k] for k in calcheck.DISTURBANCE_KEYS)
+     if disturbance.FLOOR == disturb.DEFAULTS else "the board's defaults are not the host's floors", num),
+    (LV, r"A fit with ([\d.]+) % / ([\d.]+) % / ([\d.]+) deg residuals gets ([\d.]+) / ([\d.]+) / ([\d.]+) deg",
+     lambda: (1.5, 2.0, 1.0) + tuple(disturbance.thresholds(
+         {"accel_norm_rms_pct": 1.5, "mag_norm_rms_pct": 2.0, "dip_rms_deg": 1.0})[k]
+         for k in calcheck.DISTURBANCE_KEYS), num),
+    (LV, r"disturb\.MOTION \((\d+)\) \| disturb\.MAGNETIC \((\d+)\)", lambda: (disturb.MOTION, disturb.MAGNETIC), num),
+    # the sensor (docs/driver.md)
+    (DR, r"accel/gyro `0x68` at `(0x[0-9A-F]+)`, else `(0x[0-9A-F]+)`; magnetometer `0x3D` at `(0x[0-9A-F]+)`, "
+         r"else `(0x[0-9A-F]+)`",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
+    (DR, r"xg_address=(0x[0-9A-F]+) or (0x[0-9A-F]+), mag_address=(0x[0-9A-F]+) or (0x[0-9A-F]+)",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
     # applying
     (A, r"(\d+) per `apply`", lambda: literal(_module("tests/mp/test_apply.py", "_dipcal_test_apply_for_docs"),
                                              r"per > (\d+) \* per_float"), num),
@@ -277,7 +347,7 @@ def test_quoted_constant_agrees_with_the_code(doc, pattern, value, reader):
 
 def test_the_table_covers_every_document_that_quotes_constants():
     quoted = {q[0] for q in QUOTES}
-    for doc in (R, D, F, L, A, C, T):
+    for doc in (R, D, F, L, A, C, T, RB, IO, BD, EX, LV, DR):
         assert doc in quoted and os.path.exists(os.path.join(ROOT, doc)), doc
 
 
