@@ -125,6 +125,23 @@ QUOTES = [
     (R, r"\| (\d+) \| no board on the port", lambda: board.EXIT_NO_BOARD, num),
     (R, r"\| (\d+) \| interrupted", lambda: cli.EXIT_INTERRUPTED, num),
     (R, r"turns it through the (\d+) poses", lambda: len(plans.plan12().targets), num),
+    # the README's figures of the newer parts
+    (R, r"stops after (\d+) s or ([\d,]+) iterations with a message", lambda: (paper.MAX_TIME_S, paper.MAX_ITER), num),
+    (R, r"A log may be at most (\d+) MB, with lines under (\d+) bytes",
+     lambda: (poses.MAX_LOG_BYTES / 2 ** 20, poses.MAX_LINE_BYTES), num),
+    (R, r"`--dip` and `--lat` in (−?\d+)\.\.(\d+), `--lon` in (−?\d+)\.\.(\d+), `--alt` in (−?\d+)\.\.(\d+) km",
+     lambda: literals(fit_cmd.add_arguments, r'number\("latitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("longitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("altitude \(km\)", (-?[\d.]+), (-?[\d.]+)\)'), num),
+    (R, r"\(([\d]+) per g, (\d+) per uT\)", lambda: (poses.MOTIONCAL_LSB_PER_G, poses.MOTIONCAL_LSB_PER_UT), num),
+    (R, r"at either address \((0x[0-9A-F]+)/(0x[0-9A-F]+), (0x[0-9A-F]+)/(0x[0-9A-F]+), set by the SDO pins\)",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
+    (R, r"`--hz` sets (\d+) to (\d+) updates a second",
+     lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (R, r"`live \[--port P\] \[--web\] \[--json\] \[--seconds S\] \[--hz (\d+)\.\.(\d+)\]",
+     lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (R, r"`export CALIB\.json --to ([a-z_\\|]+) \[-o FILE\]", lambda: tuple(sorted(export.TARGETS)),
+     lambda s: tuple(sorted(alts(s)))),
     # the paper's gradient descent
     (D, r"or ([\d ]+) iterations \(`paper.MAX_ITER`\)", lambda: paper.MAX_ITER, num),
     (D, r"relative decrease over the last (\d+) iterations below (\d+)·([\de.-]+) \(([\de.-]+) per iteration",
