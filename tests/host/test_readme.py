@@ -73,7 +73,9 @@ def test_board_file_example_loads(tmp_path):
 
 
 class _Imu:
-    """Raw readings the example calibration's model predicts for one known pose."""
+    """Raw readings the example calibration's model predicts for one known pose, offered as
+    dipcal's own reader does (``read``) and as micropython-lib's driver does (``accel``,
+    ``magnet``)."""
 
     def __init__(self, cal, f, b):
         Ta, ha = np.array(cal["accel"]["T"]), np.array(cal["accel"]["h"])
@@ -87,6 +89,11 @@ class _Imu:
 
     def magnet(self):
         return self._m
+
+    def read(self, out):
+        """dipcal_device.lsm9ds1reg.LSM9DS1.read: out[0:3] accel, out[3:6] mag, out[6:9] gyro."""
+        out[0:6] = self._a + self._m
+        out[6:9] = [0.0, 0.0, 0.0]
 
 
 def _run_snippet(doc, tmp_path, heading_deg):
