@@ -301,6 +301,10 @@ QUOTES = [
     # calibration files on the board (docs/board.md)
     (BD, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
     (BD, r"`calfile.BOARD_MAX_BYTES` \((\d+)\)", lambda: calfile.BOARD_MAX_BYTES, num),
+    (BD, r"\{\"accel_norm\": x, \"mag_norm\": x, \"dip_deg\": x\}` \(all three, each > 0,",
+     lambda: ('"disturbance.%s must be positive' in inspect.getsource(calcheck)
+              and "_number(source, \"disturbance.\" + key, dist.get(key))" in inspect.getsource(calcheck)) or None,
+     None),
     # export (docs/export.md)
     (EX, r"\| target \| file \(default name\) \| consumer it was tested with \| \| --- \| --- \| --- \| "
          r"((?:\| `[a-z_]+` \| [^|]+ \| [^|]+ \| ?)+)",
