@@ -481,3 +481,21 @@ def test_ci_runs_the_readme_test_command_and_nothing_else():
     runs = [ln for ln in lines if ln and not ln.startswith("#")
             and not ln.startswith("set ") and not ln.startswith("cd ")]
     assert runs == ["exec " + test_cmd], runs
+
+
+def test_console_line_formats_are_the_protocols():
+    """The keys of each line in formats.md's protocol table, in order, are those of the
+    format string in dipcal_model.console (optional `[ key=..]` parts are the code's %s)."""
+    text = _read(F)
+    section = text[text.index("## Console line protocol"):]
+    checked = 0
+    for tag in ("POSE", "PROGRESS", "COVERAGE", "STATS", "DONE"):
+        row = re.search(r"^\| `%s` \| (.*) \|$" % tag, section, re.M)
+        assert row, "%s: no row for %s" % (F, tag)
+        line = re.search(r"`%s ([^`]*)`" % tag, row.group(1).replace("\\|", "|"))
+        assert line, "%s: the %s row quotes no line" % (F, tag)
+        doc_keys = re.findall(r"(\w+)=", re.sub(r"\[[^\]]*\]", "", line.group(1)))
+        code_keys = re.findall(r"(\w+)=", getattr(console, tag))
+        assert doc_keys == code_keys, (tag, doc_keys, code_keys)
+        checked += 1
+    assert checked == 5
