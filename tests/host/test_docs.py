@@ -334,6 +334,8 @@ QUOTES = [
          for k in calcheck.DISTURBANCE_KEYS), num),
     (LV, r"disturb\.MOTION \((\d+)\) \| disturb\.MAGNETIC \((\d+)\)", lambda: (disturb.MOTION, disturb.MAGNETIC), num),
     # the sensor (docs/driver.md)
+    (DR, r"Its keywords are one table for all three: (.*?); also",
+     lambda: tuple(sorted(w for w in sensors._KEYWORDS.split() if w != "-")), lambda s: tuple(sorted(ticks(s)))),
     (DR, r"accel_range_g=(\d+) \(([\d|]+)\), gyro_range_dps=(\d+) \(([\d|]+)\), mag_range_gauss=(\d+) \(([\d|]+)\)",
      lambda: ("%d" % default(lsm9ds1reg.LSM9DS1.__init__, "accel_range_g"),
               "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.ACCEL_FS)),
