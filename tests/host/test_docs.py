@@ -116,8 +116,8 @@ def alts(s):
 # (document, pattern with groups, the code's value(s), reader of a group)
 R, D, F, L, A, C, T = ("README.md", "docs/design.md", "docs/formats.md", "docs/logger.md",
                        "docs/apply.md", "docs/conventions.md", "docs/testing.md")
-RB, IO, BD, EX, LV, DR = ("docs/robust.md", "docs/io.md", "docs/board.md", "docs/export.md", "docs/live.md",
-                          "docs/driver.md")
+RB, IO, BD, EX, LV, DR, FO = ("docs/robust.md", "docs/io.md", "docs/board.md", "docs/export.md", "docs/live.md",
+                              "docs/driver.md", "docs/formats-other.md")
 QUOTES = [
     # exit codes (README)
     (R, r"\| (\d+) \| an error, reported in one line", lambda: DipcalError("x").code, num),
@@ -304,6 +304,12 @@ QUOTES = [
               == literals(fit_cmd.add_arguments, r'number\("latitude", (-?[\d.]+), (-?[\d.]+)\)') else ("differ",))
      + literals(fit_cmd.add_arguments, r'number\("longitude", (-?[\d.]+), (-?[\d.]+)\)')
      + literals(fit_cmd.add_arguments, r'number\("altitude \(km\)", (-?[\d.]+), (-?[\d.]+)\)'), num),
+    # logs from other tools (docs/formats-other.md)
+    (FO, r"`Raw:` or `Uni:` among the first (\d+) ", lambda: default(poses._first_lines, "k"), num),
+    (FO, r"\| `value / (\d+)` g \|", lambda: poses.MOTIONCAL_LSB_PER_G, num),
+    (FO, r"\| `value / (\d+)` uT \|", lambda: poses.MOTIONCAL_LSB_PER_UT, num),
+    (FO, r"MotionCal expects these same figures: (\d+) LSB/g .*?, (\d+) LSB/\(deg/s\) .*? and (\d+) LSB/uT",
+     lambda: (poses.MOTIONCAL_LSB_PER_G, poses.MOTIONCAL_LSB_PER_DPS, poses.MOTIONCAL_LSB_PER_UT), num),
     # calibration files on the board (docs/board.md)
     (BD, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
     (BD, r"`calfile.BOARD_MAX_BYTES` \((\d+)\)", lambda: calfile.BOARD_MAX_BYTES, num),
@@ -389,7 +395,7 @@ def test_quoted_constant_agrees_with_the_code(doc, pattern, value, reader):
 
 def test_the_table_covers_every_document_that_quotes_constants():
     quoted = {q[0] for q in QUOTES}
-    for doc in (R, D, F, L, A, C, T, RB, IO, BD, EX, LV, DR):
+    for doc in (R, D, F, L, A, C, T, RB, IO, BD, EX, LV, DR, FO):
         assert doc in quoted and os.path.exists(os.path.join(ROOT, doc)), doc
 
 
