@@ -20,11 +20,16 @@ import re
 
 import pytest
 
-from dipcal import board, cli, simulate
+from dipcal import board, cli, export, poses, simulate
+from dipcal.commands import fit as fit_cmd
+from dipcal.commands import live as live_cmd
 from dipcal.errors import DipcalError
-from dipcal.solver import core, exact, init, paper, quality
-from dipcal_device import config, logger, plans, sensors, still
-from dipcal_model import axes, calfile, logfile
+from dipcal.export import disturbance
+from dipcal.live import stream as live_stream
+from dipcal.solver import core, exact, init, lm, paper, quality, segments
+from dipcal_device import config, disturb, logfiles, logger, logsetup, lsm9ds1reg, plans, sensors, still
+from dipcal_device import live as device_live
+from dipcal_model import axes, calcheck, calfile, console, logfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DOCS = ["README.md"] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
@@ -54,6 +59,14 @@ def literal(func, pattern):
     return float(m.group(1))
 
 
+def literals(func, pattern):
+    """The numbers a regex with several groups finds in the source of func."""
+    m = re.search(pattern, inspect.getsource(func))
+    assert m, "pattern %r not found in the source of %s: the code changed, re-point the check" % (
+        pattern, func.__qualname__)
+    return tuple(float(g) for g in m.groups())
+
+
 def _module(rel, name):
     spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, rel))
     mod = importlib.util.module_from_spec(spec)
@@ -70,7 +83,18 @@ def _npm_version():
         return json.load(fh)["dependencies"]["@micropython/micropython-webassembly-pyscript"]
 
 
-SESSION = logger.Session.__init__
+OPTION = logsetup.OPTIONS       # every logger Session option and its default
+
+
+def _n_reference():
+    """The cube directions the coverage counts (made on demand by plans.references)."""
+    n = len(list(plans.references()))
+    return n if n == plans.N_REFERENCE else "references() gives %d, N_REFERENCE is %d" % (n, plans.N_REFERENCE)
+
+
+def _statuses(s):
+    """The status column of a markdown table (flattened): | -2 | ... | 0 | ... -> (-2, 0, ...)."""
+    return tuple(sorted(int(x) for x in re.findall(r"\| (-?\d+) \|", s)))
 
 
 # --- how a quoted value is read ---------------------------------------------------------------
@@ -92,6 +116,8 @@ def alts(s):
 # (document, pattern with groups, the code's value(s), reader of a group)
 R, D, F, L, A, C, T = ("README.md", "docs/design.md", "docs/formats.md", "docs/logger.md",
                        "docs/apply.md", "docs/conventions.md", "docs/testing.md")
+RB, IO, BD, EX, LV, DR, FO = ("docs/robust.md", "docs/io.md", "docs/board.md", "docs/export.md", "docs/live.md",
+                              "docs/driver.md", "docs/formats-other.md")
 QUOTES = [
     # exit codes (README)
     (R, r"\| (\d+) \| an error, reported in one line", lambda: DipcalError("x").code, num),
@@ -99,6 +125,23 @@ QUOTES = [
     (R, r"\| (\d+) \| no board on the port", lambda: board.EXIT_NO_BOARD, num),
     (R, r"\| (\d+) \| interrupted", lambda: cli.EXIT_INTERRUPTED, num),
     (R, r"turns it through the (\d+) poses", lambda: len(plans.plan12().targets), num),
+    # the README's figures of the newer parts
+    (R, r"stops after (\d+) s or ([\d,]+) iterations with a message", lambda: (paper.MAX_TIME_S, paper.MAX_ITER), num),
+    (R, r"A log may be at most (\d+) MB, with lines under (\d+) bytes",
+     lambda: (poses.MAX_LOG_BYTES / 2 ** 20, poses.MAX_LINE_BYTES), num),
+    (R, r"`--dip` and `--lat` in (−?\d+)\.\.(\d+), `--lon` in (−?\d+)\.\.(\d+), `--alt` in (−?\d+)\.\.(\d+) km",
+     lambda: literals(fit_cmd.add_arguments, r'number\("latitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("longitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("altitude \(km\)", (-?[\d.]+), (-?[\d.]+)\)'), num),
+    (R, r"\(([\d]+) per g, (\d+) per uT\)", lambda: (poses.MOTIONCAL_LSB_PER_G, poses.MOTIONCAL_LSB_PER_UT), num),
+    (R, r"at either address \((0x[0-9A-F]+)/(0x[0-9A-F]+), (0x[0-9A-F]+)/(0x[0-9A-F]+), set by the SDO pins\)",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
+    (R, r"`--hz` sets (\d+) to (\d+) updates a second",
+     lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (R, r"`live \[--port P\] \[--web\] \[--json\] \[--seconds S\] \[--hz (\d+)\.\.(\d+)\]",
+     lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (R, r"`export CALIB\.json --to ([a-z_\\|]+) \[-o FILE\]", lambda: tuple(sorted(export.TARGETS)),
+     lambda s: tuple(sorted(alts(s)))),
     # the paper's gradient descent
     (D, r"or ([\d ]+) iterations \(`paper.MAX_ITER`\)", lambda: paper.MAX_ITER, num),
     (D, r"relative decrease over the last (\d+) iterations below (\d+)·([\de.-]+) \(([\de.-]+) per iteration",
@@ -106,26 +149,16 @@ QUOTES = [
     (D, r"\|∇J\| ≤ ([\de.-]+) \(1 \+ J\)",
      lambda: literal(paper.gradient_descent, r"<= ([\de.-]+) \* \(1\.0 \+ J\)"), num),
     (D, r"Armijo backtracking along −∇J \(c = ([\de.-]+), halving", lambda: paper.ARMIJO_C, num),
+    (D, r"or (\d+) s of wall-clock time \(`paper.MAX_TIME_S`\)", lambda: paper.MAX_TIME_S, num),
+    (D, r"shows progress every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
     # the exact solver
     (D, r"(\d+) global unknowns", lambda: exact.NG, num),
     (D, r"relative cost decrease is below ([\de.-]+) with a step below √([\de.-]+) = ([\de.-]+), "
         r"when the step is below ([\de.-]+), when the gradient is below ([\de.-]+)·max\(1, cost\)",
      lambda: (default(exact.solve, "ftol"), default(exact.solve, "xtol"), default(exact.solve, "xtol") ** 0.5,
-              default(exact.solve, "xtol"), literal(exact.fast_solve, r"gnorm <= ([\de.-]+) \* max")), num),
+              default(exact.solve, "xtol"), default(lm.levenberg_marquardt, "gtol")), num),
     (D, r"less than rounding; at most (\d+) iterations",
      lambda: (default(exact.solve, "max_iter")), num),
-    (D, r"floored at (\d+) % of that part", lambda: 100 * literal(core.fit, r"np\.maximum\(extra, ([\d.]+) \* prop\)"),
-     num),
-    # outliers
-    (D, r"more than (\d+) robust σ \(and ([\d.]+) %, ([\d.]+) %, ([\d.]+)°\) off",
-     lambda: (core.OUTLIER_Z,
-              100 * literal(quality.row_outliers, r'"gravity magnitude", ([\d.]+)'),
-              100 * literal(quality.row_outliers, r'"field magnitude", ([\d.]+)'),
-              literal(quality.row_outliers, r"math\.radians\(([\d.]+)\)")), num),
-    (D, r"at least half as far out as the worst",
-     lambda: literal(core.fit, r"sc >= ([\d.]+) \* top") == 0.5 or None, None),
-    (D, r"explains again \(within (\d+) σ\) come back", lambda: core.OUTLIER_Z_READMIT, num),
-    (D, r"until nothing changes \(at most (\d+) fits\)", lambda: core.MAX_PASSES, num),
     # the history and the quality
     (D, r"evenly subsampled to at most (\d+) points", lambda: core.HISTORY_POINTS, num),
     (F, r"`cost_history` \(at most (\d+) points", lambda: core.HISTORY_POINTS, num),
@@ -146,8 +179,6 @@ QUOTES = [
               100 * literal(quality.assess, r"abs\(ratio - 1\.0\) > ([\d.]+):")), num),
     # before the fine fit
     (D, r"gravity must show ≥ (\d+) distinct directions", lambda: core.MIN_DISTINCT, num),
-    (D, r"leaves a row > (\d+) % off",
-     lambda: 100 * literal(init.robust_ellipsoid_fit, r"np\.max\(np\.abs\(r - med\)\) <= ([\d.]+)"), num),
     # the simulator
     (D, r"accel bias ±(\d+) mg, scale (\d+) %, cross-coupling ([\d.]+) %; mag hard iron ±([\d.]+) gauss, "
         r"soft iron (\d+) %, scale (\d+) %, cross-coupling (\d+) %",
@@ -190,27 +221,36 @@ QUOTES = [
     (F, r"\| `units` \| `accel` ∈ (.*?); `mag` ∈ (.*?) \|", lambda: (calfile.ACCEL_UNITS, calfile.MAG_UNITS), ticks),
     (F, r"orthonormal within ([\de.-]+), det \+1", lambda: calfile.R_TOL, num),
     (F, r"refuses a board copy larger than (\d+) bytes", lambda: calfile.BOARD_MAX_BYTES, num),
-    (F, r"the keys (`format`.*?`field`); of `quality`",
+    (F, r"the keys (`format`.*?`disturbance`); of `quality`",
      lambda: tuple(sorted(calfile.BOARD_KEYS + ("T", "h"))), lambda s: tuple(sorted(ticks(s)))),
     (F, r"of `quality` only (.*?); of `solver` only (`method`)",
      lambda: (tuple(sorted(calfile.BOARD_QUALITY)), ("method",)), lambda s: tuple(sorted(ticks(s)))),
     (F, r"`open` says how to open the sensor again \(keys (.*?);", lambda: tuple(sorted(config._OPEN_KEYS)),
      lambda s: tuple(sorted(ticks(s)))),
-    (F, r"`DONE reason=([a-z_\\|]+) poses=", lambda: logger.REASONS, alts),
-    (F, r"`COVERAGE covered=\.\. total=(\d+)", lambda: len(plans.REFERENCE), num),
+    (F, r"`DONE reason=([a-z_\\|]+) poses=", lambda: console.REASONS, alts),
+    (F, r"`COVERAGE covered=\.\. total=(\d+)", _n_reference, num),
+    (F, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
+    (F, r"at most (\d+) MB, lines under (\d+) bytes",
+     lambda: (poses.MAX_LOG_BYTES / 2 ** 20, poses.MAX_LINE_BYTES), num),
     # the logger
-    (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (default(SESSION, "sample_ms"),
-                                                                 1000 / default(SESSION, "sample_ms")), num),
-    (L, r"still for (\d+) ms", lambda: default(SESSION, "still_ms"), num),
-    (L, r"up to (\d+) old logs", lambda: logger.MAX_OLD_LOGS, num),
-    (L, r"`field_h_gauss=([\d.]+)`", lambda: default(SESSION, "field_h_gauss"), num),
-    (L, r"`min_heading_deg=(\d+)`", lambda: default(SESSION, "min_heading_deg"), num),
-    (L, r"≥(\d+)° \(`min_angle_deg`\)", lambda: default(SESSION, "min_angle_deg"), num),
-    (L, r"within (\d+)° \(`match_deg`\)", lambda: default(SESSION, "match_deg"), num),
-    (L, r"stillness thresholds ×(\d+)", lambda: literal(SESSION, r"1\.0 if self\.guided else ([\d.]+)"), num),
+    (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (OPTION["sample_ms"], 1000 / OPTION["sample_ms"]),
+     num),
+    (L, r"still for (\d+) ms", lambda: OPTION["still_ms"], num),
+    (L, r"the chip runs accel/gyro at ([\d.]+) Hz and the magnetometer at (\d+) Hz",
+     lambda: (default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
+     num),
+    (L, r"logger's default rates \(([\d.]+) Hz accel/gyro, (\d+) Hz mag\)",
+     lambda: (default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
+     num),
+    (L, r"up to (\d+) old logs", lambda: logfiles.MAX_OLD_LOGS, num),
+    (L, r"`field_h_gauss=([\d.]+)`", lambda: OPTION["field_h_gauss"], num),
+    (L, r"`min_heading_deg=(\d+)`", lambda: OPTION["min_heading_deg"], num),
+    (L, r"≥(\d+)° \(`min_angle_deg`\)", lambda: OPTION["min_angle_deg"], num),
+    (L, r"within (\d+)° \(`match_deg`\)", lambda: OPTION["match_deg"], num),
+    (L, r"stillness thresholds ×(\d+)", lambda: literal(logsetup.setup, r'([\d.]+) if str\(plan\) == "free" else 1\.0'), num),
     (L, r"have a pose within (\d+)°, the largest gap", lambda: plans.COVER_DEG, num),
-    (L, r"how many of the (\d+) cube directions", lambda: len(plans.REFERENCE), num),
-    (L, r"at least (\d+) poses taken", lambda: default(SESSION, "min_poses"), num),
+    (L, r"how many of the (\d+) cube directions", _n_reference, num),
+    (L, r"at least (\d+) poses taken", lambda: OPTION["min_poses"], num),
     (L, r"blinks fast for ([\d.]+) s when a pose", lambda: literal(logger.Session, r"ticks_add\(now, (\d+)\)") / 1000,
      num),
     (L, r"must stay below \((\d+)·σ·tolerance\)²", lambda: still.K_VAR, num),
@@ -222,9 +262,104 @@ QUOTES = [
               1000 * still.K_VAR * sensors.NOISE_ACCEL_G, 1000 * still.K_VAR * sensors.NOISE_MAG_GAUSS,
               still.K_VAR * sensors.NOISE_GYRO_DPS,
               round(still.K_RATE * sensors.NOISE_GYRO_DPS * math.sqrt(3), 1)), num),
-    (L, r"which limit is exceeded every (\d+) s", lambda: default(SESSION, "remind_ms") / 1000, num),
-    (L, r"plus an (\d+) KB reserve", lambda: default(SESSION, "reserve_bytes") / 1024, num),
-    (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: default(SESSION, "max_bytes") / 1024, num),
+    (L, r"which limit is exceeded every (\d+) s", lambda: OPTION["remind_ms"] / 1000, num),
+    (L, r"plus an (\d+) KB reserve", lambda: OPTION["reserve_bytes"] / 1024, num),
+    (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: OPTION["max_bytes"] / 1024, num),
+    # the robust fit (docs/robust.md)
+    (RB, r"\\\|Δy\\\| > ([\d.]+)·√2·σ_step", lambda: segments.JUMP_Z, num),
+    (RB, r"a row more than ([\d.]+) σ_step from the piece's mean", lambda: segments.JUMP_Z, num),
+    (RB, r"segments shorter than (\d+) rows are left as single rows", lambda: segments.MIN_ROWS, num),
+    (RB, r"σ_step > (\d+) % of \\\|g\\\|", lambda: 100 * segments.MAX_NOISE_REL, num),
+    (RB, r"\\\|r\\\|/√\(σ_r² \+ τ²\) > max\((\d+), √χ²₁\.isf\(([\d.]+)/G\)\)",
+     lambda: (init.Z_FLOOR, default(segments.gross_z, "alpha"))
+     if "max(Z_FLOOR, segments.gross_z(G, k=1))" in inspect.getsource(init.robust_ellipsoid_fit) else "other rule",
+     num),
+    (RB, r"w = 1/\(1 \+ \(t/(\d+)\)²\)", lambda: core.CAUCHY_C, num),
+    (RB, r"t > max\((\d+), √χ²₃\.isf\(([\d.]+)/N\)\)",
+     lambda: (core.GROSS_FLOOR, default(segments.gross_z, "alpha")), num),
+    (RB, r"\(t < ([\d.]+)× the threshold\) come back", lambda: core.READMIT, num),
+    (RB, r"is < (\d+)× the smallest \(which is the noise\) \*\*and\*\* < (\d+) % of the largest",
+     lambda: (core.MIN_GAP, 100 * core.MIN_SV_RATIO), num),
+    (RB, r"the robust scatter of \\\|g\\\| in the used rows is > (\d+) %", lambda: 100 * core.MOTION_SCATTER, num),
+    (RB, r"\| status \| meaning \| \|---\|---\| ((?:\| -?\d+ \| [^|]+ \| )+)",
+     lambda: tuple(sorted(lm.TERMINATION_MESSAGES)), _statuses),
+    (RB, r"status table: (\d+) for the ([\d,]+)-iteration limit, (\d+) gradient, (\d+) window ftol, (\d+) line "
+         r"search failed, and (-\d+) for the `MAX_TIME_S` = (\d+) s",
+     lambda: (0, paper.MAX_ITER, 1, 2, 4, -2, paper.MAX_TIME_S)
+     if sorted(paper.TERMINATION_MESSAGES) == [-2, 0, 1, 2, 4] else "other statuses", num),
+    (RB, r"time limit reached before convergence \((\d+) s", lambda: paper.MAX_TIME_S, num),
+    (RB, r"`progress\(iteration, cost\)` is called every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
+    (RB, r"wall-clock limit \(default (\d+) s\)",
+     lambda: paper.MAX_TIME_S if default(core.fit, "max_time_s") is None else default(core.fit, "max_time_s"), num),
+    # reading logs (docs/io.md)
+    (IO, r"`MAX_LOG_BYTES` = (\d+) MB", lambda: poses.MAX_LOG_BYTES / 2 ** 20, num),
+    (IO, r"\(limit (\d+) MB\)", lambda: poses.MAX_LOG_BYTES / 2 ** 20, num),
+    (IO, r"`MAX_LINE_BYTES` = (\d+) bytes", lambda: poses.MAX_LINE_BYTES, num),
+    (IO, r"refused after the first (\d+) KB at most", lambda: poses._HEAD_CHUNK / 1024, num),
+    (IO, r"`n` < 1 or > ([\de]+); `\*_sd` < 0 or > ([\de]+)", lambda: (poses.N_MAX, poses.SD_MAX), num),
+    (IO, r"`--dip` and `--lat` must lie in \[(-?\d+), (\d+)\], `--lon` in \[(-?\d+), (\d+)\], and `--alt` in "
+         r"\[(-?\d+), (\d+)\] km",
+     lambda: (literals(fit_cmd.add_arguments, r'number\("dip", (-?[\d.]+), (-?[\d.]+)\)')
+              if literals(fit_cmd.add_arguments, r'number\("dip", (-?[\d.]+), (-?[\d.]+)\)')
+              == literals(fit_cmd.add_arguments, r'number\("latitude", (-?[\d.]+), (-?[\d.]+)\)') else ("differ",))
+     + literals(fit_cmd.add_arguments, r'number\("longitude", (-?[\d.]+), (-?[\d.]+)\)')
+     + literals(fit_cmd.add_arguments, r'number\("altitude \(km\)", (-?[\d.]+), (-?[\d.]+)\)'), num),
+    # logs from other tools (docs/formats-other.md)
+    (FO, r"`Raw:` or `Uni:` among the first (\d+) ", lambda: default(poses._first_lines, "k"), num),
+    (FO, r"\| `value / (\d+)` g \|", lambda: poses.MOTIONCAL_LSB_PER_G, num),
+    (FO, r"\| `value / (\d+)` uT \|", lambda: poses.MOTIONCAL_LSB_PER_UT, num),
+    (FO, r"MotionCal expects these same figures: (\d+) LSB/g .*?, (\d+) LSB/\(deg/s\) .*? and (\d+) LSB/uT",
+     lambda: (poses.MOTIONCAL_LSB_PER_G, poses.MOTIONCAL_LSB_PER_DPS, poses.MOTIONCAL_LSB_PER_UT), num),
+    # calibration files on the board (docs/board.md)
+    (BD, r"nesting at most (\d+)", lambda: calcheck.MAX_DEPTH, num),
+    (BD, r"`calfile.BOARD_MAX_BYTES` \((\d+)\)", lambda: calfile.BOARD_MAX_BYTES, num),
+    (BD, r"\{\"accel_norm\": x, \"mag_norm\": x, \"dip_deg\": x\}` \(all three, each > 0,",
+     lambda: ('"disturbance.%s must be positive' in inspect.getsource(calcheck)
+              and "_number(source, \"disturbance.\" + key, dist.get(key))" in inspect.getsource(calcheck)) or None,
+     None),
+    # export (docs/export.md)
+    (EX, r"\| target \| file \(default name\) \| consumer it was tested with \| \| --- \| --- \| --- \| "
+         r"((?:\| `[a-z_]+` \| [^|]+ \| [^|]+ \| ?)+)",
+     lambda: tuple(sorted(export.TARGETS)), lambda s: tuple(sorted(re.findall(r"\| `([a-z_]+)` \|", s)))),
+    # the live view and the disturbance flags (docs/live.md)
+    (LV, r"\[--hz (\d+)\.\.(\d+)\]", lambda: literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (LV, r"(\d+) updates a second by default \(`--hz`, (\d+)\.\.(\d+)\)",
+     lambda: (literal(live_cmd.add_arguments, r'"--hz", type=int, default=(\d+)'),)
+     + literals(live_cmd.check_args, r"if not (\d+) <= args\.hz <= (\d+):"), num),
+    (LV, r"each the mean of (\d+) raw samples", lambda: default(live_stream, "avg")
+     if default(live_stream, "avg") == default(device_live.run, "avg") else "host and board differ", num),
+    (LV, r'"disturbance": \{"accel_norm": ([\d.]+), "mag_norm": ([\d.]+), "dip_deg": ([\d.]+)\}',
+     lambda: tuple(disturbance.FLOOR[k] for k in calcheck.DISTURBANCE_KEYS), num),
+    (LV, r"Each is \*\*(\d+) x\*\* the fit's residual RMS", lambda: disturbance.K, num),
+    (LV, r"\*\*floors\*\* of ([\d.]+), ([\d.]+) and ([\d.]+) deg",
+     lambda: tuple(disturbance.FLOOR[k] for k in calcheck.DISTURBANCE_KEYS)
+     if disturbance.FLOOR == disturb.DEFAULTS else "the board's defaults are not the host's floors", num),
+    (LV, r"A fit with ([\d.]+) % / ([\d.]+) % / ([\d.]+) deg residuals gets ([\d.]+) / ([\d.]+) / ([\d.]+) deg",
+     lambda: (1.5, 2.0, 1.0) + tuple(disturbance.thresholds(
+         {"accel_norm_rms_pct": 1.5, "mag_norm_rms_pct": 2.0, "dip_rms_deg": 1.0})[k]
+         for k in calcheck.DISTURBANCE_KEYS), num),
+    (LV, r"disturb\.MOTION \((\d+)\) \| disturb\.MAGNETIC \((\d+)\)", lambda: (disturb.MOTION, disturb.MAGNETIC), num),
+    # the sensor (docs/driver.md)
+    (DR, r"Its keywords are one table for all three: (.*?); also",
+     lambda: tuple(sorted(w for w in sensors._KEYWORDS.split() if w != "-")), lambda s: tuple(sorted(ticks(s)))),
+    (DR, r"accel_range_g=(\d+) \(([\d|]+)\), gyro_range_dps=(\d+) \(([\d|]+)\), mag_range_gauss=(\d+) \(([\d|]+)\)",
+     lambda: ("%d" % default(lsm9ds1reg.LSM9DS1.__init__, "accel_range_g"),
+              "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.ACCEL_FS)),
+              "%d" % default(lsm9ds1reg.LSM9DS1.__init__, "gyro_range_dps"),
+              "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.GYRO_FS if r)),
+              "%d" % default(lsm9ds1reg.LSM9DS1.__init__, "mag_range_gauss"),
+              "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.MAG_FS))), str),
+    (DR, r"xg_odr_hz=([\d.]+) \(", lambda: default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), num),
+    (DR, r"xg_odr_hz=[\d.]+ \(([\d.|]+)\)", lambda: tuple(sorted(r for r in lsm9ds1reg.ODR_XG_HZ if r)),
+     lambda s: tuple(sorted(float(x) for x in s.split("|")))),
+    (DR, r"mag_odr_hz=([\d.]+) \(([\d.]+) \.\. (\d+)\)",
+     lambda: (default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz"), min(lsm9ds1reg.ODR_MAG_HZ),
+              max(lsm9ds1reg.ODR_MAG_HZ)), num),
+    (DR, r"accel/gyro `0x68` at `(0x[0-9A-F]+)`, else `(0x[0-9A-F]+)`; magnetometer `0x3D` at `(0x[0-9A-F]+)`, "
+         r"else `(0x[0-9A-F]+)`",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
+    (DR, r"xg_address=(0x[0-9A-F]+) or (0x[0-9A-F]+), mag_address=(0x[0-9A-F]+) or (0x[0-9A-F]+)",
+     lambda: tuple("0x%02X" % a for a in lsm9ds1reg.XG_ADDRESSES + lsm9ds1reg.MAG_ADDRESSES), str),
     # applying
     (A, r"(\d+) per `apply`", lambda: literal(_module("tests/mp/test_apply.py", "_dipcal_test_apply_for_docs"),
                                              r"per > (\d+) \* per_float"), num),
@@ -260,7 +395,7 @@ def test_quoted_constant_agrees_with_the_code(doc, pattern, value, reader):
 
 def test_the_table_covers_every_document_that_quotes_constants():
     quoted = {q[0] for q in QUOTES}
-    for doc in (R, D, F, L, A, C, T):
+    for doc in (R, D, F, L, A, C, T, RB, IO, BD, EX, LV, DR, FO):
         assert doc in quoted and os.path.exists(os.path.join(ROOT, doc)), doc
 
 
@@ -269,7 +404,7 @@ def test_console_tags_are_the_loggers():
     section = text[text.index("## Console line protocol"):]
     rows = re.findall(r"^\| ((?:`[A-Z]+`(?:, )?)+) \|", section, re.M)
     tags = [t for r in rows for t in ticks(r)]
-    assert sorted(tags) == sorted(logger.TAGS)
+    assert sorted(tags) == sorted(console.TAGS)
 
 
 @pytest.mark.parametrize("doc", [R, L])
@@ -373,3 +508,21 @@ def test_ci_runs_the_readme_test_command_and_nothing_else():
     runs = [ln for ln in lines if ln and not ln.startswith("#")
             and not ln.startswith("set ") and not ln.startswith("cd ")]
     assert runs == ["exec " + test_cmd], runs
+
+
+def test_console_line_formats_are_the_protocols():
+    """The keys of each line in formats.md's protocol table, in order, are those of the
+    format string in dipcal_model.console (optional `[ key=..]` parts are the code's %s)."""
+    text = _read(F)
+    section = text[text.index("## Console line protocol"):]
+    checked = 0
+    for tag in ("POSE", "PROGRESS", "COVERAGE", "STATS", "DONE"):
+        row = re.search(r"^\| `%s` \| (.*) \|$" % tag, section, re.M)
+        assert row, "%s: no row for %s" % (F, tag)
+        line = re.search(r"`%s ([^`]*)`" % tag, row.group(1).replace("\\|", "|"))
+        assert line, "%s: the %s row quotes no line" % (F, tag)
+        doc_keys = re.findall(r"(\w+)=", re.sub(r"\[[^\]]*\]", "", line.group(1)))
+        code_keys = re.findall(r"(\w+)=", getattr(console, tag))
+        assert doc_keys == code_keys, (tag, doc_keys, code_keys)
+        checked += 1
+    assert checked == 5
