@@ -27,12 +27,13 @@ def _angle_diff(a, b):
     return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
 
 
-@pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
-    """A calibration fitted by `dipcal fit` to a simulated 24-pose log (with quality and solver records)."""
+@pytest.fixture(scope="module", params=["normal", "flipped"])
+def fitted(tmp_path_factory, request):
+    """A calibration fitted by `dipcal fit` to a simulated 24-pose log (with quality and solver records),
+    the magnetometer die mounted as on the LSM9DS1 (normal) and upside down (flipped)."""
     d = tmp_path_factory.mktemp("export")
     r = run_dipcal("simulate", "-o", d / "log.csv", "--truth", d / "truth.json", "--poses", "24", "--seed", "5",
-                   "--accel-range", "4", "--mag-range", "8")
+                   "--accel-range", "4", "--mag-range", "8", "--mount", request.param)
     assert r.returncode == 0, r.stderr
     r = run_dipcal("fit", d / "log.csv", "-o", d / "cal.json", "--dip", "58")
     assert r.returncode == 0, r.stderr
@@ -340,8 +341,17 @@ def test_mag_cal_json_loads_in_the_real_package_and_agrees(fitted, tmp_path):
         ok += 1
     assert ok > 300
     assert c.dip_avg == pytest.approx(cal["inclination_deg"])
-    # its anomaly check accepts a clean still reading and flags a magnet
-    c.raise_if_anomaly(ym[0], ya[0])
+    # its field strengths are the fitted field and gravity (in the log's units), whatever the
+    # die's mounting: the axes string takes the signed permutation, the diagonal is positive
+    assert all(v > 0 for v in np.diag(c.mag.transform)) and all(v > 0 for v in np.diag(c.grav.transform))
+    assert c.mag.field_avg == pytest.approx(cal["field"], rel=0.05)
+    assert c.grav.field_avg == pytest.approx(cal["gravity"], rel=0.05)
+    clean = [k for k in range(0, N, 4) if k % 4 != 3][:50]     # not the box-drawn rows
+    for k in clean:
+        mf, gf = c.get_field_strengths(ym[k], ya[k])
+        assert mf == pytest.approx(cal["field"], rel=0.02) and gf == pytest.approx(cal["gravity"], rel=0.02)
+        c.raise_if_anomaly(ym[k], ya[k])          # its anomaly check accepts clean readings
+    # and flags a magnet
     with pytest.raises(mag_cal.calibration.MagneticAnomalyError):
         c.raise_if_anomaly(ym[0] + np.array([0.25, 0.0, 0.0]), ya[0])
 
