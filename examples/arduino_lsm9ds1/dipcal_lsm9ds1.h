@@ -1,11 +1,14 @@
 /* dipcal_lsm9ds1.h -- read an LSM9DS1 and apply a dipcal calibration (plain C99).
  *
  * The sketch (arduino_lsm9ds1.ino) gives two I2C functions; everything else is here, so
- * the same code is compiled and tested as plain C on a PC (tests/host/test_export_c.py).
+ * the same code is compiled and tested as plain C on a PC (tests/host/test_export.py,
+ * test_arduino_example_logic_as_plain_c).
  * It sets the ranges the calibration was made with (DIPCAL_ACCEL_RANGE_G,
  * DIPCAL_MAG_RANGE_GAUSS) and converts counts with the datasheet sensitivities dipcal's
  * logger used (DIPCAL_ACCEL_UNITS_PER_LSB, DIPCAL_MAG_UNITS_PER_LSB).
- * Include "dipcal_calibration.h" (from `dipcal export CALIB.json --to c`) first.
+ * The accelerometer runs at the calibration's data rate (DIPCAL_ACCEL_ODR_HZ) when it
+ * records one, else 119 Hz.  All functions are static inline: any number of C files may
+ * include it.  Include "dipcal_calibration.h" (from `dipcal export CALIB.json --to c`) first.
  */
 #ifndef DIPCAL_LSM9DS1_H
 #define DIPCAL_LSM9DS1_H
@@ -14,7 +17,10 @@
 #error "include dipcal_calibration.h (dipcal export CALIB.json --to c) before dipcal_lsm9ds1.h"
 #endif
 #if !defined(DIPCAL_ACCEL_UNITS_PER_LSB) || !defined(DIPCAL_MAG_UNITS_PER_LSB)
-#error "this calibration does not record the LSM9DS1 ranges; re-fit a log recorded by dipcal"
+#error "this calibration does not record the LSM9DS1 sensitivities; re-fit a log recorded by dipcal"
+#endif
+#if !defined(DIPCAL_ACCEL_RANGE_G) || !defined(DIPCAL_MAG_RANGE_GAUSS)
+#error "this calibration does not record the LSM9DS1 ranges (DIPCAL_ACCEL_RANGE_G, DIPCAL_MAG_RANGE_GAUSS); re-fit a log recorded by dipcal"
 #endif
 
 #define DIPCAL_XG_ADDR 0x6B     /* 0x6A with SDO_AG low */
@@ -35,7 +41,7 @@ typedef int (*dipcal_i2c_write_fn)(unsigned char addr, unsigned char reg, unsign
 typedef int (*dipcal_i2c_read_fn)(unsigned char addr, unsigned char reg, unsigned char *buf, unsigned char n);
 
 /* FS bits (CTRL_REG6_XL bits 4:3, CTRL_REG2_M bits 6:5) for the calibration's ranges. */
-static unsigned char dipcal_accel_fs_bits(void)
+static inline unsigned char dipcal_accel_fs_bits(void)
 {
     switch (DIPCAL_ACCEL_RANGE_G) {
     case 16: return 1;
@@ -45,7 +51,7 @@ static unsigned char dipcal_accel_fs_bits(void)
     }
 }
 
-static unsigned char dipcal_mag_fs_bits(void)
+static inline unsigned char dipcal_mag_fs_bits(void)
 {
     switch (DIPCAL_MAG_RANGE_GAUSS) {
     case 8: return 1;
@@ -55,9 +61,25 @@ static unsigned char dipcal_mag_fs_bits(void)
     }
 }
 
-/* Check both WHO_AM_I and configure: accel 119 Hz, mag 80 Hz ultra-high-performance,
+/* ODR_XL bits (CTRL_REG6_XL bits 7:5): the calibration's accel data rate, else 119 Hz. */
+static inline unsigned char dipcal_accel_odr_bits(void)
+{
+#ifdef DIPCAL_ACCEL_ODR_HZ
+    float hz = (float)(DIPCAL_ACCEL_ODR_HZ);
+    if (hz < 30.0f) return 1;    /* 10 Hz */
+    if (hz < 85.0f) return 2;    /* 50 Hz */
+    if (hz < 180.0f) return 3;   /* 119 Hz */
+    if (hz < 350.0f) return 4;   /* 238 Hz */
+    if (hz < 700.0f) return 5;   /* 476 Hz */
+    return 6;                    /* 952 Hz */
+#else
+    return 3;                    /* 119 Hz */
+#endif
+}
+
+/* Check both WHO_AM_I and configure: accel at dipcal_accel_odr_bits(), mag 80 Hz ultra-high-performance,
  * continuous.  Returns 0, or -1 (no answer) / -2 (not an LSM9DS1). */
-static int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
+static inline int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
 {
     unsigned char id = 0;
     if (rd(DIPCAL_XG_ADDR, DIPCAL_WHO_AM_I, &id, 1) != 0) return -1;
@@ -66,7 +88,7 @@ static int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
     if (id != 0x3D) return -2;
     if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG8, 0x44) != 0) return -1;          /* BDU, IF_ADD_INC */
     if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG6_XL,
-           (unsigned char)((3u << 5) | ((unsigned)dipcal_accel_fs_bits() << 3))) != 0) return -1;
+           (unsigned char)(((unsigned)dipcal_accel_odr_bits() << 5) | ((unsigned)dipcal_accel_fs_bits() << 3))) != 0) return -1;
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG1_M, (3u << 5) | (7u << 2)) != 0) return -1;  /* UHP, 80 Hz */
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG2_M, (unsigned char)(dipcal_mag_fs_bits() << 5)) != 0) return -1;
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG3_M, 0x00) != 0) return -1;      /* continuous */
@@ -74,7 +96,7 @@ static int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
     return 0;
 }
 
-static float dipcal_s16(const unsigned char *p)
+static inline float dipcal_s16(const unsigned char *p)
 {
     int v = (int)p[0] | ((int)p[1] << 8);
     if (v >= 32768) v -= 65536;
@@ -82,7 +104,7 @@ static float dipcal_s16(const unsigned char *p)
 }
 
 /* One reading in the calibration's units (DIPCAL_ACCEL_UNIT, DIPCAL_MAG_UNIT); 0 or -1. */
-static int dipcal_lsm9ds1_read(dipcal_i2c_read_fn rd, float accel[3], float mag[3])
+static inline int dipcal_lsm9ds1_read(dipcal_i2c_read_fn rd, float accel[3], float mag[3])
 {
     unsigned char buf[6];
     int i;
@@ -99,7 +121,7 @@ typedef struct {
     float heading_deg, pitch_deg, roll_deg, dip_deg, f_norm, b_norm;
 } dipcal_reading;
 
-static void dipcal_compute(const float accel[3], const float mag[3], dipcal_reading *r)
+static inline void dipcal_compute(const float accel[3], const float mag[3], dipcal_reading *r)
 {
     dipcal_apply(accel, mag, r->f, r->b);
     r->heading_deg = dipcal_heading_deg(r->f, r->b);

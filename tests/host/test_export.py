@@ -101,9 +101,10 @@ int main(void)
     return 0;
 }
 """
-# A second file of the same program: the header only declares there.
-C_SECOND = '#define DIPCAL_DECLARATIONS_ONLY\n#include "dipcal_calibration.h"\n' \
+# More files of the same program include it too, no macro: its functions are static inline.
+C_SECOND = '#include "dipcal_calibration.h"\n' \
            'float second(const float f[3], const float b[3]) { return dipcal_heading_deg(f, b); }\n'
+C_THIRD = '#include "dipcal_calibration.h"\nint third(void) { return DIPCAL_FORMAT_VERSION; }\n'
 
 CC = ["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
@@ -127,8 +128,10 @@ def test_c_header_compiles_strictly_and_matches_the_calibrator(fitted, tmp_path)
     assert '#define DIPCAL_ACCEL_UNIT "g"' in text and "#define DIPCAL_MAG_RANGE_GAUSS 8" in text
     (tmp_path / "main.c").write_text(C_DRIVER)
     (tmp_path / "second.c").write_text(C_SECOND)
+    (tmp_path / "third.c").write_text(C_THIRD)
+    assert "DIPCAL_DECLARATIONS_ONLY" not in C_SECOND + C_THIRD
     exe = tmp_path / "apply"
-    r = subprocess.run(CC + ["-o", str(exe), "main.c", "second.c", "-lm"], cwd=tmp_path,
+    r = subprocess.run(CC + ["-o", str(exe), "main.c", "second.c", "third.c", "-lm"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     ya, ym = samples(cal)
@@ -223,6 +226,7 @@ def test_arduino_example_logic_as_plain_c(fitted, tmp_path):
     lines = r.stdout.strip().split("\n")
     cfg = [int(v) for v in lines[0].split()[1:]]
     assert (cfg[0] >> 3) & 3 == 2           # CTRL_REG6_XL FS = +-4 g
+    assert cal["sensor"]["accel_odr_hz"] == 238 and (cfg[0] >> 5) & 7 == 4   # the calibration's 238 Hz
     assert (cfg[2] >> 5) & 3 == 1           # CTRL_REG2_M FS = +-8 gauss
     assert (cfg[1] >> 2) & 7 == 7           # mag 80 Hz
     got = np.array([[float(v) for v in ln.split()] for ln in lines[1:]])
@@ -231,6 +235,26 @@ def test_arduino_example_logic_as_plain_c(fitted, tmp_path):
     assert _rel_err(got[:, 3:6], B).max() < 1e-4
     ok = np.linalg.norm(np.cross(B, F), axis=1) > 0.05 * np.linalg.norm(B, axis=1) * np.linalg.norm(F, axis=1)
     assert _angle_diff(got[ok, 6], H[ok]).max() < 0.01
+
+
+def test_arduino_example_header_in_several_files_that_call_nothing(fitted, tmp_path):
+    """dipcal_lsm9ds1.h's helpers are static inline: a file that includes it and calls nothing
+    builds with -Werror (no unused-function warning), and two such files link together."""
+    _need_cc()
+    d, _ = fitted
+    export(d, "cal.json", "c", tmp_path / "dipcal_calibration.h")
+    ex = os.path.join(ROOT, "examples", "arduino_lsm9ds1")
+    inc = '#include "dipcal_calibration.h"\n#include "dipcal_lsm9ds1.h"\n'
+    (tmp_path / "a.c").write_text(inc + "int main(void) { return 0; }\n")
+    (tmp_path / "b.c").write_text(inc + "int other(void) { return DIPCAL_XG_ADDR; }\n")
+    r = subprocess.run(CC + ["-I", ex, "-o", str(tmp_path / "ab"), "a.c", "b.c", "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    # a calibration without the recorded ranges is refused, naming the defines
+    text = (tmp_path / "dipcal_calibration.h").read_text()
+    (tmp_path / "dipcal_calibration.h").write_text(re.sub(r"#define DIPCAL_ACCEL_RANGE_G .*\n", "", text))
+    r = subprocess.run(CC + ["-I", ex, "-c", "a.c"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "DIPCAL_ACCEL_RANGE_G" in r.stderr
 
 
 # ------------------------------------------------------------------------------ MicroPython

@@ -1,8 +1,8 @@
 """``--to c``: one C99 header, only <math.h>, no allocation, single-precision floats.
 
-It defines (not just declares) the four functions, so one ``#include`` is all an
-Arduino sketch needs; a program of several C files defines ``DIPCAL_DECLARATIONS_ONLY``
-before including it in all files but one.
+It defines the four functions as ``static inline`` (C99), so one ``#include`` is all an
+Arduino sketch needs, and any number of C files of one program may include it (each gets
+its own copy; no "multiple definition" at link time, no macro needed).
 """
 
 from dipcal.export import Export, dropped_records, fmt
@@ -44,7 +44,7 @@ def render(form, cal):
         " *   float dip = dipcal_dip_deg(f, b);      compare with DIPCAL_INCLINATION_DEG\n"
         " *   dipcal_pitch_roll_deg(f, &pitch, &roll);\n"
         " * Axes are the accelerometer's; |f| and |b| are 1 in a clean, still setting.\n"
-        " * Several C files: #define DIPCAL_DECLARATIONS_ONLY before including it in all but one.\n"
+        " * The functions are static inline: include it in as many C files as you like.\n"
         " */\n"
         "#ifndef DIPCAL_CALIBRATION_H\n#define DIPCAL_CALIBRATION_H\n\n#include <math.h>\n\n")
     out.append("#define DIPCAL_FORMAT \"dipcal-calibration\"\n#define DIPCAL_FORMAT_VERSION 1\n")
@@ -70,18 +70,12 @@ def render(form, cal):
                                                           _cf(d["dip_deg"])))
     out.append("#ifndef DIPCAL_DECLINATION_DEG\n#define DIPCAL_DECLINATION_DEG 0.0f  "
                "/* define before including for true north */\n#endif\n\n")
-    out.append(
-        "void dipcal_apply(const float y_a[3], const float y_m[3], float f[3], float b[3]);\n"
-        "float dipcal_heading_deg(const float f[3], const float b[3]);\n"
-        "float dipcal_dip_deg(const float f[3], const float b[3]);\n"
-        "void dipcal_pitch_roll_deg(const float f[3], float *pitch_deg, float *roll_deg);\n\n"
-        "#ifndef DIPCAL_DECLARATIONS_ONLY\n\n")
     out.append("/* f = A (y_a - h_a) */\n" + _mat("dipcal_A", form.A) + _vec("dipcal_h_a", form.h_a))
     out.append("/* b = B (y_m - h_m), B = R T_m^-1 */\n" + _mat("dipcal_B", form.B) + _vec("dipcal_h_m", form.h_m))
     out.append(r"""
 #define DIPCAL_RAD_TO_DEG 57.29577951308232f
 
-void dipcal_apply(const float y_a[3], const float y_m[3], float f[3], float b[3])
+static inline void dipcal_apply(const float y_a[3], const float y_m[3], float f[3], float b[3])
 {
     float da[3], dm[3];
     int r;
@@ -97,7 +91,7 @@ void dipcal_apply(const float y_a[3], const float y_m[3], float f[3], float b[3]
 
 /* Tilt-compensated heading of +x: east = b x up, north = up x east (no normalisation
  * needed for atan2).  NAN when +x is vertical or the field is parallel to gravity. */
-float dipcal_heading_deg(const float f[3], const float b[3])
+static inline float dipcal_heading_deg(const float f[3], const float b[3])
 {
     float e0 = b[1] * f[2] - b[2] * f[1];
     float e1 = b[2] * f[0] - b[0] * f[2];
@@ -117,7 +111,7 @@ float dipcal_heading_deg(const float f[3], const float b[3])
 }
 
 /* Measured inclination, WMM sign (+ when the field points down): f.b = -sin(dip)|f||b|. */
-float dipcal_dip_deg(const float f[3], const float b[3])
+static inline float dipcal_dip_deg(const float f[3], const float b[3])
 {
     float d = f[0] * b[0] + f[1] * b[1] + f[2] * b[2];
     float c0 = f[1] * b[2] - f[2] * b[1];
@@ -127,13 +121,12 @@ float dipcal_dip_deg(const float f[3], const float b[3])
 }
 
 /* Pitch: +x above the horizon (+ nose up); roll: about x (+ right side down). */
-void dipcal_pitch_roll_deg(const float f[3], float *pitch_deg, float *roll_deg)
+static inline void dipcal_pitch_roll_deg(const float f[3], float *pitch_deg, float *roll_deg)
 {
     *pitch_deg = atan2f(f[0], sqrtf(f[1] * f[1] + f[2] * f[2])) * DIPCAL_RAD_TO_DEG;
     *roll_deg = atan2f(f[1], f[2]) * DIPCAL_RAD_TO_DEG;
 }
 
-#endif /* DIPCAL_DECLARATIONS_ONLY */
 #endif /* DIPCAL_CALIBRATION_H */
 """)
     dropped = dropped_records(cal)
