@@ -71,8 +71,35 @@ def test_page_server_refuses_a_non_local_bind_unless_asked():
         assert 'id="heading"' in page
     with LiveServer() as srv:
         assert srv.url.startswith("http://127.0.0.1:")
-        with pytest.raises(urllib.error.HTTPError):
-            urllib.request.urlopen(srv.url + "../pyproject.toml", timeout=10)
+
+
+def _get(port, path, host=None, family_host="127.0.0.1"):
+    """A raw GET (http.client does not normalise the path): (status, body)."""
+    import http.client
+    c = http.client.HTTPConnection(family_host, port, timeout=10)
+    try:
+        c.putrequest("GET", path, skip_host=host is not None)
+        if host is not None:
+            c.putheader("Host", host)
+        c.endheaders()
+        r = c.getresponse()
+        return r.status, r.read()
+    finally:
+        c.close()
+
+
+def test_page_server_serves_only_its_page_files():
+    from dipcal.live.web import LiveServer
+    with LiveServer() as srv:
+        assert _get(srv.port, "/")[0] == 200 and _get(srv.port, "/live.js")[0] == 200
+        # the package's own files next to page/ exist: a traversal would find them
+        here = os.path.dirname(os.path.abspath(sys.modules["dipcal.live.web"].__file__))
+        assert os.path.exists(os.path.join(here, "web.py"))
+        for path in ("/../web.py", "/..%2fweb.py", "/..%2Fweb.py", "/page/../web.py", "/%2e%2e/web.py",
+                     "//etc/passwd", "/../../../pyproject.toml"):
+            status, body = _get(srv.port, path)
+            assert status in (403, 404), (path, status)
+            assert b"LiveServer" not in body, path
 
 
 def test_no_board_is_a_clear_error():
