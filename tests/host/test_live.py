@@ -102,6 +102,60 @@ def test_page_server_serves_only_its_page_files():
             assert b"LiveServer" not in body, path
 
 
+def test_page_server_refuses_foreign_host_headers():
+    """DNS rebinding: a page on evil.example whose name now resolves to 127.0.0.1 sends
+    Host: evil.example; the server answers only its own names."""
+    from dipcal.live.web import LiveServer
+    with LiveServer() as srv:
+        p = srv.port
+        for host in ("127.0.0.1:%d" % p, "localhost:%d" % p, "127.0.0.1", "LOCALHOST"):
+            assert _get(p, "/", host=host)[0] == 200, host
+        for host in ("evil.example:%d" % p, "evil.example", "127.0.0.1.evil.example", "", "10.0.0.5:%d" % p):
+            assert _get(p, "/", host=host)[0] == 403, host
+            assert _get(p, "/events", host=host)[0] == 403, host
+
+
+def test_page_server_on_ipv6_loopback():
+    import socket
+    from dipcal.live.web import LiveServer
+    try:
+        socket.socket(socket.AF_INET6).close()
+    except OSError as e:
+        pytest.skip("no IPv6 here: %s" % e)
+    with LiveServer("::1") as srv:
+        assert srv.url == "http://[::1]:%d/" % srv.port
+        assert _get(srv.port, "/", host="[::1]:%d" % srv.port, family_host="::1")[0] == 200
+        assert _get(srv.port, "/", host="evil.example", family_host="::1")[0] == 403
+
+
+def test_page_server_closes_with_a_page_that_stopped_reading():
+    """A client opens /events and never reads: its handler blocks in a socket write and its
+    queue fills; close() must still return (it drops the oldest update, never blocks)."""
+    import socket
+    from dipcal.live.web import LiveServer
+    srv = LiveServer().start()
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect(("127.0.0.1", srv.port))
+    s.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    try:
+        deadline = time.monotonic() + 30
+        while not srv._subs and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert srv._subs, "the page never subscribed"
+        q = srv._subs[0]
+        big = {"pad": "x" * 65536}
+        while not q.full() and time.monotonic() < deadline:   # the socket buffers fill, then the queue
+            srv.update(big)
+            time.sleep(0.001)
+        assert q.full(), "the handler kept reading"
+        done = threading.Event()
+        threading.Thread(target=lambda: (srv.close(), done.set()), daemon=True).start()
+        assert done.wait(5.0), "close() hung on a page that stopped reading"
+    finally:
+        s.close()
+
+
 def test_no_board_is_a_clear_error():
     r = run_dipcal("live", "--port", "/dev/no-such-board", "--seconds", "2")
     assert r.returncode == 3 and "no such port /dev/no-such-board" in r.stderr

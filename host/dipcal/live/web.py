@@ -1,7 +1,9 @@
 """The live view's web server: stdlib http.server, Server-Sent Events, a page of our own.
 
 Bound to 127.0.0.1 unless asked otherwise (``allow_any``): the page shows what the board
-sees and has no authentication.
+sees and has no authentication.  A request whose ``Host`` header is not 127.0.0.1, localhost,
+[::1] or the bind address (with any port) gets 403, so a web page elsewhere cannot reach
+it by DNS rebinding.  IPv6 loopback (``::1``) binds as such.
 
     GET /            the page (page/index.html, live.js, live.css: package data)
     GET /events      text/event-stream: ``event: info`` (the calibration's fitted dip and
@@ -40,13 +42,28 @@ def is_local(host):
         return False
 
 
+def host_of(header):
+    """The host part of a Host header ("127.0.0.1:8000", "[::1]:8000", "localhost"), lower case."""
+    h = (header or "").strip().lower()
+    if h.startswith("["):
+        return h[1:h.find("]")] if "]" in h else None
+    name, sep, port = h.rpartition(":")
+    if sep and port.isdigit():
+        return name
+    return h
+
+
 class _Handler(BaseHTTPRequestHandler):
     server_version = "dipcal-live"
+    timeout = 10  # a page that stops reading cannot hold a thread (or close()) for ever
 
     def log_message(self, *args):  # no access log on the terminal view
         pass
 
     def do_GET(self):
+        if not self.server.live.host_ok(self.headers.get("Host")):
+            self.send_error(403, "unknown Host header (the live view answers 127.0.0.1 and localhost)")
+            return
         path = self.path.split("?", 1)[0]
         if path == "/events":
             return self._events()
@@ -89,6 +106,10 @@ class _Handler(BaseHTTPRequestHandler):
             live.unsubscribe(q)
 
 
+class _Server6(ThreadingHTTPServer):
+    address_family = socket.AF_INET6
+
+
 class LiveServer:
     """Serves the page and fans updates out to every open page."""
 
@@ -97,20 +118,27 @@ class LiveServer:
             raise DipcalError("--bind %s would show the board to the network; the live view binds to "
                               "127.0.0.1 unless you add --bind-any" % host, EXIT_USAGE)
         self.host = host
+        self.hosts = {"127.0.0.1", "localhost", "::1", host.lower()}
         self.closed = False
         self._subs = []
         self._lock = threading.Lock()
         self._info = {}
         self._status = ""
+        cls = _Server6 if ":" in host else ThreadingHTTPServer
         try:
-            self.httpd = ThreadingHTTPServer((host, port), _Handler)
+            self.httpd = cls((host, port), _Handler)
         except (OSError, socket.gaierror) as e:
             raise DipcalError("cannot serve the live view on %s:%s (%s); give another --http-port"
                               % (host, port, e.strerror or e))
         self.httpd.daemon_threads = True
         self.httpd.live = self
         self.port = self.httpd.server_address[1]
-        shown = "127.0.0.1" if host in ("localhost", "0.0.0.0", "::") else host
+        if host in ("localhost", "0.0.0.0"):
+            shown = "127.0.0.1"
+        elif host == "::":
+            shown = "[::1]"
+        else:
+            shown = "[%s]" % host if ":" in host else host
         self.url = "http://%s:%d/" % (shown, self.port)
         self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.2},
                                         daemon=True)
@@ -119,11 +147,23 @@ class LiveServer:
         self._thread.start()
         return self
 
+    def host_ok(self, header):
+        """A Host header this server answers: loopback names, the bind address, and (bound to
+        every interface) any IP literal.  A DNS-rebinding page sends its own domain name."""
+        h = host_of(header)
+        if h in self.hosts:
+            return True
+        if self.host in ("0.0.0.0", "::") and h:
+            try:
+                ipaddress.ip_address(h)
+                return True
+            except ValueError:
+                return False
+        return False
+
     def close(self):
         self.closed = True
-        with self._lock:
-            for q in self._subs:
-                q.put(None)
+        self._send(None)  # never blocks: a stalled page's queue drops its oldest update
         self.httpd.shutdown()
         self.httpd.server_close()
 
