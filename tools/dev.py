@@ -94,13 +94,56 @@ APT_PREREQS = (("/usr/bin/chromium", "chromium", "the live page's browser test")
                ("/usr/share/arduino/Arduino.mk", "arduino-mk arduino-core-avr", "the Arduino sketch build"))
 
 
+APT_STAMP = VENV / ".dipcal-apt-update"   # when `apt-get update` was last tried
+APT_UPDATE_EVERY_S = 6 * 3600             # offline: at most one update attempt per 6 hours
+APT_OPTS = ("-o", "Acquire::http::Timeout=15", "-o", "Acquire::Retries=0", "-o", "DPkg::Lock::Timeout=120")
+APT_TIMEOUT_S = {"update": 180, "install": 900}
+
+
+def _apt(*args):
+    """One apt-get run, non-interactive, bounded in time; True when it succeeded."""
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    try:
+        r = run(["apt-get", *APT_OPTS, *args], stdout=subprocess.DEVNULL, env=env,
+                timeout=APT_TIMEOUT_S[args[0]])
+    except subprocess.TimeoutExpired:
+        say("apt-get %s took over %d s; stopped it" % (args[0], APT_TIMEOUT_S[args[0]]))
+        return False
+    except OSError as e:
+        say("apt-get %s could not run: %s" % (args[0], e))
+        return False
+    return r.returncode == 0
+
+
+def _apt_update_due():
+    import time
+    try:
+        return time.time() - APT_STAMP.stat().st_mtime > APT_UPDATE_EVERY_S
+    except OSError:
+        return True
+
+
 def setup_apt():
-    """Install missing APT_PREREQS with apt when root; return what is still missing."""
+    """Install missing APT_PREREQS with apt when root, one prerequisite at a time; return
+    what is still missing.  ``apt-get update`` runs only when an install fails and it was not
+    tried in the last APT_UPDATE_EVERY_S (stamp APT_STAMP), so an offline machine does not
+    wait for it on every run."""
     need = [x for x in APT_PREREQS if not os.path.exists(x[0])]
     if need and os.name == "posix" and os.geteuid() == 0 and shutil.which("apt-get"):
-        run(["apt-get", "update", "-q"], stdout=subprocess.DEVNULL)
-        run(["apt-get", "install", "-y", "-q", "--no-install-recommends"]
-            + " ".join(x[1] for x in need).split(), stdout=subprocess.DEVNULL)
+        updated = False
+        for path, pkgs, why in need:
+            if _apt("install", "-y", "-q", "--no-install-recommends", *pkgs.split()) and os.path.exists(path):
+                continue
+            if not updated and _apt_update_due():
+                updated = True
+                ok = _apt("update", "-q")
+                try:
+                    APT_STAMP.parent.mkdir(parents=True, exist_ok=True)
+                    APT_STAMP.write_text("ok\n" if ok else "failed\n")
+                except OSError:
+                    pass
+                if ok:
+                    _apt("install", "-y", "-q", "--no-install-recommends", *pkgs.split())
     return ["%s (apt-get install %s) for %s" % (p, pkg, why) for p, pkg, why in APT_PREREQS if not os.path.exists(p)]
 
 
