@@ -25,6 +25,11 @@ import time
 from dipcal_device import store
 
 
+def heading_text(h_deg):
+    """Heading as the LIVE line prints it, in [0, 360): 359.996 reads 0.00, never 360.00."""
+    return "%.2f" % (round(h_deg, 2) % 360.0)
+
+
 class _Console:
     """'q' from the USB console without blocking (a few lines; the logger's poller would
     bring the whole logger onto a small heap)."""
@@ -122,7 +127,7 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
                 ym[i] /= avg
             f, b = cal.apply(ya, ym)
             try:
-                h = "%.2f" % cal.heading_deg()
+                h = heading_text(cal.heading_deg())
             except ValueError:
                 h = "-"
             p, r = cal.pitch_roll_deg()

@@ -55,6 +55,23 @@ def test_parse_line_and_terminal_view(monkeypatch):
     assert len(out.getvalue()) == len("\r\x1b[K") + 59
 
 
+def test_heading_never_shows_360():
+    """Rounded, then wrapped: the terminal view and the page show 359.96 as 0.0."""
+    u = parse_line(LINE.replace("heading_deg=45.12", "heading_deg=359.96"))
+    assert "heading    0.0 deg" in TerminalView(io.StringIO(), tty=False).format(u)
+    u = parse_line(LINE.replace("heading_deg=45.12", "heading_deg=359.94"))
+    assert "heading  359.9 deg" in TerminalView(io.StringIO(), tty=False).format(u)
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("node is needed to run the page's heading formatter (tools/dev.py setup)")
+    from dipcal.live.web import PAGE_DIR
+    js = open(os.path.join(PAGE_DIR, "live.js")).read()
+    fn = re.search(r"function headingText\(h\) \{.*?\}\n", js).group(0)
+    r = subprocess.run([node, "-e", fn + "console.log([359.96, 359.94, 0.04, 12.345].map(headingText).join(' '))"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.stdout.split() == ["0.0", "359.9", "0.0", "12.3"], r.stdout + r.stderr
+
+
 def test_page_server_refuses_a_non_local_bind_unless_asked():
     r = run_dipcal("live", "--web", "--bind", "0.0.0.0", "--port", "/dev/null-no-board")
     assert r.returncode == 2, r.stderr

@@ -147,3 +147,12 @@ def test_calfile_keeps_and_checks_the_disturbance_object():
     e = raises(ValueError, calfile.validate, bad, "cal.json")
     if "disturbance.mag_norm" not in str(e):
         raise AssertionError(str(e))
+
+
+def test_live_heading_text_rounds_then_wraps():
+    """The LIVE line's heading is in [0, 360) after rounding: never 360.00."""
+    from dipcal_device.live import heading_text
+    assert heading_text(359.996) == "0.00"
+    assert heading_text(359.994) == "359.99"
+    assert heading_text(0.004) == "0.00"
+    assert heading_text(123.456) == "123.46"

@@ -63,7 +63,8 @@ class TerminalView:
         self.info = info
 
     def format(self, u):
-        h = "  ---  " if u["heading_deg"] is None else "%6.1f" % u["heading_deg"]
+        # rounded first, then wrapped: 359.96 shows 0.0, never 360.0
+        h = "  ---  " if u["heading_deg"] is None else "%6.1f" % (round(u["heading_deg"], 1) % 360.0)
         exp = self.info.get("inclination_deg")
         dip = "dip %5.1f" % u["dip_deg"] + (" (fit %.1f)" % float(exp) if exp else "")
         flag = u["disturbance"].upper() if u["disturbed"] else "ok"

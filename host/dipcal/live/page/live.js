@@ -24,13 +24,15 @@
     }
   })();
 
+  // rounded first, then wrapped: 359.96 shows "0.0", never "360.0"
+  function headingText(h) { return ((Math.round(h * 10) / 10) % 360).toFixed(1); }
   function fix(x, k) { return x === null || x === undefined ? "-" : x.toFixed(k); }
 
   function show(u) {
     n += 1;
     $("updates").textContent = n;
     $("t_ms").textContent = u.t_ms;
-    $("heading").textContent = u.heading_deg === null ? "---" : u.heading_deg.toFixed(1);
+    $("heading").textContent = u.heading_deg === null ? "---" : headingText(u.heading_deg);
     if (u.heading_deg !== null) $("rose").setAttribute("transform", "rotate(" + (-u.heading_deg) + ")");
     $("pitch").textContent = fix(u.pitch_deg, 1);
     $("roll").textContent = fix(u.roll_deg, 1);
