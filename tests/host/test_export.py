@@ -396,6 +396,30 @@ def test_export_refuses_to_overwrite_and_bad_input(fitted, tmp_path):
     assert r.returncode == 1 and "log.csv" in r.stderr and not (tmp_path / "x.h").exists()
 
 
+def test_every_target_lists_exactly_what_it_drops(fitted):
+    """Each top-level key (and sensor setting) of the calibration is either in the target's
+    text or named on its drops line: host records, created, extra keys nobody knows."""
+    from dipcal import export
+    _, cal = fitted
+    cal = dict(cal, my_note="bench 3")
+    cal["sensor"] = dict(cal["sensor"], board="feather")
+    want = {"c": ["my_note", "quality record", "solver record", "sensor settings board"],
+            "micropython": ["my_note", "quality record", "solver record", "sensor settings board"],
+            "mag_cal": ["units", "format name and version", "disturbance", "created", "my_note", "quality record",
+                        "solver record"]}
+    for target, names in want.items():
+        e = export.render(cal, target)
+        assert len(e.dropped) == len(names), (target, e.dropped)
+        for name, text in zip(names, e.dropped):
+            assert name in text, (target, name, e.dropped)
+    # field and gravity magnitudes go along, so |b| turns into gauss on the maker's side
+    c = export.render(cal, "c").text
+    assert "#define DIPCAL_FIELD %sf" % export.fmt(cal["field"]) in c
+    assert "#define DIPCAL_GRAVITY %sf" % export.fmt(cal["gravity"]) in c
+    m = export.render(cal, "micropython").text
+    assert "FIELD = %s " % export.fmt(cal["field"]) in m and "GRAVITY = %s " % export.fmt(cal["gravity"]) in m
+
+
 # ------------------------------------------------------------------------------ disturbance thresholds
 def test_fit_stores_disturbance_thresholds_from_the_residual_spread(fitted):
     from dipcal.export import disturbance

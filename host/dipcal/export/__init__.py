@@ -106,9 +106,34 @@ class Export:
         self.dropped = dropped
 
 
-def dropped_records(cal):
-    """The host-only records present in ``cal`` (no target carries them)."""
-    return ["%s record (host-only: how the fit went)" % k for k in HOST_RECORDS if k in cal]
+# What each top-level key of a calibration is, for the "drops" line.
+_KEY_TEXT = {"format": "format name", "version": "format version", "created": "created (when it was fitted)",
+             "units": "units", "sensor": "sensor settings", "disturbance": "disturbance thresholds",
+             "gravity": "gravity magnitude", "field": "field magnitude", "inclination_deg": "fitted dip"}
+# The keys every target carries, as numbers: the model itself.
+MODEL_KEYS = ("accel", "mag", "R", "inclination_deg")
+
+
+def dropped(cal, keys, sensor_keys=None):
+    """Exactly what a target that carries the top-level ``keys`` (and, of ``sensor``, the
+    ``sensor_keys``; None: all of it) leaves out of ``cal``: host records, other known keys,
+    and any extra key the file has, by name."""
+    keys = set(keys) | set(MODEL_KEYS)
+    out = []
+    for k in sorted(cal, key=lambda k: (k in HOST_RECORDS, k)):
+        if k in keys:
+            continue
+        if k in HOST_RECORDS:
+            out.append("%s record (host-only: how the fit went)" % k)
+        elif k in _KEY_TEXT:
+            out.append(_KEY_TEXT[k])
+        else:
+            out.append("extra key %r (not dipcal's)" % k)
+    if "sensor" in keys and sensor_keys is not None and isinstance(cal.get("sensor"), dict):
+        extra = sorted(k for k in cal["sensor"] if k not in sensor_keys)
+        if extra:
+            out.append("sensor settings %s" % ", ".join(extra))
+    return out
 
 
 def render(cal, target, source="calibration", **options):

@@ -5,9 +5,11 @@ Arduino sketch needs, and any number of C files of one program may include it (e
 its own copy; no "multiple definition" at link time, no macro needed).
 """
 
-from dipcal.export import Export, dropped_records, fmt
+from dipcal.export import Export, dropped, fmt
 
 _KEPT = ["accel T and h, mag T and h, R (as A, h_a, B, h_m)", "fitted dip", "units", "sensor settings"]
+_KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance")
+_SENSOR = ("name", "accel_range_g", "mag_range_gauss", "gyro_range_dps", "accel_odr_hz", "mag_odr_hz")
 
 
 def _cf(x):
@@ -62,6 +64,12 @@ def render(form, cal):
     if mag_lsb is not None:
         out.append("/* raw count -> DIPCAL_MAG_UNIT */\n#define DIPCAL_MAG_UNITS_PER_LSB %s\n" % _cf(mag_lsb))
     out.append("#define DIPCAL_INCLINATION_DEG %s\n" % _cf(form.inclination_deg))
+    if isinstance(form.gravity, (int, float)):
+        out.append("/* |f| = 1 is this much, in DIPCAL_ACCEL_UNIT (fitted) */\n"
+                   "#define DIPCAL_GRAVITY %s\n" % _cf(form.gravity))
+    if isinstance(form.field, (int, float)):
+        out.append("/* |b| = 1 is this much, in DIPCAL_MAG_UNIT: field strength = |b| * DIPCAL_FIELD */\n"
+                   "#define DIPCAL_FIELD %s\n" % _cf(form.field))
     if form.disturbance:
         d = form.disturbance
         out.append("/* disturbance thresholds: | |f|-1 |, | |b|-1 |, |dip - DIPCAL_INCLINATION_DEG| */\n")
@@ -129,5 +137,6 @@ static inline void dipcal_pitch_roll_deg(const float f[3], float *pitch_deg, flo
 
 #endif /* DIPCAL_CALIBRATION_H */
 """)
-    dropped = dropped_records(cal)
-    return Export("c", "".join(out), _KEPT + (["disturbance thresholds"] if form.disturbance else []), dropped)
+    kept = _KEPT + [k for k, v in (("gravity magnitude", form.gravity), ("field magnitude", form.field),
+                                    ("disturbance thresholds", form.disturbance)) if v]
+    return Export("c", "".join(out), kept, dropped(cal, _KEYS, _SENSOR))

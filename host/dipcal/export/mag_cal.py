@@ -12,7 +12,7 @@ the same way with ``-A`` (normally ``axes = "-X-Y-Z"``).
 mag_cal reads azimuth of the device's +Y axis (dipcal: heading of +x, or any axis given).
 """
 
-from dipcal.export import Export, dropped_records
+from dipcal.export import Export, dropped
 
 _KEPT = ["accel T and h, mag T and h, R (alignment folded into the magnetometer transform)",
          "fitted dip (dip_avg)", "field spread (field_avg, field_std from the fit's residual RMS)"]
@@ -57,10 +57,12 @@ def as_dict(form, cal):
 def render(form, cal):
     import json
     d = as_dict(form, cal)
-    dropped = ["units (%s, %s) and sensor settings: mag_cal files do not record them"
-               % (form.units["accel"], form.units["mag"]),
-               "format name and version: mag_cal files have none"]
+    # gravity and field go in as field_avg (mag_cal's own strength convention, see above)
+    out = ["units (%s, %s) and sensor settings: mag_cal files do not record them"
+           % (form.units["accel"], form.units["mag"]),
+           "format name and version: mag_cal files have none"]
     if form.disturbance:
-        dropped.append("disturbance thresholds (mag_cal's check_field_strengths takes its own strictness)")
-    dropped += dropped_records(cal)
-    return Export("mag_cal", json.dumps(d, indent=1) + "\n", _KEPT, dropped)
+        out.append("disturbance thresholds (mag_cal's check_field_strengths takes its own strictness)")
+    out += dropped(cal, ("format", "version", "units", "sensor", "disturbance", "gravity", "field"))
+    out = [x + "; only its residual RMS goes into field_std" if x.startswith("quality record") else x for x in out]
+    return Export("mag_cal", json.dumps(d, indent=1) + "\n", _KEPT, out)

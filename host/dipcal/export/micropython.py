@@ -4,9 +4,11 @@ No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the sa
 arithmetic as ``dipcal_model.model`` (so the numbers are the board package's).
 """
 
-from dipcal.export import Export, dropped_records, fmt
+from dipcal.export import Export, dropped, fmt
 
 _KEPT = ["accel T and h, mag T and h, R (as A, A h_a, B, B h_m)", "fitted dip", "units", "sensor settings"]
+_KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance")
+_SENSOR = ("name", "accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
 
 _BODY = r'''
 import math
@@ -103,6 +105,10 @@ def render(form, cal, module="dipcal_cal"):
     if mag_lsb is not None:
         out.append("MAG_UNITS_PER_LSB = %s  # raw count -> MAG_UNIT\n" % fmt(mag_lsb))
     out.append("INCLINATION_DEG = %s\n" % fmt(form.inclination_deg))
+    if isinstance(form.gravity, (int, float)):
+        out.append("GRAVITY = %s  # |f| = 1 is this much ACCEL_UNIT (fitted)\n" % fmt(form.gravity))
+    if isinstance(form.field, (int, float)):
+        out.append("FIELD = %s  # |b| = 1 is this much MAG_UNIT: field strength = |b| * FIELD\n" % fmt(form.field))
     if form.disturbance:
         d = form.disturbance
         out.append("# disturbance thresholds on | |f|-1 |, | |b|-1 |, |dip - INCLINATION_DEG|\n")
@@ -114,5 +120,6 @@ def render(form, cal, module="dipcal_cal"):
         out.append("    %s,\n" % ", ".join(fmt(x) for x in c[k:k + 4]))
     out.append(")\n")
     out.append(_BODY)
-    return Export("micropython", "".join(out),
-                  _KEPT + (["disturbance thresholds"] if form.disturbance else []), dropped_records(cal))
+    kept = _KEPT + [k for k, v in (("gravity magnitude", form.gravity), ("field magnitude", form.field),
+                                    ("disturbance thresholds", form.disturbance)) if v]
+    return Export("micropython", "".join(out), kept, dropped(cal, _KEYS, _SENSOR))
