@@ -396,6 +396,22 @@ def test_export_refuses_to_overwrite_and_bad_input(fitted, tmp_path):
     assert r.returncode == 1 and "log.csv" in r.stderr and not (tmp_path / "x.h").exists()
 
 
+def test_export_output_follows_the_one_output_rule(fitted, tmp_path):
+    """-o goes through files.check_output: a folder, the calibration itself (also through a
+    link or another spelling) are refused with one line, and the calibration is untouched."""
+    d, _ = fitted
+    before = (d / "cal.json").read_bytes()
+    r = run_dipcal("export", d / "cal.json", "--to", "c", "-o", tmp_path)
+    assert r.returncode == 1 and "is a folder" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    (tmp_path / "link.json").symlink_to(d / "cal.json")
+    for out in (d / "cal.json", tmp_path / "link.json", str(d) + "/./cal.json"):
+        r = run_dipcal("export", d / "cal.json", "--to", "mag_cal", "-o", out, "--force")
+        assert r.returncode == 1 and "also an input" in r.stderr, (out, r.stderr)
+    assert (d / "cal.json").read_bytes() == before
+    r = run_dipcal("export", d / "cal.json", "--to", "c", "-o", tmp_path / "no" / "x.h")
+    assert r.returncode == 1 and "no folder" in r.stderr
+
+
 def test_every_target_lists_exactly_what_it_drops(fitted):
     """Each top-level key (and sensor setting) of the calibration is either in the target's
     text or named on its drops line: host records, created, extra keys nobody knows."""

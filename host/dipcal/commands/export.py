@@ -25,15 +25,11 @@ def add_arguments(p):
 
 
 def run(args):
-    cal = files.read_calibration(args.calibration)
     out = args.output or export.TARGETS[args.to][1]
-    if os.path.abspath(out) == os.path.abspath(args.calibration):
-        raise DipcalError("-o %s is the calibration itself; give another file name" % out)
-    if os.path.exists(out) and not args.force:
-        raise DipcalError("%s exists; give another -o or --force to replace it" % out)
-    folder = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(folder):
-        raise DipcalError("no folder %s for %s; create it or give another -o" % (folder, out))
+    # the project's one output rule (a folder, a missing folder, the input itself even through
+    # a link, an existing file without --force), before anything is read
+    files.check_output(out, inputs=(args.calibration,), force=args.force, what="%s export" % args.to)
+    cal = files.read_calibration(args.calibration)
     options = {}
     if args.to == "micropython":
         name = os.path.splitext(os.path.basename(out))[0]
@@ -42,7 +38,7 @@ def run(args):
                               "e.g. -o dipcal_cal.py" % out)
         options["module"] = name
     e = export.render(cal, args.to, source=os.path.basename(args.calibration), **options)
-    files.write_atomic(out, e.text.encode("utf-8"))
+    files.write_output(out, e.text.encode("utf-8"), inputs=(args.calibration,))
     print("%s: %s export of %s" % (out, args.to, args.calibration))
     print("  holds: " + "; ".join(e.kept))
     if e.dropped:
