@@ -315,6 +315,34 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
         assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)
 
 
+def test_live_sim_sigterm_cleans_up_its_temporary_folder(tmp_path):
+    """SIGTERM (a service manager, `kill`) unwinds like Ctrl-C: the simulated board stops
+    and its /tmp/dipcal-live-* folder is removed."""
+    import signal
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--json", "--seconds", "300"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        folder = None
+        while time.monotonic() < deadline and proc.poll() is None:
+            found = [p for p in os.listdir(tmp_path) if p.startswith("dipcal-live-")]
+            if found and os.path.exists(os.path.join(tmp_path, found[0], "truth.json")):
+                folder = os.path.join(tmp_path, found[0])
+                break
+            time.sleep(0.2)
+        assert folder, "no dipcal-live-* folder appeared"
+        time.sleep(3.0)                              # the simulated board is running
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err[-2000:]
+    assert "live view stopped (SIGTERM)" in err and "Traceback" not in err, err[-2000:]
+    assert not os.path.exists(folder), os.listdir(folder)
+
+
 def test_demo_live_ends_in_the_live_view_and_ctrl_c_ends_it_cleanly(tmp_path):
     import signal
     proc = subprocess.Popen([DIPCAL, "demo", "--live", "--dir", str(tmp_path / "demo")], stdout=subprocess.PIPE,

@@ -10,8 +10,10 @@ disturbance flag in the terminal (in place), as JSON lines, or in a browser.
 
 import contextlib
 import os
+import signal
 import sys
 import tempfile
+import threading
 
 from dipcal.errors import DipcalError
 
@@ -47,8 +49,40 @@ def check_args(args):
                               "127.0.0.1 unless you add --bind-any" % args.bind, EXIT_USAGE)
 
 
+EXIT_TERMINATED = 128 + 15
+
+
+class Terminated(SystemExit):
+    """SIGTERM, raised in the main thread so that every ``finally`` runs (the simulated
+    board stops, the page server closes, the temporary folder goes)."""
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum, frame):
+        raise Terminated(EXIT_TERMINATED)
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def run(args, folder=None, truth=None):
     """``folder``/``truth``: an already calibrated simulated board (dipcal demo --live)."""
+    with _sigterm_unwinds():
+        try:
+            return _run(args, folder, truth)
+        except Terminated:
+            print("live view stopped (SIGTERM)", file=sys.stderr)
+            raise
+
+
+def _run(args, folder, truth):
     from dipcal.live import JsonView, TerminalView, stream
     check_args(args)
     server = None
@@ -65,21 +99,21 @@ def run(args, folder=None, truth=None):
             return _end(n)
         from dipcal.live import sim
         tmp = None
-        if folder is None:
-            if args.dir:
-                folder = os.path.abspath(args.dir)
-                if os.path.exists(folder) and os.listdir(folder):
-                    raise DipcalError("%s exists and is not empty; give another --dir" % folder)
-                os.makedirs(folder, exist_ok=True)
-            else:
-                tmp = tempfile.TemporaryDirectory(prefix="dipcal-live-")
-                folder = tmp.name
-            if server is not None:
-                server.status("calibrating the simulated board (about a minute)...")
-            # the steps' output must not mix with the JSON lines
-            with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-                truth, _ = sim.calibrate(folder, args.seed)
         try:
+            if folder is None:
+                if args.dir:
+                    folder = os.path.abspath(args.dir)
+                    if os.path.exists(folder) and os.listdir(folder):
+                        raise DipcalError("%s exists and is not empty; give another --dir" % folder)
+                    os.makedirs(folder, exist_ok=True)
+                else:
+                    tmp = tempfile.TemporaryDirectory(prefix="dipcal-live-")
+                    folder = tmp.name
+                if server is not None:
+                    server.status("calibrating the simulated board (about a minute)...")
+                # the steps' output must not mix with the JSON lines
+                with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+                    truth, _ = sim.calibrate(folder, args.seed)
             with sim.LiveBoard(folder, truth, seed=args.seed) as board:
                 if server is not None:
                     server.status("simulated board, turned slowly by the scripted hand")
