@@ -2,8 +2,9 @@
 
 Bound to 127.0.0.1 unless asked otherwise (``allow_any``): the page shows what the board
 sees and has no authentication.  A request whose ``Host`` header is not 127.0.0.1, localhost,
-[::1] or the bind address (with any port) gets 403, so a web page elsewhere cannot reach
-it by DNS rebinding.  IPv6 loopback (``::1``) binds as such.
+[::1] or the bind address (with any port; bound to every interface, any IP literal) gets
+403, so a web page on another name cannot reach it by DNS rebinding.  An IPv6 address
+(``::1``) binds an IPv6 socket.
 
     GET /            the page (page/index.html, live.js, live.css: package data)
     GET /events      text/event-stream: ``event: info`` (the calibration's fitted dip and
