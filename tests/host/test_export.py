@@ -27,12 +27,13 @@ def _angle_diff(a, b):
     return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
 
 
-@pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
-    """A calibration fitted by `dipcal fit` to a simulated 24-pose log (with quality and solver records)."""
+@pytest.fixture(scope="module", params=["normal", "flipped"])
+def fitted(tmp_path_factory, request):
+    """A calibration fitted by `dipcal fit` to a simulated 24-pose log (with quality and solver records),
+    the magnetometer die mounted as on the LSM9DS1 (normal) and upside down (flipped)."""
     d = tmp_path_factory.mktemp("export")
     r = run_dipcal("simulate", "-o", d / "log.csv", "--truth", d / "truth.json", "--poses", "24", "--seed", "5",
-                   "--accel-range", "4", "--mag-range", "8")
+                   "--accel-range", "4", "--mag-range", "8", "--mount", request.param)
     assert r.returncode == 0, r.stderr
     r = run_dipcal("fit", d / "log.csv", "-o", d / "cal.json", "--dip", "58")
     assert r.returncode == 0, r.stderr
@@ -100,9 +101,10 @@ int main(void)
     return 0;
 }
 """
-# A second file of the same program: the header only declares there.
-C_SECOND = '#define DIPCAL_DECLARATIONS_ONLY\n#include "dipcal_calibration.h"\n' \
+# More files of the same program include it too, no macro: its functions are static inline.
+C_SECOND = '#include "dipcal_calibration.h"\n' \
            'float second(const float f[3], const float b[3]) { return dipcal_heading_deg(f, b); }\n'
+C_THIRD = '#include "dipcal_calibration.h"\nint third(void) { return DIPCAL_FORMAT_VERSION; }\n'
 
 CC = ["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
@@ -126,8 +128,10 @@ def test_c_header_compiles_strictly_and_matches_the_calibrator(fitted, tmp_path)
     assert '#define DIPCAL_ACCEL_UNIT "g"' in text and "#define DIPCAL_MAG_RANGE_GAUSS 8" in text
     (tmp_path / "main.c").write_text(C_DRIVER)
     (tmp_path / "second.c").write_text(C_SECOND)
+    (tmp_path / "third.c").write_text(C_THIRD)
+    assert "DIPCAL_DECLARATIONS_ONLY" not in C_SECOND + C_THIRD
     exe = tmp_path / "apply"
-    r = subprocess.run(CC + ["-o", str(exe), "main.c", "second.c", "-lm"], cwd=tmp_path,
+    r = subprocess.run(CC + ["-o", str(exe), "main.c", "second.c", "third.c", "-lm"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     ya, ym = samples(cal)
@@ -222,6 +226,7 @@ def test_arduino_example_logic_as_plain_c(fitted, tmp_path):
     lines = r.stdout.strip().split("\n")
     cfg = [int(v) for v in lines[0].split()[1:]]
     assert (cfg[0] >> 3) & 3 == 2           # CTRL_REG6_XL FS = +-4 g
+    assert cal["sensor"]["accel_odr_hz"] == 238 and (cfg[0] >> 5) & 7 == 4   # the calibration's 238 Hz
     assert (cfg[2] >> 5) & 3 == 1           # CTRL_REG2_M FS = +-8 gauss
     assert (cfg[1] >> 2) & 7 == 7           # mag 80 Hz
     got = np.array([[float(v) for v in ln.split()] for ln in lines[1:]])
@@ -230,6 +235,26 @@ def test_arduino_example_logic_as_plain_c(fitted, tmp_path):
     assert _rel_err(got[:, 3:6], B).max() < 1e-4
     ok = np.linalg.norm(np.cross(B, F), axis=1) > 0.05 * np.linalg.norm(B, axis=1) * np.linalg.norm(F, axis=1)
     assert _angle_diff(got[ok, 6], H[ok]).max() < 0.01
+
+
+def test_arduino_example_header_in_several_files_that_call_nothing(fitted, tmp_path):
+    """dipcal_lsm9ds1.h's helpers are static inline: a file that includes it and calls nothing
+    builds with -Werror (no unused-function warning), and two such files link together."""
+    _need_cc()
+    d, _ = fitted
+    export(d, "cal.json", "c", tmp_path / "dipcal_calibration.h")
+    ex = os.path.join(ROOT, "examples", "arduino_lsm9ds1")
+    inc = '#include "dipcal_calibration.h"\n#include "dipcal_lsm9ds1.h"\n'
+    (tmp_path / "a.c").write_text(inc + "int main(void) { return 0; }\n")
+    (tmp_path / "b.c").write_text(inc + "int other(void) { return DIPCAL_XG_ADDR; }\n")
+    r = subprocess.run(CC + ["-I", ex, "-o", str(tmp_path / "ab"), "a.c", "b.c", "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    # a calibration without the recorded ranges is refused, naming the defines
+    text = (tmp_path / "dipcal_calibration.h").read_text()
+    (tmp_path / "dipcal_calibration.h").write_text(re.sub(r"#define DIPCAL_ACCEL_RANGE_G .*\n", "", text))
+    r = subprocess.run(CC + ["-I", ex, "-c", "a.c"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "DIPCAL_ACCEL_RANGE_G" in r.stderr
 
 
 # ------------------------------------------------------------------------------ MicroPython
@@ -340,8 +365,17 @@ def test_mag_cal_json_loads_in_the_real_package_and_agrees(fitted, tmp_path):
         ok += 1
     assert ok > 300
     assert c.dip_avg == pytest.approx(cal["inclination_deg"])
-    # its anomaly check accepts a clean still reading and flags a magnet
-    c.raise_if_anomaly(ym[0], ya[0])
+    # its field strengths are the fitted field and gravity (in the log's units), whatever the
+    # die's mounting: the axes string takes the signed permutation, the diagonal is positive
+    assert all(v > 0 for v in np.diag(c.mag.transform)) and all(v > 0 for v in np.diag(c.grav.transform))
+    assert c.mag.field_avg == pytest.approx(cal["field"], rel=0.05)
+    assert c.grav.field_avg == pytest.approx(cal["gravity"], rel=0.05)
+    clean = [k for k in range(0, N, 4) if k % 4 != 3][:50]     # not the box-drawn rows
+    for k in clean:
+        mf, gf = c.get_field_strengths(ym[k], ya[k])
+        assert mf == pytest.approx(cal["field"], rel=0.02) and gf == pytest.approx(cal["gravity"], rel=0.02)
+        c.raise_if_anomaly(ym[k], ya[k])          # its anomaly check accepts clean readings
+    # and flags a magnet
     with pytest.raises(mag_cal.calibration.MagneticAnomalyError):
         c.raise_if_anomaly(ym[0] + np.array([0.25, 0.0, 0.0]), ya[0])
 
@@ -360,6 +394,46 @@ def test_export_refuses_to_overwrite_and_bad_input(fitted, tmp_path):
     assert r.returncode == 1 and "identifier" in r.stderr
     r = run_dipcal("export", d / "log.csv", "--to", "c", "-o", tmp_path / "x.h")
     assert r.returncode == 1 and "log.csv" in r.stderr and not (tmp_path / "x.h").exists()
+
+
+def test_export_output_follows_the_one_output_rule(fitted, tmp_path):
+    """-o goes through files.check_output: a folder, the calibration itself (also through a
+    link or another spelling) are refused with one line, and the calibration is untouched."""
+    d, _ = fitted
+    before = (d / "cal.json").read_bytes()
+    r = run_dipcal("export", d / "cal.json", "--to", "c", "-o", tmp_path)
+    assert r.returncode == 1 and "is a folder" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    (tmp_path / "link.json").symlink_to(d / "cal.json")
+    for out in (d / "cal.json", tmp_path / "link.json", str(d) + "/./cal.json"):
+        r = run_dipcal("export", d / "cal.json", "--to", "mag_cal", "-o", out, "--force")
+        assert r.returncode == 1 and "also an input" in r.stderr, (out, r.stderr)
+    assert (d / "cal.json").read_bytes() == before
+    r = run_dipcal("export", d / "cal.json", "--to", "c", "-o", tmp_path / "no" / "x.h")
+    assert r.returncode == 1 and "no folder" in r.stderr
+
+
+def test_every_target_lists_exactly_what_it_drops(fitted):
+    """Each top-level key (and sensor setting) of the calibration is either in the target's
+    text or named on its drops line: host records, created, extra keys nobody knows."""
+    from dipcal import export
+    _, cal = fitted
+    cal = dict(cal, my_note="bench 3")
+    cal["sensor"] = dict(cal["sensor"], board="feather")
+    want = {"c": ["my_note", "quality record", "solver record", "sensor settings board"],
+            "micropython": ["my_note", "quality record", "solver record", "sensor settings board"],
+            "mag_cal": ["units", "format name and version", "disturbance", "created", "my_note", "quality record",
+                        "solver record"]}
+    for target, names in want.items():
+        e = export.render(cal, target)
+        assert len(e.dropped) == len(names), (target, e.dropped)
+        for name, text in zip(names, e.dropped):
+            assert name in text, (target, name, e.dropped)
+    # field and gravity magnitudes go along, so |b| turns into gauss on the maker's side
+    c = export.render(cal, "c").text
+    assert "#define DIPCAL_FIELD %sf" % export.fmt(cal["field"]) in c
+    assert "#define DIPCAL_GRAVITY %sf" % export.fmt(cal["gravity"]) in c
+    m = export.render(cal, "micropython").text
+    assert "FIELD = %s " % export.fmt(cal["field"]) in m and "GRAVITY = %s " % export.fmt(cal["gravity"]) in m
 
 
 # ------------------------------------------------------------------------------ disturbance thresholds

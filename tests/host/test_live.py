@@ -55,6 +55,23 @@ def test_parse_line_and_terminal_view(monkeypatch):
     assert len(out.getvalue()) == len("\r\x1b[K") + 59
 
 
+def test_heading_never_shows_360():
+    """Rounded, then wrapped: the terminal view and the page show 359.96 as 0.0."""
+    u = parse_line(LINE.replace("heading_deg=45.12", "heading_deg=359.96"))
+    assert "heading    0.0 deg" in TerminalView(io.StringIO(), tty=False).format(u)
+    u = parse_line(LINE.replace("heading_deg=45.12", "heading_deg=359.94"))
+    assert "heading  359.9 deg" in TerminalView(io.StringIO(), tty=False).format(u)
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("node is needed to run the page's heading formatter (tools/dev.py setup)")
+    from dipcal.live.web import PAGE_DIR
+    js = open(os.path.join(PAGE_DIR, "live.js")).read()
+    fn = re.search(r"function headingText\(h\) \{.*?\}\n", js).group(0)
+    r = subprocess.run([node, "-e", fn + "console.log([359.96, 359.94, 0.04, 12.345].map(headingText).join(' '))"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.stdout.split() == ["0.0", "359.9", "0.0", "12.3"], r.stdout + r.stderr
+
+
 def test_page_server_refuses_a_non_local_bind_unless_asked():
     r = run_dipcal("live", "--web", "--bind", "0.0.0.0", "--port", "/dev/null-no-board")
     assert r.returncode == 2, r.stderr
@@ -71,8 +88,89 @@ def test_page_server_refuses_a_non_local_bind_unless_asked():
         assert 'id="heading"' in page
     with LiveServer() as srv:
         assert srv.url.startswith("http://127.0.0.1:")
-        with pytest.raises(urllib.error.HTTPError):
-            urllib.request.urlopen(srv.url + "../pyproject.toml", timeout=10)
+
+
+def _get(port, path, host=None, family_host="127.0.0.1"):
+    """A raw GET (http.client does not normalise the path): (status, body)."""
+    import http.client
+    c = http.client.HTTPConnection(family_host, port, timeout=10)
+    try:
+        c.putrequest("GET", path, skip_host=host is not None)
+        if host is not None:
+            c.putheader("Host", host)
+        c.endheaders()
+        r = c.getresponse()
+        return r.status, r.read()
+    finally:
+        c.close()
+
+
+def test_page_server_serves_only_its_page_files():
+    from dipcal.live.web import LiveServer
+    with LiveServer() as srv:
+        assert _get(srv.port, "/")[0] == 200 and _get(srv.port, "/live.js")[0] == 200
+        # the package's own files next to page/ exist: a traversal would find them
+        here = os.path.dirname(os.path.abspath(sys.modules["dipcal.live.web"].__file__))
+        assert os.path.exists(os.path.join(here, "web.py"))
+        for path in ("/../web.py", "/..%2fweb.py", "/..%2Fweb.py", "/page/../web.py", "/%2e%2e/web.py",
+                     "//etc/passwd", "/../../../pyproject.toml"):
+            status, body = _get(srv.port, path)
+            assert status in (403, 404), (path, status)
+            assert b"LiveServer" not in body, path
+
+
+def test_page_server_refuses_foreign_host_headers():
+    """DNS rebinding: a page on evil.example whose name now resolves to 127.0.0.1 sends
+    Host: evil.example; the server answers only its own names."""
+    from dipcal.live.web import LiveServer
+    with LiveServer() as srv:
+        p = srv.port
+        for host in ("127.0.0.1:%d" % p, "localhost:%d" % p, "127.0.0.1", "LOCALHOST"):
+            assert _get(p, "/", host=host)[0] == 200, host
+        for host in ("evil.example:%d" % p, "evil.example", "127.0.0.1.evil.example", "", "10.0.0.5:%d" % p):
+            assert _get(p, "/", host=host)[0] == 403, host
+            assert _get(p, "/events", host=host)[0] == 403, host
+
+
+def test_page_server_on_ipv6_loopback():
+    import socket
+    from dipcal.live.web import LiveServer
+    try:
+        socket.socket(socket.AF_INET6).close()
+    except OSError as e:
+        pytest.skip("no IPv6 here: %s" % e)
+    with LiveServer("::1") as srv:
+        assert srv.url == "http://[::1]:%d/" % srv.port
+        assert _get(srv.port, "/", host="[::1]:%d" % srv.port, family_host="::1")[0] == 200
+        assert _get(srv.port, "/", host="evil.example", family_host="::1")[0] == 403
+
+
+def test_page_server_closes_with_a_page_that_stopped_reading():
+    """A client opens /events and never reads: its handler blocks in a socket write and its
+    queue fills; close() must still return (it drops the oldest update, never blocks)."""
+    import socket
+    from dipcal.live.web import LiveServer
+    srv = LiveServer().start()
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect(("127.0.0.1", srv.port))
+    s.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    try:
+        deadline = time.monotonic() + 30
+        while not srv._subs and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert srv._subs, "the page never subscribed"
+        q = srv._subs[0]
+        big = {"pad": "x" * 65536}
+        while not q.full() and time.monotonic() < deadline:   # the socket buffers fill, then the queue
+            srv.update(big)
+            time.sleep(0.001)
+        assert q.full(), "the handler kept reading"
+        done = threading.Event()
+        threading.Thread(target=lambda: (srv.close(), done.set()), daemon=True).start()
+        assert done.wait(5.0), "close() hung on a page that stopped reading"
+    finally:
+        s.close()
 
 
 def test_no_board_is_a_clear_error():
@@ -217,6 +315,34 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
         assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)
 
 
+def test_live_sim_sigterm_cleans_up_its_temporary_folder(tmp_path):
+    """SIGTERM (a service manager, `kill`) unwinds like Ctrl-C: the simulated board stops
+    and its /tmp/dipcal-live-* folder is removed."""
+    import signal
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--json", "--seconds", "300"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        folder = None
+        while time.monotonic() < deadline and proc.poll() is None:
+            found = [p for p in os.listdir(tmp_path) if p.startswith("dipcal-live-")]
+            if found and os.path.exists(os.path.join(tmp_path, found[0], "truth.json")):
+                folder = os.path.join(tmp_path, found[0])
+                break
+            time.sleep(0.2)
+        assert folder, "no dipcal-live-* folder appeared"
+        time.sleep(3.0)                              # the simulated board is running
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err[-2000:]
+    assert "live view stopped (SIGTERM)" in err and "Traceback" not in err, err[-2000:]
+    assert not os.path.exists(folder), os.listdir(folder)
+
+
 def test_demo_live_ends_in_the_live_view_and_ctrl_c_ends_it_cleanly(tmp_path):
     import signal
     proc = subprocess.Popen([DIPCAL, "demo", "--live", "--dir", str(tmp_path / "demo")], stdout=subprocess.PIPE,
@@ -257,3 +383,55 @@ def test_demo_live_ends_in_the_live_view_and_ctrl_c_ends_it_cleanly(tmp_path):
     # the page server is gone with it
     with pytest.raises(OSError):
         urllib.request.urlopen(url, timeout=5)
+
+
+# ------------------------------------------------------------------------------ tools/dev.py setup_apt
+APT_STUB = """#!/bin/sh
+echo "$DEBIAN_FRONTEND $*" >> "%(log)s"
+case "$*" in
+  *install*slow-pkg*) sleep 30 ;;
+esac
+exit 100
+"""
+
+
+def test_dev_setup_apt_is_bounded_non_interactive_and_updates_once(tmp_path, monkeypatch, capsys):
+    """setup_apt with an `apt-get` stand-in on PATH (the real one would change this shared
+    machine's packages): non-interactive, with the timeouts, one prerequisite per install,
+    `apt-get update` at most once per stamp period, a hung apt-get stopped, the rest reported."""
+    import importlib.util
+    if os.name != "posix" or os.geteuid() != 0:
+        pytest.skip("setup_apt installs only as root")
+    from conftest import ROOT
+    spec = importlib.util.spec_from_file_location("dipcal_dev_tool", os.path.join(ROOT, "tools", "dev.py"))
+    dev = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dev)
+    log = tmp_path / "apt.log"
+    (tmp_path / "bin").mkdir()
+    stub = tmp_path / "bin" / "apt-get"
+    stub.write_text(APT_STUB % {"log": log})
+    stub.chmod(0o755)
+    monkeypatch.setenv("PATH", "%s:%s" % (tmp_path / "bin", os.environ["PATH"]))
+    monkeypatch.setattr(dev, "APT_STAMP", tmp_path / "stamp")
+    monkeypatch.setattr(dev, "APT_PREREQS", ((str(tmp_path / "no-a"), "pkg-a", "test a"),
+                                             (str(tmp_path / "no-b"), "pkg-b pkg-c", "test b")))
+    missing = dev.setup_apt()
+    assert len(missing) == 2 and "apt-get install pkg-a" in missing[0] and "pkg-b pkg-c" in missing[1]
+    calls = log.read_text().splitlines()
+    opts = "-o Acquire::http::Timeout=15 -o Acquire::Retries=0 -o DPkg::Lock::Timeout=120"
+    assert all(c.startswith("noninteractive " + opts + " ") for c in calls), calls
+    verbs = [c[len("noninteractive " + opts + " "):] for c in calls]
+    assert verbs == ["install -y -q --no-install-recommends pkg-a", "update -q",
+                     "install -y -q --no-install-recommends pkg-b pkg-c"], verbs
+    assert (tmp_path / "stamp").exists()
+    # a second run (still offline) does not update again
+    log.write_text("")
+    dev.setup_apt()
+    assert not any(" update " in c + " " for c in log.read_text().splitlines()), log.read_text()
+    # a hung apt-get is stopped after its timeout
+    monkeypatch.setattr(dev, "APT_TIMEOUT_S", {"update": 2, "install": 2})
+    monkeypatch.setattr(dev, "APT_PREREQS", ((str(tmp_path / "no-s"), "slow-pkg", "test s"),))
+    t0 = time.monotonic()
+    assert len(dev.setup_apt()) == 1
+    assert time.monotonic() - t0 < 20
+    assert "took over 2 s" in capsys.readouterr().out
