@@ -4,12 +4,12 @@ Example::
 
     from dipcal import files
     cal = files.read_calibration("calibration.json")
-    log = files.read_log("poses.csv")          # dipcal_model.logfile.Log
+    files.write_calibration("calibration.json", cal, inputs=["poses.csv"])
 """
 
 import os
 
-from dipcal_model import calfile, logfile
+from dipcal_model import calfile
 from dipcal.errors import DipcalError
 
 
@@ -30,18 +30,6 @@ def read_calibration(path):
                           "`dipcal fit` wrote: fit again" % path)
     except RecursionError:
         raise DipcalError("%s: nested too deep to be a calibration; fit again" % path)
-
-
-def read_log(path):
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            return logfile.parse(fh, path)
-    except OSError as e:
-        raise DipcalError("%s: cannot read (%s)" % (path, e.strerror or e))
-    except UnicodeDecodeError:
-        raise DipcalError("%s: not a text file; a log is CSV text" % path)
-    except ValueError as e:
-        raise DipcalError(str(e))
 
 
 def write_calibration(path, cal, inputs=()):
@@ -159,5 +147,5 @@ def looks_like_json(path):
     return head.startswith(b"{") or head.startswith(b"[")
 
 
-__all__ = ["read_calibration", "read_log", "write_calibration", "write_atomic", "write_output",
+__all__ = ["read_calibration", "write_calibration", "write_atomic", "write_output",
            "check_output", "same_file", "looks_like_json"]

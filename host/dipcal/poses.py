@@ -89,10 +89,6 @@ class Poses:
             return "%s:%d" % (w["file"], w["line"])
         return "%s:%d (pose %d)" % (w["file"], w["line"], w["pose"])
 
-    def labels(self):
-        """A lazy sequence of ``label(i)`` (nothing is formatted until read)."""
-        return _Labels(self)
-
     def warnings(self, limit=20):
         """'file:line: reason' for each problem and dropped row, at most ``limit`` lines."""
         items = sorted(self.problems + self.dropped)
@@ -100,43 +96,6 @@ class Poses:
         if len(items) > limit:
             out.append("... and %d more lines like these" % (len(items) - limit))
         return out
-
-
-class RowLabel(str):
-    """``label(i)`` that remembers its row: an older solver that files outliers under
-    ``labels[i]`` hands back the row, so the record can be made structured without parsing."""
-    row = None
-
-
-class _Labels:
-    def __init__(self, poses):
-        self._p = poses
-
-    def __len__(self):
-        return len(self._p)
-
-    def __getitem__(self, i):
-        lab = RowLabel(self._p.label(i))
-        lab.row = int(i)
-        return lab
-
-    def __iter__(self):
-        for i in range(len(self._p)):
-            yield self[i]
-
-
-def structured_outlier(o, poses):
-    """An outlier record as ``{file, line, pose, reason, row}``: unchanged when it already is
-    one, converted when it is an older ``{"where": label, "reason"}`` whose label is a RowLabel."""
-    if not isinstance(o, dict) or ("file" in o and "line" in o):
-        return o
-    w = o.get("where")
-    if isinstance(w, RowLabel) and w.row is not None:
-        rec = poses.where(w.row)
-        rec["reason"] = o.get("reason", "")
-        rec["row"] = w.row
-        return rec
-    return o
 
 
 def describe_outlier(o):

@@ -42,7 +42,7 @@ def test_arrays_sources_and_groups_across_files(tmp_path):
     assert list(P.file_index) == [0] * 12 + [1] * 4
     assert list(P.line[:2]) == [6, 7] and P.line[12] == 6
     assert P.where(12) == {"file": "b.csv", "line": 6, "pose": 1}
-    assert P.label(3) == "a.csv:9 (pose 2)" and list(P.labels())[3] == P.label(3)
+    assert P.label(3) == "a.csv:9 (pose 2)"
     assert P.meta["sensor"] == "LSM9DS1" and P.has_poses
 
 
@@ -178,18 +178,6 @@ def test_describe_outlier_reads_both_record_shapes():
         "a.csv:7 (pose 3): r"
     assert poses.describe_outlier({"file": "a.csv", "line": 7, "pose": None, "reason": "r"}) == "a.csv:7: r"
     assert poses.describe_outlier({"where": "a.csv:7 (pose 3)", "reason": "r"}) == "a.csv:7 (pose 3): r"
-
-
-def test_labels_carry_their_row_so_old_records_become_structured(tmp_path):
-    P = poses.load([_write(tmp_path, "a.csv", HEAD + COLS + "".join(_rows(4)))])
-    lab = P.labels()[2]
-    assert lab == "a.csv:8 (pose 3)" and lab.row == 2
-    rec = poses.structured_outlier({"where": lab, "reason": "dip off"}, P)
-    assert rec == {"file": "a.csv", "line": 8, "pose": 3, "reason": "dip off", "row": 2}
-    done = {"file": "a.csv", "line": 8, "pose": 3, "reason": "x", "row": 2}
-    assert poses.structured_outlier(done, P) is done
-    plain = {"where": "row 3", "reason": "x"}        # not one of our labels: left as it is
-    assert poses.structured_outlier(plain, P) is plain
 
 
 def test_bench_io_runs():

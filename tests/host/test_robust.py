@@ -154,14 +154,14 @@ def test_a_spike_is_judged_inside_its_pose():
     assert [o["row"] for o in res.outliers if o["row"] == 100] and len(res.outliers) <= 3
 
 
-def test_outlier_records_are_structured_and_where_wins():
+def test_outlier_records_are_structured():
     truth, sim = S.session(24, "24", disturbed=2)
     where = lambda i: {"file": "/logs/s.csv", "line": 10 + i, "pose": i + 1}      # noqa: E731
-    res = fit_session(truth, sim, ("g", "gauss"), "means", where=where, labels=["x"] * 24)
+    res = fit_session(truth, sim, ("g", "gauss"), "means", where=where)
     assert res.outliers
     for o in res.outliers:
         assert o["file"] == "/logs/s.csv" and o["line"] == 10 + o["row"] and o["pose"] == o["row"] + 1
-        assert o["where"] == "s.csv:%d (pose %d)" % (10 + o["row"], o["row"] + 1) and o["reason"]
+        assert set(o) == {"file", "line", "pose", "reason", "row"} and o["reason"]
     assert res.calibration["solver"]["outliers"] == res.outliers
     # default: line i + 1, pose from the groups
     res = solver.fit(sim["Ya"], sim["Ym"], units=("g", "gauss"), dip_deg=DIP, sensor="LSM9DS1",

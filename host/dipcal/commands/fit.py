@@ -12,7 +12,6 @@ Example::
     $ dipcal fit motioncal_capture.txt -o cal.json --sensor lsm9ds1 --lat 52.2 --lon 0.1
 """
 
-import inspect
 import os
 import sys
 
@@ -94,21 +93,6 @@ def _progress():
     return show
 
 
-def _fit_kwargs(P):
-    """Pass ``groups``/``where`` to a solver that takes them, else per-row labels (older solver)."""
-    params = inspect.signature(core.fit).parameters
-    kw = {}
-    if "progress" in params:
-        kw["progress"] = _progress()
-    if "groups" in params:
-        kw["groups"] = P.groups
-    if "where" in params:
-        kw["where"] = P.where
-    else:
-        kw["labels"] = P.labels()
-    return kw
-
-
 def run(args):
     files.check_output(args.output, inputs=args.logs, what="calibration")
     _check_replace(args.output, args.force)
@@ -150,13 +134,13 @@ def run(args):
     for k in _META_NUM:
         if k in meta:
             sensor_meta[k] = meta[k]
-    kw = _fit_kwargs(P)
+    kw = {"progress": _progress()}
     try:
         try:
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
                            sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
                            robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                           sensor_meta=sensor_meta, **kw)
+                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, **kw)
         finally:
             if kw.get("progress") is not None:
                 sys.stderr.write("\r%78s\r" % "")
@@ -165,11 +149,6 @@ def run(args):
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
-    # outliers as records {file, line, pose, reason, row} (an older solver files them by label)
-    recs = [poses.structured_outlier(o, P) for o in (res.outliers or [])]
-    res.outliers = recs
-    if isinstance(cal.get("solver"), dict) and "outliers" in cal["solver"]:
-        cal["solver"]["outliers"] = [poses.structured_outlier(o, P) for o in cal["solver"]["outliers"]]
     # per-term disturbance thresholds for the board's flags (issue 11)
     cal["disturbance"] = thresholds(q)
     if exp is not None:

@@ -109,20 +109,22 @@ class FitData:
 
 # --------------------------------------------------------------------------- rows
 def _where_record(d, i, reason):
+    """The outlier record of row i: {file, line, pose, reason, row}."""
     i = int(i)
     if d.where_fn is not None:
         w = dict(d.where_fn(i) or {})
     else:
         g = d.groups_given
         w = {"file": None, "line": i + 1, "pose": int(g[i]) if g is not None and g[i] >= 0 else None}
-    rec = {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
-    if d.labels is not None and d.where_fn is None:
-        rec["where"] = str(d.labels[i])
-    else:
-        f, ln, p = rec["file"], rec["line"], rec["pose"]
-        s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
-        rec["where"] = s + (" (pose %s)" % p if p is not None else "")
-    return rec
+    return {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
+
+
+def _where_text(d, i):
+    """'s.csv:12 (pose 3)', or 'row 12' without a file, for messages."""
+    rec = _where_record(d, i, "")
+    f, ln, p = rec["file"], rec["line"], rec["pose"]
+    s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
+    return s + (" (pose %s)" % p if p is not None else "")
 
 
 def _drop(d, mask, reason_of):
@@ -171,7 +173,7 @@ def _units_check(d):
         i, j = rows[int(np.argmin(na))], rows[int(np.argmax(na))]
         raise FitError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
                        "log, or the board was moving; record still poses in one unit"
-                       % (na.min(), _where_record(d, i, "")["where"], na.max(), _where_record(d, j, "")["where"]))
+                       % (na.min(), _where_text(d, i), na.max(), _where_text(d, j)))
     if ua in ACCEL_MAG:
         ratio = med / ACCEL_MAG[ua]
         if not (0.75 < ratio < 1.33):
@@ -249,7 +251,7 @@ def prepare(d):
                 raise FitError("%d of %d rows saturate the %s%s (first: %s, %s): set a larger full-scale "
                                "range and record again"
                                % (sat.sum(), d.keep.sum(), what, " at +-%g %s" % (fs, d.units[j]) if fs else "",
-                                  _where_record(d, first, "")["where"], " ".join("%.4g" % v for v in Y[first])))
+                                  _where_text(d, first), " ".join("%.4g" % v for v in Y[first])))
             _drop(d, sat, lambda i, what=what: "%s saturated" % what)
     if d.keep.sum() < MIN_ROWS:
         raise FitError("only %d usable rows: record at least 12 still orientations (see the 12-pose plan)"
@@ -905,7 +907,7 @@ def calibration(d):
     res.std_errors = qual.get("std_errors")
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row", "where")} for o in d.outliers]
+    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row")} for o in d.outliers]
     n_rows = d.root.N0
     rows_used = int(len(idx)) if d.rows_of is None else int(sum(len(d.rows_of[j]) for j in idx))
     cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
@@ -922,7 +924,7 @@ def calibration(d):
 # --------------------------------------------------------------------------- the pipeline
 def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
         sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
-        expected_field=None, sensor_meta=None, progress=None, labels=None, noise=None, weights=None,
+        expected_field=None, sensor_meta=None, progress=None, noise=None, weights=None,
         max_iter=None, tol=None, max_time_s=None, verbose=False):
     """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
 
@@ -933,8 +935,7 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     noise=(sigma_a, sigma_m) per row in input units.  groups: (N,) int pose-group ids
     (>= 0; -1 = row in no known pose); None or all -1: still segments are found in the data.
     where: callable where(i) -> {"file", "line", "pose"} naming row i in outlier records
-    (default: file None, line i + 1, pose = groups[i]); labels: per-row display strings
-    (fallback for older callers; ``where`` wins).  weights: dict of explicit lambdas (keys
+    (default: file None, line i + 1, pose = groups[i]).  weights: dict of explicit lambdas (keys
     a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
     ones.  ranges: full scale (accel, mag) in input units for the saturation check.
     progress: callable(iteration, cost), called during the optimisation.  max_time_s: the
@@ -955,11 +956,9 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
         g = np.asarray(groups).astype(int).reshape(-1)
         if g.shape != (len(Ya),):
             raise FitError("groups must have one id per row (%d), not %d" % (len(Ya), g.size))
-    if labels is not None and len(labels) != len(Ya):
-        labels = None
     d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
                 sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
-                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress, labels=labels,
+                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
                 noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
     t0 = time.perf_counter()
     with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
