@@ -359,7 +359,7 @@ def test_disturbed_poses_are_rejected():
     truth, sim = make_data(41, disturbed=3)
     res = run_fit(sim)
     bad = set(np.nonzero(sim["disturbed"])[0] + 1)
-    found = {int(o["where"].split()[1]) for o in res.outliers}
+    found = {o["line"] for o in res.outliers}
     assert bad <= found and found <= bad | set(np.nonzero(sim["moving"])[0] + 1)
     ev = S.evaluate(res.calibration, truth)
     assert ev["heading_rms_deg"] < 0.2 and abs(ev["dip_error_deg"]) < 0.1
@@ -372,7 +372,7 @@ def test_moving_samples_are_rejected():
     truth, sim = make_data(42, moving=0.15)
     res = run_fit(sim)
     moving = set(np.nonzero(sim["moving"])[0] + 1)
-    found = {int(o["where"].split()[1]) for o in res.outliers}
+    found = {o["line"] for o in res.outliers}
     assert found <= moving and len(found) >= 1
     assert all("moving?" in o["reason"] for o in res.outliers)
     ev = S.evaluate(res.calibration, truth)
@@ -389,7 +389,7 @@ def test_bad_poses_of_the_faces_only_24_plan_are_found_without_swamping(seed):
     sim = S.simulate(truth, S.plan_orientations("24", rng, 0.0), rng, per_pose=100, disturbed=2, moving=0.1)
     res = run_fit(sim)
     bad = set((np.nonzero(sim["disturbed"] | sim["moving"])[0] + 1).tolist())
-    assert {int(o["where"].split()[1]) for o in res.outliers} == bad
+    assert {o["line"] for o in res.outliers} == bad
     ev = S.evaluate(res.calibration, truth)
     assert ev["heading_rms_deg"] <= 0.2 and abs(ev["dip_error_deg"]) <= 0.1 and res.quality["verdict"] == "good"
 
@@ -498,7 +498,7 @@ def test_nan_rows_are_dropped_and_listed():
     Ya = sim["Ya"].copy()
     Ya[3, 1] = np.nan
     res = solver.fit(Ya, sim["Ym"], dip_deg=DIP, sensor="LSM9DS1", units=("g", "gauss"))
-    assert res.outliers[0]["where"] == "row 4" and "finite" in res.outliers[0]["reason"]
+    assert res.outliers[0]["line"] == 4 and res.outliers[0]["file"] is None and "finite" in res.outliers[0]["reason"]
     Ya[:, 0] = np.nan
     with pytest.raises(DipcalError, match="usable rows"):
         solver.fit(Ya, sim["Ym"], dip_deg=DIP, sensor="LSM9DS1")
@@ -566,3 +566,17 @@ def test_standard_errors_match_monte_carlo(weights):
     assert 0.7 < ratio_dip < 1.4, ratio_dip
     assert 0.7 < ratio_head < 1.4, ratio_head
     assert np.all((ratio_ta > 0.6) & (ratio_ta < 1.5)), ratio_ta
+
+
+def test_paper_stopped_by_its_time_limit_is_not_rated_good():
+    # a descent cut off after its first check (iteration 64): status -2, its message in the
+    # result and the file, and the verdict at best "usable" with the reason first
+    _, sim = make_data(4, plan="24")
+    res = run_fit(sim, method="paper", max_time_s=0.0)
+    assert res.status == -2 and res.message.startswith("time limit reached")
+    q = res.calibration["quality"]
+    assert q["verdict"] in ("usable", "poor") and q["reason"].startswith("not converged (time limit")
+    assert q["converged"] is False and res.calibration["solver"]["status"] == -2
+    # the same data converged: no such reason
+    res = run_fit(sim)
+    assert res.status > 0 and "not converged" not in res.calibration["quality"]["reason"]
