@@ -249,3 +249,35 @@ def test_simulate_plans_that_do_not_go_together(tmp_path, capsys, argv, why):
     assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 1
     assert why in _err_line(capsys)
     assert not os.path.exists(log)
+
+
+def test_paper_fit_stopped_by_max_iter_says_so_and_is_not_good(tmp_path, capsys):
+    """Review 1: a fit stopped by a limit prints the solver's message and is never "good"."""
+    log, truth = _sim(tmp_path, "--n", "400")
+    out = str(tmp_path / "c.json")
+    rc = cli.main(["fit", log, "-o", out, "--dip", "54.9", "--method", "paper", "--max-iter", "50"])
+    text = capsys.readouterr().out
+    assert "NOT CONVERGED: maximum number of iterations reached (50)" in text
+    assert "verdict: good" not in text and "verdict:" in text
+    cal = files.read_calibration(out)
+    assert cal["solver"]["status"] == 0 and cal["solver"]["iterations"] == 50
+    assert cal["quality"]["reason"].startswith("not converged (maximum number of iterations")
+    assert rc == 0
+    # the exact fit of the same log converges and prints no such line
+    assert cli.main(["fit", log, "-o", out, "--dip", "54.9", "--force"]) == 0
+    assert "NOT CONVERGED" not in capsys.readouterr().out
+
+
+def test_paper_progress_line_on_a_terminal(tmp_path):
+    from dipcal.commands import fit as fitcmd
+    assert fitcmd.progress_line("paper", 7040, 0.79131, 12.2, 60.0) == \
+        "paper: iteration 7040, cost 0.7913, 12 s of 60 s limit"
+    assert fitcmd.progress_line("exact", 9, 1.5, 0.01) == "exact: iteration 9, cost 1.5, 0 s"
+    assert fitcmd._progress("paper", 60.0, stream=open(os.devnull, "w")) is None    # not a terminal
+    master, slave = os.openpty()
+    with os.fdopen(slave, "w") as tty:
+        show = fitcmd._progress("paper", 60.0, stream=tty)
+        show(64, 2.5)
+    text = os.read(master, 4096).decode()
+    os.close(master)
+    assert "paper: iteration 64, cost 2.5, 0 s of 60 s limit" in text

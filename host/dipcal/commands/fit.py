@@ -14,12 +14,13 @@ Example::
 
 import os
 import sys
+import time
 
 from dipcal import files, poses, wmm
 from dipcal.cli import number
 from dipcal.errors import DipcalError
 from dipcal.export.disturbance import thresholds
-from dipcal.solver import core
+from dipcal.solver import core, paper
 
 _META_NUM = ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
 
@@ -31,6 +32,10 @@ def add_arguments(p):
                    help="force the log format (default: detected per file)")
     p.add_argument("--method", choices=("exact", "paper"), default="exact",
                    help="exact: Eq. 13 by Levenberg-Marquardt (default); paper: Eq. 14 gradient descent")
+    p.add_argument("--max-iter", type=number("--max-iter", 1, 1e9, integer=True), default=None, metavar="N",
+                   help="iteration limit (paper: of the gradient descent, default %d)" % paper.MAX_ITER)
+    p.add_argument("--max-time", type=number("--max-time", 0, 86400), default=None, metavar="S",
+                   help="time limit of the paper method, s (default %g)" % paper.MAX_TIME_S)
     p.add_argument("--lat", type=number("latitude", -90, 90), help="latitude, deg (north +), for the WMM dip")
     p.add_argument("--lon", type=number("longitude", -180, 180), help="longitude, deg (east +)")
     p.add_argument("--alt", type=number("altitude (km)", -1, 850), default=0.0,
@@ -74,22 +79,24 @@ def _check_replace(path, force):
                           "replace it" % path)
 
 
-def _progress():
-    """A progress callback for a solver that reports progress: one line on a terminal's
-    stderr, rewritten in place (nothing when stderr is a file or a pipe)."""
-    if not sys.stderr.isatty():
-        return None
+def progress_line(method, iteration, cost, elapsed_s, limit_s=None):
+    """'paper: iteration 7040, cost 0.7913, 12 s of 60 s limit'."""
+    text = "%s: iteration %d, cost %.4g, %.0f s" % (method, iteration, cost, elapsed_s)
+    return text + (" of %.0f s limit" % limit_s if limit_s is not None else "")
 
-    def show(*args, **kw):
-        if len(args) == 1 and isinstance(args[0], dict):
-            kw, args = dict(args[0], **kw), ()
-        if len(args) == 1 and isinstance(args[0], str):
-            text = args[0]
-        else:
-            text = ", ".join(["%.6g" % a if isinstance(a, float) else str(a) for a in args]
-                             + ["%s %s" % (k, ("%.6g" % v) if isinstance(v, float) else v) for k, v in kw.items()])
-        sys.stderr.write("\r  fitting: %-66s" % text[:66])
-        sys.stderr.flush()
+
+def _progress(method, limit_s, stream=None):
+    """A progress callback(iteration, cost): one line on a terminal's stderr, rewritten in
+    place (nothing when stderr is a file or a pipe)."""
+    stream = stream or sys.stderr
+    if not stream.isatty():
+        return None
+    t0 = time.perf_counter()
+
+    def show(iteration, cost):
+        text = progress_line(method, iteration, cost, time.perf_counter() - t0, limit_s)
+        stream.write("\r  %-72s" % text[:72])
+        stream.flush()
     return show
 
 
@@ -134,7 +141,10 @@ def run(args):
     for k in _META_NUM:
         if k in meta:
             sensor_meta[k] = meta[k]
-    kw = {"progress": _progress()}
+    limit_s = None
+    if args.method == "paper":
+        limit_s = args.max_time if args.max_time is not None else paper.MAX_TIME_S
+    kw = {"progress": _progress(args.method, limit_s), "max_iter": args.max_iter, "max_time_s": args.max_time}
     try:
         try:
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
@@ -170,6 +180,8 @@ def _summary(args, res, dip, dip_source):
     u = cal["units"]
     print("%s: %s fit of %d rows (%d used) in %d iterations, %.3f s"
           % (args.output, res.method, cal["solver"]["rows"], q["rows_used"], res.nit, res.time_s))
+    if res.status <= 0:
+        print("  NOT CONVERGED: %s" % res.message)
     for line in res.notes:
         print("  " + line)
     print("  accel T (%s) %s  h %s" % (u["accel"], _fmt_mat(cal["accel"]["T"]),

@@ -598,7 +598,8 @@ def _run_exact(d, st, idx, lam, loose=False):
             d.progress(base + it, c)
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
-    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
+    limit = d.max_iter if d.method == "exact" else None      # (paper: max_iter is the descent's)
+    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=limit or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
                           callback=cb)
     d.time_s += res.time_s
@@ -871,6 +872,12 @@ def calibration(d):
         qual["reason"] = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well "
                           "under 1 %%): the board was moving; hold it still at each orientation, or turn it slowly "
                           "and smoothly; " % (100.0 * scatter) + qual["reason"])
+    if int(result.status) <= 0:
+        # stopped by a limit (iterations, time, the caller): the numbers are not the optimum
+        qual["converged"] = False
+        if qual["verdict"] == "good":
+            qual["verdict"] = "usable"
+        qual["reason"] = "not converged (%s); " % result.message + qual["reason"]
     w = d.irls["w"]
     wk = w[d.keep]
     robust_rec = None
@@ -938,8 +945,11 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     (default: file None, line i + 1, pose = groups[i]).  weights: dict of explicit lambdas (keys
     a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
     ones.  ranges: full scale (accel, mag) in input units for the saturation check.
-    progress: callable(iteration, cost), called during the optimisation.  max_time_s: the
-    paper method's wall-clock limit (default ``paper.MAX_TIME_S``).
+    progress: callable(iteration, cost), called during the optimisation.  max_iter: the
+    method's iteration limit (exact: each LM solve; paper: the gradient descent, default
+    ``paper.MAX_ITER``); max_time_s: the paper method's wall-clock limit (default
+    ``paper.MAX_TIME_S``).  A fit stopped by a limit (status <= 0) is rated at best
+    "usable", its reason starting "not converged (message)".
 
     Returns a FitResult (``calibration``, ``quality``, ``outliers``, ``notes``, ``status``,
     ``message``, ``cost_history``, ``nit``, ``time_s``, ``method``, ``weights``,
