@@ -1,6 +1,7 @@
 """``dipcal simulate`` and ``dipcal fit`` end to end."""
 
 import json
+import re
 import os
 
 import numpy as np
@@ -281,3 +282,27 @@ def test_paper_progress_line_on_a_terminal(tmp_path):
     text = os.read(master, 4096).decode()
     os.close(master)
     assert "paper: iteration 64, cost 2.5, 0 s of 60 s limit" in text
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_refusal_of_hand_held_raw_poses_names_the_motion(tmp_path, capsys, seed):
+    """Review 5: a raw 12-pose session with poses moved by hand is fitted, or refused with a
+    message that says how many poses moved and what to do."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", str(seed), "--poses", "12", "--raw",
+                     "--per-pose", "60", "--moving", "0.3"]) == 0
+    dip = "%.2f" % files.read_calibration(truth)["inclination_deg"]
+    capsys.readouterr()
+    rc = cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", dip])
+    if rc:
+        err = _err_line(capsys)
+        assert rc == 1 and re.search(r"; \d+ of 12 poses were moving: hold the board still at each pose$",
+                                     err.strip()), err
+    else:
+        assert "verdict: " in capsys.readouterr().out and os.path.exists(str(tmp_path / "c.json"))
+
+
+def test_no_motion_hint_on_a_still_session(tmp_path, capsys):
+    log, truth = _sim(tmp_path, "--poses", "12", "--raw", "--per-pose", "60")
+    assert cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 0
+    assert "were moving" not in capsys.readouterr().out

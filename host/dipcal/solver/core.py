@@ -346,6 +346,7 @@ def _groups(d):
     wa = segments.within_noise(d.Ya, gi)
     wm = segments.within_noise(d.Ym, gi)
     d.within = (wa, wm) if wa and wm else None
+    d.moving = _loose_groups(d, gi)          # before the in-group drop, which may take whole poses
     if d.robust and d.within is not None:
         z = segments.gross_z(int(d.keep.sum()), k=3)
         rows, t, which = segments.in_group_outliers(d.Ya, d.Ym, gi, wa, wm, z)
@@ -354,7 +355,31 @@ def _groups(d):
         m = np.zeros(d.N0, bool)
         m[rows] = True
         _drop(d, m, lambda i: why[int(i)])
-    d.gi = segments.GroupIndex(g, d.keep)
+    dropped = d.robust and d.within is not None and len(rows)
+    d.gi = segments.GroupIndex(g, d.keep) if dropped else gi
+    d.loose = _loose_groups(d, d.gi) if dropped else d.moving
+
+
+def _loose_groups(d, gi):
+    """(G,) bool: the groups of ``gi`` whose samples scatter beyond LOOSE_GROUP x the pooled
+    noise (moving in the pose, or two poses under one id); None without a within-group noise."""
+    if d.within is None or not np.any(gi.counts >= 2):
+        return None
+    rows = gi.rows()
+    g = gi.gid[rows]
+    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
+        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
+    dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
+    ratio = np.bincount(g, res2, minlength=gi.G) / dof
+    return (gi.counts >= 2) & (ratio > LOOSE_GROUP)
+
+
+def motion_hint(d):
+    """'; N of G poses were moving: ...' when the pose groups showed motion, else ''."""
+    loose = d.root.__dict__.get("moving")
+    if loose is None or not loose.any():
+        return ""
+    return "; %d of %d poses were moving: hold the board still at each pose" % (int(loose.sum()), len(loose))
 
 
 def to_pose_means(d):
@@ -374,11 +399,7 @@ def to_pose_means(d):
     # poses under one id) is not averaged: its rows stay units of their own
     rows = gi.rows()
     g = gi.gid[rows]
-    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
-        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
-    dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
-    ratio = np.bincount(g, res2, minlength=gi.G) / dof
-    loose = (gi.counts >= 2) & (ratio > LOOSE_GROUP)
+    loose = d.loose
     if loose.any():
         groups = d.groups.copy()
         groups[rows[loose[g]]] = -1
@@ -972,11 +993,17 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
                 noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
     t0 = time.perf_counter()
     with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-        prepare(d)
-        d = to_pose_means(d)
-        for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
-            stage(d)
-        res = calibration(d)
+        try:
+            prepare(d)
+            d = to_pose_means(d)
+            for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
+                stage(d)
+            res = calibration(d)
+        except FitError as e:
+            hint = motion_hint(d)
+            if not hint:
+                raise
+            raise FitError(str(e) + hint) from None
     res.wall_s = time.perf_counter() - t0
     return res
 
