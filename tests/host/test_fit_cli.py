@@ -263,7 +263,7 @@ def test_paper_fit_stopped_by_max_iter_says_so_and_is_not_good(tmp_path, capsys)
     cal = files.read_calibration(out)
     assert cal["solver"]["status"] == 0 and cal["solver"]["iterations"] == 50
     assert cal["quality"]["reason"].startswith("not converged (maximum number of iterations")
-    assert rc == 0
+    assert rc == (1 if cal["quality"]["verdict"] == "poor" else 0)
     # the exact fit of the same log converges and prints no such line
     assert cli.main(["fit", log, "-o", out, "--dip", "54.9", "--force"]) == 0
     assert "NOT CONVERGED" not in capsys.readouterr().out
@@ -296,8 +296,8 @@ def test_refusal_of_hand_held_raw_poses_names_the_motion(tmp_path, capsys, seed)
     rc = cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", dip])
     if rc:
         err = _err_line(capsys)
-        assert rc == 1 and re.search(r"; \d+ of 12 poses were moving: hold the board still at each pose$",
-                                     err.strip()), err
+        assert rc == 1 and re.search(r"; \d+ of 12 poses were moving(: hold the board still at each pose)?$",
+                                     err.strip()) and "hold the board still" in err, err
     else:
         assert "verdict: " in capsys.readouterr().out and os.path.exists(str(tmp_path / "c.json"))
 
@@ -306,3 +306,38 @@ def test_no_motion_hint_on_a_still_session(tmp_path, capsys):
     log, truth = _sim(tmp_path, "--poses", "12", "--raw", "--per-pose", "60")
     assert cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 0
     assert "were moving" not in capsys.readouterr().out
+
+
+def test_poor_fit_exits_1_and_absurd_ellipsoids_are_refused(tmp_path, capsys):
+    """Review 4: the command that wrote gravity 158.8 g with exit 0 is refused (nothing
+    written); a poor fit that replaces nothing is written for inspection and exits 1."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", "2", "--poses", "12", "--raw",
+                     "--per-pose", "60", "--moving", "0.2"]) == 0
+    out = tmp_path / "c0.json"
+    capsys.readouterr()
+    assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9", "--no-robust"]) == 1
+    err = _err_line(capsys)
+    assert "the fit went wrong: its gravity is" in err and "g but the readings are of size" in err
+    assert not out.exists()
+    # a poor but sane fit: the paper method cut off after 50 iterations on 400 random rows
+    log2, _ = _sim(tmp_path, "--n", "400")
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9", "--method", "paper", "--max-iter", "50"]) == 1
+    cap = capsys.readouterr()
+    assert "verdict: poor" in cap.out and cap.err.count("\n") == 1
+    assert "written for inspection; not for use" in cap.err and str(out) in cap.err
+    assert files.read_calibration(str(out))["quality"]["verdict"] == "poor"
+    # an existing calibration is not replaced by it
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9"]) == 0
+    good = out.read_bytes()
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9", "--method", "paper", "--max-iter", "50"]) == 1
+    assert "was kept" in capsys.readouterr().err and out.read_bytes() == good
+
+
+def test_scale_check_against_the_readings():
+    from dipcal.solver import core, FitError
+    cal = {"units": {"accel": "g", "mag": "gauss"}, "gravity": 1.01, "field": 0.47}
+    core.scale_check(cal, 1.0, 0.45)
+    for g, f in ((2.2, 0.47), (0.45, 0.47), (1.0, 1.0), (1.0, 0.2)):
+        with pytest.raises(FitError, match="the fit went wrong"):
+            core.scale_check(dict(cal, gravity=g, field=f), 1.0, 0.45)

@@ -4,7 +4,9 @@ Reads dipcal logs, MotionCal ``Raw:`` serial captures or plain 6/9-column stream
 detected per file, ``--format`` forces one; ``dipcal.poses``), fits with the ``exact``
 method (default) or the paper's gradient descent, writes the calibration (format v1)
 and prints a short summary.  An existing calibration is never replaced by a fit that
-failed or whose verdict is ``poor`` (unless --force); an input is never the output.
+failed or whose verdict is ``poor`` (unless --force); an input is never the output.  A poor
+fit exits 1; it is written (for inspection, not for use) only where it replaces no
+calibration, or with --force.
 
 Example::
 
@@ -168,6 +170,10 @@ def run(args):
                           % (q["reason"], args.output))
     files.write_calibration(args.output, cal, inputs=args.logs)
     _summary(args, res, dip, dip_source)
+    if q["verdict"] == "poor":
+        # written so that it can be inspected (report, the numbers above), but the command failed
+        raise DipcalError("the fit is poor (%s): %s written for inspection; not for use"
+                          % (q["reason"].split("; ")[0], args.output))
 
 
 def _fmt_mat(M):

@@ -80,6 +80,7 @@ MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in an
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
 FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
+MAX_SCALE_RATIO = 2.0     # fitted gravity (field) against the readings' size: beyond, a wrong fit
 
 
 class FitData:
@@ -196,6 +197,21 @@ def field_units_check(field, unit):
     raise FitError("the magnetometer reads a field of %.4g but the log says %s (the earth's field is %g-%g %s)%s: "
                    "fix the '# mag_unit:' line (gauss, uT or counts)"
                    % (field, unit, lo, hi, unit, "; the unit is probably " + guess[0] if guess else ""))
+
+
+def scale_check(cal, sa, sm):
+    """An ellipsoid whose size is off by more than MAX_SCALE_RATIO from the readings' own
+    (gravity against the median |y_a|, the field against the RMS spread of y_m about their
+    mean, which a sphere of directions puts at the field's radius) is a fit that went
+    wrong, not a calibration."""
+    u = cal["units"]
+    for what, fitted, data, unit in (("gravity", cal["gravity"], sa, u["accel"]),
+                                     ("field", cal["field"], sm, u["mag"])):
+        r = fitted / data
+        if not (1.0 / MAX_SCALE_RATIO <= r <= MAX_SCALE_RATIO):
+            raise FitError("the fit went wrong: its %s is %.4g %s but the readings are of size %.4g (%.2gx): "
+                           "the poses do not hold still; hold the board still at each orientation "
+                           "(the 12-pose plan)" % (what, fitted, unit, data, r))
 
 
 def _noise_from_sd(sd, n, scale, N):
@@ -374,12 +390,14 @@ def _loose_groups(d, gi):
     return (gi.counts >= 2) & (ratio > LOOSE_GROUP)
 
 
-def motion_hint(d):
-    """'; N of G poses were moving: ...' when the pose groups showed motion, else ''."""
+def motion_hint(d, message=""):
+    """'; N of G poses were moving: ...' when the pose groups showed motion, else ''
+    (the advice left out when ``message`` already gives it)."""
     loose = d.root.__dict__.get("moving")
     if loose is None or not loose.any():
         return ""
-    return "; %d of %d poses were moving: hold the board still at each pose" % (int(loose.sum()), len(loose))
+    return "; %d of %d poses were moving%s" % (int(loose.sum()), len(loose), "" if "hold the board still"
+                                               in message else ": hold the board still at each pose")
 
 
 def to_pose_means(d):
@@ -842,6 +860,7 @@ def calibration(d):
     """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
     st, idx, result = d.st, d.idx, d.result
     cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
+    scale_check(cal, d.sa, d.sm)
     field_units_check(cal["field"], d.units[1])
     # rows the fine fit left out: their reason from the final fit
     fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
@@ -1000,7 +1019,7 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
                 stage(d)
             res = calibration(d)
         except FitError as e:
-            hint = motion_hint(d)
+            hint = motion_hint(d, str(e))
             if not hint:
                 raise
             raise FitError(str(e) + hint) from None
