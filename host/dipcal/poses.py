@@ -502,8 +502,9 @@ def _same_file(a, b):
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def load(paths, fmt=None):
-    """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable."""
+def load(paths, fmt=None, units=None):
+    """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable.
+    ``units``: (accel, mag) for every file, instead of what they state or their size suggests."""
     if isinstance(paths, str):
         paths = [paths]
     paths = list(paths)
@@ -512,15 +513,73 @@ def load(paths, fmt=None):
             if _same_file(paths[i], paths[j]):
                 raise DipcalError("%s and %s are the same log; give each log once" % (paths[j], paths[i]))
     parts = [parse_bytes(read_bytes(p), p, fmt) for p in paths]
-    return combine(parts, paths)
+    return combine(parts, paths, units)
 
 
-def load_bytes(data, source, fmt=None):
+def load_bytes(data, source, fmt=None, units=None):
     """``load`` of one file's bytes already in memory (``pull`` checks the board's log)."""
-    return combine([parse_bytes(data, source, fmt)], [source])
+    return combine([parse_bytes(data, source, fmt)], [source], units)
 
 
-def combine(parts, paths):
+# The unit of a sensor whose file states none, from the median size |y| of its readings
+# (the earth's field is 0.22-0.67 gauss; hard-iron offsets add up to about as much again);
+# anything else is raw counts (LSM9DS1: ~1400 counts per g, ~850+ for the earth's field).
+ACCEL_SIZES = (("g", 0.75, 1.33), ("m/s2", 7.0, 13.0))
+MAG_SIZES = (("gauss", 0.1, 2.0), ("uT", 10.0, 200.0))
+COUNTS_MIN = (16.0, 200.0)       # accel, mag: a median |y| below this is not raw counts
+_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
+
+
+def reading_size(cols, names):
+    """Median |y| over the rows that read something finite and non-zero (nan if none)."""
+    with np.errstate(all="ignore"):
+        n = np.sqrt(sum(np.asarray(cols[c], float) ** 2 for c in names))
+    n = n[np.isfinite(n) & (n > 0)]
+    return float(np.median(n)) if len(n) else float("nan")
+
+
+def unit_of_size(size, sensor):
+    """'g' / 'm/s2' / 'counts' (sensor 0) or 'gauss' / 'uT' / 'counts' (sensor 1)."""
+    for u, lo, hi in (ACCEL_SIZES, MAG_SIZES)[sensor]:
+        if lo <= size <= hi:
+            return u
+    return "counts"
+
+
+def _resolve_units(part, path, forced):
+    """(units, how, note) of one file: forced, stated or inferred per sensor; counts that are
+    too small for raw counts are refused."""
+    sizes = [reading_size(part.cols, names) for names in _AXES]
+    units, how, guessed = [], [], []
+    for j, what in enumerate(("accel", "mag")):
+        stated = part.units[j]
+        if forced is not None:
+            units.append(forced[j])
+            how.append("--units")
+        elif stated is not None:
+            units.append(stated)
+            how.append("stated")
+        else:
+            units.append(unit_of_size(sizes[j], j))
+            how.append("inferred")
+            guessed.append("%s %s (|%s| about %.3g)" % (what, units[j], what[0], sizes[j]))
+        if units[j] == "counts" and 0 < sizes[j] < COUNTS_MIN[j]:
+            sensor, other = (("accelerometer", "g or m/s2"), ("magnetometer", "gauss or uT"))[j]
+            if how[j] == "inferred":
+                raise DipcalError("%s: the %s reads about %.3g, which is not %s or raw counts; state its unit "
+                                  "with a '# %s_unit:' line or --units" % (path, sensor, sizes[j], other, what))
+            raise DipcalError("%s %s_unit counts, but the %s reads about %.3g: that is %s, not raw counts; %s"
+                              % ("--units says" if how[j] == "--units" else path + " says", what, sensor,
+                                 sizes[j], other, "fix --units" if how[j] == "--units"
+                                 else "fix the '# %s_unit:' line" % what))
+    note = None
+    if guessed:
+        note = ("%s states no units: read as %s from the size of the readings; give --units A,M to force"
+                % (os.path.basename(path), ", ".join(guessed)))
+    return tuple(units), tuple(how), note
+
+
+def combine(parts, paths, forced=None):
     P = Poses()
     P.paths = list(paths)
     P.names = [os.path.basename(p) for p in paths]
@@ -529,8 +588,12 @@ def combine(parts, paths):
     P.file_units = [p.units for p in parts]
     P.columns = [list(p.cols) for p in parts]   # the numeric columns each file has     # as each file states them (None: not stated)
     units = None
+    P.unit_source, P.notes = [], []
     for k, part in enumerate(parts):
-        u = (part.units[0] or "counts", part.units[1] or "counts")
+        u, how, note = _resolve_units(part, paths[k], forced)
+        P.unit_source.append(how)
+        if note:
+            P.notes.append(note)
         if units is not None and u != units:
             raise DipcalError("%s has units accel %s, mag %s but %s has %s, %s: fit logs of one unit together"
                               % (paths[k], u[0], u[1], paths[0], units[0], units[1]))
@@ -581,28 +644,8 @@ def combine(parts, paths):
     P.file_index = cat(F)
     P.line = cat(L)
     P.pose = cat(PO)
-    _check_units(P)
     _drop_failed_reads(P)
     return P
-
-
-def _check_units(P):
-    """A log that says counts but holds g or gauss numbers is refused: its calibration would be
-    applied to raw counts on the board."""
-    labelled = [i for i in range(len(P.paths)) if P.formats[i] == "dipcal"
-                and P.metas[i].get("accel_unit") == "counts"]
-    with np.errstate(all="ignore"):
-        na = float(np.median(np.abs(P.accel).max(axis=1))) if labelled else 0.0
-    if labelled and 0 < na < 16:
-        raise DipcalError("%s says accel_unit counts, but the accelerometer reads about %.3g: that is g "
-                          "or m/s2, not raw counts; fix the '# accel_unit:' line" % (P.paths[labelled[0]], na))
-    labelled = [i for i in range(len(P.paths)) if P.formats[i] == "dipcal"
-                and P.metas[i].get("mag_unit") == "counts"]
-    with np.errstate(all="ignore"):
-        nm = float(np.median(np.abs(P.mag).max(axis=1))) if labelled else 0.0
-    if labelled and 0 < nm < 5:
-        raise DipcalError("%s says mag_unit counts, but the magnetometer reads about %.3g: that is gauss, "
-                          "not raw counts; fix the '# mag_unit:' line" % (P.paths[labelled[0]], nm))
 
 
 def _drop_failed_reads(P):

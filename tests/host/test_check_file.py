@@ -62,13 +62,13 @@ def test_check_log_reports_bad_lines(tmp_path):
 
 def test_check_several_files_counts_failures(tmp_path):
     good = tmp_path / "good.csv"
-    good.write_text("1,2,3,4,5,6\n")
+    good.write_text("0.01,0.02,0.99,0.2,0.1,0.4\n")
     bad = tmp_path / "bad.csv"
     bad.write_text("ax,ay\n")
     missing = tmp_path / "missing.json"
     r = _run("check-file", str(good), str(bad), str(missing))
     assert r.returncode == 1
-    assert "headerless 6-column CSV, 1 samples, accel unknown, mag unknown" in r.stdout
+    assert "headerless 6-column CSV, 1 samples, accel g (inferred), mag gauss (inferred)" in r.stdout
     assert "lacks column(s)" in r.stdout
     assert "missing.json: cannot read" in r.stdout
     assert "2 of 3 files are not valid" in r.stderr

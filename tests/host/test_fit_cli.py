@@ -341,3 +341,49 @@ def test_scale_check_against_the_readings():
     for g, f in ((2.2, 0.47), (0.45, 0.47), (1.0, 1.0), (1.0, 0.2)):
         with pytest.raises(FitError, match="the fit went wrong"):
             core.scale_check(dict(cal, gravity=g, field=f), 1.0, 0.45)
+
+
+def _headerless(tmp_path, log, name="plain.csv"):
+    rows = [l for l in open(log) if l[0].isdigit()]
+    plain = tmp_path / name
+    plain.write_text("".join(",".join(r.split(",")[3:9]) + "\n" for r in rows))
+    return str(plain)
+
+
+def test_headerless_stream_units_are_inferred_from_the_readings_size(tmp_path, capsys):
+    """Review 3: a headerless 6-column file of m/s2 and uT is fitted in m/s2 and uT (not counts
+    with gravity 9.73), with a note; check-file says the same; --units forces."""
+    log, truth = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    plain = _headerless(tmp_path, log)
+    out = str(tmp_path / "c.json")
+    assert cli.main(["check-file", plain]) == 0
+    text = capsys.readouterr().out
+    assert "accel m/s2 (inferred), mag uT (inferred)" in text and "give --units A,M to force" in text
+    assert cli.main(["fit", plain, "-o", out, "--sensor", "lsm9ds1", "--dip", "54.9"]) == 0
+    text = capsys.readouterr().out
+    assert "note: plain.csv states no units: read as accel m/s2 (|a| about 9.8" in text
+    cal = files.read_calibration(out)
+    assert cal["units"] == {"accel": "m/s2", "mag": "uT"} and abs(cal["gravity"] - 9.80665) < 0.2
+    assert S.evaluate(cal, files.read_calibration(truth))["heading_rms_deg"] < 0.3
+    # --units forces (no inference note); a unit the readings cannot be is refused with the fix
+    assert cli.main(["fit", plain, "-o", out, "--sensor", "lsm9ds1", "--dip", "54.9", "--units", "m/s2,uT"]) == 0
+    assert "states no units" not in capsys.readouterr().out
+    assert cli.main(["fit", plain, "-o", out, "--units", "counts,counts", "--dip", "54.9"]) == 1
+    assert "--units says accel_unit counts, but the accelerometer reads about 9.8" in _err_line(capsys)
+    assert cli.main(["fit", plain, "-o", out, "--units", "g,furlongs"]) == 2
+    assert "is not A,M" in _err_line(capsys)
+
+
+def test_log_labelled_counts_holding_uT_is_refused(tmp_path, capsys):
+    """Review 3: mag counts of the earth's field are ~850+ (LSM9DS1); 50 labelled counts is uT."""
+    log, _ = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    text = open(log).read().replace("# accel_unit: m/s2", "# accel_unit: m/s2").replace("# mag_unit: uT",
+                                                                                         "# mag_unit: counts")
+    assert "# mag_unit: counts" in text
+    (tmp_path / "lab.csv").write_text(text)
+    for cmd in (["fit", str(tmp_path / "lab.csv"), "-o", str(tmp_path / "c.json"), "--dip", "54.9"],
+                ["check-file", str(tmp_path / "lab.csv")]):
+        assert cli.main(cmd) == 1
+        err = _err_line(capsys)
+        assert "says mag_unit counts, but the magnetometer reads about" in err and "gauss or uT" in err
+        assert "fix the '# mag_unit:' line" in err

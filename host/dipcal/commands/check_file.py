@@ -41,8 +41,9 @@ _KIND = {"dipcal": "dipcal-log", "motioncal": "MotionCal Raw: stream", "plain": 
 
 
 def _summary_log(path, P):
-    ua, um = P.file_units[0]
-    units = "accel %s, mag %s" % (ua or "unknown", um or "unknown")
+    # the units fit would use: stated, or inferred from the readings' size (poses.load)
+    how = {"stated": "", "inferred": " (inferred)", "--units": " (--units)"}
+    units = "accel %s%s, mag %s%s" % (P.units[0], how[P.unit_source[0][0]], P.units[1], how[P.unit_source[0][1]])
     kind = _KIND[P.formats[0]]
     if P.formats[0] == "plain" and "format" not in P.metas[0]:
         kind = "headerless %d-column CSV" % (9 if "gx" in P.columns[0] else 6)
@@ -51,6 +52,8 @@ def _summary_log(path, P):
                                            ", %d poses" % npose if npose else ", no pose column")]
     for w in P.warnings():
         lines.append("  warning: " + w)
+    for n in P.notes:
+        lines.append("  note: " + n)
     return lines
 
 

@@ -14,6 +14,7 @@ Example::
     $ dipcal fit motioncal_capture.txt -o cal.json --sensor lsm9ds1 --lat 52.2 --lon 0.1
 """
 
+import argparse
 import os
 import sys
 import time
@@ -32,6 +33,9 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True, metavar="CALIB.json", help="calibration to write")
     p.add_argument("--format", choices=poses.FORMATS, default=None,
                    help="force the log format (default: detected per file)")
+    p.add_argument("--units", type=_units_arg, default=None, metavar="A,M",
+                   help="units of every log, e.g. m/s2,uT (accel g, m/s2 or counts; mag gauss, uT or "
+                        "counts); default: the log's unit lines, else inferred from the readings' size")
     p.add_argument("--method", choices=("exact", "paper"), default="exact",
                    help="exact: Eq. 13 by Levenberg-Marquardt (default); paper: Eq. 14 gradient descent")
     p.add_argument("--max-iter", type=number("--max-iter", 1, 1e9, integer=True), default=None, metavar="N",
@@ -49,6 +53,15 @@ def add_arguments(p):
     p.add_argument("--no-robust", action="store_true", help="keep every row (no outlier rejection)")
     p.add_argument("--force", action="store_true",
                    help="overwrite CALIB.json even with a poor fit, or when it is not a calibration")
+
+
+def _units_arg(text):
+    from dipcal_model import logfile
+    parts = text.split(",")
+    if len(parts) != 2 or parts[0] not in logfile.ACCEL_UNITS or parts[1] not in logfile.MAG_UNITS:
+        raise argparse.ArgumentTypeError("%r is not A,M with A one of %s and M one of %s (e.g. m/s2,uT)"
+                                         % (text, ", ".join(logfile.ACCEL_UNITS), ", ".join(logfile.MAG_UNITS)))
+    return tuple(parts)
 
 
 def _ranges(meta, units):
@@ -109,9 +122,11 @@ def run(args):
         raise DipcalError("give both --lat and --lon (or --dip DEG)")
     if args.lat is not None and args.dip is not None:
         raise DipcalError("give either --lat/--lon or --dip, not both")
-    P = poses.load(args.logs, args.format)
+    P = poses.load(args.logs, args.format, args.units)
     for w in P.warnings():
         print("warning: " + w)
+    for n in P.notes:
+        print("note: " + n)
     units = P.units
     meta = P.meta
     for k in range(len(P.paths)):
