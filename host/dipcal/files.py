@@ -59,10 +59,11 @@ def same_file(a, b):
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def check_output(path, inputs=(), force=True, what="output"):
+def check_output(path, inputs=(), force=False, what="output"):
     """The one rule for every host output file, part 1: before anything is read or computed,
     refuse an output that is a folder, lies in a missing folder, is one of the ``inputs``
-    (or resolves to one), or exists when ``force`` is false."""
+    (or resolves to one), or exists unless ``force`` (a caller that decides on replacing an
+    existing file itself passes force=True)."""
     if not path or not str(path).strip():
         raise DipcalError("empty %s file name; give a file name" % what)
     path = str(path)
@@ -82,7 +83,7 @@ def check_output(path, inputs=(), force=True, what="output"):
 def write_output(path, data, inputs=(), check=None, durable=False, hint=""):
     """The one rule, part 2: ``check_output``, then ``write_atomic``: the file at ``path`` is
     replaced only by a complete file that ``check(tmp_path)`` (if given) accepted."""
-    check_output(path, inputs)
+    check_output(path, inputs, force=True)     # whether to replace: the caller decided before
     write_atomic(path, data, durable=durable, hint=hint, check=check)
 
 

@@ -387,3 +387,42 @@ def test_log_labelled_counts_holding_uT_is_refused(tmp_path, capsys):
         err = _err_line(capsys)
         assert "says mag_unit counts, but the magnetometer reads about" in err and "gauss or uT" in err
         assert "fix the '# mag_unit:' line" in err
+
+
+def test_simulate_replaces_only_its_own_files_unless_force(tmp_path, capsys):
+    """Review 6: `simulate -o n.csv` over a real calibration (here through a link) or a real
+    log is refused; its own log and truth files are replaced; --force replaces anything."""
+    log, truth = _sim(tmp_path, "--poses", "12")
+    out = tmp_path / "good.json"
+    assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9"]) == 0
+    link = tmp_path / "n.csv"
+    link.symlink_to(out)
+    real = tmp_path / "real.csv"
+    real.write_text(open(log).read().replace("# simulated:", "# note:"))
+    before = {p: p.read_bytes() for p in (out, real)}
+    capsys.readouterr()
+    for argv in (["-o", str(link), "--truth", str(tmp_path / "t2.json")],
+                 ["-o", str(real), "--truth", str(tmp_path / "t2.json")],
+                 ["-o", str(tmp_path / "s2.csv"), "--truth", str(out)],
+                 ["-o", str(tmp_path / "s2.csv"), "--truth", str(real)]):
+        assert cli.main(["simulate"] + argv) == 1
+        err = _err_line(capsys)
+        assert "exists and is not a" in err and "--force" in err
+    assert {p: p.read_bytes() for p in (out, real)} == before and link.is_symlink()
+    assert not (tmp_path / "s2.csv").exists() and not (tmp_path / "t2.json").exists()
+    # its own files: replaced without --force
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", "9", "--poses", "12"]) == 0
+    assert "dipcal-simulate-seed-9" in open(log).read()
+    assert "--seed 9" in files.read_calibration(truth)["solver"]["message"]
+    # --force: the user's decision
+    assert cli.main(["simulate", "-o", str(real), "--truth", str(tmp_path / "t3.json"), "--force"]) == 0
+    assert "# simulated:" in real.read_text()
+
+
+def test_check_output_refuses_an_existing_file_by_default(tmp_path):
+    from dipcal.errors import DipcalError
+    p = tmp_path / "x.csv"
+    p.write_text("x")
+    with pytest.raises(DipcalError, match="exists; give another name or --force"):
+        files.check_output(str(p))
+    files.check_output(str(p), force=True)

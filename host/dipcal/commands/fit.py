@@ -116,7 +116,7 @@ def _progress(method, limit_s, stream=None):
 
 
 def run(args):
-    files.check_output(args.output, inputs=args.logs, what="calibration")
+    files.check_output(args.output, inputs=args.logs, force=True, what="calibration")   # replacing: below
     _check_replace(args.output, args.force)
     if (args.lat is None) != (args.lon is None):
         raise DipcalError("give both --lat and --lon (or --dip DEG)")

@@ -69,7 +69,7 @@ def run(args):
     check_output(out, args.force)
     if args.circuitpy:
         src = os.path.join(args.circuitpy, args.remote)
-        files.check_output(out, inputs=[src], what="log")
+        files.check_output(out, inputs=[src], force=args.force, what="log")
         try:
             with open(src, "rb") as fh:
                 data = fh.read()

@@ -13,6 +13,8 @@ Example::
     $ dipcal simulate -o poses.csv --truth truth.json --poses 12 --raw --per-pose 60
 """
 
+import os
+
 import numpy as np
 
 from dipcal import files, poses, simulate
@@ -48,6 +50,8 @@ def add_arguments(p):
     p.add_argument("--mag-range", type=int, default=16, choices=sorted(simulate.LSB_GAUSS), help="gauss")
     p.add_argument("--hand-error", type=number("--hand-error", 0, 90), default=20.0, metavar="DEG",
                    help="placement error of planned poses, 0 to 90 deg")
+    p.add_argument("--force", action="store_true",
+                   help="replace -o / --truth even when they are not files dipcal simulate wrote")
     p.add_argument("--mount", choices=("normal", "flipped"), default="normal",
                    help="flipped: magnetometer die turned 180 deg about x relative to the accelerometer")
 
@@ -69,9 +73,30 @@ def _plan(args):
     return text, args.per_pose or 100
 
 
+def _replaceable(path, what):
+    """An existing -o that is a simulated log (a '# simulated:' line in its head) or an
+    existing --truth that is a truth file (solver method "truth") may be replaced; anything
+    else (a real log, a calibration, a note), through a link too, only with --force."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    if what == "log":
+        return any(ln.strip().startswith(b"# simulated:") for ln in head.splitlines())
+    try:
+        cal = files.read_calibration(path)
+    except DipcalError:
+        return False
+    return (cal.get("solver") or {}).get("method") == "truth"
+
+
 def run(args):
-    files.check_output(args.output, what="log")
-    files.check_output(args.truth, what="truth")
+    for path, what in ((args.output, "log"), (args.truth, "truth")):
+        files.check_output(path, force=True, what=what)
+        if os.path.exists(path) and not args.force and not _replaceable(path, what):
+            raise DipcalError("%s exists and is not a %s written by dipcal simulate; give another name, or "
+                              "--force to replace it" % (path, "simulated log" if what == "log" else "truth file"))
     if files.same_file(args.output, args.truth):
         raise DipcalError("-o and --truth are both %s; give two file names" % args.output)
     plan, per_pose = _plan(args)
