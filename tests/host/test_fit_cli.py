@@ -243,11 +243,14 @@ def test_simulate_arguments_are_validated(tmp_path, capsys, argv, why):
 
 
 @pytest.mark.parametrize("argv,why", [(["--poses", "0"], "--poses 0: give 1 to"), (["--poses", "x"], "--poses must be"),
+                                      (["--poses", "random:0"], "--poses random:0: give 1 to"),
+                                      (["--poses", "random:x"], "--poses must be"),
                                       (["--poses", "12", "--disturbed", "13"], "more than the 12 poses"),
                                       (["--n", "10", "--poses", "12"], "not both")])
 def test_simulate_plans_that_do_not_go_together(tmp_path, capsys, argv, why):
+    """Review 8: usage errors exit 2."""
     log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
-    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 1
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 2
     assert why in _err_line(capsys)
     assert not os.path.exists(log)
 
@@ -426,3 +429,35 @@ def test_check_output_refuses_an_existing_file_by_default(tmp_path):
     with pytest.raises(DipcalError, match="exists; give another name or --force"):
         files.check_output(str(p))
     files.check_output(str(p), force=True)
+
+
+@pytest.mark.parametrize("argv,why", [(["--lat", "52"], "give both --lat and --lon"),
+                                      (["--lat", "52", "--lon", "0", "--dip", "60"], "give either --lat/--lon or --dip")])
+def test_fit_location_usage_errors_exit_2(tmp_path, capsys, argv, why):
+    log, _ = _sim(tmp_path, "--poses", "12")
+    out = tmp_path / "c.json"
+    assert cli.main(["fit", log, "-o", str(out)] + argv) == 2
+    assert why in _err_line(capsys) and not out.exists()
+
+
+@pytest.mark.parametrize("argv,rows,units,plan", [
+    (["--poses", "random:12", "--raw", "--per-pose", "60", "--units", "g,uT"], 720, ("g", "uT"), "12 random"),
+    (["--poses", "random", "--n", "300", "--moving", "0.3"], 300, ("g", "gauss"), "300 random"),
+    (["--poses", "12", "--units", "m/s2,uT"], 12, ("m/s2", "uT"), "12 poses")])
+def test_simulate_makes_the_issue_scenarios(tmp_path, capsys, argv, rows, units, plan):
+    """Review 7: random:K, random with --n, g,uT."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 0
+    assert "%d rows (%s" % (rows, plan) in capsys.readouterr().out
+    P = poses.load([log])
+    assert len(P) == rows and P.units == units
+    if "random:12" in argv:
+        assert len(set(P.groups.tolist())) == 12
+        # random orientations, not the 12-pose plan: gravity directions are not the plan's
+        from dipcal.solver import init
+        g = init.unit_rows(np.array([P.accel[P.groups == k].mean(0) for k in range(12)]))
+        plan12 = cli.main(["simulate", "-o", str(tmp_path / "p.csv"), "--truth", str(tmp_path / "pt.json"),
+                           "--poses", "12", "--raw", "--per-pose", "60", "--units", "g,uT"])
+        P12 = poses.load([str(tmp_path / "p.csv")])
+        g12 = init.unit_rows(np.array([P12.accel[P12.groups == k].mean(0) for k in range(12)]))
+        assert plan12 == 0 and not np.allclose(np.sort(np.abs(g), 0), np.sort(np.abs(g12), 0), atol=0.05)

@@ -20,7 +20,7 @@ import sys
 import time
 
 from dipcal import files, poses, wmm
-from dipcal.cli import number
+from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
 from dipcal.export.disturbance import thresholds
 from dipcal.solver import core, paper
@@ -116,12 +116,12 @@ def _progress(method, limit_s, stream=None):
 
 
 def run(args):
+    if (args.lat is None) != (args.lon is None):
+        raise DipcalError("give both --lat and --lon (or --dip DEG)", EXIT_USAGE)
+    if args.lat is not None and args.dip is not None:
+        raise DipcalError("give either --lat/--lon or --dip, not both", EXIT_USAGE)
     files.check_output(args.output, inputs=args.logs, force=True, what="calibration")   # replacing: below
     _check_replace(args.output, args.force)
-    if (args.lat is None) != (args.lon is None):
-        raise DipcalError("give both --lat and --lon (or --dip DEG)")
-    if args.lat is not None and args.dip is not None:
-        raise DipcalError("give either --lat/--lon or --dip, not both")
     P = poses.load(args.logs, args.format, args.units)
     for w in P.warnings():
         print("warning: " + w)

@@ -18,12 +18,13 @@ import os
 import numpy as np
 
 from dipcal import files, poses, simulate
-from dipcal.cli import number
+from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
 
 MAX_ROWS = 5 * 10 ** 6      # larger logs are refused (poses.MAX_LOG_BYTES)
 
-UNITS = {"g,gauss": ("g", "gauss"), "m/s2,uT": ("m/s2", "uT"), "counts": ("counts", "counts")}
+UNITS = {"g,gauss": ("g", "gauss"), "g,uT": ("g", "uT"), "m/s2,uT": ("m/s2", "uT"),
+         "counts": ("counts", "counts")}
 
 
 def add_arguments(p):
@@ -31,13 +32,16 @@ def add_arguments(p):
     p.add_argument("--truth", required=True, metavar="TRUTH.json", help="true calibration to write")
     p.add_argument("--seed", type=number("--seed", 0, 2 ** 63 - 1, integer=True), default=1,
                    help="random seed (default 1)")
-    p.add_argument("--poses", default="24", help="12, 24 (plans), random (24 random) or a number K")
+    p.add_argument("--poses", default=None, metavar="PLAN",
+                   help="12 or 24 (the plans, default 24), random (24 random; with --n: TOTAL random), "
+                        "random:K or K (K random poses)")
     p.add_argument("--per-pose", type=number("--per-pose", 1, 10 ** 6, integer=True), default=None,
                    help="samples averaged per pose (default 100)")
     p.add_argument("--raw", action="store_true", help="write every sample, not the pose means")
     p.add_argument("--n", type=number("--n", 1, MAX_ROWS, integer=True), default=None, metavar="TOTAL",
                    help="TOTAL rows of random orientations")
-    p.add_argument("--units", default="g,gauss", choices=sorted(UNITS), help="units of the log")
+    p.add_argument("--units", default="g,gauss", choices=sorted(UNITS), metavar="A,M",
+                   help="units of the log: %s (default g,gauss)" % ", ".join(sorted(UNITS)))
     p.add_argument("--disturbed", type=number("--disturbed", 0, 10 ** 6, integer=True), default=0, metavar="K",
                    help="poses near a magnet or steel")
     p.add_argument("--moving", type=number("--moving (a fraction)", 0, 1), default=0.0, metavar="FRAC",
@@ -59,17 +63,20 @@ def add_arguments(p):
 def _plan(args):
     """Orientations and samples per pose; DipcalError for arguments that do not go together."""
     if args.n is not None:
-        if args.poses != "24":
-            raise DipcalError("give --n TOTAL or --poses, not both")
+        if args.poses not in (None, "random"):
+            raise DipcalError("give --n TOTAL or --poses, not both (--poses random --n TOTAL is TOTAL "
+                              "random rows)", EXIT_USAGE)
         return None, args.per_pose or 1
-    text = str(args.poses)
+    text = "24" if args.poses is None else str(args.poses)
     if text not in ("12", "24", "random"):
         try:
-            k = int(text)
+            k = int(text[len("random:"):] if text.startswith("random:") else text)
         except ValueError:
-            raise DipcalError("--poses must be 12, 24, random or a number of poses, not %r" % text)
+            raise DipcalError("--poses must be 12, 24, random, random:K or a number of poses K, not %r" % text,
+                              EXIT_USAGE)
         if not 1 <= k <= MAX_ROWS:
-            raise DipcalError("--poses %d: give 1 to %d poses" % (k, MAX_ROWS))
+            raise DipcalError("--poses %s: give 1 to %d poses" % (text, MAX_ROWS), EXIT_USAGE)
+        text = "random:%d" % k           # (not "12": that is the 12-pose plan)
     return text, args.per_pose or 100
 
 
@@ -100,12 +107,13 @@ def run(args):
     if files.same_file(args.output, args.truth):
         raise DipcalError("-o and --truth are both %s; give two file names" % args.output)
     plan, per_pose = _plan(args)
-    npose = args.n if plan is None else {"12": 12, "24": 24, "random": 24}.get(plan) or int(plan)
+    npose = args.n if plan is None else {"12": 12, "24": 24, "random": 24}.get(plan) or int(plan.split(":")[1])
     rows = npose * (per_pose if args.raw else 1)
     if rows > MAX_ROWS:
-        raise DipcalError("that makes %d rows; at most %d (lower --n, --poses or --per-pose)" % (rows, MAX_ROWS))
+        raise DipcalError("that makes %d rows; at most %d (lower --n, --poses or --per-pose)" % (rows, MAX_ROWS),
+                          EXIT_USAGE)
     if args.disturbed > npose:
-        raise DipcalError("--disturbed %d is more than the %d poses" % (args.disturbed, npose))
+        raise DipcalError("--disturbed %d is more than the %d poses" % (args.disturbed, npose), EXIT_USAGE)
     rng = np.random.default_rng(args.seed)
     mount = np.diag([1.0, -1.0, -1.0]) if args.mount == "flipped" else None
     truth = simulate.make_truth(rng, accel_range_g=args.accel_range, mag_range_gauss=args.mag_range,
@@ -135,7 +143,7 @@ def run(args):
     n_dist = int(np.sum(sim["disturbed"])) // (1 if not args.raw else per_pose)
     n_mov = int(np.sum(sim["moving"])) // (1 if not args.raw else per_pose)
     print("%s: %d rows (%s poses, %d samples each), units %s, %s; %d disturbed, %d moving poses"
-          % (args.output, len(sim["Ya"]), args.poses if args.n is None else "%d random" % args.n, per_pose,
+          % (args.output, len(sim["Ya"]), plan if plan in ("12", "24") else "%d random" % npose, per_pose,
              ua, um, n_dist, n_mov))
     print("%s: true calibration (dip %.2f deg, misalignment %.2f deg)"
           % (args.truth, truth["inclination_deg"], simulate.gauge.angle_deg(np.asarray(truth["R"]))))
