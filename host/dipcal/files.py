@@ -19,8 +19,11 @@ def read_calibration(path):
             text = fh.read()
     except OSError as e:
         raise DipcalError("%s: cannot read (%s)" % (path, e.strerror or e))
-    except UnicodeDecodeError:
-        raise DipcalError("%s: not a text file; a calibration is JSON written by `dipcal fit`" % path)
+    except UnicodeDecodeError as e:
+        erased = e.start == 0 and e.object[:1] == b"\xff"
+        raise DipcalError("%s: not UTF-8 text (byte 0x%02x at %d%s); a calibration is JSON written by "
+                          "`dipcal fit`: fit again, or copy the calibration again"
+                          % (path, e.object[e.start], e.start, ": erased flash?" if erased else ""))
     try:
         return calfile.loads(text, path)
     except ValueError as e:

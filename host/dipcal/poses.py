@@ -32,15 +32,18 @@ import warnings
 import numpy as np
 
 from dipcal.errors import DipcalError
+from dipcal.solver import core as solver_core
 from dipcal_model import logfile
 
 FORMATS = ("dipcal", "motioncal", "plain")
 MAX_LOG_BYTES = 512 * 1024 * 1024   # a log larger than this is refused (10^6 raw rows are ~72 MB)
 MAX_LINE_BYTES = 4096               # so is a line longer than this
-READING_MAX = 1e9                   # |reading| beyond this in any unit is not a sensor value
 SD_MAX = 1e9                        # per-axis sd beyond this is refused
 N_MAX = 1e9                         # samples per pose beyond this is refused
-ZERO_REL = 1e-6                     # |y| below this fraction of the median |y| is a failed read
+# |reading| beyond READING_MAX in any unit is not a sensor value; a row whose largest |y_i| is
+# under ZERO_REL[sensor] of the median one is a failed read (one definition, the solver's)
+READING_MAX = solver_core.MAX_READING
+ZERO_REL = solver_core.ZERO_REL
 
 # MotionCal "Raw:" integer scalings (Adafruit_AHRS examples/calibration, PJRC MotionCal).
 MOTIONCAL_LSB_PER_G = 8192.0
@@ -661,9 +664,13 @@ def _drop_failed_reads(P):
                               "wiring and I2C address), so there is nothing to calibrate"
                               % (", ".join(P.names), what))
         med = float(np.median(pos))
+        tiny = (mx > 0) & (mx < ZERO_REL[what] * med)
+        nzero = int(np.sum((mx == 0) | tiny))
+        if nzero > 0.5 * len(mx):
+            raise DipcalError("%s: %s" % (", ".join(P.names), solver_core.zero_majority(what, nzero, len(mx))))
         reasons.append((mx == 0, "%s reads 0, 0, 0 (a failed sensor read?); row dropped" % what))
-        reasons.append(((mx > 0) & (mx < ZERO_REL * med),
-                        "%s magnitude is under %.0e of the others' (a failed read?); row dropped" % (what, ZERO_REL)))
+        reasons.append((tiny, "%s magnitude is under %.0e of the others' (a failed read?); row dropped"
+                        % (what, ZERO_REL[what])))
         reasons.append((mx > READING_MAX, "%s value beyond %.0e is not a sensor reading; row dropped"
                         % (what, READING_MAX)))
     bad = np.zeros(len(P.accel), bool)

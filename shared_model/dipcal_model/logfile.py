@@ -37,6 +37,9 @@ _UNIT_KEYS = {"accel_unit": ACCEL_UNITS, "mag_unit": MAG_UNITS, "gyro_unit": GYR
 # Metadata that must be a positive decimal number when present (``typed_meta``).
 NUMBER_META = ("accel_range_g", "mag_range_gauss", "gyro_range_dps", "accel_odr_hz", "mag_odr_hz",
                "gyro_odr_hz")
+# a typical value of each (the LSM9DS1's), for the example in an error message
+_META_EXAMPLE = {"accel_range_g": "16", "mag_range_gauss": "4", "gyro_range_dps": "245", "accel_odr_hz": "119",
+                 "mag_odr_hz": "80", "gyro_odr_hz": "119"}
 _DECIMAL = "0123456789.eE+-"
 
 
@@ -171,8 +174,9 @@ def typed_meta(log):
             x = meta_number(value)
             if x is None:
                 raise ValueError("%s:%d: %s is %r, not a positive number; write it in plain decimal "
-                                 "(e.g. '# %s: 16') or remove the line"
-                                 % (log.source, log.meta_lines.get(key, 0), key, value, key))
+                                 "(e.g. '# %s') or remove the line"
+                                 % (log.source, log.meta_lines.get(key, 0), key, value,
+                                    key + ": " + _META_EXAMPLE.get(key, "16")))
             value = x
         out[key] = value
     return out

@@ -78,7 +78,7 @@ def test_check_binary_file(tmp_path):
     p = tmp_path / "x.json"
     p.write_bytes(b"{\xff\xfe\x00")
     r = _run("check-file", str(p))
-    assert r.returncode == 1 and "not a text file" in r.stderr
+    assert r.returncode == 1 and "not UTF-8 text (byte 0xff at 1)" in r.stderr and "erased" not in r.stderr
 
 
 def test_one_version_string():

@@ -461,3 +461,40 @@ def test_simulate_makes_the_issue_scenarios(tmp_path, capsys, argv, rows, units,
         P12 = poses.load([str(tmp_path / "p.csv")])
         g12 = init.unit_rows(np.array([P12.accel[P12.groups == k].mean(0) for k in range(12)]))
         assert plan12 == 0 and not np.allclose(np.sort(np.abs(g), 0), np.sort(np.abs(g12), 0), atol=0.05)
+
+
+def test_magnetometer_zero_in_most_rows_is_one_message(tmp_path, capsys):
+    """Review 9: 11 of 12 mag rows zero: one line, the accelerometer's majority-zero message,
+    from fit and check-file alike (no 11 warnings then 'only 1 usable rows')."""
+    log, _ = _sim(tmp_path, "--poses", "12")
+    out, k = [], 0
+    for line in open(log).read().splitlines():
+        if line[0].isdigit():
+            k += 1
+            if k > 1:
+                f = line.split(",")
+                f[6:9] = ["0", "0", "0"]
+                line = ",".join(f)
+        out.append(line)
+    bad = tmp_path / "z.csv"
+    bad.write_text("\n".join(out) + "\n")
+    for cmd in (["fit", str(bad), "-o", str(tmp_path / "c.json"), "--dip", "54.9"], ["check-file", str(bad)]):
+        assert cli.main(cmd) == 1
+        cap = capsys.readouterr()
+        assert "warning" not in cap.out
+        assert cap.err.count("\n") == 1 and \
+            "the magnetometer reads zero in 11 of 12 rows: is it connected and enabled?" in cap.err
+
+
+def test_check_file_on_an_erased_calibration_and_a_bad_odr(tmp_path, capsys):
+    """Review 9: a 0xFF-filled .json gets a calibration's hint; a bad *_odr_hz an ODR example."""
+    p = tmp_path / "calibration.json"
+    p.write_bytes(b"\xff" * 256)
+    assert cli.main(["check-file", str(p)]) == 1
+    err = _err_line(capsys)
+    assert "erased flash?" in err and "a calibration is JSON" in err and "A log is CSV" not in err
+    log, _ = _sim(tmp_path, "--poses", "12")
+    bad = tmp_path / "odr.csv"
+    bad.write_text(open(log).read().replace("# accel_odr_hz: 238", "# accel_odr_hz: abc"))
+    assert cli.main(["check-file", str(bad)]) == 1
+    assert "e.g. '# accel_odr_hz: 119'" in _err_line(capsys)

@@ -61,7 +61,7 @@ def run(args):
     bad = 0
     for path in args.files:
         try:
-            if files.looks_like_json(path):
+            if files.looks_like_json(path) or path.lower().endswith(".json"):
                 out = _summary_calibration(path, files.read_calibration(path))
             else:
                 out = _summary_log(path, poses.load([path], args.format))

@@ -77,6 +77,9 @@ MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular valu
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
                           # the gap is small, which no clean session shows: gap >= 15)
 MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
+# |y| at most this fraction of the log's typical reading is a failed read (zeros, 1e-300);
+# ``dipcal.poses`` drops such rows when it reads a log, this module again for library callers
+ZERO_REL = {"accelerometer": 1e-3, "magnetometer": 1e-6}
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
 FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
@@ -126,6 +129,12 @@ def _where_text(d, i):
     f, ln, p = rec["file"], rec["line"], rec["pose"]
     s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
     return s + (" (pose %s)" % p if p is not None else "")
+
+
+def zero_majority(what, k, n):
+    """The message for a sensor that reads zero in most rows (k of n)."""
+    return ("the %s reads zero in %d of %d rows: is it connected and enabled? (check the wiring, the I2C "
+            "address and the logger's sensor setup)" % (what, k, n))
 
 
 def _drop(d, mask, reason_of):
@@ -246,11 +255,10 @@ def prepare(d):
         # a failed I2C read logs zeros (or denormal garbage): |y| far below the log's own
         # typical reading; such rows are dropped and listed, and a log of them refused
         k0 = int(d.keep.sum())
-        for nn, what, rel in ((na, "accelerometer", 1e-3), (nm, "magnetometer", 1e-6)):
-            zero = d.keep & (nn <= rel * float(np.max(nn[d.keep])))
+        for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
+            zero = d.keep & (nn <= ZERO_REL[what] * float(np.max(nn[d.keep])))
             if zero.sum() > 0.5 * k0:
-                raise FitError("the %s reads zero in %d of %d rows: is it connected and enabled? (check the "
-                               "wiring, the I2C address and the logger's sensor setup)" % (what, zero.sum(), k0))
+                raise FitError(zero_majority(what, int(zero.sum()), k0))
             _drop(d, zero, lambda i, what=what: "%s reads zero (a failed sensor read?)" % what)
     for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
         if d.keep.any():
