@@ -31,6 +31,7 @@ import warnings
 
 import numpy as np
 
+from dipcal import files
 from dipcal.errors import DipcalError
 from dipcal.solver import core as solver_core
 from dipcal_model import logfile
@@ -212,10 +213,10 @@ def detect(data):
             if x[1:].strip().startswith(logfile.MARKER):
                 return "dipcal"
             continue
-        fields = logfile._split(x)
-        if logfile._all_numeric(fields) and len(fields) == 9:
+        fields = logfile.split_fields(x)
+        if logfile.all_numeric(fields) and len(fields) == 9:
             return "plain"
-        if logfile._all_numeric(fields) and len(fields) == 6:
+        if logfile.all_numeric(fields) and len(fields) == 6:
             return "plain"
         return "dipcal"
     return "dipcal"
@@ -270,28 +271,13 @@ def _head(data, source):
         text = data[pos:end].decode("utf-8").rstrip("\r")
         if lineno == 1 and text.startswith("\ufeff"):
             text = text[1:]
-        stripped = text.strip()
-        if stripped == "":
+        kind = logfile.head_line(log, text, lineno)       # the shared reader's rule
+        if kind == "meta":
             pos = end + 1
             continue
-        if stripped.startswith("#"):
-            logfile._meta_line(log, stripped, lineno)
-            pos = end + 1
-            continue
-        fields = logfile._split(text)
         delim = "," if "," in text else (";" if ";" in text else None)
-        if logfile._all_numeric(fields):
-            if len(fields) != 6:
-                raise ValueError("%s:%d: %d numeric columns and no header; a file without a header must "
-                                 "have 6 columns ax,ay,az,mx,my,mz (or 9, with --format plain), "
-                                 "otherwise add a header line naming them" % (source, lineno, len(fields)))
-            log.columns = list(logfile.REQUIRED)
-            log.headerless = True
+        if kind == "data":
             return log, pos, lineno, delim
-        if len(fields) == 6 and sum([logfile._to_float(f) is not None for f in fields]) >= 4:
-            raise ValueError("%s:%d: looks like a data line with a value that is not a finite number "
-                             "(%s); fix it, or add a header line ax,ay,az,mx,my,mz" % (source, lineno, stripped))
-        logfile._set_header(log, fields, lineno)
         return log, end + 1, lineno + 1, delim
     if not log.columns:
         raise ValueError("%s: empty log: no header and no samples; record one with the dipcal logger" % source)
@@ -365,8 +351,8 @@ def _parse_plain(data, source, ends):
     lines = [x for x in _first_lines(data) if x and not x.startswith("#")]
     if not lines:
         raise ValueError("%s: no data line" % source)
-    first = logfile._split(lines[0])
-    if len(first) not in (6, 9) or not logfile._all_numeric(first):
+    first = logfile.split_fields(lines[0])
+    if len(first) not in (6, 9) or not logfile.all_numeric(first):
         raise ValueError("%s: the first data line has %d fields (%s); a plain stream has 6 numeric columns "
                          "ax,ay,az,mx,my,mz or 9 ax,ay,az,gx,gy,gz,mx,my,mz"
                          % (source, len(first), lines[0][:60]))
@@ -383,7 +369,7 @@ def _parse_plain(data, source, ends):
         if s and not s.startswith("#"):
             break
         if s.startswith("#"):
-            logfile._meta_line(log, s, lineno)
+            logfile.meta_line(log, s, lineno)
         pos = end + 1
     part = _Part("plain")
     fast = _fast_table(data, pos, lineno, len(names), delim)
@@ -498,13 +484,6 @@ def _check_values(part, source):
 
 # ---------------------------------------------------------------------------- all files
 
-def _same_file(a, b):
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.realpath(a) == os.path.realpath(b)
-
-
 def load(paths, fmt=None, units=None):
     """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable.
     ``units``: (accel, mag) for every file, instead of what they state or their size suggests."""
@@ -513,7 +492,7 @@ def load(paths, fmt=None, units=None):
     paths = list(paths)
     for i in range(len(paths)):
         for j in range(i):
-            if _same_file(paths[i], paths[j]):
+            if files.same_file(paths[i], paths[j]):
                 raise DipcalError("%s and %s are the same log; give each log once" % (paths[j], paths[i]))
     parts = [parse_bytes(read_bytes(p), p, fmt) for p in paths]
     return combine(parts, paths, units)

@@ -82,7 +82,7 @@ class Log:
         return ["%s:%d: %s" % (self.source, ln, why) for (ln, why) in self.problems]
 
 
-def _split(line):
+def split_fields(line):
     if "," in line:
         return [p.strip() for p in line.split(",")]
     if ";" in line:
@@ -90,7 +90,7 @@ def _split(line):
     return line.split()
 
 
-def _to_float(s):
+def to_float(s):
     """float(s) or None; rejects nan/inf (a logger writes those only when a read failed)."""
     try:
         x = float(s)
@@ -101,14 +101,14 @@ def _to_float(s):
     return x
 
 
-def _all_numeric(fields):
+def all_numeric(fields):
     for f in fields:
-        if _to_float(f) is None:
+        if to_float(f) is None:
             return False
     return True
 
 
-def _meta_line(log, text, lineno):
+def meta_line(log, text, lineno):
     body = text[1:].strip()
     if body.startswith(MARKER) and (len(body) == len(MARKER) or body[len(MARKER)] in " :"):
         rest = body[len(MARKER):].strip()
@@ -198,6 +198,33 @@ def _set_header(log, fields, lineno):
     log.columns = names
 
 
+def head_line(log, text, lineno):
+    """One line of a log before its first sample, the rule of ``parse`` and of the host's
+    loader: the header (sets ``log.columns``) -> "header"; a data line of a headerless log
+    (columns become REQUIRED) -> "data"; a blank or '#' metadata line -> "meta".
+    ValueError for a line that can be neither."""
+    s = text.strip()
+    if s == "":
+        return "meta"
+    if s.startswith("#"):
+        meta_line(log, s, lineno)
+        return "meta"
+    fields = split_fields(text)
+    if all_numeric(fields):
+        if len(fields) != 6:
+            raise ValueError("%s:%d: %d numeric columns and no header; a file without a header must have "
+                             "6 columns ax,ay,az,mx,my,mz (the host also reads 9, with --format plain), "
+                             "otherwise add a header line naming them" % (log.source, lineno, len(fields)))
+        log.columns = list(REQUIRED)
+        log.headerless = True
+        return "data"
+    if len(fields) == 6 and sum([to_float(f) is not None for f in fields]) >= 4:
+        raise ValueError("%s:%d: looks like a data line with a value that is not a finite number (%s); fix it, "
+                         "or add a header line ax,ay,az,mx,my,mz" % (log.source, lineno, s))
+    _set_header(log, fields, lineno)
+    return "header"
+
+
 def parse(lines, source="log"):
     """Parse an iterable of text lines (a file object works) into a Log.
 
@@ -216,27 +243,15 @@ def parse(lines, source="log"):
         if text.strip() == "":
             continue
         if text.lstrip().startswith("#"):
-            _meta_line(log, text.lstrip(), lineno)
+            meta_line(log, text.lstrip(), lineno)
             continue
-        fields = _split(text)
         if not log.columns:
-            if _all_numeric(fields):
-                if len(fields) != 6:
-                    raise ValueError("%s:%d: %d numeric columns and no header; a file without a header "
-                                     "must have exactly 6 columns ax,ay,az,mx,my,mz, otherwise add a "
-                                     "header line naming them" % (source, lineno, len(fields)))
-                log.columns = list(REQUIRED)
-                log.headerless = True
-            else:
-                if len(fields) == 6 and sum([_to_float(f) is not None for f in fields]) >= 4:
-                    raise ValueError("%s:%d: looks like a data line with a value that is not a finite "
-                                     "number (%s); fix it, or add a header line ax,ay,az,mx,my,mz"
-                                     % (source, lineno, text.strip()))
-                _set_header(log, fields, lineno)
+            if head_line(log, text, lineno) != "data":
                 continue
             numeric = [c in NUMERIC for c in log.columns]
         if numeric is None:
             numeric = [c in NUMERIC for c in log.columns]
+        fields = split_fields(text)
         ncol = len(log.columns)
         if len(fields) != ncol:
             log.problems.append((lineno, "expected %d fields, got %d; line skipped" % (ncol, len(fields))))
@@ -245,7 +260,7 @@ def parse(lines, source="log"):
         bad = None
         for i in range(ncol):
             if numeric[i]:
-                x = _to_float(fields[i])
+                x = to_float(fields[i])
                 if x is None:
                     bad = "%s is %r, not a finite number; line skipped" % (log.columns[i], fields[i])
                     break
@@ -288,7 +303,7 @@ def parse_meta(lines, source="log"):
             continue
         if not text.startswith("#"):
             break
-        _meta_line(log, text, lineno)
+        meta_line(log, text, lineno)
     return log.meta
 
 
