@@ -580,3 +580,14 @@ def test_paper_stopped_by_its_time_limit_is_not_rated_good():
     # the same data converged: no such reason
     res = run_fit(sim)
     assert res.status > 0 and "not converged" not in res.calibration["quality"]["reason"]
+
+
+def test_one_termination_table_with_a_code_per_reason():
+    from dipcal.solver import lm
+    assert paper.TERMINATION_MESSAGES is lm.TERMINATION_MESSAGES
+    assert len(set(lm.TERMINATION_MESSAGES.values())) == len(lm.TERMINATION_MESSAGES)
+    _, sim = make_data(3, plan="24")
+    res = run_fit(sim, method="paper", tol=1e-6)
+    # the paper's window rule is its own code (5), not the LM's ftol-and-small-step (2)
+    assert res.status == 5 and res.message == "relative decrease over %d iterations below ftol" % paper.WINDOW
+    assert res.success and res.calibration["solver"]["status"] == 5

@@ -29,7 +29,7 @@ Stages (each a function of this module, in this order):
 3. ``axes`` -- the axis map and the field sign.  A known map (``sensor``) is used; the
    data's own detection (``init.detect_axes``) is then a check that adds a note with numbers.
    Without a known map the detection decides, and the field sign needs the expected dip.
-4. ``weights`` -- lambda_a = 1/sigma_a^2, lambda_m = 1/sigma_m^2 per row, lambda_al from the
+4. ``weights_stage`` (not ``weights``, the name of ``fit``'s parameter) -- lambda_a = 1/sigma_a^2, lambda_m = 1/sigma_m^2 per row, lambda_al from the
    robust spread of the dip residuals beyond what sensor noise explains (floored at 1 % of
    the propagated part): the maximum-likelihood weights.
 5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
@@ -111,7 +111,8 @@ class FitData:
         raise AttributeError(name)
 
 
-# --------------------------------------------------------------------------- rows
+# --------------------------------------------------------------------------- helpers of stage 1:
+# outlier records, row norms, saturation, the unit and scale checks, noise from sd and n
 def _where_record(d, i, reason):
     """The outlier record of row i: {file, line, pose, reason, row}."""
     i = int(i)
@@ -692,7 +693,7 @@ def _full(lam, rows, N0):
     return out
 
 
-def weights(d):
+def weights_stage(d):
     """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
     idx = np.nonzero(d.keep & ~d.screened)[0]
     st0 = _state0(d, idx)
@@ -1033,9 +1034,6 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
             raise FitError(str(e) + hint) from None
     res.wall_s = time.perf_counter() - t0
     return res
-
-
-weights_stage = weights
 
 
 def history_points(history, max_points=HISTORY_POINTS):

@@ -18,7 +18,8 @@ rejected one).  Stopping reasons, each with its own status (after scipy's
     >>> TERMINATION_MESSAGES[2]
     'the relative decrease of the cost is below ftol and the step is small'
 
-Status > 0: converged; 0: iteration limit; < 0: stopped before converging.
+Status > 0: converged; 0: iteration limit; < 0: stopped before converging.  The paper's
+gradient descent reports from the same table (1, 5, 6 and 0, -2).
 """
 
 import time
@@ -31,6 +32,9 @@ TERMINATION_MESSAGES = {
     2: "the relative decrease of the cost is below ftol and the step is small",
     3: "step below xtol",
     4: "no further decrease possible (converged to machine precision)",
+    # the paper's gradient descent (``paper.gradient_descent``), same table
+    5: "relative decrease over the window below ftol",
+    6: "line search failed (no decrease along -grad: converged to machine precision)",
 }
 
 MAX_TRIALS = 30          # rejected trial steps per iteration before giving up

@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from dipcal.solver import exact
+from dipcal.solver import exact, lm
 from dipcal.solver.result import FitResult
 
 DEFAULT_WEIGHTS = {"a": 1.0, "m": 1.0, "al": 1.0, "an": 1.0, "mn": 1.0, "R": 1.0}
@@ -43,13 +43,8 @@ WINDOW = 20
 ARMIJO_C = 1e-4
 MAX_TIME_S = 60.0         # wall-clock limit of one descent (status -2 when reached)
 PROGRESS_EVERY_S = 0.5
-TERMINATION_MESSAGES = {
-    -2: "time limit reached before convergence",
-    0: "maximum number of iterations reached",
-    1: "gradient below tolerance",
-    2: "relative decrease over the window below ftol",
-    4: "line search failed (no decrease along -grad: converged to machine precision)",
-}
+TERMINATION_MESSAGES = lm.TERMINATION_MESSAGES      # one table: 1 gradient, 5 window ftol, 6 line search,
+#                                                    0 iteration limit, -2 time limit
 
 
 def pack(Ha, va, F, Hm, vm, M, R, d):
@@ -167,7 +162,7 @@ def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW,
             if t < 1e-30:
                 break
         if t < 1e-30:
-            status = 4
+            status = 6
             break
         x, J = xn, Jn
         nit = it + 1
@@ -176,7 +171,7 @@ def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW,
         if nit > window and len(hist) > window:
             old = hist[-1 - window]
             if (old - J) <= ftol * window * max(J, 1e-300):
-                status = 2
+                status = 5
                 break
         if nit % 64 == 0:
             now = time.perf_counter()
@@ -194,7 +189,7 @@ def gradient_descent(x0, Ya, Ym, w, max_iter=MAX_ITER, ftol=FTOL, window=WINDOW,
                    "use --method exact)" % (max_time_s, nit)
     elif status == 0:
         message += " (%d)" % max_iter
-    elif status == 2:
+    elif status == 5:
         message = "relative decrease over %d iterations below ftol" % window
     return x, {"status": status, "message": message, "nit": nit, "nfev": nfev, "cost": J, "history": hist}
 
