@@ -483,3 +483,21 @@ def test_raw_session_with_moving_poses(form):
         bad = set(np.nonzero(sim["moving"] | sim["disturbed"])[0].tolist())
         found = {o["row"] for o in res.outliers}
         assert len(found & bad) >= 0.9 * len(bad) and len(found - bad) <= 0.01 * len(sim["Ya"])
+
+
+def test_fit_does_not_hide_numpy_warnings():
+    # review 12: the autouse _no_warnings fixture above can only see what fit does not
+    # silence; fit has no errstate of its own around the stages (only where a zero or an
+    # overflow is met on purpose), so a numpy warning raised anywhere in it reaches here
+    import inspect
+    from dipcal.solver import core
+    src = inspect.getsource(core.fit)
+    assert "errstate" not in src
+    with pytest.raises(RuntimeWarning):           # the fixture turns numpy warnings into errors here
+        np.float64(1.0) / np.zeros(1)
+    truth, sim = S.session(46, "24")
+    with np.errstate(all="raise"):     # every division by zero, overflow, underflow, nan: an error
+        res = fit_session(truth, sim, ("g", "gauss"), "means")
+        sd = np.full((24, 3), 1e308)
+        _fit(sim["Ya"], sim["Ym"], sd_a=sd, sd_m=sim["sd_m"], n=sim["n"])
+    assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.2

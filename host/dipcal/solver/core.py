@@ -233,7 +233,8 @@ def _noise_from_sd(sd, n, scale, N):
     if sd.shape != (N, 3) or n.shape != (N,) or not np.all(np.isfinite(sd)) or np.any(~np.isfinite(n)) \
             or np.any(n < 2):
         return None
-    var = np.mean((sd / scale) ** 2, 1) / n
+    with np.errstate(over="ignore", under="ignore"):      # sd of 1e308: refused just below
+        var = np.mean((sd / scale) ** 2, 1) / n
     if not np.all(np.isfinite(var)) or np.any(var > 1.0) or np.any((var > 0) & (var < 1e-24)):
         return None                  # sd or n beyond anything a sensor gives: not used
     if np.any(var <= 0):
@@ -1020,18 +1021,17 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
                 expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
                 noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
     t0 = time.perf_counter()
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-        try:
-            prepare(d)
-            d = to_pose_means(d)
-            for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
-                stage(d)
-            res = calibration(d)
-        except FitError as e:
-            hint = motion_hint(d, str(e))
-            if not hint:
-                raise
-            raise FitError(str(e) + hint) from None
+    try:
+        prepare(d)
+        d = to_pose_means(d)
+        for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
+            stage(d)
+        res = calibration(d)
+    except FitError as e:
+        hint = motion_hint(d, str(e))
+        if not hint:
+            raise
+        raise FitError(str(e) + hint) from None
     res.wall_s = time.perf_counter() - t0
     return res
 
