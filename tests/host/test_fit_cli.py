@@ -431,8 +431,9 @@ def test_check_output_refuses_an_existing_file_by_default(tmp_path):
     files.check_output(str(p), force=True)
 
 
-@pytest.mark.parametrize("argv,why", [(["--lat", "52"], "give both --lat and --lon"),
-                                      (["--lat", "52", "--lon", "0", "--dip", "60"], "give either --lat/--lon or --dip")])
+@pytest.mark.parametrize("argv,why", [
+    (["--lat", "52"], "give both --lat and --lon"),
+    (["--lat", "52", "--lon", "0", "--dip", "60"], "give either --lat/--lon or --dip")])
 def test_fit_location_usage_errors_exit_2(tmp_path, capsys, argv, why):
     log, _ = _sim(tmp_path, "--poses", "12")
     out = tmp_path / "c.json"
