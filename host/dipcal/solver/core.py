@@ -30,8 +30,9 @@ Stages (each a function of this module, in this order):
    data's own detection (``init.detect_axes``) is then a check that adds a note with numbers.
    Without a known map the detection decides, and the field sign needs the expected dip.
 4. ``weights_stage`` (``weights`` is ``fit``'s parameter) -- lambda_a = 1/sigma_a^2,
-   lambda_m = 1/sigma_m^2 per row, lambda_al from the robust spread of the dip residuals beyond what sensor noise explains (floored at 1 % of
-   the propagated part): the maximum-likelihood weights.
+   lambda_m = 1/sigma_m^2 per row, lambda_al from the robust spread of the dip residuals
+   beyond what sensor noise explains (floored at 1 % of the propagated part): the
+   maximum-likelihood weights.
 5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
    least squares: each row's residual (gravity magnitude, field magnitude, dip), standardised
    by its noise and by the robust scale of all rows (median of t^2 over chi2_3's median,
