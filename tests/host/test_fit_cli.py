@@ -499,3 +499,13 @@ def test_check_file_on_an_erased_calibration_and_a_bad_odr(tmp_path, capsys):
     bad.write_text(open(log).read().replace("# accel_odr_hz: 238", "# accel_odr_hz: abc"))
     assert cli.main(["check-file", str(bad)]) == 1
     assert "e.g. '# accel_odr_hz: 119'" in _err_line(capsys)
+
+
+def test_pull_names_the_units_fit_will_use(tmp_path):
+    """Review 3: pull, check-file and fit agree on a log without unit lines."""
+    from dipcal.commands import pull
+    log, _ = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    data = open(_headerless(tmp_path, log), "rb").read()
+    said = []
+    pull.save_log(data, str(tmp_path / "got.csv"), "board:/log.csv", say=said.append)
+    assert "accel m/s2, mag uT" in said[0] and any("states no units" in s for s in said)

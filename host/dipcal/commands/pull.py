@@ -57,10 +57,11 @@ def save_log(data, path, source, say=print):
         raise DipcalError("%s is not a usable log (%s); %s, the board's bytes are saved in %s"
                           % (source, e, kept, side))
     files.write_atomic(path, data)
-    say("pulled %s -> %s: %d samples, accel %s, mag %s" % (
-        source, path, len(P), P.file_units[0][0] or "unknown", P.file_units[0][1] or "unknown"))
+    say("pulled %s -> %s: %d samples, accel %s, mag %s" % (source, path, len(P), P.units[0], P.units[1]))
     for w in P.warnings():
         say("warning: " + w)
+    for n in P.notes:                     # units inferred from the readings, as fit reads them
+        say("note: " + n)
     return P
 
 
