@@ -4,12 +4,12 @@ Example::
 
     from dipcal import files
     cal = files.read_calibration("calibration.json")
-    log = files.read_log("poses.csv")          # dipcal_model.logfile.Log
+    files.write_calibration("calibration.json", cal, inputs=["poses.csv"])
 """
 
 import os
 
-from dipcal_model import calfile, logfile
+from dipcal_model import calfile
 from dipcal.errors import DipcalError
 
 
@@ -19,8 +19,11 @@ def read_calibration(path):
             text = fh.read()
     except OSError as e:
         raise DipcalError("%s: cannot read (%s)" % (path, e.strerror or e))
-    except UnicodeDecodeError:
-        raise DipcalError("%s: not a text file; a calibration is JSON written by `dipcal fit`" % path)
+    except UnicodeDecodeError as e:
+        erased = e.start == 0 and e.object[:1] == b"\xff"
+        raise DipcalError("%s: not UTF-8 text (byte 0x%02x at %d%s); a calibration is JSON written by "
+                          "`dipcal fit`: fit again, or copy the calibration again"
+                          % (path, e.object[e.start], e.start, ": erased flash?" if erased else ""))
     try:
         return calfile.loads(text, path)
     except ValueError as e:
@@ -30,18 +33,6 @@ def read_calibration(path):
                           "`dipcal fit` wrote: fit again" % path)
     except RecursionError:
         raise DipcalError("%s: nested too deep to be a calibration; fit again" % path)
-
-
-def read_log(path):
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            return logfile.parse(fh, path)
-    except OSError as e:
-        raise DipcalError("%s: cannot read (%s)" % (path, e.strerror or e))
-    except UnicodeDecodeError:
-        raise DipcalError("%s: not a text file; a log is CSV text" % path)
-    except ValueError as e:
-        raise DipcalError(str(e))
 
 
 def write_calibration(path, cal, inputs=()):
@@ -71,10 +62,11 @@ def same_file(a, b):
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def check_output(path, inputs=(), force=True, what="output"):
+def check_output(path, inputs=(), force=False, what="output"):
     """The one rule for every host output file, part 1: before anything is read or computed,
     refuse an output that is a folder, lies in a missing folder, is one of the ``inputs``
-    (or resolves to one), or exists when ``force`` is false."""
+    (or resolves to one), or exists unless ``force`` (a caller that decides on replacing an
+    existing file itself passes force=True)."""
     if not path or not str(path).strip():
         raise DipcalError("empty %s file name; give a file name" % what)
     path = str(path)
@@ -94,7 +86,7 @@ def check_output(path, inputs=(), force=True, what="output"):
 def write_output(path, data, inputs=(), check=None, durable=False, hint=""):
     """The one rule, part 2: ``check_output``, then ``write_atomic``: the file at ``path`` is
     replaced only by a complete file that ``check(tmp_path)`` (if given) accepted."""
-    check_output(path, inputs)
+    check_output(path, inputs, force=True)     # whether to replace: the caller decided before
     write_atomic(path, data, durable=durable, hint=hint, check=check)
 
 
@@ -159,5 +151,5 @@ def looks_like_json(path):
     return head.startswith(b"{") or head.startswith(b"[")
 
 
-__all__ = ["read_calibration", "read_log", "write_calibration", "write_atomic", "write_output",
+__all__ = ["read_calibration", "write_calibration", "write_atomic", "write_output",
            "check_output", "same_file", "looks_like_json"]

@@ -31,16 +31,20 @@ import warnings
 
 import numpy as np
 
+from dipcal import files
 from dipcal.errors import DipcalError
+from dipcal.solver import core as solver_core
 from dipcal_model import logfile
 
 FORMATS = ("dipcal", "motioncal", "plain")
 MAX_LOG_BYTES = 512 * 1024 * 1024   # a log larger than this is refused (10^6 raw rows are ~72 MB)
 MAX_LINE_BYTES = 4096               # so is a line longer than this
-READING_MAX = 1e9                   # |reading| beyond this in any unit is not a sensor value
 SD_MAX = 1e9                        # per-axis sd beyond this is refused
 N_MAX = 1e9                         # samples per pose beyond this is refused
-ZERO_REL = 1e-6                     # |y| below this fraction of the median |y| is a failed read
+# |reading| beyond READING_MAX in any unit is not a sensor value; a row whose largest |y_i| is
+# under ZERO_REL[sensor] of the median one is a failed read (one definition, the solver's)
+READING_MAX = solver_core.MAX_READING
+ZERO_REL = solver_core.ZERO_REL
 
 # MotionCal "Raw:" integer scalings (Adafruit_AHRS examples/calibration, PJRC MotionCal).
 MOTIONCAL_LSB_PER_G = 8192.0
@@ -89,10 +93,6 @@ class Poses:
             return "%s:%d" % (w["file"], w["line"])
         return "%s:%d (pose %d)" % (w["file"], w["line"], w["pose"])
 
-    def labels(self):
-        """A lazy sequence of ``label(i)`` (nothing is formatted until read)."""
-        return _Labels(self)
-
     def warnings(self, limit=20):
         """'file:line: reason' for each problem and dropped row, at most ``limit`` lines."""
         items = sorted(self.problems + self.dropped)
@@ -100,43 +100,6 @@ class Poses:
         if len(items) > limit:
             out.append("... and %d more lines like these" % (len(items) - limit))
         return out
-
-
-class RowLabel(str):
-    """``label(i)`` that remembers its row: an older solver that files outliers under
-    ``labels[i]`` hands back the row, so the record can be made structured without parsing."""
-    row = None
-
-
-class _Labels:
-    def __init__(self, poses):
-        self._p = poses
-
-    def __len__(self):
-        return len(self._p)
-
-    def __getitem__(self, i):
-        lab = RowLabel(self._p.label(i))
-        lab.row = int(i)
-        return lab
-
-    def __iter__(self):
-        for i in range(len(self._p)):
-            yield self[i]
-
-
-def structured_outlier(o, poses):
-    """An outlier record as ``{file, line, pose, reason, row}``: unchanged when it already is
-    one, converted when it is an older ``{"where": label, "reason"}`` whose label is a RowLabel."""
-    if not isinstance(o, dict) or ("file" in o and "line" in o):
-        return o
-    w = o.get("where")
-    if isinstance(w, RowLabel) and w.row is not None:
-        rec = poses.where(w.row)
-        rec["reason"] = o.get("reason", "")
-        rec["row"] = w.row
-        return rec
-    return o
 
 
 def describe_outlier(o):
@@ -250,10 +213,10 @@ def detect(data):
             if x[1:].strip().startswith(logfile.MARKER):
                 return "dipcal"
             continue
-        fields = logfile._split(x)
-        if logfile._all_numeric(fields) and len(fields) == 9:
+        fields = logfile.split_fields(x)
+        if logfile.all_numeric(fields) and len(fields) == 9:
             return "plain"
-        if logfile._all_numeric(fields) and len(fields) == 6:
+        if logfile.all_numeric(fields) and len(fields) == 6:
             return "plain"
         return "dipcal"
     return "dipcal"
@@ -308,28 +271,13 @@ def _head(data, source):
         text = data[pos:end].decode("utf-8").rstrip("\r")
         if lineno == 1 and text.startswith("\ufeff"):
             text = text[1:]
-        stripped = text.strip()
-        if stripped == "":
+        kind = logfile.head_line(log, text, lineno)       # the shared reader's rule
+        if kind == "meta":
             pos = end + 1
             continue
-        if stripped.startswith("#"):
-            logfile._meta_line(log, stripped, lineno)
-            pos = end + 1
-            continue
-        fields = logfile._split(text)
         delim = "," if "," in text else (";" if ";" in text else None)
-        if logfile._all_numeric(fields):
-            if len(fields) != 6:
-                raise ValueError("%s:%d: %d numeric columns and no header; a file without a header must "
-                                 "have 6 columns ax,ay,az,mx,my,mz (or 9, with --format plain), "
-                                 "otherwise add a header line naming them" % (source, lineno, len(fields)))
-            log.columns = list(logfile.REQUIRED)
-            log.headerless = True
+        if kind == "data":
             return log, pos, lineno, delim
-        if len(fields) == 6 and sum([logfile._to_float(f) is not None for f in fields]) >= 4:
-            raise ValueError("%s:%d: looks like a data line with a value that is not a finite number "
-                             "(%s); fix it, or add a header line ax,ay,az,mx,my,mz" % (source, lineno, stripped))
-        logfile._set_header(log, fields, lineno)
         return log, end + 1, lineno + 1, delim
     if not log.columns:
         raise ValueError("%s: empty log: no header and no samples; record one with the dipcal logger" % source)
@@ -403,8 +351,8 @@ def _parse_plain(data, source, ends):
     lines = [x for x in _first_lines(data) if x and not x.startswith("#")]
     if not lines:
         raise ValueError("%s: no data line" % source)
-    first = logfile._split(lines[0])
-    if len(first) not in (6, 9) or not logfile._all_numeric(first):
+    first = logfile.split_fields(lines[0])
+    if len(first) not in (6, 9) or not logfile.all_numeric(first):
         raise ValueError("%s: the first data line has %d fields (%s); a plain stream has 6 numeric columns "
                          "ax,ay,az,mx,my,mz or 9 ax,ay,az,gx,gy,gz,mx,my,mz"
                          % (source, len(first), lines[0][:60]))
@@ -421,7 +369,7 @@ def _parse_plain(data, source, ends):
         if s and not s.startswith("#"):
             break
         if s.startswith("#"):
-            logfile._meta_line(log, s, lineno)
+            logfile.meta_line(log, s, lineno)
         pos = end + 1
     part = _Part("plain")
     fast = _fast_table(data, pos, lineno, len(names), delim)
@@ -536,32 +484,84 @@ def _check_values(part, source):
 
 # ---------------------------------------------------------------------------- all files
 
-def _same_file(a, b):
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.realpath(a) == os.path.realpath(b)
-
-
-def load(paths, fmt=None):
-    """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable."""
+def load(paths, fmt=None, units=None):
+    """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable.
+    ``units``: (accel, mag) for every file, instead of what they state or their size suggests."""
     if isinstance(paths, str):
         paths = [paths]
     paths = list(paths)
     for i in range(len(paths)):
         for j in range(i):
-            if _same_file(paths[i], paths[j]):
+            if files.same_file(paths[i], paths[j]):
                 raise DipcalError("%s and %s are the same log; give each log once" % (paths[j], paths[i]))
     parts = [parse_bytes(read_bytes(p), p, fmt) for p in paths]
-    return combine(parts, paths)
+    return combine(parts, paths, units)
 
 
-def load_bytes(data, source, fmt=None):
+def load_bytes(data, source, fmt=None, units=None):
     """``load`` of one file's bytes already in memory (``pull`` checks the board's log)."""
-    return combine([parse_bytes(data, source, fmt)], [source])
+    return combine([parse_bytes(data, source, fmt)], [source], units)
 
 
-def combine(parts, paths):
+# The unit of a sensor whose file states none, from the median size |y| of its readings
+# (the earth's field is 0.22-0.67 gauss; hard-iron offsets add up to about as much again);
+# anything else is raw counts (LSM9DS1: ~1400 counts per g, ~850+ for the earth's field).
+ACCEL_SIZES = (("g", 0.75, 1.33), ("m/s2", 7.0, 13.0))
+MAG_SIZES = (("gauss", 0.1, 2.0), ("uT", 10.0, 200.0))
+COUNTS_MIN = (16.0, 200.0)       # accel, mag: a median |y| below this is not raw counts
+_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
+
+
+def reading_size(cols, names):
+    """Median |y| over the rows that read something finite and non-zero (nan if none)."""
+    with np.errstate(all="ignore"):
+        n = np.sqrt(sum(np.asarray(cols[c], float) ** 2 for c in names))
+    n = n[np.isfinite(n) & (n > 0)]
+    return float(np.median(n)) if len(n) else float("nan")
+
+
+def unit_of_size(size, sensor):
+    """'g' / 'm/s2' / 'counts' (sensor 0) or 'gauss' / 'uT' / 'counts' (sensor 1)."""
+    for u, lo, hi in (ACCEL_SIZES, MAG_SIZES)[sensor]:
+        if lo <= size <= hi:
+            return u
+    return "counts"
+
+
+def _resolve_units(part, path, forced):
+    """(units, how, note) of one file: forced, stated or inferred per sensor; counts that are
+    too small for raw counts are refused."""
+    sizes = [reading_size(part.cols, names) for names in _AXES]
+    units, how, guessed = [], [], []
+    for j, what in enumerate(("accel", "mag")):
+        stated = part.units[j]
+        if forced is not None:
+            units.append(forced[j])
+            how.append("--units")
+        elif stated is not None:
+            units.append(stated)
+            how.append("stated")
+        else:
+            units.append(unit_of_size(sizes[j], j))
+            how.append("inferred")
+            guessed.append("%s %s (|%s| about %.3g)" % (what, units[j], what[0], sizes[j]))
+        if units[j] == "counts" and 0 < sizes[j] < COUNTS_MIN[j]:
+            sensor, other = (("accelerometer", "g or m/s2"), ("magnetometer", "gauss or uT"))[j]
+            if how[j] == "inferred":
+                raise DipcalError("%s: the %s reads about %.3g, which is not %s or raw counts; state its unit "
+                                  "with a '# %s_unit:' line or --units" % (path, sensor, sizes[j], other, what))
+            raise DipcalError("%s %s_unit counts, but the %s reads about %.3g: that is %s, not raw counts; %s"
+                              % ("--units says" if how[j] == "--units" else path + " says", what, sensor,
+                                 sizes[j], other, "fix --units" if how[j] == "--units"
+                                 else "fix the '# %s_unit:' line" % what))
+    note = None
+    if guessed:
+        note = ("%s states no units: read as %s from the size of the readings; give --units A,M to force"
+                % (os.path.basename(path), ", ".join(guessed)))
+    return tuple(units), tuple(how), note
+
+
+def combine(parts, paths, forced=None):
     P = Poses()
     P.paths = list(paths)
     P.names = [os.path.basename(p) for p in paths]
@@ -570,8 +570,12 @@ def combine(parts, paths):
     P.file_units = [p.units for p in parts]
     P.columns = [list(p.cols) for p in parts]   # the numeric columns each file has     # as each file states them (None: not stated)
     units = None
+    P.unit_source, P.notes = [], []
     for k, part in enumerate(parts):
-        u = (part.units[0] or "counts", part.units[1] or "counts")
+        u, how, note = _resolve_units(part, paths[k], forced)
+        P.unit_source.append(how)
+        if note:
+            P.notes.append(note)
         if units is not None and u != units:
             raise DipcalError("%s has units accel %s, mag %s but %s has %s, %s: fit logs of one unit together"
                               % (paths[k], u[0], u[1], paths[0], units[0], units[1]))
@@ -622,28 +626,8 @@ def combine(parts, paths):
     P.file_index = cat(F)
     P.line = cat(L)
     P.pose = cat(PO)
-    _check_units(P)
     _drop_failed_reads(P)
     return P
-
-
-def _check_units(P):
-    """A log that says counts but holds g or gauss numbers is refused: its calibration would be
-    applied to raw counts on the board."""
-    labelled = [i for i in range(len(P.paths)) if P.formats[i] == "dipcal"
-                and P.metas[i].get("accel_unit") == "counts"]
-    with np.errstate(all="ignore"):
-        na = float(np.median(np.abs(P.accel).max(axis=1))) if labelled else 0.0
-    if labelled and 0 < na < 16:
-        raise DipcalError("%s says accel_unit counts, but the accelerometer reads about %.3g: that is g "
-                          "or m/s2, not raw counts; fix the '# accel_unit:' line" % (P.paths[labelled[0]], na))
-    labelled = [i for i in range(len(P.paths)) if P.formats[i] == "dipcal"
-                and P.metas[i].get("mag_unit") == "counts"]
-    with np.errstate(all="ignore"):
-        nm = float(np.median(np.abs(P.mag).max(axis=1))) if labelled else 0.0
-    if labelled and 0 < nm < 5:
-        raise DipcalError("%s says mag_unit counts, but the magnetometer reads about %.3g: that is gauss, "
-                          "not raw counts; fix the '# mag_unit:' line" % (P.paths[labelled[0]], nm))
 
 
 def _drop_failed_reads(P):
@@ -659,9 +643,13 @@ def _drop_failed_reads(P):
                               "wiring and I2C address), so there is nothing to calibrate"
                               % (", ".join(P.names), what))
         med = float(np.median(pos))
+        tiny = (mx > 0) & (mx < ZERO_REL[what] * med)
+        nzero = int(np.sum((mx == 0) | tiny))
+        if nzero > 0.5 * len(mx):
+            raise DipcalError("%s: %s" % (", ".join(P.names), solver_core.zero_majority(what, nzero, len(mx))))
         reasons.append((mx == 0, "%s reads 0, 0, 0 (a failed sensor read?); row dropped" % what))
-        reasons.append(((mx > 0) & (mx < ZERO_REL * med),
-                        "%s magnitude is under %.0e of the others' (a failed read?); row dropped" % (what, ZERO_REL)))
+        reasons.append((tiny, "%s magnitude is under %.0e of the others' (a failed read?); row dropped"
+                        % (what, ZERO_REL[what])))
         reasons.append((mx > READING_MAX, "%s value beyond %.0e is not a sensor reading; row dropped"
                         % (what, READING_MAX)))
     bad = np.zeros(len(P.accel), bool)

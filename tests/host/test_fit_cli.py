@@ -1,6 +1,7 @@
 """``dipcal simulate`` and ``dipcal fit`` end to end."""
 
 import json
+import re
 import os
 
 import numpy as np
@@ -242,10 +243,269 @@ def test_simulate_arguments_are_validated(tmp_path, capsys, argv, why):
 
 
 @pytest.mark.parametrize("argv,why", [(["--poses", "0"], "--poses 0: give 1 to"), (["--poses", "x"], "--poses must be"),
+                                      (["--poses", "random:0"], "--poses random:0: give 1 to"),
+                                      (["--poses", "random:x"], "--poses must be"),
                                       (["--poses", "12", "--disturbed", "13"], "more than the 12 poses"),
                                       (["--n", "10", "--poses", "12"], "not both")])
 def test_simulate_plans_that_do_not_go_together(tmp_path, capsys, argv, why):
+    """Review 8: usage errors exit 2."""
     log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
-    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 1
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 2
     assert why in _err_line(capsys)
     assert not os.path.exists(log)
+
+
+def test_paper_fit_stopped_by_max_iter_says_so_and_is_not_good(tmp_path, capsys):
+    """Review 1: a fit stopped by a limit prints the solver's message and is never "good"."""
+    log, truth = _sim(tmp_path, "--n", "400")
+    out = str(tmp_path / "c.json")
+    rc = cli.main(["fit", log, "-o", out, "--dip", "54.9", "--method", "paper", "--max-iter", "50"])
+    text = capsys.readouterr().out
+    assert "NOT CONVERGED: maximum number of iterations reached (50)" in text
+    assert "verdict: good" not in text and "verdict:" in text
+    cal = files.read_calibration(out)
+    assert cal["solver"]["status"] == 0 and cal["solver"]["iterations"] == 50
+    assert cal["quality"]["reason"].startswith("not converged (maximum number of iterations")
+    assert rc == (1 if cal["quality"]["verdict"] == "poor" else 0)
+    # the exact fit of the same log converges and prints no such line
+    assert cli.main(["fit", log, "-o", out, "--dip", "54.9", "--force"]) == 0
+    assert "NOT CONVERGED" not in capsys.readouterr().out
+
+
+def test_paper_progress_line_on_a_terminal(tmp_path):
+    from dipcal.commands import fit as fitcmd
+    assert fitcmd.progress_line("paper", 7040, 0.79131, 12.2, 60.0) == \
+        "paper: iteration 7040, cost 0.7913, 12 s of 60 s limit"
+    assert fitcmd.progress_line("exact", 9, 1.5, 0.01) == "exact: iteration 9, cost 1.5, 0 s"
+    assert fitcmd._progress("paper", 60.0, stream=open(os.devnull, "w")) is None    # not a terminal
+    master, slave = os.openpty()
+    with os.fdopen(slave, "w") as tty:
+        show = fitcmd._progress("paper", 60.0, stream=tty)
+        show(64, 2.5)
+    text = os.read(master, 4096).decode()
+    os.close(master)
+    assert "paper: iteration 64, cost 2.5, 0 s of 60 s limit" in text
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_refusal_of_hand_held_raw_poses_names_the_motion(tmp_path, capsys, seed):
+    """Review 5: a raw 12-pose session with poses moved by hand is fitted, or refused with a
+    message that says how many poses moved and what to do."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", str(seed), "--poses", "12", "--raw",
+                     "--per-pose", "60", "--moving", "0.3"]) == 0
+    dip = "%.2f" % files.read_calibration(truth)["inclination_deg"]
+    capsys.readouterr()
+    rc = cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", dip])
+    if rc:
+        err = _err_line(capsys)
+        assert rc == 1 and re.search(r"; \d+ of 12 poses were moving(: hold the board still at each pose)?$",
+                                     err.strip()) and "hold the board still" in err, err
+    else:
+        assert "verdict: " in capsys.readouterr().out and os.path.exists(str(tmp_path / "c.json"))
+
+
+def test_no_motion_hint_on_a_still_session(tmp_path, capsys):
+    log, truth = _sim(tmp_path, "--poses", "12", "--raw", "--per-pose", "60")
+    assert cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", "54.9"]) == 0
+    assert "were moving" not in capsys.readouterr().out
+
+
+def test_poor_fit_exits_1_and_absurd_ellipsoids_are_refused(tmp_path, capsys):
+    """Review 4: the command that wrote gravity 158.8 g with exit 0 is refused (nothing
+    written); a poor fit that replaces nothing is written for inspection and exits 1."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", "2", "--poses", "12", "--raw",
+                     "--per-pose", "60", "--moving", "0.2"]) == 0
+    out = tmp_path / "c0.json"
+    capsys.readouterr()
+    assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9", "--no-robust"]) == 1
+    err = _err_line(capsys)
+    assert "the fit went wrong: its gravity is" in err and "g but the readings are of size" in err
+    assert not out.exists()
+    # a poor but sane fit: the paper method cut off after 50 iterations on 400 random rows
+    log2, _ = _sim(tmp_path, "--n", "400")
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9", "--method", "paper", "--max-iter", "50"]) == 1
+    cap = capsys.readouterr()
+    assert "verdict: poor" in cap.out and cap.err.count("\n") == 1
+    assert "written for inspection; not for use" in cap.err and str(out) in cap.err
+    assert files.read_calibration(str(out))["quality"]["verdict"] == "poor"
+    # an existing calibration is not replaced by it
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9"]) == 0
+    good = out.read_bytes()
+    assert cli.main(["fit", log2, "-o", str(out), "--dip", "54.9", "--method", "paper", "--max-iter", "50"]) == 1
+    assert "was kept" in capsys.readouterr().err and out.read_bytes() == good
+
+
+def test_scale_check_against_the_readings():
+    from dipcal.solver import core, FitError
+    cal = {"units": {"accel": "g", "mag": "gauss"}, "gravity": 1.01, "field": 0.47}
+    core.scale_check(cal, 1.0, 0.45)
+    for g, f in ((2.2, 0.47), (0.45, 0.47), (1.0, 1.0), (1.0, 0.2)):
+        with pytest.raises(FitError, match="the fit went wrong"):
+            core.scale_check(dict(cal, gravity=g, field=f), 1.0, 0.45)
+
+
+def _headerless(tmp_path, log, name="plain.csv"):
+    rows = [l for l in open(log) if l[0].isdigit()]
+    plain = tmp_path / name
+    plain.write_text("".join(",".join(r.split(",")[3:9]) + "\n" for r in rows))
+    return str(plain)
+
+
+def test_headerless_stream_units_are_inferred_from_the_readings_size(tmp_path, capsys):
+    """Review 3: a headerless 6-column file of m/s2 and uT is fitted in m/s2 and uT (not counts
+    with gravity 9.73), with a note; check-file says the same; --units forces."""
+    log, truth = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    plain = _headerless(tmp_path, log)
+    out = str(tmp_path / "c.json")
+    assert cli.main(["check-file", plain]) == 0
+    text = capsys.readouterr().out
+    assert "accel m/s2 (inferred), mag uT (inferred)" in text and "give --units A,M to force" in text
+    assert cli.main(["fit", plain, "-o", out, "--sensor", "lsm9ds1", "--dip", "54.9"]) == 0
+    text = capsys.readouterr().out
+    assert "note: plain.csv states no units: read as accel m/s2 (|a| about 9.8" in text
+    cal = files.read_calibration(out)
+    assert cal["units"] == {"accel": "m/s2", "mag": "uT"} and abs(cal["gravity"] - 9.80665) < 0.2
+    assert S.evaluate(cal, files.read_calibration(truth))["heading_rms_deg"] < 0.3
+    # --units forces (no inference note); a unit the readings cannot be is refused with the fix
+    assert cli.main(["fit", plain, "-o", out, "--sensor", "lsm9ds1", "--dip", "54.9", "--units", "m/s2,uT"]) == 0
+    assert "states no units" not in capsys.readouterr().out
+    assert cli.main(["fit", plain, "-o", out, "--units", "counts,counts", "--dip", "54.9"]) == 1
+    assert "--units says accel_unit counts, but the accelerometer reads about 9.8" in _err_line(capsys)
+    assert cli.main(["fit", plain, "-o", out, "--units", "g,furlongs"]) == 2
+    assert "is not A,M" in _err_line(capsys)
+
+
+def test_log_labelled_counts_holding_uT_is_refused(tmp_path, capsys):
+    """Review 3: mag counts of the earth's field are ~850+ (LSM9DS1); 50 labelled counts is uT."""
+    log, _ = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    text = open(log).read().replace("# accel_unit: m/s2", "# accel_unit: m/s2").replace("# mag_unit: uT",
+                                                                                         "# mag_unit: counts")
+    assert "# mag_unit: counts" in text
+    (tmp_path / "lab.csv").write_text(text)
+    for cmd in (["fit", str(tmp_path / "lab.csv"), "-o", str(tmp_path / "c.json"), "--dip", "54.9"],
+                ["check-file", str(tmp_path / "lab.csv")]):
+        assert cli.main(cmd) == 1
+        err = _err_line(capsys)
+        assert "says mag_unit counts, but the magnetometer reads about" in err and "gauss or uT" in err
+        assert "fix the '# mag_unit:' line" in err
+
+
+def test_simulate_replaces_only_its_own_files_unless_force(tmp_path, capsys):
+    """Review 6: `simulate -o n.csv` over a real calibration (here through a link) or a real
+    log is refused; its own log and truth files are replaced; --force replaces anything."""
+    log, truth = _sim(tmp_path, "--poses", "12")
+    out = tmp_path / "good.json"
+    assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9"]) == 0
+    link = tmp_path / "n.csv"
+    link.symlink_to(out)
+    real = tmp_path / "real.csv"
+    real.write_text(open(log).read().replace("# simulated:", "# note:"))
+    before = {p: p.read_bytes() for p in (out, real)}
+    capsys.readouterr()
+    for argv in (["-o", str(link), "--truth", str(tmp_path / "t2.json")],
+                 ["-o", str(real), "--truth", str(tmp_path / "t2.json")],
+                 ["-o", str(tmp_path / "s2.csv"), "--truth", str(out)],
+                 ["-o", str(tmp_path / "s2.csv"), "--truth", str(real)]):
+        assert cli.main(["simulate"] + argv) == 1
+        err = _err_line(capsys)
+        assert "exists and is not a" in err and "--force" in err
+    assert {p: p.read_bytes() for p in (out, real)} == before and link.is_symlink()
+    assert not (tmp_path / "s2.csv").exists() and not (tmp_path / "t2.json").exists()
+    # its own files: replaced without --force
+    assert cli.main(["simulate", "-o", log, "--truth", truth, "--seed", "9", "--poses", "12"]) == 0
+    assert "dipcal-simulate-seed-9" in open(log).read()
+    assert "--seed 9" in files.read_calibration(truth)["solver"]["message"]
+    # --force: the user's decision
+    assert cli.main(["simulate", "-o", str(real), "--truth", str(tmp_path / "t3.json"), "--force"]) == 0
+    assert "# simulated:" in real.read_text()
+
+
+def test_check_output_refuses_an_existing_file_by_default(tmp_path):
+    from dipcal.errors import DipcalError
+    p = tmp_path / "x.csv"
+    p.write_text("x")
+    with pytest.raises(DipcalError, match="exists; give another name or --force"):
+        files.check_output(str(p))
+    files.check_output(str(p), force=True)
+
+
+@pytest.mark.parametrize("argv,why", [
+    (["--lat", "52"], "give both --lat and --lon"),
+    (["--lat", "52", "--lon", "0", "--dip", "60"], "give either --lat/--lon or --dip")])
+def test_fit_location_usage_errors_exit_2(tmp_path, capsys, argv, why):
+    log, _ = _sim(tmp_path, "--poses", "12")
+    out = tmp_path / "c.json"
+    assert cli.main(["fit", log, "-o", str(out)] + argv) == 2
+    assert why in _err_line(capsys) and not out.exists()
+
+
+@pytest.mark.parametrize("argv,rows,units,plan", [
+    (["--poses", "random:12", "--raw", "--per-pose", "60", "--units", "g,uT"], 720, ("g", "uT"), "12 random"),
+    (["--poses", "random", "--n", "300", "--moving", "0.3"], 300, ("g", "gauss"), "300 random"),
+    (["--poses", "12", "--units", "m/s2,uT"], 12, ("m/s2", "uT"), "12 poses")])
+def test_simulate_makes_the_issue_scenarios(tmp_path, capsys, argv, rows, units, plan):
+    """Review 7: random:K, random with --n, g,uT."""
+    log, truth = str(tmp_path / "s.csv"), str(tmp_path / "t.json")
+    assert cli.main(["simulate", "-o", log, "--truth", truth] + argv) == 0
+    assert "%d rows (%s" % (rows, plan) in capsys.readouterr().out
+    P = poses.load([log])
+    assert len(P) == rows and P.units == units
+    if "random:12" in argv:
+        assert len(set(P.groups.tolist())) == 12
+        # random orientations, not the 12-pose plan: gravity directions are not the plan's
+        from dipcal.solver import init
+        g = init.unit_rows(np.array([P.accel[P.groups == k].mean(0) for k in range(12)]))
+        plan12 = cli.main(["simulate", "-o", str(tmp_path / "p.csv"), "--truth", str(tmp_path / "pt.json"),
+                           "--poses", "12", "--raw", "--per-pose", "60", "--units", "g,uT"])
+        P12 = poses.load([str(tmp_path / "p.csv")])
+        g12 = init.unit_rows(np.array([P12.accel[P12.groups == k].mean(0) for k in range(12)]))
+        assert plan12 == 0 and not np.allclose(np.sort(np.abs(g), 0), np.sort(np.abs(g12), 0), atol=0.05)
+
+
+def test_magnetometer_zero_in_most_rows_is_one_message(tmp_path, capsys):
+    """Review 9: 11 of 12 mag rows zero: one line, the accelerometer's majority-zero message,
+    from fit and check-file alike (no 11 warnings then 'only 1 usable rows')."""
+    log, _ = _sim(tmp_path, "--poses", "12")
+    out, k = [], 0
+    for line in open(log).read().splitlines():
+        if line[0].isdigit():
+            k += 1
+            if k > 1:
+                f = line.split(",")
+                f[6:9] = ["0", "0", "0"]
+                line = ",".join(f)
+        out.append(line)
+    bad = tmp_path / "z.csv"
+    bad.write_text("\n".join(out) + "\n")
+    for cmd in (["fit", str(bad), "-o", str(tmp_path / "c.json"), "--dip", "54.9"], ["check-file", str(bad)]):
+        assert cli.main(cmd) == 1
+        cap = capsys.readouterr()
+        assert "warning" not in cap.out
+        assert cap.err.count("\n") == 1 and \
+            "the magnetometer reads zero in 11 of 12 rows: is it connected and enabled?" in cap.err
+
+
+def test_check_file_on_an_erased_calibration_and_a_bad_odr(tmp_path, capsys):
+    """Review 9: a 0xFF-filled .json gets a calibration's hint; a bad *_odr_hz an ODR example."""
+    p = tmp_path / "calibration.json"
+    p.write_bytes(b"\xff" * 256)
+    assert cli.main(["check-file", str(p)]) == 1
+    err = _err_line(capsys)
+    assert "erased flash?" in err and "a calibration is JSON" in err and "A log is CSV" not in err
+    log, _ = _sim(tmp_path, "--poses", "12")
+    bad = tmp_path / "odr.csv"
+    bad.write_text(open(log).read().replace("# accel_odr_hz: 238", "# accel_odr_hz: abc"))
+    assert cli.main(["check-file", str(bad)]) == 1
+    assert "e.g. '# accel_odr_hz: 119'" in _err_line(capsys)
+
+
+def test_pull_names_the_units_fit_will_use(tmp_path):
+    """Review 3: pull, check-file and fit agree on a log without unit lines."""
+    from dipcal.commands import pull
+    log, _ = _sim(tmp_path, "--poses", "12", "--units", "m/s2,uT")
+    data = open(_headerless(tmp_path, log), "rb").read()
+    said = []
+    pull.save_log(data, str(tmp_path / "got.csv"), "board:/log.csv", say=said.append)
+    assert "accel m/s2, mag uT" in said[0] and any("states no units" in s for s in said)

@@ -4,7 +4,9 @@ Reads dipcal logs, MotionCal ``Raw:`` serial captures or plain 6/9-column stream
 detected per file, ``--format`` forces one; ``dipcal.poses``), fits with the ``exact``
 method (default) or the paper's gradient descent, writes the calibration (format v1)
 and prints a short summary.  An existing calibration is never replaced by a fit that
-failed or whose verdict is ``poor`` (unless --force); an input is never the output.
+failed or whose verdict is ``poor`` (unless --force); an input is never the output.  A poor
+fit exits 1; it is written (for inspection, not for use) only where it replaces no
+calibration, or with --force.
 
 Example::
 
@@ -12,15 +14,16 @@ Example::
     $ dipcal fit motioncal_capture.txt -o cal.json --sensor lsm9ds1 --lat 52.2 --lon 0.1
 """
 
-import inspect
+import argparse
 import os
 import sys
+import time
 
 from dipcal import files, poses, wmm
-from dipcal.cli import number
+from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
 from dipcal.export.disturbance import thresholds
-from dipcal.solver import core
+from dipcal.solver import core, paper
 
 _META_NUM = ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
 
@@ -30,8 +33,15 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True, metavar="CALIB.json", help="calibration to write")
     p.add_argument("--format", choices=poses.FORMATS, default=None,
                    help="force the log format (default: detected per file)")
+    p.add_argument("--units", type=_units_arg, default=None, metavar="A,M",
+                   help="units of every log, e.g. m/s2,uT (accel g, m/s2 or counts; mag gauss, uT or "
+                        "counts); default: the log's unit lines, else inferred from the readings' size")
     p.add_argument("--method", choices=("exact", "paper"), default="exact",
                    help="exact: Eq. 13 by Levenberg-Marquardt (default); paper: Eq. 14 gradient descent")
+    p.add_argument("--max-iter", type=number("--max-iter", 1, 1e9, integer=True), default=None, metavar="N",
+                   help="iteration limit (paper: of the gradient descent, default %d)" % paper.MAX_ITER)
+    p.add_argument("--max-time", type=number("--max-time", 0, 86400), default=None, metavar="S",
+                   help="time limit of the paper method, s (default %g)" % paper.MAX_TIME_S)
     p.add_argument("--lat", type=number("latitude", -90, 90), help="latitude, deg (north +), for the WMM dip")
     p.add_argument("--lon", type=number("longitude", -180, 180), help="longitude, deg (east +)")
     p.add_argument("--alt", type=number("altitude (km)", -1, 850), default=0.0,
@@ -43,6 +53,15 @@ def add_arguments(p):
     p.add_argument("--no-robust", action="store_true", help="keep every row (no outlier rejection)")
     p.add_argument("--force", action="store_true",
                    help="overwrite CALIB.json even with a poor fit, or when it is not a calibration")
+
+
+def _units_arg(text):
+    from dipcal_model import logfile
+    parts = text.split(",")
+    if len(parts) != 2 or parts[0] not in logfile.ACCEL_UNITS or parts[1] not in logfile.MAG_UNITS:
+        raise argparse.ArgumentTypeError("%r is not A,M with A one of %s and M one of %s (e.g. m/s2,uT)"
+                                         % (text, ", ".join(logfile.ACCEL_UNITS), ", ".join(logfile.MAG_UNITS)))
+    return tuple(parts)
 
 
 def _ranges(meta, units):
@@ -75,50 +94,39 @@ def _check_replace(path, force):
                           "replace it" % path)
 
 
-def _progress():
-    """A progress callback for a solver that reports progress: one line on a terminal's
-    stderr, rewritten in place (nothing when stderr is a file or a pipe)."""
-    if not sys.stderr.isatty():
-        return None
+def progress_line(method, iteration, cost, elapsed_s, limit_s=None):
+    """'paper: iteration 7040, cost 0.7913, 12 s of 60 s limit'."""
+    text = "%s: iteration %d, cost %.4g, %.0f s" % (method, iteration, cost, elapsed_s)
+    return text + (" of %.0f s limit" % limit_s if limit_s is not None else "")
 
-    def show(*args, **kw):
-        if len(args) == 1 and isinstance(args[0], dict):
-            kw, args = dict(args[0], **kw), ()
-        if len(args) == 1 and isinstance(args[0], str):
-            text = args[0]
-        else:
-            text = ", ".join(["%.6g" % a if isinstance(a, float) else str(a) for a in args]
-                             + ["%s %s" % (k, ("%.6g" % v) if isinstance(v, float) else v) for k, v in kw.items()])
-        sys.stderr.write("\r  fitting: %-66s" % text[:66])
-        sys.stderr.flush()
+
+def _progress(method, limit_s, stream=None):
+    """A progress callback(iteration, cost): one line on a terminal's stderr, rewritten in
+    place (nothing when stderr is a file or a pipe)."""
+    stream = stream or sys.stderr
+    if not stream.isatty():
+        return None
+    t0 = time.perf_counter()
+
+    def show(iteration, cost):
+        text = progress_line(method, iteration, cost, time.perf_counter() - t0, limit_s)
+        stream.write("\r  %-72s" % text[:72])
+        stream.flush()
     return show
 
 
-def _fit_kwargs(P):
-    """Pass ``groups``/``where`` to a solver that takes them, else per-row labels (older solver)."""
-    params = inspect.signature(core.fit).parameters
-    kw = {}
-    if "progress" in params:
-        kw["progress"] = _progress()
-    if "groups" in params:
-        kw["groups"] = P.groups
-    if "where" in params:
-        kw["where"] = P.where
-    else:
-        kw["labels"] = P.labels()
-    return kw
-
-
 def run(args):
-    files.check_output(args.output, inputs=args.logs, what="calibration")
-    _check_replace(args.output, args.force)
     if (args.lat is None) != (args.lon is None):
-        raise DipcalError("give both --lat and --lon (or --dip DEG)")
+        raise DipcalError("give both --lat and --lon (or --dip DEG)", EXIT_USAGE)
     if args.lat is not None and args.dip is not None:
-        raise DipcalError("give either --lat/--lon or --dip, not both")
-    P = poses.load(args.logs, args.format)
+        raise DipcalError("give either --lat/--lon or --dip, not both", EXIT_USAGE)
+    files.check_output(args.output, inputs=args.logs, force=True, what="calibration")   # replacing: below
+    _check_replace(args.output, args.force)
+    P = poses.load(args.logs, args.format, args.units)
     for w in P.warnings():
         print("warning: " + w)
+    for n in P.notes:
+        print("note: " + n)
     units = P.units
     meta = P.meta
     for k in range(len(P.paths)):
@@ -150,13 +158,16 @@ def run(args):
     for k in _META_NUM:
         if k in meta:
             sensor_meta[k] = meta[k]
-    kw = _fit_kwargs(P)
+    limit_s = None
+    if args.method == "paper":
+        limit_s = args.max_time if args.max_time is not None else paper.MAX_TIME_S
+    kw = {"progress": _progress(args.method, limit_s), "max_iter": args.max_iter, "max_time_s": args.max_time}
     try:
         try:
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
                            sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
                            robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                           sensor_meta=sensor_meta, **kw)
+                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, **kw)
         finally:
             if kw.get("progress") is not None:
                 sys.stderr.write("\r%78s\r" % "")
@@ -165,11 +176,6 @@ def run(args):
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
-    # outliers as records {file, line, pose, reason, row} (an older solver files them by label)
-    recs = [poses.structured_outlier(o, P) for o in (res.outliers or [])]
-    res.outliers = recs
-    if isinstance(cal.get("solver"), dict) and "outliers" in cal["solver"]:
-        cal["solver"]["outliers"] = [poses.structured_outlier(o, P) for o in cal["solver"]["outliers"]]
     # per-term disturbance thresholds for the board's flags (issue 11)
     cal["disturbance"] = thresholds(q)
     if exp is not None:
@@ -179,6 +185,10 @@ def run(args):
                           % (q["reason"], args.output))
     files.write_calibration(args.output, cal, inputs=args.logs)
     _summary(args, res, dip, dip_source)
+    if q["verdict"] == "poor":
+        # written so that it can be inspected (report, the numbers above), but the command failed
+        raise DipcalError("the fit is poor (%s): %s written for inspection; not for use"
+                          % (q["reason"].split("; ")[0], args.output))
 
 
 def _fmt_mat(M):
@@ -191,6 +201,8 @@ def _summary(args, res, dip, dip_source):
     u = cal["units"]
     print("%s: %s fit of %d rows (%d used) in %d iterations, %.3f s"
           % (args.output, res.method, cal["solver"]["rows"], q["rows_used"], res.nit, res.time_s))
+    if res.status <= 0:
+        print("  NOT CONVERGED: %s" % res.message)
     for line in res.notes:
         print("  " + line)
     print("  accel T (%s) %s  h %s" % (u["accel"], _fmt_mat(cal["accel"]["T"]),

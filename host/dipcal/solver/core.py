@@ -29,9 +29,10 @@ Stages (each a function of this module, in this order):
 3. ``axes`` -- the axis map and the field sign.  A known map (``sensor``) is used; the
    data's own detection (``init.detect_axes``) is then a check that adds a note with numbers.
    Without a known map the detection decides, and the field sign needs the expected dip.
-4. ``weights`` -- lambda_a = 1/sigma_a^2, lambda_m = 1/sigma_m^2 per row, lambda_al from the
-   robust spread of the dip residuals beyond what sensor noise explains (floored at 1 % of
-   the propagated part): the maximum-likelihood weights.
+4. ``weights_stage`` (``weights`` is ``fit``'s parameter) -- lambda_a = 1/sigma_a^2,
+   lambda_m = 1/sigma_m^2 per row, lambda_al from the robust spread of the dip residuals
+   beyond what sensor noise explains (floored at 1 % of the propagated part): the
+   maximum-likelihood weights.
 5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
    least squares: each row's residual (gravity magnitude, field magnitude, dip), standardised
    by its noise and by the robust scale of all rows (median of t^2 over chi2_3's median,
@@ -77,9 +78,13 @@ MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular valu
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
                           # the gap is small, which no clean session shows: gap >= 15)
 MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
+# |y| at most this fraction of the log's typical reading is a failed read (zeros, 1e-300);
+# ``dipcal.poses`` drops such rows when it reads a log, this module again for library callers
+ZERO_REL = {"accelerometer": 1e-3, "magnetometer": 1e-6}
 G0 = 9.80665
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}
 FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
+MAX_SCALE_RATIO = 2.0     # fitted gravity (field) against the readings' size: beyond, a wrong fit
 
 
 class FitData:
@@ -107,22 +112,31 @@ class FitData:
         raise AttributeError(name)
 
 
-# --------------------------------------------------------------------------- rows
+# --------------------------------------------------------------------------- helpers of stage 1:
+# outlier records, row norms, saturation, the unit and scale checks, noise from sd and n
 def _where_record(d, i, reason):
+    """The outlier record of row i: {file, line, pose, reason, row}."""
     i = int(i)
     if d.where_fn is not None:
         w = dict(d.where_fn(i) or {})
     else:
         g = d.groups_given
         w = {"file": None, "line": i + 1, "pose": int(g[i]) if g is not None and g[i] >= 0 else None}
-    rec = {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
-    if d.labels is not None and d.where_fn is None:
-        rec["where"] = str(d.labels[i])
-    else:
-        f, ln, p = rec["file"], rec["line"], rec["pose"]
-        s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
-        rec["where"] = s + (" (pose %s)" % p if p is not None else "")
-    return rec
+    return {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
+
+
+def _where_text(d, i):
+    """'s.csv:12 (pose 3)', or 'row 12' without a file, for messages."""
+    rec = _where_record(d, i, "")
+    f, ln, p = rec["file"], rec["line"], rec["pose"]
+    s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
+    return s + (" (pose %s)" % p if p is not None else "")
+
+
+def zero_majority(what, k, n):
+    """The message for a sensor that reads zero in most rows (k of n)."""
+    return ("the %s reads zero in %d of %d rows: is it connected and enabled? (check the wiring, the I2C "
+            "address and the logger's sensor setup)" % (what, k, n))
 
 
 def _drop(d, mask, reason_of):
@@ -171,7 +185,7 @@ def _units_check(d):
         i, j = rows[int(np.argmin(na))], rows[int(np.argmax(na))]
         raise FitError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
                        "log, or the board was moving; record still poses in one unit"
-                       % (na.min(), _where_record(d, i, "")["where"], na.max(), _where_record(d, j, "")["where"]))
+                       % (na.min(), _where_text(d, i), na.max(), _where_text(d, j)))
     if ua in ACCEL_MAG:
         ratio = med / ACCEL_MAG[ua]
         if not (0.75 < ratio < 1.33):
@@ -196,6 +210,21 @@ def field_units_check(field, unit):
                    % (field, unit, lo, hi, unit, "; the unit is probably " + guess[0] if guess else ""))
 
 
+def scale_check(cal, sa, sm):
+    """An ellipsoid whose size is off by more than MAX_SCALE_RATIO from the readings' own
+    (gravity against the median |y_a|, the field against the RMS spread of y_m about their
+    mean, which a sphere of directions puts at the field's radius) is a fit that went
+    wrong, not a calibration."""
+    u = cal["units"]
+    for what, fitted, data, unit in (("gravity", cal["gravity"], sa, u["accel"]),
+                                     ("field", cal["field"], sm, u["mag"])):
+        r = fitted / data
+        if not (1.0 / MAX_SCALE_RATIO <= r <= MAX_SCALE_RATIO):
+            raise FitError("the fit went wrong: its %s is %.4g %s but the readings are of size %.4g (%.2gx): "
+                           "the poses do not hold still; hold the board still at each orientation "
+                           "(the 12-pose plan)" % (what, fitted, unit, data, r))
+
+
 def _noise_from_sd(sd, n, scale, N):
     """Per-row noise of a pose mean (normalised units): sqrt(mean sd^2 / n) / scale."""
     if sd is None:
@@ -205,7 +234,8 @@ def _noise_from_sd(sd, n, scale, N):
     if sd.shape != (N, 3) or n.shape != (N,) or not np.all(np.isfinite(sd)) or np.any(~np.isfinite(n)) \
             or np.any(n < 2):
         return None
-    var = np.mean((sd / scale) ** 2, 1) / n
+    with np.errstate(over="ignore", under="ignore"):      # sd of 1e308: refused just below
+        var = np.mean((sd / scale) ** 2, 1) / n
     if not np.all(np.isfinite(var)) or np.any(var > 1.0) or np.any((var > 0) & (var < 1e-24)):
         return None                  # sd or n beyond anything a sensor gives: not used
     if np.any(var <= 0):
@@ -228,11 +258,10 @@ def prepare(d):
         # a failed I2C read logs zeros (or denormal garbage): |y| far below the log's own
         # typical reading; such rows are dropped and listed, and a log of them refused
         k0 = int(d.keep.sum())
-        for nn, what, rel in ((na, "accelerometer", 1e-3), (nm, "magnetometer", 1e-6)):
-            zero = d.keep & (nn <= rel * float(np.max(nn[d.keep])))
+        for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
+            zero = d.keep & (nn <= ZERO_REL[what] * float(np.max(nn[d.keep])))
             if zero.sum() > 0.5 * k0:
-                raise FitError("the %s reads zero in %d of %d rows: is it connected and enabled? (check the "
-                               "wiring, the I2C address and the logger's sensor setup)" % (what, zero.sum(), k0))
+                raise FitError(zero_majority(what, int(zero.sum()), k0))
             _drop(d, zero, lambda i, what=what: "%s reads zero (a failed sensor read?)" % what)
     for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
         if d.keep.any():
@@ -249,7 +278,7 @@ def prepare(d):
                 raise FitError("%d of %d rows saturate the %s%s (first: %s, %s): set a larger full-scale "
                                "range and record again"
                                % (sat.sum(), d.keep.sum(), what, " at +-%g %s" % (fs, d.units[j]) if fs else "",
-                                  _where_record(d, first, "")["where"], " ".join("%.4g" % v for v in Y[first])))
+                                  _where_text(d, first), " ".join("%.4g" % v for v in Y[first])))
             _drop(d, sat, lambda i, what=what: "%s saturated" % what)
     if d.keep.sum() < MIN_ROWS:
         raise FitError("only %d usable rows: record at least 12 still orientations (see the 12-pose plan)"
@@ -344,6 +373,7 @@ def _groups(d):
     wa = segments.within_noise(d.Ya, gi)
     wm = segments.within_noise(d.Ym, gi)
     d.within = (wa, wm) if wa and wm else None
+    d.moving = _loose_groups(d, gi)          # before the in-group drop, which may take whole poses
     if d.robust and d.within is not None:
         z = segments.gross_z(int(d.keep.sum()), k=3)
         rows, t, which = segments.in_group_outliers(d.Ya, d.Ym, gi, wa, wm, z)
@@ -352,7 +382,33 @@ def _groups(d):
         m = np.zeros(d.N0, bool)
         m[rows] = True
         _drop(d, m, lambda i: why[int(i)])
-    d.gi = segments.GroupIndex(g, d.keep)
+    dropped = d.robust and d.within is not None and len(rows)
+    d.gi = segments.GroupIndex(g, d.keep) if dropped else gi
+    d.loose = _loose_groups(d, d.gi) if dropped else d.moving
+
+
+def _loose_groups(d, gi):
+    """(G,) bool: the groups of ``gi`` whose samples scatter beyond LOOSE_GROUP x the pooled
+    noise (moving in the pose, or two poses under one id); None without a within-group noise."""
+    if d.within is None or not np.any(gi.counts >= 2):
+        return None
+    rows = gi.rows()
+    g = gi.gid[rows]
+    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
+        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
+    dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
+    ratio = np.bincount(g, res2, minlength=gi.G) / dof
+    return (gi.counts >= 2) & (ratio > LOOSE_GROUP)
+
+
+def motion_hint(d, message=""):
+    """'; N of G poses were moving: ...' when the pose groups showed motion, else ''
+    (the advice left out when ``message`` already gives it)."""
+    loose = d.root.__dict__.get("moving")
+    if loose is None or not loose.any():
+        return ""
+    return "; %d of %d poses were moving%s" % (int(loose.sum()), len(loose), "" if "hold the board still"
+                                               in message else ": hold the board still at each pose")
 
 
 def to_pose_means(d):
@@ -372,11 +428,7 @@ def to_pose_means(d):
     # poses under one id) is not averaged: its rows stay units of their own
     rows = gi.rows()
     g = gi.gid[rows]
-    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
-        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
-    dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
-    ratio = np.bincount(g, res2, minlength=gi.G) / dof
-    loose = (gi.counts >= 2) & (ratio > LOOSE_GROUP)
+    loose = d.loose
     if loose.any():
         groups = d.groups.copy()
         groups[rows[loose[g]]] = -1
@@ -596,7 +648,8 @@ def _run_exact(d, st, idx, lam, loose=False):
             d.progress(base + it, c)
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
-    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
+    limit = d.max_iter if d.method == "exact" else None      # (paper: max_iter is the descent's)
+    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=limit or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
                           callback=cb)
     d.time_s += res.time_s
@@ -642,7 +695,7 @@ def _full(lam, rows, N0):
     return out
 
 
-def weights(d):
+def weights_stage(d):
     """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
     idx = np.nonzero(d.keep & ~d.screened)[0]
     st0 = _state0(d, idx)
@@ -818,6 +871,7 @@ def calibration(d):
     """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
     st, idx, result = d.st, d.idx, d.result
     cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
+    scale_check(cal, d.sa, d.sm)
     field_units_check(cal["field"], d.units[1])
     # rows the fine fit left out: their reason from the final fit
     fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
@@ -869,6 +923,12 @@ def calibration(d):
         qual["reason"] = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well "
                           "under 1 %%): the board was moving; hold it still at each orientation, or turn it slowly "
                           "and smoothly; " % (100.0 * scatter) + qual["reason"])
+    if int(result.status) <= 0:
+        # stopped by a limit (iterations, time, the caller): the numbers are not the optimum
+        qual["converged"] = False
+        if qual["verdict"] == "good":
+            qual["verdict"] = "usable"
+        qual["reason"] = "not converged (%s); " % result.message + qual["reason"]
     w = d.irls["w"]
     wk = w[d.keep]
     robust_rec = None
@@ -905,7 +965,7 @@ def calibration(d):
     res.std_errors = qual.get("std_errors")
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row", "where")} for o in d.outliers]
+    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row")} for o in d.outliers]
     n_rows = d.root.N0
     rows_used = int(len(idx)) if d.rows_of is None else int(sum(len(d.rows_of[j]) for j in idx))
     cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
@@ -922,7 +982,7 @@ def calibration(d):
 # --------------------------------------------------------------------------- the pipeline
 def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
         sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
-        expected_field=None, sensor_meta=None, progress=None, labels=None, noise=None, weights=None,
+        expected_field=None, sensor_meta=None, progress=None, noise=None, weights=None,
         max_iter=None, tol=None, max_time_s=None, verbose=False):
     """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
 
@@ -933,12 +993,14 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     noise=(sigma_a, sigma_m) per row in input units.  groups: (N,) int pose-group ids
     (>= 0; -1 = row in no known pose); None or all -1: still segments are found in the data.
     where: callable where(i) -> {"file", "line", "pose"} naming row i in outlier records
-    (default: file None, line i + 1, pose = groups[i]); labels: per-row display strings
-    (fallback for older callers; ``where`` wins).  weights: dict of explicit lambdas (keys
+    (default: file None, line i + 1, pose = groups[i]).  weights: dict of explicit lambdas (keys
     a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
     ones.  ranges: full scale (accel, mag) in input units for the saturation check.
-    progress: callable(iteration, cost), called during the optimisation.  max_time_s: the
-    paper method's wall-clock limit (default ``paper.MAX_TIME_S``).
+    progress: callable(iteration, cost), called during the optimisation.  max_iter: the
+    method's iteration limit (exact: each LM solve; paper: the gradient descent, default
+    ``paper.MAX_ITER``); max_time_s: the paper method's wall-clock limit (default
+    ``paper.MAX_TIME_S``).  A fit stopped by a limit (status <= 0) is rated at best
+    "usable", its reason starting "not converged (message)".
 
     Returns a FitResult (``calibration``, ``quality``, ``outliers``, ``notes``, ``status``,
     ``message``, ``cost_history``, ``nit``, ``time_s``, ``method``, ``weights``,
@@ -955,24 +1017,24 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
         g = np.asarray(groups).astype(int).reshape(-1)
         if g.shape != (len(Ya),):
             raise FitError("groups must have one id per row (%d), not %d" % (len(Ya), g.size))
-    if labels is not None and len(labels) != len(Ya):
-        labels = None
     d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
                 sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
-                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress, labels=labels,
+                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
                 noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
     t0 = time.perf_counter()
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+    try:
         prepare(d)
         d = to_pose_means(d)
         for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
             stage(d)
         res = calibration(d)
+    except FitError as e:
+        hint = motion_hint(d, str(e))
+        if not hint:
+            raise
+        raise FitError(str(e) + hint) from None
     res.wall_s = time.perf_counter() - t0
     return res
-
-
-weights_stage = weights
 
 
 def history_points(history, max_points=HISTORY_POINTS):
