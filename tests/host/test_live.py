@@ -213,17 +213,22 @@ def test_live_sim_json_tracks_the_scripted_hand():
     rate = (len(ups) - 1) / span_s
     assert 10.0 <= rate <= 20.0, rate
     held = _holds_ok(ups)
-    seen = set()
+    seen = {}
     events = {"magnet": [], "push": []}
     for u, (h, p, rr, event) in held:
         if event:
             events[event].append(u)
             continue
-        assert _diff(u["heading_deg"], h) < 1.0, (u, h)
+        # one update is the mean of 4 samples and carries the sensor's noise (about 0.4 deg
+        # of heading): each within 2.5 deg, and each pose's median within 1 deg (below)
+        assert _diff(u["heading_deg"], h) < 2.5, (u, h)
         assert abs(u["pitch_deg"] - p) < 1.0 and abs(u["roll_deg"] - rr) < 1.0, (u, p, rr)
         assert u["disturbed"] is False, u
-        seen.add((h, p, rr))
+        seen.setdefault((h, p, rr), []).append(((u["heading_deg"] - h + 180.0) % 360.0) - 180.0)
     assert len(seen) == 11, seen          # the whole tour's clean holds
+    for pose, errs in seen.items():       # heading within 1 deg at every known pose
+        errs.sort()
+        assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
     assert len(held) > 300                # 2 s of each 3 s hold (margins) at 15 Hz
     # the flags: a magnet waved nearby reads magnetic (most of the time: its field sweeps
     # through directions that barely change |b| and dip), a push reads motion, always
