@@ -219,8 +219,8 @@ def test_live_sim_json_tracks_the_scripted_hand():
         if event:
             events[event].append(u)
             continue
-        # one update is the mean of 4 samples and carries the sensor's noise (about 0.4 deg
-        # of heading): each within 2.5 deg, and each pose's median within 1 deg (below)
+        # one update is the mean of only 4 samples and carries the sensor's noise (one was
+        # 1.04 deg off in a fresh-clone run): each within 2.5 deg, each pose's median within 1 deg
         assert _diff(u["heading_deg"], h) < 2.5, (u, h)
         assert abs(u["pitch_deg"] - p) < 1.0 and abs(u["roll_deg"] - rr) < 1.0, (u, p, rr)
         assert u["disturbed"] is False, u
