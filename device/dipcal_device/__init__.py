@@ -8,7 +8,7 @@ Load a calibration from flash and apply it in real time::
     print(cal.heading_deg(), cal.dip_deg())
 """
 
-__version__ = "0.1.0"
+from dipcal_model import __version__  # noqa: F401  (one version string, installed beside it)
 
 
 def loaded(names):

@@ -100,8 +100,9 @@ def test_one_version_string():
         assert json.load(fh)["version"] == dipcal_model.__version__
     # the board package must agree (it is installed next to dipcal_model on the board)
     assert dipcal_device.__version__ == dipcal_model.__version__
-    with open(os.path.join(root, "host", "dipcal", "__init__.py")) as fh:
-        assert not re.search(r"__version__\s*=\s*['\"]", fh.read())
+    for init in (("host", "dipcal"), ("device", "dipcal_device")):
+        with open(os.path.join(root, *init, "__init__.py")) as fh:
+            assert not re.search(r"__version__\s*=\s*['\"]", fh.read()), init
 
 
 def test_check_file_reads_other_formats_like_fit(tmp_path):
