@@ -15,9 +15,7 @@ import time
 import numpy as np
 
 from dipcal.errors import DipcalError
-
-# Athens, where the paper's data were taken.
-LAT, LON, ALT_KM = 37.98, 23.73, 0.1
+from dipcal.simboard.steps import LAT, LON, run_cli as _cli
 
 
 def add_arguments(p):
@@ -30,15 +28,6 @@ def add_arguments(p):
 
 def _step(n, text):
     print("\n== %d. %s" % (n, text), flush=True)
-
-
-def _cli(*argv):
-    from dipcal import cli
-    code = cli.main([str(a) for a in argv])
-    if code == cli.EXIT_INTERRUPTED:
-        raise KeyboardInterrupt
-    if code != 0:
-        raise DipcalError("demo step `dipcal %s` failed (exit %d)" % (" ".join(map(str, argv)), code))
 
 
 def naive_calibration(truth):
@@ -72,8 +61,8 @@ def parameter_table(fitted, truth):
 
 
 def run(args):
-    from dipcal import files, simulate, wmm
-    from dipcal.simboard import SimBoard
+    from dipcal import files, simulate
+    from dipcal.simboard import SimBoard, steps
 
     t_start = time.monotonic()
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -82,11 +71,8 @@ def run(args):
         raise DipcalError("%s exists and is not empty; give another --dir" % folder)
     os.makedirs(folder, exist_ok=True)
     today = datetime.date.today()
-    exp = wmm.expected(LAT, LON, ALT_KM, today)
-    truth = simulate.make_truth(args.seed, accel_range_g=4, mag_range_gauss=4, dip_deg=exp.dip_deg,
-                                field_gauss=exp.field_gauss)
+    truth, exp = steps.make_truth(folder, args.seed, today)
     truth_path = os.path.join(folder, "truth.json")
-    files.write_calibration(truth_path, truth)
     print("dipcal demo: every file goes to %s" % folder)
     print("simulated LSM9DS1 at %.2f N %.2f E (WMM2025 dip %.2f deg, %.3f gauss), true errors in %s"
           % (LAT, LON, exp.dip_deg, exp.field_gauss, truth_path))
@@ -102,7 +88,7 @@ def run(args):
         _step(2, "dipcal record: the guided session (a scripted hand turns the board)")
         _cli("record", "--port", board.port, "--plan", args.plan, "-o", log)
         _step(3, "dipcal fit")
-        _cli("fit", log, "-o", cal, "--lat", LAT, "--lon", LON, "--alt", ALT_KM, "--date", today.isoformat())
+        steps.fit(log, cal, today)
         _step(4, "dipcal report")
         _cli("report", cal, log, "-o", report)
         _step(5, "dipcal push: the calibration onto the board, checked there")
@@ -129,6 +115,15 @@ def run(args):
     print("heading error before calibration: %.2f deg RMS" % before["heading_rms_deg"])
     print("heading error after calibration: %.2f deg RMS" % after["heading_rms_deg"])
     if getattr(args, "live", False):
-        from dipcal.live.sim import demo_live
         return demo_live(folder, truth, args.seed)
     return 0
+
+
+def demo_live(folder, truth, seed=2026, seconds=None):
+    """The end of ``dipcal demo --live``: the live view (terminal and page) on the demo's board."""
+    import argparse
+    from dipcal.commands import live
+    args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
+                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed)
+    print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
+    return live.run(args, folder=folder, truth=truth)

@@ -23,21 +23,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def calibrate(folder, seed=2026, say=print):
     """The demo's steps on a fresh simulated board in ``folder``; returns (truth, calibration path)."""
-    from dipcal import files, simulate, wmm
-    from dipcal.commands.demo import ALT_KM, LAT, LON, _cli
-    from dipcal.simboard import SimBoard
+    from dipcal.simboard import SimBoard, steps
+    _cli = steps.run_cli
     today = datetime.date.today()
-    exp = wmm.expected(LAT, LON, ALT_KM, today)
-    truth = simulate.make_truth(seed, accel_range_g=4, mag_range_gauss=4, dip_deg=exp.dip_deg,
-                                field_gauss=exp.field_gauss)
-    files.write_calibration(os.path.join(folder, "truth.json"), truth)
+    truth, _ = steps.make_truth(folder, seed, today)
     log = os.path.join(folder, "poses.csv")
     cal = os.path.join(folder, "calibration.json")
     with SimBoard(folder, truth, plan="12", seed=seed, hold_ms=1500, move_ms=400, first_hold_ms=2000) as board:
         say("calibrating the simulated board first (install, record 12 poses, fit, push: about a minute)")
         _cli("install", "--port", board.port)
         _cli("record", "--port", board.port, "--plan", "12", "-o", log)
-        _cli("fit", log, "-o", cal, "--lat", LAT, "--lon", LON, "--alt", ALT_KM, "--date", today.isoformat())
+        steps.fit(log, cal, today)
         _cli("push", cal, "--port", board.port)
     return truth, cal
 
@@ -68,12 +64,3 @@ class LiveBoard:
         self.board.stop()
         return False
 
-
-def demo_live(folder, truth, seed=2026, seconds=None):
-    """The end of ``dipcal demo --live``: the live view (terminal and page) on the demo's board."""
-    import argparse
-    from dipcal.commands import live
-    args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
-                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed)
-    print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
-    return live.run(args, folder=folder, truth=truth)
