@@ -283,10 +283,13 @@ QUOTES = [
     (RB, r"the robust scatter of \\\|g\\\| in the used rows is > (\d+) %", lambda: 100 * core.MOTION_SCATTER, num),
     (RB, r"\| status \| meaning \| \|---\|---\| ((?:\| -?\d+ \| [^|]+ \| )+)",
      lambda: tuple(sorted(lm.TERMINATION_MESSAGES)), _statuses),
-    (RB, r"status table: (\d+) for the ([\d,]+)-iteration limit, (\d+) gradient, (\d+) window ftol, (\d+) line "
-         r"search failed, and (-\d+) for the `MAX_TIME_S` = (\d+) s",
-     lambda: (0, paper.MAX_ITER, 1, 2, 4, -2, paper.MAX_TIME_S)
-     if sorted(paper.TERMINATION_MESSAGES) == [-2, 0, 1, 2, 4] else "other statuses", num),
+    (RB, r"codes of its own where its stopping reasons differ: (\d+)\s+gradient, (\d+) window ftol, (\d+) line search "
+         r"failed, (\d+) for the ([\d,]+)-iteration limit and (-\d+) for\s+the `MAX_TIME_S` = (\d+) s",
+     lambda: (1, 5, 6, 0, paper.MAX_ITER, -2, paper.MAX_TIME_S)
+     if paper.TERMINATION_MESSAGES is lm.TERMINATION_MESSAGES
+     and [k for k in (1, 5, 6, 0, -2) if k in lm.TERMINATION_MESSAGES] == [1, 5, 6, 0, -2]
+     and "gradient" in lm.TERMINATION_MESSAGES[1] and "window" in lm.TERMINATION_MESSAGES[5]
+     and "line search" in lm.TERMINATION_MESSAGES[6] else "other statuses", num),
     (RB, r"time limit reached before convergence \((\d+) s", lambda: paper.MAX_TIME_S, num),
     (RB, r"`progress\(iteration, cost\)` is called every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
     (RB, r"wall-clock limit \(default (\d+) s\)",
