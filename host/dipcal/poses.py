@@ -128,8 +128,12 @@ class _Labels:
 def structured_outlier(o, poses):
     """An outlier record as ``{file, line, pose, reason, row}``: unchanged when it already is
     one, converted when it is an older ``{"where": label, "reason"}`` whose label is a RowLabel."""
-    if not isinstance(o, dict) or ("file" in o and "line" in o):
+    if not isinstance(o, dict):
         return o
+    if "file" in o and "line" in o:
+        # already one (extra keys such as the solver's display label "where" are not stored)
+        keys = ("file", "line", "pose", "reason", "row")
+        return o if len(o) == len(keys) and all(k in o for k in keys) else {k: o.get(k) for k in keys}
     w = o.get("where")
     if isinstance(w, RowLabel) and w.row is not None:
         rec = poses.where(w.row)
