@@ -37,6 +37,7 @@ from dipcal.solver import gauge, lm
 from dipcal.solver.result import FitResult
 
 NG = 22          # global unknowns
+CHUNK = 1 << 12  # samples per block of the fast path's O(N) loops (stays in cache)
 SLICE_A = slice(0, 9)
 SLICE_M = slice(9, 18)
 SLICE_L = slice(18, 22)
@@ -470,58 +471,27 @@ class Problem:
         return float(self.wa2 @ _dot_cm(ea, ea) + self.wm2 @ _dot_cm(em, em) + self.wl2 @ (s * s))
 
     def system(self, x, res):
-        """Everything of the step at x (with its residuals res) that does not depend on mu."""
+        """Everything of the step at x (with its residuals res) that does not depend on mu.
+        The O(N) work runs over blocks of ``CHUNK`` samples (temporaries stay in cache and
+        memory stays O(CHUNK)); the per-sample parts are written into (3,N)/(N,) arrays."""
         N = self.N
         Ha, va, G, vm, R, d, F, M = x
-        ea, em, s, RM = res
-        wl, wa2, wm2 = self.wl, self.wa2, self.wm2
-        PT = self.P.T
-        RtF = R.T @ F
-        fr = d - s                                   # f . R m
-        af = F * fr
-        af -= RM
-        af *= wl                                     # -wl Pi_f R m
-        am = M * fr
-        am -= RtF
-        am *= wl                                     # -wl Pi_m R^T f
+        af = np.empty((3, N))
+        am = np.empty((3, N))
+        gf = np.empty((3, N))
+        gm = np.empty((3, N))
         Bl = np.empty((4, N))
-        Bl[0:3] = _cross_cm(RM, F)
-        Bl[0:3] *= -wl
-        Bl[3] = wl
-        rl = wl * s
-        # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
-        gf = ea - F * _dot_cm(F, ea)
-        gf *= wa2
-        gf += af * rl
-        gm = em - M * _dot_cm(M, em)
-        gm *= wm2
-        gm += am * rl
-        gg = np.empty(NG)
-        rwa = ea * wa2
-        rwm = em * wm2
-        gg[SLICE_A] = _bt_sum(self.ya, rwa, rwa)
-        gg[SLICE_M] = _bt_sum(self.ym, PT @ rwm, rwm)
-        gg[SLICE_L] = Bl @ rl
-        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
-        c = 1.0 / (1.0 + ag)
-        # sum W^T U^-1 W
-        buf = np.empty((9, N))
-        _bt_rows(buf, self.ya, F * self.wa, F * self.wa)
-        PA = buf @ buf.T
-        Mw = M * self.wm
-        _bt_rows(buf, self.ym, PT @ Mw, Mw)
-        PM = buf @ buf.T
-        sc = np.sqrt(c)
-        Yc = np.empty((NG, N))                       # sqrt(c) Y
-        afc = af * sc
-        amc = am * sc
-        _bt_rows(Yc[SLICE_A], self.ya, afc, afc)
-        _bt_rows(Yc[SLICE_M], self.ym, PT @ amc, amc)
-        np.multiply(Bl, ag * sc, out=Yc[SLICE_L])
-        X = Yc @ (Bl / sc).T
-        SW = -(Yc @ Yc.T)
-        SW[SLICE_A, SLICE_A] += self.VA - PA
-        SW[SLICE_M, SLICE_M] += self.VM - PM
+        c = np.empty(N)
+        gg = np.zeros(NG)
+        SW = np.zeros((NG, NG))
+        VL = np.zeros((4, 4))
+        X = np.zeros((NG, 4))
+        r0 = np.zeros(NG)
+        for lo in range(0, N, CHUNK):
+            sl = slice(lo, min(N, lo + CHUNK))
+            self._system_chunk(sl, x, res, af, am, gf, gm, Bl, c, gg, SW, X, VL, r0)
+        SW[SLICE_A, SLICE_A] += self.VA
+        SW[SLICE_M, SLICE_M] += self.VM
         SW[SLICE_A, SLICE_L] += X[SLICE_A]
         SW[SLICE_L, SLICE_A] += X[SLICE_A].T
         SW[SLICE_M, SLICE_L] += X[SLICE_M]
@@ -530,24 +500,87 @@ class Problem:
         V = np.zeros((NG, NG))
         V[SLICE_A, SLICE_A] = self.VA
         V[SLICE_M, SLICE_M] = self.VM
-        V[SLICE_L, SLICE_L] = Bl @ Bl.T
+        V[SLICE_L, SLICE_L] = VL
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
+        return {"F": F, "M": M, "af": af, "am": am, "Bl": Bl, "gf": gf, "gm": gm, "gg": gg, "c": c,
+                "V": V, "SW": SW, "dV": dV, "r0": r0}
+
+    def _system_chunk(self, sl, x, res, af_out, am_out, gf_out, gm_out, Bl_out, c_out, gg, SW, X, VL, r0):
+        """``system`` for the samples sl: per-sample parts into the *_out arrays, sums added
+        to gg, SW (-sum Yc Yc^T and -PA, -PM), X (sum Yc (Bl / sc)^T), VL, r0."""
+        Ha, va, G, vm, R, d, F, M = x
+        F = F[:, sl]
+        M = M[:, sl]
+        ea, em, s, RM = (a[..., sl] for a in res)
+        ya, ym = self.ya[:, sl], self.ym[:, sl]
+        wl, wa2, wm2 = self.wl[sl], self.wa2[sl], self.wm2[sl]
+        wa, wm = self.wa[sl], self.wm[sl]
+        n = F.shape[1]
+        PT = self.P.T
+        RtF = R.T @ F
+        fr = d - s                                   # f . R m
+        af = af_out[:, sl]
+        np.multiply(F, fr, out=af)
+        af -= RM
+        af *= wl                                     # -wl Pi_f R m
+        am = am_out[:, sl]
+        np.multiply(M, fr, out=am)
+        am -= RtF
+        am *= wl                                     # -wl Pi_m R^T f
+        Bl = Bl_out[:, sl]
+        Bl[0:3] = _cross_cm(RM, F)
+        Bl[0:3] *= -wl
+        Bl[3] = wl
+        rl = wl * s
+        # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
+        gf = gf_out[:, sl]
+        np.multiply(F, _dot_cm(F, ea), out=gf)
+        np.subtract(ea, gf, out=gf)
+        gf *= wa2
+        gf += af * rl
+        gm = gm_out[:, sl]
+        np.multiply(M, _dot_cm(M, em), out=gm)
+        np.subtract(em, gm, out=gm)
+        gm *= wm2
+        gm += am * rl
+        rwa = ea * wa2
+        rwm = em * wm2
+        gg[SLICE_A] += _bt_sum(ya, rwa, rwa)
+        gg[SLICE_M] += _bt_sum(ym, PT @ rwm, rwm)
+        gg[SLICE_L] += Bl @ rl
+        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
+        c = c_out[sl]
+        np.add(ag, 1.0, out=c)
+        np.reciprocal(c, out=c)
+        # sum W^T U^-1 W
+        buf = np.empty((9, n))
+        Fw = F * wa
+        _bt_rows(buf, ya, Fw, Fw)
+        SW[SLICE_A, SLICE_A] -= buf @ buf.T
+        Mw = M * wm
+        _bt_rows(buf, ym, PT @ Mw, Mw)
+        SW[SLICE_M, SLICE_M] -= buf @ buf.T
+        sc = np.sqrt(c)
+        Yc = np.empty((NG, n))                       # sqrt(c) Y
+        afc = af * sc
+        amc = am * sc
+        _bt_rows(Yc[SLICE_A], ya, afc, afc)
+        _bt_rows(Yc[SLICE_M], ym, PT @ amc, amc)
+        np.multiply(Bl, ag * sc, out=Yc[SLICE_L])
+        X += Yc @ (Bl / sc).T                        # (22, 4)
+        SW -= Yc @ Yc.T
+        VL += Bl @ Bl.T
         # sum W^T U^-1 gl
         gam = c * (_dot_cm(af, gf) / wa2 + _dot_cm(am, gm) / wm2)
         ua = gf - af * gam                           # wa^2 (U^-1 gl)_f
         um = gm - am * gam
-        r0 = np.empty(NG)
-        r0[SLICE_A] = _bt_sum(self.ya, ua, ua)
-        r0[SLICE_M] = _bt_sum(self.ym, PT @ um, um)
-        r0[SLICE_L] = Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
-        return {"F": F, "M": M, "af": af, "am": am, "Bl": Bl, "gf": gf, "gm": gm, "gg": gg, "c": c,
-                "V": V, "SW": SW, "dV": dV, "r0": r0}
+        r0[SLICE_A] += _bt_sum(ya, ua, ua)
+        r0[SLICE_M] += _bt_sum(ym, PT @ um, um)
+        r0[SLICE_L] += Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
 
     def step(self, sysd, mu):
         """Damped GN step: (df, dm (3,N) tangent steps, dg (22,), S, predicted decrease)."""
-        F, M, af, am, Bl, gf, gm, gg, c, V, SW, dV, r0 = (sysd[k] for k in (
-            "F", "M", "af", "am", "Bl", "gf", "gm", "gg", "c", "V", "SW", "dV", "r0"))
-        wa2, wm2 = self.wa2, self.wm2
+        gg, V, SW, dV, r0 = (sysd[k] for k in ("gg", "V", "SW", "dV", "r0"))
         k = 1.0 / (1.0 + mu)
         S = V - k * SW
         if mu:
@@ -558,32 +591,47 @@ class Problem:
             dg = np.linalg.solve(S, rhs)
         except np.linalg.LinAlgError:
             dg = np.linalg.lstsq(S, rhs, rcond=None)[0]
-        # local steps: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
+        N = self.N
+        df = np.empty((3, N))
+        dm = np.empty((3, N))
+        acc = np.zeros(2)                            # h.g of the locals, damping term
+        dHa = sym_from(dg[0:6])
+        dHm = self.P @ sym_from(dg[9:15])
+        for lo in range(0, N, CHUNK):
+            sl = slice(lo, min(N, lo + CHUNK))
+            self._step_chunk(sl, sysd, dg, dHa, dHm, k, mu, df, dm, acc)
+        hg = float(acc[0] + dg @ gg)
+        damp = float(acc[1] + dV @ (dg * dg)) if mu else 0.0
+        return df, dm, dg, S, mu * damp - hg
+
+    def _step_chunk(self, sl, sysd, dg, dHa, dHm, k, mu, df_out, dm_out, acc):
+        """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors."""
+        F, M, af, am, Bl, gf, gm, c = (sysd[key][..., sl] for key in ("F", "M", "af", "am", "Bl", "gf", "gm", "c"))
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
         bl = dg[SLICE_L] @ Bl
-        va = dg[6:9][:, None] - sym_from(dg[0:6]) @ self.ya        # B_a dtheta_a
+        va = dg[6:9][:, None] - dHa @ self.ya[:, sl]                # B_a dtheta_a
         qf = va - F * _dot_cm(F, va)
         qf *= wa2
         qf += gf
         qf += af * bl
-        vm = dg[15:18][:, None] - (self.P @ sym_from(dg[9:15])) @ self.ym
+        vm = dg[15:18][:, None] - dHm @ self.ym[:, sl]
         qm = vm - M * _dot_cm(M, vm)
         qm *= wm2
         qm += gm
         qm += am * bl
         gq = c * (_dot_cm(af, qf) / wa2 + _dot_cm(am, qm) / wm2)
-        df = af * gq
+        df = df_out[:, sl]
+        np.multiply(af, gq, out=df)
         df -= qf
         df *= k / wa2
-        dm = am * gq
+        dm = dm_out[:, sl]
+        np.multiply(am, gq, out=dm)
         dm -= qm
         dm *= k / wm2
-        hg = float(np.einsum("in,in->", df, gf) + np.einsum("in,in->", dm, gm) + dg @ gg)
+        acc[0] += float(np.einsum("in,in->", df, gf) + np.einsum("in,in->", dm, gm))
         if mu:
             ad = _dot_cm(af, df) + _dot_cm(am, dm)
-            damp = float(wa2 @ _dot_cm(df, df) + wm2 @ _dot_cm(dm, dm) + ad @ ad + dV @ (dg * dg))
-        else:
-            damp = 0.0
-        return df, dm, dg, S, mu * damp - hg
+            acc[1] += float(wa2 @ _dot_cm(df, df) + wm2 @ _dot_cm(dm, dm) + ad @ ad)
 
     def apply(self, x, df, dm, dg):
         """New state after a step."""
