@@ -72,6 +72,8 @@ READMIT = 0.8             # a rejected row comes back below READMIT x the gross 
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 CHI2_3_MEDIAN = 2.366
 LOOSE_FTOL = 1e-8         # intermediate IRLS passes
+SUBSAMPLE = 100000        # intermediate IRLS passes fit at most this many units (a fixed random subset;
+                          # every row is still scored); the final pass fits all and checks the rejections
 LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) the pooled one is not averaged
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
@@ -656,7 +658,8 @@ def weights(d):
         # started axis-aligned (cross-axis terms still missing), of a first unit-weight fit
         if d.faces:
             lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
-            stref, _ = _run_exact(d, st0, idx, lam1, loose=True)
+            sub = _subsample(idx)
+            stref, _ = _run_exact(d, st0 if sub is idx else _state_for(d, st0, sub), sub, lam1, loose=True)
             d.lam_src = "residuals of a first fit"
         else:
             stref = st0
@@ -709,8 +712,18 @@ def _reason(comp, raw, t, thr):
     return "%s off by %s (%s; %.1f sigma, threshold %.1f)" % (what, fmt % (raw[j] * k), hint, t, thr)
 
 
+def _subsample(idx, size=SUBSAMPLE):
+    """idx itself, or a fixed random subset of ``size`` of its entries (sorted), when longer."""
+    if len(idx) <= size:
+        return idx
+    return np.sort(np.random.default_rng(0).choice(idx, size, replace=False))
+
+
 def robust_fine_fit(d):
-    """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked."""
+    """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked.
+    With more than ``SUBSAMPLE`` units the intermediate passes fit a subset (every row is
+    scored at each pass); the final pass fits all, and its scores must reject the same rows,
+    else one more full pass runs with the weights they give."""
     lam = d.lam
     cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
     w = np.where(d.keep & ~d.screened, 1.0, 0.0)
@@ -723,13 +736,16 @@ def robust_fine_fit(d):
     passes = 0
     last_t = None
     final = not d.robust
+    sub_used = False              # an intermediate pass fitted a subset: the final pass is checked
     for rpass in range(MAX_PASSES):
         passes = rpass + 1
         idx = np.nonzero(w > 0)[0]
+        fit_idx = idx if final else _subsample(idx)
+        sub_used = sub_used or fit_idx is not idx
         lam_w = {k: lam[k] * w for k in lam}
-        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam_w, loose=not final)
+        st, res = _run_exact(d, _state_for(d, st, fit_idx), fit_idx, lam_w, loose=not final)
         result = res
-        if final:
+        if final and not sub_used:
             break
         t, comp, raw = standardised(d, st, cand_rows, lam_score)
         inl = w[cand_rows] > 0
@@ -747,6 +763,12 @@ def robust_fine_fit(d):
         reject = gross & inl & (t >= 0.5 * top)               # only the clearly worst per pass
         stay_out = out_now & ~(t <= READMIT * thr)
         w_new[cand_rows[reject | stay_out]] = 0.0
+        if final:
+            # exact check of the subsampled passes: the full fit rejects the same rows and its
+            # weights agree (the loop's settling test), else one more full pass with them
+            if np.array_equal(w_new > 0, w > 0) and float(np.max(np.abs(w_new - w))) < 1e-2:
+                break
+            sub_used = False
         if (w_new > 0).sum() < MIN_ROWS:
             final = True
             continue
