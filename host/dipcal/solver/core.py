@@ -520,6 +520,7 @@ def _describe_map(P):
 def axes(d):
     """Axis map and field sign: the known map when there is one, else the detected one."""
     det = init.detect_axes(d.U, d.W)
+    del d.U, d.W                  # (N, 3) each: not needed after the detection
     info = det["info"]
     P_s = np.asarray(axis_maps.axis_map(d.sensor), float) if d.sensor else None
     if P_s is None:
@@ -598,7 +599,8 @@ def _run_exact(d, st, idx, lam, loose=False):
             d.progress(base + it, c)
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
-    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
+    every = len(idx) == len(d.ya)             # (idx is sorted and unique): no (N, 3) copies
+    st, res = exact.solve(st, d.ya if every else d.ya[idx], d.ym if every else d.ym[idx], wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
                           callback=cb)
     d.time_s += res.time_s
@@ -728,6 +730,7 @@ def robust_fine_fit(d):
     cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
     w = np.where(d.keep & ~d.screened, 1.0, 0.0)
     st = d.st_start
+    d.st_start = None             # its (N, 3) directions are not kept
     result = None
     thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
     lam_score = _full(lam, cand_rows, d.N0)
@@ -754,7 +757,6 @@ def robust_fine_fit(d):
         # (36 residuals, 22 unknowns for 12 pose means) and the median would understate it
         scale = max(1.0, math.sqrt(segments.wmedian(t[inl] ** 2, n_cand[inl]) / CHI2_3_MEDIAN))
         t = t / scale
-        last_t = (t, comp / scale, raw)
         w_new = np.zeros(d.N0)
         w_new[cand_rows] = 1.0 / (1.0 + (t / CAUCHY_C) ** 2)
         out_now = ~inl                                        # rejected before this pass
@@ -763,6 +765,10 @@ def robust_fine_fit(d):
         reject = gross & inl & (t >= 0.5 * top)               # only the clearly worst per pass
         stay_out = out_now & ~(t <= READMIT * thr)
         w_new[cand_rows[reject | stay_out]] = 0.0
+        # scores of the rows out (now or before: their reasons), not (n, 3) arrays of all rows
+        o = np.nonzero((w_new[cand_rows] <= 0) | ~inl)[0]
+        last_t = (cand_rows[o], t[o], comp[o] / scale, raw[o])
+        del comp, raw
         if final:
             # exact check of the subsampled passes: the full fit rejects the same rows and its
             # weights agree (the loop's settling test), else one more full pass with them
@@ -845,9 +851,13 @@ def calibration(d):
     fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
     if len(fine_out):
         cand_rows = np.nonzero(d.keep)[0]
-        pos = np.searchsorted(cand_rows, fine_out)
-        t, comp, raw = d.irls["t"] if d.irls["t"] is not None else standardised(
-            d, st, cand_rows, _full(d.lam, cand_rows, d.N0))
+        lt = d.irls["t"]
+        if lt is not None and np.all(np.isin(fine_out, lt[0])):
+            pos = np.searchsorted(lt[0], fine_out)
+            t, comp, raw = lt[1], lt[2], lt[3]
+        else:
+            pos = np.arange(len(fine_out))
+            t, comp, raw = standardised(d, st, fine_out, _full(d.lam, cand_rows, d.N0))
         for i, j in zip(fine_out, pos):
             why = _reason(comp[j], raw[j], t[j], d.irls["threshold"])
             if d.rows_of is not None and len(d.rows_of[i]) > 1:

@@ -455,23 +455,34 @@ class Problem:
         Ha, va, G, vm, R, d, F, M = x
         return State(Ha, va, G, self.P, vm, R, d, F.T, M.T)
 
-    def residuals(self, x):
-        """Unweighted ea, em (3,N), s (N,) and R m (3,N) at x."""
+    def residuals(self, x, sl=slice(None)):
+        """Unweighted ea, em (3,n), s (n,) and R m (3,n) at x, for the samples sl (all)."""
         Ha, va, G, vm, R, d, F, M = x
-        ea = F - Ha @ self.ya
+        F = F[:, sl]
+        M = M[:, sl]
+        ea = F - Ha @ self.ya[:, sl]
         ea += va[:, None]
-        em = M - (self.P @ G) @ self.ym
+        em = M - (self.P @ G) @ self.ym[:, sl]
         em += vm[:, None]
         RM = R @ M
         s = d - _dot_cm(F, RM)
         return ea, em, s, RM
 
-    def cost_of(self, res):
+    def cost_of(self, res, sl=slice(None)):
         ea, em, s, _ = res
-        return float(self.wa2 @ _dot_cm(ea, ea) + self.wm2 @ _dot_cm(em, em) + self.wl2 @ (s * s))
+        return float(self.wa2[sl] @ _dot_cm(ea, ea) + self.wm2[sl] @ _dot_cm(em, em) + self.wl2[sl] @ (s * s))
 
-    def system(self, x, res):
-        """Everything of the step at x (with its residuals res) that does not depend on mu.
+    def cost(self, x):
+        """The cost at x, block by block (no (3,N) residual arrays are kept)."""
+        total = 0.0
+        for lo in range(0, self.N, CHUNK):
+            sl = slice(lo, min(self.N, lo + CHUNK))
+            total += self.cost_of(self.residuals(x, sl), sl)
+        return total
+
+    def system(self, x, res=None):
+        """Everything of the step at x (with its residuals res, or None: recomputed block by
+        block) that does not depend on mu.
         The O(N) work runs over blocks of ``CHUNK`` samples (temporaries stay in cache and
         memory stays O(CHUNK)); the per-sample parts are written into (3,N)/(N,) arrays."""
         N = self.N
@@ -511,7 +522,10 @@ class Problem:
         Ha, va, G, vm, R, d, F, M = x
         F = F[:, sl]
         M = M[:, sl]
-        ea, em, s, RM = (a[..., sl] for a in res)
+        if res is None:
+            ea, em, s, RM = self.residuals(x, sl)
+        else:
+            ea, em, s, RM = (a[..., sl] for a in res)
         ya, ym = self.ya[:, sl], self.ym[:, sl]
         wl, wa2, wm2 = self.wl[sl], self.wa2[sl], self.wm2[sl]
         wa, wm = self.wa[sl], self.wm[sl]
@@ -651,8 +665,7 @@ class FastModel:
         self.prob = prob
 
     def evaluate(self, x):
-        r = self.prob.residuals(x)
-        return self.prob.cost_of(r), r
+        return self.prob.cost(x), None          # residuals are recomputed by blocks in system
 
     def linearize(self, x, r):
         return self.prob.system(x, r)
@@ -687,7 +700,7 @@ def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
     prob = Problem(Ya, Ym, wa, wm, wl, st.P)
     x = prob.pack(st)
-    return prob.step(prob.system(x, prob.residuals(x)), 0.0)[3]
+    return prob.step(prob.system(x), 0.0)[3]
 
 
 solve = fast_solve

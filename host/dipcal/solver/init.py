@@ -142,8 +142,17 @@ def unit_rows(X):
 def alignment_fit(U, W):
     """Linear fit of u_k^T M w_k = d; returns (M, d, info) with M scaled to unit mean
     singular value and d accordingly (sign arbitrary)."""
-    Z = np.column_stack([(U[:, :, None] * W[:, None, :]).reshape(len(U), 9), -np.ones(len(U))])
-    _, s, Vt = np.linalg.svd(Z, full_matrices=False)
+    # the SVD of Z = [u_k w_k^T (9 columns), -1] is that of its R factor (Z = QR), built by
+    # blocks of rows: no (N, 10) or (N, 3, 3) temporaries
+    Rz = np.zeros((0, 10))
+    for a in range(0, len(U), 65536):
+        u, w = U[a:a + 65536], W[a:a + 65536]
+        Z = np.empty((len(u), 10))
+        for i in range(3):
+            np.multiply(u[:, i:i + 1], w, out=Z[:, 3 * i:3 * i + 3])
+        Z[:, 9] = -1.0
+        Rz = np.linalg.qr(np.vstack([Rz, Z]), mode="r") if len(Rz) or len(Z) > 10 else np.vstack([Rz, Z])
+    _, s, Vt = np.linalg.svd(Rz, full_matrices=False)
     z = Vt[-1]
     M = z[:9].reshape(3, 3)
     d = z[9]
