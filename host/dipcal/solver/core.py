@@ -301,8 +301,9 @@ def prepare(d):
                        "relative to the field): also turn the board to other headings and faces")
     d.sa = float(np.median(_norms(Ya[rows])))
     d.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
-    d.ya = np.where(d.keep[:, None], Ya, 0.0) / d.sa
-    d.ym = np.where(d.keep[:, None], Ym, 0.0) / d.sm
+    # stored column-major: the solver's component-major (3, N) view of them is no copy
+    d.ya = np.asfortranarray(np.where(d.keep[:, None], Ya, 0.0) / d.sa)
+    d.ym = np.asfortranarray(np.where(d.keep[:, None], Ym, 0.0) / d.sm)
     # per-row noise (normalised units)
     d.sig_a = d.sig_m = None
     if d.noise is not None:
@@ -574,16 +575,27 @@ def _state0(d, idx, paper_init=False):
         Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(d.dip_init))
     else:
         Ha, va, R, dd = d.Ha0, d.va0, d.cand["R0"], d.cand["d"]
-    F = init.unit_rows(d.ya[idx] @ Ha.T - va)
-    M = init.unit_rows(d.ym[idx] @ Hm.T - vm)
+    F = _directions(d.ya, idx, Ha, va)
+    M = _directions(d.ym, idx, Hm, vm)
     return exact.State(Ha, va, d.Hm0, d.P, vm, R, dd, F, M)
+
+
+def _directions(Y, idx, H, v):
+    """``init.unit_rows(Y[idx] @ H.T - v)`` laid out column-major (its transpose is the
+    solver's (3, n) array, no copy)."""
+    X = H @ (Y.T if len(idx) == len(Y) else Y[idx].T)
+    X -= np.asarray(v, float)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        X /= np.max(np.abs(X), axis=0)
+        X /= np.sqrt(X[0] * X[0] + X[1] * X[1] + X[2] * X[2])
+    return X.T
 
 
 def _state_for(d, st, idx):
     """st's globals with directions for the rows idx (the locals of rows new to the fit
     start from their calibrated readings)."""
-    F = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
-    M = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
+    F = _directions(d.ya, idx, st.Ha, st.va)
+    M = _directions(d.ym, idx, st.Hm, st.vm)
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 

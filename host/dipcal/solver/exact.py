@@ -487,11 +487,8 @@ class Problem:
         memory stays O(CHUNK)); the per-sample parts are written into (3,N)/(N,) arrays."""
         N = self.N
         Ha, va, G, vm, R, d, F, M = x
-        af = np.empty((3, N))
-        am = np.empty((3, N))
         gf = np.empty((3, N))
         gm = np.empty((3, N))
-        Bl = np.empty((4, N))
         c = np.empty(N)
         gg = np.zeros(NG)
         SW = np.zeros((NG, NG))
@@ -500,7 +497,7 @@ class Problem:
         r0 = np.zeros(NG)
         for lo in range(0, N, CHUNK):
             sl = slice(lo, min(N, lo + CHUNK))
-            self._system_chunk(sl, x, res, af, am, gf, gm, Bl, c, gg, SW, X, VL, r0)
+            self._system_chunk(sl, x, res, gf, gm, c, gg, SW, X, VL, r0)
         SW[SLICE_A, SLICE_A] += self.VA
         SW[SLICE_M, SLICE_M] += self.VM
         SW[SLICE_A, SLICE_L] += X[SLICE_A]
@@ -513,10 +510,30 @@ class Problem:
         V[SLICE_M, SLICE_M] = self.VM
         V[SLICE_L, SLICE_L] = VL
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
-        return {"F": F, "M": M, "af": af, "am": am, "Bl": Bl, "gf": gf, "gm": gm, "gg": gg, "c": c,
+        return {"x": x, "F": F, "M": M, "gf": gf, "gm": gm, "gg": gg, "c": c,
                 "V": V, "SW": SW, "dV": dV, "r0": r0}
 
-    def _system_chunk(self, sl, x, res, af_out, am_out, gf_out, gm_out, Bl_out, c_out, gg, SW, X, VL, r0):
+    def _local_jacobian(self, sl, F, M, R):
+        """For the samples sl at directions F, M (3,n): R m, a_f = -wl Pi_f R m,
+        a_m = -wl Pi_m R^T f (3,n) and Bl (4,n), d rl / d (w, d) -- recomputed by ``step``
+        rather than kept as (3,N) arrays."""
+        wl = self.wl[sl]
+        RM = R @ M
+        RtF = R.T @ F
+        fr = _dot_cm(F, RM)                          # f . R m
+        af = F * fr
+        af -= RM
+        af *= wl
+        am = M * fr
+        am -= RtF
+        am *= wl
+        Bl = np.empty((4, F.shape[1]))
+        Bl[0:3] = _cross_cm(RM, F)
+        Bl[0:3] *= -wl
+        Bl[3] = wl
+        return RM, af, am, Bl
+
+    def _system_chunk(self, sl, x, res, gf_out, gm_out, c_out, gg, SW, X, VL, r0):
         """``system`` for the samples sl: per-sample parts into the *_out arrays, sums added
         to gg, SW (-sum Yc Yc^T and -PA, -PM), X (sum Yc (Bl / sc)^T), VL, r0."""
         Ha, va, G, vm, R, d, F, M = x
@@ -531,20 +548,7 @@ class Problem:
         wa, wm = self.wa[sl], self.wm[sl]
         n = F.shape[1]
         PT = self.P.T
-        RtF = R.T @ F
-        fr = d - s                                   # f . R m
-        af = af_out[:, sl]
-        np.multiply(F, fr, out=af)
-        af -= RM
-        af *= wl                                     # -wl Pi_f R m
-        am = am_out[:, sl]
-        np.multiply(M, fr, out=am)
-        am -= RtF
-        am *= wl                                     # -wl Pi_m R^T f
-        Bl = Bl_out[:, sl]
-        Bl[0:3] = _cross_cm(RM, F)
-        Bl[0:3] *= -wl
-        Bl[3] = wl
+        _, af, am, Bl = self._local_jacobian(sl, F, M, R)
         rl = wl * s
         # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
         gf = gf_out[:, sl]
@@ -592,35 +596,64 @@ class Problem:
         r0[SLICE_M] += _bt_sum(ym, PT @ um, um)
         r0[SLICE_L] += Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
 
-    def step(self, sysd, mu):
-        """Damped GN step: (df, dm (3,N) tangent steps, dg (22,), S, predicted decrease)."""
-        gg, V, SW, dV, r0 = (sysd[k] for k in ("gg", "V", "SW", "dV", "r0"))
+    @staticmethod
+    def schur(sysd, mu):
+        """S(mu), the damped Schur complement for the globals (22 x 22)."""
         k = 1.0 / (1.0 + mu)
-        S = V - k * SW
+        S = sysd["V"] - k * sysd["SW"]
         if mu:
-            S[np.diag_indices(NG)] += mu * dV
-        S = (S + S.T) / 2.0
-        rhs = k * r0 - gg
+            S[np.diag_indices(NG)] += mu * sysd["dV"]
+        return (S + S.T) / 2.0
+
+    def _global_step(self, sysd, mu):
+        gg, r0 = sysd["gg"], sysd["r0"]
+        S = self.schur(sysd, mu)
+        rhs = r0 / (1.0 + mu) - gg
         try:
             dg = np.linalg.solve(S, rhs)
         except np.linalg.LinAlgError:
             dg = np.linalg.lstsq(S, rhs, rcond=None)[0]
-        N = self.N
-        df = np.empty((3, N))
-        dm = np.empty((3, N))
-        acc = np.zeros(2)                            # h.g of the locals, damping term
+        return S, dg
+
+    def _locals(self, sysd, mu, dg, df, dm, Fn=None, Mn=None):
+        """Local steps into df, dm (3,N), or (``df is None``) straight into the new unit
+        directions Fn, Mn; returns (h.g of the locals, their damping term, max |df|^2, max |dm|^2)."""
+        acc = np.zeros(4)
         dHa = sym_from(dg[0:6])
         dHm = self.P @ sym_from(dg[9:15])
-        for lo in range(0, N, CHUNK):
-            sl = slice(lo, min(N, lo + CHUNK))
-            self._step_chunk(sl, sysd, dg, dHa, dHm, k, mu, df, dm, acc)
-        hg = float(acc[0] + dg @ gg)
-        damp = float(acc[1] + dV @ (dg * dg)) if mu else 0.0
+        for lo in range(0, self.N, CHUNK):
+            sl = slice(lo, min(self.N, lo + CHUNK))
+            self._step_chunk(sl, sysd, dg, dHa, dHm, 1.0 / (1.0 + mu), mu, df, dm, acc, Fn, Mn)
+        return acc
+
+    def step(self, sysd, mu):
+        """Damped GN step: (df, dm (3,N) tangent steps, dg (22,), S, predicted decrease)."""
+        S, dg = self._global_step(sysd, mu)
+        df = np.empty((3, self.N))
+        dm = np.empty((3, self.N))
+        acc = self._locals(sysd, mu, dg, df, dm)
+        hg = float(acc[0] + dg @ sysd["gg"])
+        damp = float(acc[1] + sysd["dV"] @ (dg * dg)) if mu else 0.0
         return df, dm, dg, S, mu * damp - hg
 
-    def _step_chunk(self, sl, sysd, dg, dHa, dHm, k, mu, df_out, dm_out, acc):
-        """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors."""
-        F, M, af, am, Bl, gf, gm, c = (sysd[key][..., sl] for key in ("F", "M", "af", "am", "Bl", "gf", "gm", "c"))
+    def trial(self, x, sysd, mu):
+        """``step`` and ``apply`` in one pass (no (3,N) step arrays): (new x, step size
+        (max of |dg|, |df|, |dm|), predicted decrease)."""
+        S, dg = self._global_step(sysd, mu)
+        Fn = np.empty((3, self.N))
+        Mn = np.empty((3, self.N))
+        acc = self._locals(sysd, mu, dg, None, None, Fn, Mn)
+        hg = float(acc[0] + dg @ sysd["gg"])
+        damp = float(acc[1] + sysd["dV"] @ (dg * dg)) if mu else 0.0
+        size = max(float(np.max(np.abs(dg))), float(np.sqrt(acc[2])), float(np.sqrt(acc[3])))
+        return self._globals_after(x, dg) + [Fn, Mn], size, mu * damp - hg
+
+    def _step_chunk(self, sl, sysd, dg, dHa, dHm, k, mu, df_out, dm_out, acc, Fn_out=None, Mn_out=None):
+        """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
+        (into df_out, dm_out; or, when they are None, f + df and m + dm normalised into
+        Fn_out, Mn_out)."""
+        F, M, gf, gm, c = (sysd[key][..., sl] for key in ("F", "M", "gf", "gm", "c"))
+        _, af, am, Bl = self._local_jacobian(sl, F, M, sysd["x"][4])
         wa2, wm2 = self.wa2[sl], self.wm2[sl]
         bl = dg[SLICE_L] @ Bl
         va = dg[6:9][:, None] - dHa @ self.ya[:, sl]                # B_a dtheta_a
@@ -634,18 +667,29 @@ class Problem:
         qm += gm
         qm += am * bl
         gq = c * (_dot_cm(af, qf) / wa2 + _dot_cm(am, qm) / wm2)
-        df = df_out[:, sl]
+        df = np.empty_like(F) if df_out is None else df_out[:, sl]
         np.multiply(af, gq, out=df)
         df -= qf
         df *= k / wa2
-        dm = dm_out[:, sl]
+        dm = np.empty_like(M) if dm_out is None else dm_out[:, sl]
         np.multiply(am, gq, out=dm)
         dm -= qm
         dm *= k / wm2
         acc[0] += float(np.einsum("in,in->", df, gf) + np.einsum("in,in->", dm, gm))
+        df2 = _dot_cm(df, df)
+        dm2 = _dot_cm(dm, dm)
         if mu:
             ad = _dot_cm(af, df) + _dot_cm(am, dm)
-            acc[1] += float(wa2 @ _dot_cm(df, df) + wm2 @ _dot_cm(dm, dm) + ad @ ad)
+            acc[1] += float(wa2 @ df2 + wm2 @ dm2 + ad @ ad)
+        if Fn_out is not None:
+            acc[2] = max(acc[2], float(np.max(df2)))
+            acc[3] = max(acc[3], float(np.max(dm2)))
+            Fn = Fn_out[:, sl]
+            np.add(F, df, out=Fn)
+            Fn /= np.sqrt(_dot_cm(Fn, Fn))
+            Mn = Mn_out[:, sl]
+            np.add(M, dm, out=Mn)
+            Mn /= np.sqrt(_dot_cm(Mn, Mn))
 
     def apply(self, x, df, dm, dg):
         """New state after a step."""
@@ -654,8 +698,13 @@ class Problem:
         Fn /= np.sqrt(_dot_cm(Fn, Fn))
         Mn = M + dm
         Mn /= np.sqrt(_dot_cm(Mn, Mn))
+        return self._globals_after(x, dg) + [Fn, Mn]
+
+    @staticmethod
+    def _globals_after(x, dg):
+        Ha, va, G, vm, R, d = x[:6]
         return [Ha + sym_from(dg[0:6]), va + dg[6:9], G + sym_from(dg[9:15]), vm + dg[15:18],
-                gauge.expm_so3(dg[18:21]) @ R, float(np.clip(d + dg[21], -1.0, 1.0)), Fn, Mn]
+                gauge.expm_so3(dg[18:21]) @ R, float(np.clip(d + dg[21], -1.0, 1.0))]
 
 
 class FastModel:
@@ -674,17 +723,17 @@ class FastModel:
         return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(np.abs(sysd["gf"]))),
                    float(np.max(np.abs(sysd["gm"]))))
 
+    # the driver's x is fixed between linearize and its trial steps: a step is the new
+    # state itself (``Problem.trial``), with its size
     def step(self, sysd, mu):
-        df, dm, dg, _S, pred = self.prob.step(sysd, mu)
-        return (df, dm, dg), pred
+        xn, size, pred = self.prob.trial(sysd["x"], sysd, mu)
+        return (xn, size), pred
 
     def apply(self, x, step):
-        return self.prob.apply(x, *step)
+        return step[0]
 
     def step_norm(self, step):
-        df, dm, dg = step
-        return max(float(np.max(np.abs(dg))), float(np.sqrt(np.max(_dot_cm(df, df)))),
-                   float(np.sqrt(np.max(_dot_cm(dm, dm)))))
+        return step[1]
 
 
 def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None):
@@ -699,8 +748,7 @@ def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0
 def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
     prob = Problem(Ya, Ym, wa, wm, wl, st.P)
-    x = prob.pack(st)
-    return prob.step(prob.system(x), 0.0)[3]
+    return prob.schur(prob.system(prob.pack(st)), 0.0)
 
 
 solve = fast_solve
