@@ -748,7 +748,15 @@ def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0
 def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
     prob = Problem(Ya, Ym, wa, wm, wl, st.P)
-    return prob.schur(prob.system(prob.pack(st)), 0.0)
+    return fast_information(st, Ya, Ym, wa, wm, wl)[0]
+
+
+def fast_information(st, Ya, Ym, wa, wm, wl):
+    """(``fast_reduced_hessian``, ``cost``) at st from one ``Problem`` (blocks, no (3,N)
+    residual arrays)."""
+    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
+    x = prob.pack(st)
+    return prob.schur(prob.system(x), 0.0), prob.cost(x)
 
 
 solve = fast_solve

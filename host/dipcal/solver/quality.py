@@ -110,8 +110,11 @@ def canonical_state(st):
     Gq = st.P @ Wg.T @ st.P.T
     if np.linalg.det(Q) < 0 or np.linalg.det(Gq) < 0:
         raise ValueError("H_a or G has a negative determinant: not a valid calibration state")
-    F = exact.unit_rows(np.asarray(st.F, float)) @ Q.T
-    M = exact.unit_rows(np.asarray(st.M, float)) @ Gq.T
+    # column-major (N, 3): the solver's (3, N) view of them is no copy
+    Ft = np.asarray(st.F, float).T
+    Mt = np.asarray(st.M, float).T
+    F = (Q @ (Ft / np.sqrt(Ft[0] * Ft[0] + Ft[1] * Ft[1] + Ft[2] * Ft[2]))).T
+    M = (Gq @ (Mt / np.sqrt(Mt[0] * Mt[0] + Mt[1] * Mt[1] + Mt[2] * Mt[2]))).T
     R = Q @ gauge.project_so3(st.R) @ Gq.T
     return exact.State((Sa + Sa.T) / 2.0, Q @ st.va, (Sg + Sg.T) / 2.0, st.P, Gq @ st.vm, gauge.project_so3(R),
                        st.d, F, M)
@@ -186,6 +189,11 @@ def sandwich(st, Ya, Ym, wa, wm, wl, sig_a, sig_m, sig_e, chunk=4096):
     return (cov + cov.T) / 2.0, S
 
 
+def _rows(Y, idx):
+    """Y[idx], or Y itself (no copy) when idx is every row in order."""
+    return Y if len(idx) == len(Y) else Y[idx]
+
+
 def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
     """Covariance of the 22 globals at the (canonical) state st.
 
@@ -198,9 +206,8 @@ def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
     wa = np.sqrt(lam["a"][idx])
     wm = np.sqrt(lam["m"][idx])
     wl = np.sqrt(lam["al"][idx])
-    Ya, Ym = ya[idx], ym[idx]
-    S = exact.fast_reduced_hessian(st, Ya, Ym, wa, wm, wl)
-    c = exact.cost(st, Ya, Ym, wa, wm, wl)
+    Ya, Ym = _rows(ya, idx), _rows(ym, idx)
+    S, c = exact.fast_information(st, Ya, Ym, wa, wm, wl)
     dof = max(1, 3 * len(idx) - exact.NG)
     chi2 = c / dof
     try:
@@ -227,17 +234,20 @@ def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected
     reduced chi-square then says how far the poses disagree beyond that noise.  ``counts``:
     the rows behind each unit when the units are pose means (n_rows is then the log's rows)."""
     notes = []
-    ea, em, ed = row_scores(st, ya, ym)
+    Yi, Mi = _rows(ya, idx), _rows(ym, idx)          # (the rows used only: no copies when all)
+    ea, em, ed = row_scores(st, Yi, Mi)
     used = int(len(idx)) if counts is None else int(np.sum(np.asarray(counts)[idx]))
     q = {"rows_used": used, "rows_rejected": int(n_rows - used),
-         "accel_norm_rms_pct": float(100 * np.sqrt(np.mean(ea[idx] ** 2))),
-         "mag_norm_rms_pct": float(100 * np.sqrt(np.mean(em[idx] ** 2))),
-         "dip_rms_deg": float(_RAD * np.sqrt(np.mean(ed[idx] ** 2)))}
-    U = init.unit_rows(ya[idx] @ st.Ha.T - st.va)
-    W = init.unit_rows(ym[idx] @ st.Hm.T - st.vm)
+         "accel_norm_rms_pct": float(100 * np.sqrt(np.mean(ea ** 2))),
+         "mag_norm_rms_pct": float(100 * np.sqrt(np.mean(em ** 2))),
+         "dip_rms_deg": float(_RAD * np.sqrt(np.mean(ed ** 2)))}
+    del ea, em, ed
+    U = init.unit_rows(Yi @ st.Ha.T - st.va)
+    W = init.unit_rows(Mi @ st.Hm.T - st.vm)
     q["gravity_coverage"] = init.coverage(U)
     q["field_coverage"] = init.coverage(W)
     q["distinct_orientations"] = init.distinct_directions(U)
+    del U, W
     st2 = canonical_state(st)
     cov, chi2, cond = covariance(st2, ya, ym, idx, lam, ml=ml, noise=noise)
     q["covariance"] = "inverse information x reduced chi-square (ML weights)" if ml else \
