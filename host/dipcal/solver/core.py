@@ -599,10 +599,11 @@ def _state_for(d, st, idx):
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 
-def _run_exact(d, st, idx, lam, loose=False):
-    wa = np.sqrt(lam["a"][idx])
-    wm = np.sqrt(lam["m"][idx])
-    wl = np.sqrt(lam["al"][idx])
+def _run_exact(d, st, idx, lam, loose=False, w=None):
+    """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given)."""
+    wa = np.sqrt(lam["a"][idx] if w is None else lam["a"][idx] * w[idx])
+    wm = np.sqrt(lam["m"][idx] if w is None else lam["m"][idx] * w[idx])
+    wl = np.sqrt(lam["al"][idx] if w is None else lam["al"][idx] * w[idx])
     cb = None
     if d.progress is not None and d.method == "exact":
         base = d.nit_total
@@ -739,13 +740,13 @@ def robust_fine_fit(d):
     scored at each pass); the final pass fits all, and its scores must reject the same rows,
     else one more full pass runs with the weights they give."""
     lam = d.lam
+    d.lam = None                  # (set again at the end: one set of per-row weights alive)
     cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
     w = np.where(d.keep & ~d.screened, 1.0, 0.0)
     st = d.st_start
     d.st_start = None             # its (N, 3) directions are not kept
     result = None
     thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
-    lam_score = _full(lam, cand_rows, d.N0)
     n_cand = _unit_counts(d)[cand_rows]            # the robust scale counts samples, not units
     scale = 1.0
     passes = 0
@@ -757,12 +758,11 @@ def robust_fine_fit(d):
         idx = np.nonzero(w > 0)[0]
         fit_idx = idx if final else _subsample(idx)
         sub_used = sub_used or fit_idx is not idx
-        lam_w = {k: lam[k] * w for k in lam}
-        st, res = _run_exact(d, _state_for(d, st, fit_idx), fit_idx, lam_w, loose=not final)
+        st, res = _run_exact(d, _state_for(d, st, fit_idx), fit_idx, lam, loose=not final, w=w)
         result = res
         if final and not sub_used:
             break
-        t, comp, raw = standardised(d, st, cand_rows, lam_score)
+        t, comp, raw = standardised(d, st, cand_rows, _full(lam, cand_rows, d.N0))
         inl = w[cand_rows] > 0
         # robust scale: the rows may scatter more than their noise says (poses that disagree
         # a little), never less -- with few poses the fit absorbs part of the noise
@@ -794,7 +794,6 @@ def robust_fine_fit(d):
         if d.weights_given is None:
             # the dip's weight from the rows this fit trusts (the first fit saw the bad ones)
             lam, d.lam_info = ml_lambdas(d, st, np.nonzero(w_new >= 0.5)[0], *d.sig_rows)
-            lam_score = _full(lam, cand_rows, d.N0)
         changed = not np.array_equal(w_new > 0, w > 0)
         dw = float(np.max(np.abs(w_new - w)))
         dal = float(np.max(np.abs(lam["al"] - al_old) / np.maximum(np.abs(al_old), 1e-300)))

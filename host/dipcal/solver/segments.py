@@ -219,7 +219,7 @@ class GroupIndex:
         if known.any():
             u, inv = np.unique(g[known], return_inverse=True)
             gid[known] = inv
-            labels = list(u)
+            labels = u                   # an array: no Python object per group
         nk = len(labels)
         gid[lone] = nk + np.arange(int(lone.sum()))
         self.gid = gid
