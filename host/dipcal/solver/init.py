@@ -39,14 +39,28 @@ def _normalised(Y, what):
     return c0, s0, (Y - c0) / s0
 
 
-def _right_singular(D):
-    """Singular values (descending) and right singular vectors of a tall design D: by SVD,
-    or for many rows from the 10 x 10 Gram matrix (one pass over the data, 4x faster; the
-    data are centred and scaled, so squaring the condition number costs nothing here)."""
-    if len(D) <= 5000:
+def axes_design(X):
+    return np.column_stack([X * X, 2 * X, np.ones(len(X))])
+
+
+def _right_singular(X, w, design):
+    """Singular values (descending) and right singular vectors of the tall design
+    D = design(X) (rows times w, if given): by SVD, or for many rows from the Gram matrix
+    D^T D summed over blocks of rows (one pass, no (N, 10) array; the data are centred and
+    scaled, so squaring the condition number costs nothing here)."""
+    if len(X) <= 5000:
+        D = design(X)
+        if w is not None:
+            D = D * np.asarray(w, float)[:, None]
         _, s, Vt = np.linalg.svd(D, full_matrices=False)
         return s, Vt
-    ev, V = np.linalg.eigh(D.T @ D)
+    gram = 0.0
+    for a in range(0, len(X), 65536):
+        D = design(X[a:a + 65536])
+        if w is not None:
+            D *= np.asarray(w[a:a + 65536], float)[:, None]
+        gram = gram + D.T @ D
+    ev, V = np.linalg.eigh(gram)
     order = np.argsort(ev)[::-1]
     return np.sqrt(np.maximum(ev[order], 0.0)), V[:, order].T
 
@@ -60,10 +74,7 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     (second-smallest / smallest: near 1 when a second quadric fits as well as the ellipsoid,
     the smallest being the noise's; clean sessions show 15-800, see ``core.MIN_GAP``)."""
     c0, s0, X = _normalised(Y, what)
-    D = quadric_design(X)
-    if w is not None:
-        D = D * np.asarray(w, float)[:, None]
-    s, Vt = _right_singular(D)
+    s, Vt = _right_singular(X, w, quadric_design)
     th = Vt[-1]
     A = np.array([[th[0], th[3], th[4]], [th[3], th[1], th[5]], [th[4], th[5], th[2]]])
     b = 2.0 * th[6:9]
@@ -94,10 +105,7 @@ def axes_ellipsoid_fit(Y, what="sensor", w=None):
     ellipsoid needs nine.  The cross-axis terms are left to the joint fit, which gets them
     from the constant dip across the headings of each face.  Same returns as ellipsoid_fit."""
     c0, s0, X = _normalised(Y, what)
-    D = np.column_stack([X * X, 2 * X, np.ones(len(X))])
-    if w is not None:
-        D = D * np.asarray(w, float)[:, None]
-    s, Vt = _right_singular(D)
+    s, Vt = _right_singular(X, w, axes_design)
     th = Vt[-1]
     a, b, c = th[0:3], th[3:6], th[6]
     if np.any(a <= 0) and np.any(a >= 0):
