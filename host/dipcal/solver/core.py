@@ -662,7 +662,7 @@ def _full(lam, rows, N0):
 def weights(d):
     """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
     idx = np.nonzero(d.keep & ~d.screened)[0]
-    st0 = _state0(d, idx)
+    st0 = _state0(d, idx[:0])     # the globals: each fit starts its rows' directions (_state_for)
     if d.weights_given is not None:
         d.lam = {k: np.full(d.N0, float(d.weights_given.get(k, 1.0))) for k in ("a", "m", "al")}
         d.lam_src, d.lam_info, d.st_start = "given", {}, st0
@@ -674,7 +674,7 @@ def weights(d):
         if d.faces:
             lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
             sub = _subsample(idx)
-            stref, _ = _run_exact(d, st0 if sub is idx else _state_for(d, st0, sub), sub, lam1, loose=True)
+            stref, _ = _run_exact(d, _state_for(d, st0, sub), sub, lam1, loose=True)
             d.lam_src = "residuals of a first fit"
         else:
             stref = st0
