@@ -631,9 +631,12 @@ def ml_lambdas(d, st, idx, sa_, sm_):
     """ML weights of every kept row: 1/sigma^2 per sensor; the dip's from the robust spread
     of the dip residual over the rows idx, beyond what the sensor noise explains."""
     c2 = 1.0 - st.d ** 2
-    u = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
-    w = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
-    s = st.d - np.sum(u * (w @ st.R.T), 1)
+    s = np.empty(len(idx))
+    for a in range(0, len(idx), BLOCK):            # by blocks of rows: small temporaries
+        ib = idx[a:a + BLOCK]
+        u = init.unit_rows(d.ya[ib] @ st.Ha.T - st.va)
+        w = init.unit_rows(d.ym[ib] @ st.Hm.T - st.vm)
+        s[a:a + BLOCK] = st.d - np.sum(u * (w @ st.R.T), 1)
     # each unit counted by its samples: a few single moving samples must not set the dip's
     # spread for the pose means
     var_obs = _robust_var(s, _unit_counts(d)[idx]) * len(s) / max(1, len(s) - 4)
@@ -697,9 +700,21 @@ def weights(d):
 
 
 # --------------------------------------------------------------------------- stage 5
+BLOCK = 65536             # rows per block of the per-row scores (temporaries stay small)
+
+
 def standardised(d, st, rows, lam):
     """Per-row standardised residuals (gravity magnitude, field magnitude, dip) at st for
     the rows, from the ML lambdas: each residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
+    if len(rows) <= BLOCK:
+        return _standardised(d, st, rows, lam)
+    t, comp, raw = np.empty(len(rows)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
+    for a in range(0, len(rows), BLOCK):
+        t[a:a + BLOCK], comp[a:a + BLOCK], raw[a:a + BLOCK] = _standardised(d, st, rows[a:a + BLOCK], lam)
+    return t, comp, raw
+
+
+def _standardised(d, st, rows, lam):
     ya, ym = d.ya[rows], d.ym[rows]
     u = ya @ st.Ha.T - st.va
     w = ym @ st.Hm.T - st.vm

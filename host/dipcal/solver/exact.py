@@ -102,7 +102,7 @@ def dot3(X, Y):
 class State:
     """Parameters of the normalised problem."""
 
-    def __init__(self, Ha, va, G, P, vm, R, d, F, M):
+    def __init__(self, Ha, va, G, P, vm, R, d, F, M, copy=True):
         self.Ha = np.array(Ha, float)
         self.va = np.array(va, float)
         self.G = np.array(G, float)
@@ -110,8 +110,9 @@ class State:
         self.vm = np.array(vm, float)
         self.R = np.array(R, float)
         self.d = float(d)
-        self.F = np.array(F, float)
-        self.M = np.array(M, float)
+        # copy=False: the directions are taken over (the caller gives them up), not copied
+        self.F = np.array(F, float) if copy else np.asarray(F, float)
+        self.M = np.array(M, float) if copy else np.asarray(M, float)
 
     @property
     def Hm(self):
@@ -453,7 +454,7 @@ class Problem:
 
     def unpack(self, x):
         Ha, va, G, vm, R, d, F, M = x
-        return State(Ha, va, G, self.P, vm, R, d, F.T, M.T)
+        return State(Ha, va, G, self.P, vm, R, d, F.T, M.T, copy=False)
 
     def residuals(self, x, sl=slice(None)):
         """Unweighted ea, em (3,n), s (n,) and R m (3,n) at x, for the samples sl (all)."""
@@ -486,10 +487,7 @@ class Problem:
         The O(N) work runs over blocks of ``CHUNK`` samples (temporaries stay in cache and
         memory stays O(CHUNK)); the per-sample parts are written into (3,N)/(N,) arrays."""
         N = self.N
-        Ha, va, G, vm, R, d, F, M = x
-        gf = np.empty((3, N))
-        gm = np.empty((3, N))
-        c = np.empty(N)
+        gmax = np.zeros(2)
         gg = np.zeros(NG)
         SW = np.zeros((NG, NG))
         VL = np.zeros((4, 4))
@@ -497,7 +495,7 @@ class Problem:
         r0 = np.zeros(NG)
         for lo in range(0, N, CHUNK):
             sl = slice(lo, min(N, lo + CHUNK))
-            self._system_chunk(sl, x, res, gf, gm, c, gg, SW, X, VL, r0)
+            self._system_chunk(sl, x, res, gmax, gg, SW, X, VL, r0)
         SW[SLICE_A, SLICE_A] += self.VA
         SW[SLICE_M, SLICE_M] += self.VM
         SW[SLICE_A, SLICE_L] += X[SLICE_A]
@@ -510,8 +508,7 @@ class Problem:
         V[SLICE_M, SLICE_M] = self.VM
         V[SLICE_L, SLICE_L] = VL
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
-        return {"x": x, "F": F, "M": M, "gf": gf, "gm": gm, "gg": gg, "c": c,
-                "V": V, "SW": SW, "dV": dV, "r0": r0}
+        return {"x": x, "gmax": gmax, "gg": gg, "V": V, "SW": SW, "dV": dV, "r0": r0}
 
     def _local_jacobian(self, sl, F, M, R):
         """For the samples sl at directions F, M (3,n): R m, a_f = -wl Pi_f R m,
@@ -533,43 +530,50 @@ class Problem:
         Bl[3] = wl
         return RM, af, am, Bl
 
-    def _system_chunk(self, sl, x, res, gf_out, gm_out, c_out, gg, SW, X, VL, r0):
-        """``system`` for the samples sl: per-sample parts into the *_out arrays, sums added
-        to gg, SW (-sum Yc Yc^T and -PA, -PM), X (sum Yc (Bl / sc)^T), VL, r0."""
-        Ha, va, G, vm, R, d, F, M = x
-        F = F[:, sl]
-        M = M[:, sl]
+    def _local_parts(self, sl, x, res=None):
+        """Per-sample parts of the samples sl at x, recomputed wherever needed rather than
+        kept as (3,N) arrays: F, M, ea, em (3,n), rl = wl s (n,), a_f, a_m (3,n), Bl (4,n),
+        the local gradient gf, gm as tangent vectors (3,n), ag and c = 1 / (1 + ag) (n,)."""
+        R = x[4]
+        F = x[6][:, sl]
+        M = x[7][:, sl]
         if res is None:
-            ea, em, s, RM = self.residuals(x, sl)
+            ea, em, s, _ = self.residuals(x, sl)
         else:
-            ea, em, s, RM = (a[..., sl] for a in res)
-        ya, ym = self.ya[:, sl], self.ym[:, sl]
-        wl, wa2, wm2 = self.wl[sl], self.wa2[sl], self.wm2[sl]
-        wa, wm = self.wa[sl], self.wm[sl]
-        n = F.shape[1]
-        PT = self.P.T
+            ea, em, s, _ = (a[..., sl] for a in res)
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
         _, af, am, Bl = self._local_jacobian(sl, F, M, R)
-        rl = wl * s
+        rl = self.wl[sl] * s
         # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
-        gf = gf_out[:, sl]
-        np.multiply(F, _dot_cm(F, ea), out=gf)
+        gf = F * _dot_cm(F, ea)
         np.subtract(ea, gf, out=gf)
         gf *= wa2
         gf += af * rl
-        gm = gm_out[:, sl]
-        np.multiply(M, _dot_cm(M, em), out=gm)
+        gm = M * _dot_cm(M, em)
         np.subtract(em, gm, out=gm)
         gm *= wm2
         gm += am * rl
+        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
+        c = ag + 1.0
+        np.reciprocal(c, out=c)
+        return F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c
+
+    def _system_chunk(self, sl, x, res, gmax, gg, SW, X, VL, r0):
+        """``system`` for the samples sl: sums added to gg, SW (-sum Yc Yc^T and -PA, -PM),
+        X (sum Yc (Bl / sc)^T), VL, r0; the largest |local gradient| to gmax."""
+        F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c = self._local_parts(sl, x, res)
+        ya, ym = self.ya[:, sl], self.ym[:, sl]
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
+        wa, wm = self.wa[sl], self.wm[sl]
+        n = F.shape[1]
+        PT = self.P.T
+        gmax[0] = max(gmax[0], float(np.max(np.abs(gf))))
+        gmax[1] = max(gmax[1], float(np.max(np.abs(gm))))
         rwa = ea * wa2
         rwm = em * wm2
         gg[SLICE_A] += _bt_sum(ya, rwa, rwa)
         gg[SLICE_M] += _bt_sum(ym, PT @ rwm, rwm)
         gg[SLICE_L] += Bl @ rl
-        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
-        c = c_out[sl]
-        np.add(ag, 1.0, out=c)
-        np.reciprocal(c, out=c)
         # sum W^T U^-1 W
         buf = np.empty((9, n))
         Fw = F * wa
@@ -652,8 +656,7 @@ class Problem:
         """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
         (into df_out, dm_out; or, when they are None, f + df and m + dm normalised into
         Fn_out, Mn_out)."""
-        F, M, gf, gm, c = (sysd[key][..., sl] for key in ("F", "M", "gf", "gm", "c"))
-        _, af, am, Bl = self._local_jacobian(sl, F, M, sysd["x"][4])
+        F, M, _, _, _, af, am, Bl, gf, gm, _, c = self._local_parts(sl, sysd["x"])
         wa2, wm2 = self.wa2[sl], self.wm2[sl]
         bl = dg[SLICE_L] @ Bl
         va = dg[6:9][:, None] - dHa @ self.ya[:, sl]                # B_a dtheta_a
@@ -720,8 +723,7 @@ class FastModel:
         return self.prob.system(x, r)
 
     def gradient_norm(self, sysd):
-        return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(np.abs(sysd["gf"]))),
-                   float(np.max(np.abs(sysd["gm"]))))
+        return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(sysd["gmax"])))
 
     # the driver's x is fixed between linearize and its trial steps: a step is the new
     # state itself (``Problem.trial``), with its size
