@@ -632,11 +632,8 @@ def ml_lambdas(d, st, idx, sa_, sm_):
     of the dip residual over the rows idx, beyond what the sensor noise explains."""
     c2 = 1.0 - st.d ** 2
     s = np.empty(len(idx))
-    for a in range(0, len(idx), BLOCK):            # by blocks of rows: small temporaries
-        ib = idx[a:a + BLOCK]
-        u = init.unit_rows(d.ya[ib] @ st.Ha.T - st.va)
-        w = init.unit_rows(d.ym[ib] @ st.Hm.T - st.vm)
-        s[a:a + BLOCK] = st.d - np.sum(u * (w @ st.R.T), 1)
+    for a, b, _, _, dots in _row_geometry(d, st, idx):
+        np.subtract(st.d, dots, out=s[a:b])
     # each unit counted by its samples: a few single moving samples must not set the dip's
     # spread for the pose means
     var_obs = _robust_var(s, _unit_counts(d)[idx]) * len(s) / max(1, len(s) - 4)
@@ -703,32 +700,53 @@ def weights(d):
 BLOCK = 65536             # rows per block of the per-row scores (temporaries stay small)
 
 
+def _row_geometry(d, st, rows):
+    """By blocks of the rows: (a, b, |u|, |w|, u.Rw / (|u| |w|)) for rows[a:b], with
+    u = H_a y_a - v_a and w = H_m y_m - v_m, component-major (a block of consecutive rows
+    is a view of the column-major readings, no gather)."""
+    YA, YM = d.ya.T, d.ym.T
+    RHm = st.R @ st.Hm
+    Rvm = st.R @ st.vm
+    for a in range(0, len(rows), BLOCK):
+        rb = rows[a:a + BLOCK]
+        b = a + len(rb)
+        if rb[-1] - rb[0] == len(rb) - 1:
+            ya, ym = YA[:, rb[0]:rb[-1] + 1], YM[:, rb[0]:rb[-1] + 1]
+        else:
+            ya, ym = YA[:, rb], YM[:, rb]
+        u = st.Ha @ ya
+        u -= st.va[:, None]
+        w = RHm @ ym                                  # R w (|R w| = |w|)
+        w -= Rvm[:, None]
+        nu = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        nw = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        dots = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+        dots /= nu * nw
+        yield a, b, nu, nw, dots
+
+
 def standardised(d, st, rows, lam):
     """Per-row standardised residuals (gravity magnitude, field magnitude, dip) at st for
     the rows, from the ML lambdas: each residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
-    if len(rows) <= BLOCK:
-        return _standardised(d, st, rows, lam)
-    t, comp, raw = np.empty(len(rows)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
-    for a in range(0, len(rows), BLOCK):
-        t[a:a + BLOCK], comp[a:a + BLOCK], raw[a:a + BLOCK] = _standardised(d, st, rows[a:a + BLOCK], lam)
+    n = len(rows)
+    t, comp, raw = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+    extra = d.lam_info.get("dip_var_extra", 0.0)
+    asin_d = math.asin(st.d)
+    for a, b, nu, nw, dots in _row_geometry(d, st, rows):
+        rb = rows[a:b]
+        va, vm = 1.0 / lam["a"][rb], 1.0 / lam["m"][rb]
+        raw[a:b, 0] = nu - 1.0
+        raw[a:b, 1] = nw - 1.0
+        raw[a:b, 2] = -np.arcsin(np.clip(dots, -1, 1)) + asin_d
+        # the dip residual of the readings (not of the fitted directions, which absorb the
+        # noise): the sensor noise propagated, plus the dip's own variance beyond it
+        vs = (1.0 - st.d ** 2) * (va + vm) + extra
+        c = comp[a:b]
+        c[:, 0] = raw[a:b, 0] / np.sqrt(va)
+        c[:, 1] = raw[a:b, 1] / np.sqrt(vm)
+        c[:, 2] = (st.d - dots) / np.sqrt(vs)
+        t[a:b] = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
     return t, comp, raw
-
-
-def _standardised(d, st, rows, lam):
-    ya, ym = d.ya[rows], d.ym[rows]
-    u = ya @ st.Ha.T - st.va
-    w = ym @ st.Hm.T - st.vm
-    nu = np.linalg.norm(u, axis=1)
-    nw = np.linalg.norm(w, axis=1)
-    dots = np.sum(u * (w @ st.R.T), 1) / (nu * nw)
-    s = st.d - dots
-    raw = np.column_stack([nu - 1.0, nw - 1.0, -np.arcsin(np.clip(dots, -1, 1)) + math.asin(st.d)])
-    va, vm = 1.0 / lam["a"][rows], 1.0 / lam["m"][rows]
-    # the dip residual of the readings (not of the fitted directions, which absorb the
-    # noise): the sensor noise propagated, plus the dip's own variance beyond it
-    vs = (1.0 - st.d ** 2) * (va + vm) + d.lam_info.get("dip_var_extra", 0.0)
-    comp = np.column_stack([(nu - 1.0) / np.sqrt(va), (nw - 1.0) / np.sqrt(vm), s / np.sqrt(vs)])
-    return np.sqrt(np.sum(comp * comp, 1)), comp, raw
 
 
 _REASONS = (("gravity magnitude", "%+.1f %%", 100.0, "moving?"),

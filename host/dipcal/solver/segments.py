@@ -85,6 +85,10 @@ def wmedian(x, w=None):
     if w is None:
         return float(np.median(x))
     w = np.asarray(w, float)
+    if len(x) and w[0] > 0 and float(w[0]).is_integer() and np.all(w == w[0]):
+        # equal integer weights (raw rows): the same element by a partial sort, O(N)
+        k = -(-len(x) // 2) - 1                      # first i with (i + 1) w >= n w / 2
+        return float(np.partition(x, k)[k])
     o = np.argsort(x)
     cw = np.cumsum(w[o])
     return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
