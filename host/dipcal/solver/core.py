@@ -453,7 +453,7 @@ def initial_fit(d):
         if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
             # a second quadric (a cylinder, a pair of planes) fits the readings within their
             # noise: e.g. rotations about one axis at two tilts, or directions on one cap
-            U = init.unit_rows(Y[rows] @ (Ha0 if what[0] == "a" else Hm0).T - (va0 if what[0] == "a" else vm0))
+            U = init.unit_rows(init.affine(Y[rows], Ha0 if what[0] == "a" else Hm0, va0 if what[0] == "a" else vm0))
             c = U.mean(0)
             cap = float(np.degrees(np.arccos(np.clip(np.min(U @ (c / np.linalg.norm(c))), -1, 1))))
             hint = ""
@@ -465,8 +465,8 @@ def initial_fit(d):
                            "all faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0], hint))
     d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
     use = d.keep & ~d.screened
-    d.U = init.unit_rows(d.ya[use] @ Ha0.T - va0)
-    d.W = init.unit_rows(d.ym[use] @ Hm0.T - vm0)
+    d.U = init.unit_rows(init.affine(d.ya[use], Ha0, va0))
+    d.W = init.unit_rows(init.affine(d.ym[use], Hm0, vm0))
     return d
 
 
@@ -679,8 +679,8 @@ def weights(d):
         else:
             stref = st0
             d.lam_src = "residuals of the ellipsoid fits"
-        ea = np.linalg.norm(d.ya[idx] @ stref.Ha.T - stref.va, axis=1) - 1.0
-        em = np.linalg.norm(d.ym[idx] @ stref.Hm.T - stref.vm, axis=1) - 1.0
+        ea = init.magnitude_residuals(d.ya[idx], stref.Ha, stref.va)
+        em = init.magnitude_residuals(d.ym[idx], stref.Hm, stref.vm)
         f = math.sqrt(len(idx) / max(1, len(idx) - 9))
         s1 = 1.4826 * float(np.median(np.abs(ea - np.median(ea)))) * f
         s2 = 1.4826 * float(np.median(np.abs(em - np.median(em)))) * f
@@ -937,7 +937,7 @@ def calibration(d):
                           + qual["reason"])
     # motion: a still accelerometer reads |g| within well under 1 %; a robust scatter of
     # the gravity magnitude above MOTION_SCATTER means the rows were not still
-    ea = np.linalg.norm(d.ya[idx] @ st.Ha.T - st.va, axis=1) - 1.0
+    ea = init.magnitude_residuals(d.ya if len(idx) == len(d.ya) else d.ya[idx], st.Ha, st.va)
     scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
     qual["gravity_scatter_pct"] = 100.0 * scatter
     if scatter > MOTION_SCATTER:

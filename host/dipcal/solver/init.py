@@ -143,24 +143,53 @@ def unit_rows(X):
     huge readings, no underflow for tiny ones; a zero row stays NaN)."""
     X = np.asarray(X, float)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        Xs = X / np.max(np.abs(X), axis=1)[:, None]
-        return Xs / np.sqrt(np.sum(Xs * Xs, 1))[:, None]
+        if X.ndim == 2 and X.shape[1] == 3:          # the columns' maximum: 4x faster than max(axis=1)
+            m = np.abs(X[:, 0])
+            np.maximum(m, np.abs(X[:, 1]), out=m)
+            np.maximum(m, np.abs(X[:, 2]), out=m)
+        else:
+            m = np.max(np.abs(X), axis=1)
+        Xs = X / m[:, None]
+        Xs /= row_norms(Xs)[:, None]
+        return Xs
+
+
+def affine(Y, H, v):
+    """Y @ H.T - v (each row y -> H y - v), computed as (H Y^T - v)^T: one BLAS product,
+    ~3x faster than Y @ H.T for (N, 3) rows here; the result is column-major."""
+    X = np.asarray(H, float) @ np.asarray(Y, float).T
+    X -= np.asarray(v, float)[:, None]
+    return X.T
+
+
+def row_norms(X):
+    """|x| of each row (einsum: ~5x faster than np.linalg.norm(X, axis=1))."""
+    return np.sqrt(np.einsum("ij,ij->i", X, X))
 
 
 def alignment_fit(U, W):
     """Linear fit of u_k^T M w_k = d; returns (M, d, info) with M scaled to unit mean
     singular value and d accordingly (sign arbitrary)."""
-    # the SVD of Z = [u_k w_k^T (9 columns), -1] is that of its R factor (Z = QR), built by
-    # blocks of rows: no (N, 10) or (N, 3, 3) temporaries
-    Rz = np.zeros((0, 10))
-    for a in range(0, len(U), 65536):
-        u, w = U[a:a + 65536], W[a:a + 65536]
+    # Z = [u_k w_k^T (9 columns), -1], built by blocks of rows (no (N, 10) or (N, 3, 3)
+    # temporaries): its SVD directly for few rows, else from the Gram matrix Z^T Z summed
+    # over the blocks (as ``_right_singular``: unit vectors, so squaring the condition
+    # number costs nothing here)
+    def design(u, w):
         Z = np.empty((len(u), 10))
         for i in range(3):
             np.multiply(u[:, i:i + 1], w, out=Z[:, 3 * i:3 * i + 3])
         Z[:, 9] = -1.0
-        Rz = np.linalg.qr(np.vstack([Rz, Z]), mode="r") if len(Rz) or len(Z) > 10 else np.vstack([Rz, Z])
-    _, s, Vt = np.linalg.svd(Rz, full_matrices=False)
+        return Z
+    if len(U) <= 5000:
+        _, s, Vt = np.linalg.svd(design(U, W), full_matrices=False)
+    else:
+        gram = 0.0
+        for a in range(0, len(U), 65536):
+            Z = design(U[a:a + 65536], W[a:a + 65536])
+            gram = gram + Z.T @ Z
+        ev, V = np.linalg.eigh(gram)
+        order = np.argsort(ev)[::-1]
+        s, Vt = np.sqrt(np.maximum(ev[order], 0.0)), V[:, order].T
     z = Vt[-1]
     M = z[:9].reshape(3, 3)
     d = z[9]
@@ -238,7 +267,7 @@ def coverage(U):
 
 
 def magnitude_residuals(Y, H, v):
-    return np.linalg.norm(Y @ H.T - v, axis=1) - 1.0
+    return row_norms(affine(Y, H, v)) - 1.0
 
 
 def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", seed=0, n_units=None):
@@ -356,9 +385,9 @@ RANSAC_TRIALS = 500
 
 def _radial_noise(Yg, H, v, sig_g):
     """Noise of |H y - v| - 1 for group means of noise sd sig_g (per axis): sig |H^T u|."""
-    z = Yg @ H.T - v
-    u = z / np.linalg.norm(z, axis=1)[:, None]
-    return sig_g * np.linalg.norm(u @ H, axis=1)
+    z = affine(Yg, H, v)
+    u = z / row_norms(z)[:, None]
+    return sig_g * row_norms(affine(u, H.T, np.zeros(3)))
 
 
 def _leverage(Yg, w, kind):

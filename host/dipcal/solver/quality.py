@@ -33,11 +33,11 @@ _RAD = 180.0 / math.pi
 def row_scores(st, ya, ym):
     """Per-row accel magnitude error, field magnitude error and dip deviation (rad) of
     every row at the fitted state."""
-    u = ya @ st.Ha.T - st.va
-    w = ym @ st.Hm.T - st.vm
-    nu = np.linalg.norm(u, axis=1)
-    nw = np.linalg.norm(w, axis=1)
-    dots = np.sum(u * (w @ st.R.T), 1) / (nu * nw)
+    u = init.affine(ya, st.Ha, st.va)
+    w = init.affine(ym, st.Hm, st.vm)
+    nu = init.row_norms(u)
+    nw = init.row_norms(w)
+    dots = np.einsum("ij,ij->i", u, init.affine(w, st.R, np.zeros(3))) / (nu * nw)
     dip_row = -np.arcsin(np.clip(dots, -1, 1))
     dip = -math.asin(max(-1.0, min(1.0, st.d)))
     return nu - 1.0, nw - 1.0, dip_row - dip
@@ -242,8 +242,8 @@ def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected
          "mag_norm_rms_pct": float(100 * np.sqrt(np.mean(em ** 2))),
          "dip_rms_deg": float(_RAD * np.sqrt(np.mean(ed ** 2)))}
     del ea, em, ed
-    U = init.unit_rows(Yi @ st.Ha.T - st.va)
-    W = init.unit_rows(Mi @ st.Hm.T - st.vm)
+    U = init.unit_rows(init.affine(Yi, st.Ha, st.va))
+    W = init.unit_rows(init.affine(Mi, st.Hm, st.vm))
     q["gravity_coverage"] = init.coverage(U)
     q["field_coverage"] = init.coverage(W)
     q["distinct_orientations"] = init.distinct_directions(U)
