@@ -495,7 +495,7 @@ class Problem:
         r0 = np.zeros(NG)
         for lo in range(0, N, CHUNK):
             sl = slice(lo, min(N, lo + CHUNK))
-            self._system_chunk(sl, x, res, gmax, gg, SW, X, VL, r0)
+            parts = self._system_chunk(sl, x, res, gmax, gg, SW, X, VL, r0)
         SW[SLICE_A, SLICE_A] += self.VA
         SW[SLICE_M, SLICE_M] += self.VM
         SW[SLICE_A, SLICE_L] += X[SLICE_A]
@@ -508,7 +508,9 @@ class Problem:
         V[SLICE_M, SLICE_M] = self.VM
         V[SLICE_L, SLICE_L] = VL
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
-        return {"x": x, "gmax": gmax, "gg": gg, "V": V, "SW": SW, "dV": dV, "r0": r0}
+        # one block (small N): its per-sample parts are kept for the trial steps (no recompute)
+        return {"x": x, "gmax": gmax, "gg": gg, "V": V, "SW": SW, "dV": dV, "r0": r0,
+                "parts": parts if N <= CHUNK else None}
 
     def _local_jacobian(self, sl, F, M, R):
         """For the samples sl at directions F, M (3,n): R m, a_f = -wl Pi_f R m,
@@ -599,6 +601,7 @@ class Problem:
         r0[SLICE_A] += _bt_sum(ya, ua, ua)
         r0[SLICE_M] += _bt_sum(ym, PT @ um, um)
         r0[SLICE_L] += Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
+        return F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c
 
     @staticmethod
     def schur(sysd, mu):
@@ -656,7 +659,8 @@ class Problem:
         """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
         (into df_out, dm_out; or, when they are None, f + df and m + dm normalised into
         Fn_out, Mn_out)."""
-        F, M, _, _, _, af, am, Bl, gf, gm, _, c = self._local_parts(sl, sysd["x"])
+        parts = sysd.get("parts")
+        F, M, _, _, _, af, am, Bl, gf, gm, _, c = parts if parts is not None else self._local_parts(sl, sysd["x"])
         wa2, wm2 = self.wa2[sl], self.wm2[sl]
         bl = dg[SLICE_L] @ Bl
         va = dg[6:9][:, None] - dHa @ self.ya[:, sl]                # B_a dtheta_a
