@@ -7,7 +7,8 @@ process's own (``os.wait4`` rusage, ru_maxrss):
 
 * ``load``: ``dipcal.poses.load`` of the log alone (numpy reading, sources as arrays);
 * ``fit``: the whole command ``dipcal fit LOG -o CAL --dip D`` (start-up, reading, solver,
-  writing), wall time and peak memory;
+  writing), wall time and peak memory, and the size of the calibration it wrote (``cal kB``:
+  it must not grow with N -- no per-row arrays in the file);
 
 then the growth of each from the smallest to the largest N (linear scale: close to the
 ratio of the sizes).  Targets (issue 8 §7): fit of 10^6 rows <= 10 s and <= 600 MB.
@@ -65,8 +66,8 @@ def main(argv=None):
     work = args.keep or tempfile.mkdtemp(prefix="dipcal-bench-io-")
     os.makedirs(work, exist_ok=True)
     print("machine: " + machine())
-    print("%10s %8s | %8s %9s | %8s %9s  %s" % ("rows", "log MB", "load s", "load MB", "fit s", "fit MB",
-                                                 "fit result"))
+    print("%10s %8s | %8s %9s | %8s %9s %7s  %s" % ("rows", "log MB", "load s", "load MB", "fit s", "fit MB",
+                                                     "cal kB", "fit result"))
     rows = []
     try:
         for n in sizes:
@@ -81,8 +82,9 @@ def main(argv=None):
             cal = os.path.join(work, "cal_%d.json" % n)
             fw, fm, frc, fout = timed([DIPCAL, "fit", log, "-o", cal, "--dip", "54.9", "--force"])
             verdict = [ln.strip() for ln in fout.splitlines() if "verdict" in ln or "error" in ln][-1:]
-            print("%10d %8.1f | %8.2f %9.0f | %8.2f %9.0f  %s" % (n, mb, lw, lm, fw, fm,
-                                                               (verdict[0] if verdict else "exit %d" % frc)[:60]))
+            kb = os.path.getsize(cal) / 1e3 if os.path.exists(cal) else float("nan")
+            print("%10d %8.1f | %8.2f %9.0f | %8.2f %9.0f %7.1f  %s" % (n, mb, lw, lm, fw, fm, kb,
+                                                                     (verdict[0] if verdict else "exit %d" % frc)[:60]))
             rows.append((n, lw, lm, fw, fm))
         if len(rows) >= 2:
             (n0, l0, _, f0, _), (n1, l1, _, f1, _) = rows[0], rows[-1]
