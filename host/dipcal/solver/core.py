@@ -39,7 +39,10 @@ Stages (each a function of this module, in this order):
    gives a Cauchy weight 1 / (1 + (t / CAUCHY_C)^2) on the row's three terms; rows beyond the
    gross threshold (``segments.gross_z``: a clean row of N exceeds it with probability 1 %)
    are rejected, per pass only those at least half as far out as the worst (swamping), and
-   rejected rows the refit explains again come back.  ``method="paper"`` then runs the
+   rejected rows the refit explains again come back.  Above ``SUBSAMPLE`` units the
+   intermediate passes fit a fixed random subset (every row still scored); the final
+   full pass must reject the same rows with settled weights, else one more full pass
+   runs.  ``method="paper"`` then runs the
    paper's gradient descent (Eq. 14, fixed weights) once on the rows kept.
 6. ``calibration`` -- the v1 calibration dict in the canonical gauge, the field-unit check
    (on the *fitted* field), quality (standard errors, predicted heading error, verdict),
