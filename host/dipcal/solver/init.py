@@ -336,24 +336,49 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
         # groups drawn in proportion to their samples: a pose mean of 60 samples is worth
         # more than one single (perhaps moving) sample
         pr = n_units / np.sum(n_units)
-        subsets = [rng.choice(G, size=s, replace=False, p=pr) for _ in range(RANSAC_TRIALS)]
+        if G <= RANSAC_SCORE_MAX:
+            subsets = [rng.choice(G, size=s, replace=False, p=pr) for _ in range(RANSAC_TRIALS)]
+        else:
+            # many groups: the same weighted draw by inverse CDF (rng.choice with p costs O(G)
+            # per subset), repeated draws of a group skipped
+            cdf = np.cumsum(pr)
+            subsets = []
+            for _ in range(RANSAC_TRIALS):
+                got = np.unique(np.minimum(np.searchsorted(cdf, rng.random(4 * s) * cdf[-1]), G - 1))
+                subsets.append(rng.permutation(got)[:s] if len(got) >= s else
+                               rng.choice(G, size=s, replace=False))
+    # each subset is scored on at most RANSAC_SCORE_MAX groups (a fixed random subset when
+    # there are more); the best one's inliers are then taken on every group
+    score_on = None if G <= RANSAC_SCORE_MAX else np.sort(
+        np.random.default_rng(seed + 1).choice(G, RANSAC_SCORE_MAX, replace=False))
     best = None
     for idx in subsets:
         try:
             Hs, hs, vs, _ = efit(Yg[idx], what, w[idx])
         except FitError:
             continue
-        rs = magnitude_residuals(Yg, Hs, vs)
         if sd is None:          # no first fit: the subset's own scatter sets the scale
+            rs = magnitude_residuals(Yg, Hs, vs)
             sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p, n=n_units)
             zs = np.abs(rs) / sd
             sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p,
                           zs <= np.median(zs) * 3, n=n_units)
-        rs = np.abs(rs) / sd
+        if score_on is None:
+            rs = np.abs(magnitude_residuals(Yg, Hs, vs)) / sd
+            nu_s = n_units
+        else:
+            rs = np.abs(magnitude_residuals(Yg[score_on], Hs, vs)) / sd[score_on]
+            nu_s = n_units[score_on]
         inl = rs <= zthr
-        score = (float(np.sum(n_units[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300)
+        score = (float(np.sum(nu_s[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300)
         if best is None or score > best[0]:
-            best = (score, inl)
+            best = (score, inl, (Hs, vs))
+    if best is not None and score_on is not None:
+        # the exact check: the best subset's inliers and score over every group
+        Hs, vs = best[2]
+        rs = np.abs(magnitude_residuals(Yg, Hs, vs)) / sd
+        inl = rs <= zthr
+        best = ((float(np.sum(n_units[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300), inl, best[2])
     if best is None or int(best[1].sum()) < p + 1 or best[0][0] < 0.5 * float(np.sum(n_units)):
         if first_error is not None:
             raise first_error
@@ -381,6 +406,7 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
 
 Z_FLOOR = 4.0          # smallest screening threshold (standardised pose-mean residual)
 RANSAC_TRIALS = 500
+RANSAC_SCORE_MAX = 20000   # groups each RANSAC subset is scored on (a fixed random subset above)
 
 
 def _radial_noise(Yg, H, v, sig_g):
