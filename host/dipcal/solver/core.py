@@ -602,6 +602,17 @@ def _state_for(d, st, idx):
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 
+def _state_warm(d, st, prev_idx, idx):
+    """``_state_for`` whose rows that were in the fit of st (rows prev_idx) keep st's fitted
+    directions (a warm start of the locals too, for a refit after a few rows changed)."""
+    new = _state_for(d, st, idx)
+    pos = np.minimum(np.searchsorted(prev_idx, idx), len(prev_idx) - 1)
+    same = prev_idx[pos] == idx
+    new.F[same] = st.F[pos[same]]
+    new.M[same] = st.M[pos[same]]
+    return new
+
+
 def _run_exact(d, st, idx, lam, loose=False, w=None):
     """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given)."""
     wa = np.sqrt(lam["a"][idx] if w is None else lam["a"][idx] * w[idx])
@@ -789,12 +800,16 @@ def robust_fine_fit(d):
     last_t = None
     final = not d.robust
     sub_used = False              # an intermediate pass fitted a subset: the final pass is checked
+    warm = None                   # rows of a full fit whose directions start the next one
     for rpass in range(MAX_PASSES):
         passes = rpass + 1
         idx = np.nonzero(w > 0)[0]
         fit_idx = idx if final else _subsample(idx)
         sub_used = sub_used or fit_idx is not idx
-        st, res = _run_exact(d, _state_for(d, st, fit_idx), fit_idx, lam, loose=not final, w=w)
+        st0 = _state_for(d, st, fit_idx) if warm is None else _state_warm(d, st, warm, fit_idx)
+        warm = None
+        st, res = _run_exact(d, st0, fit_idx, lam, loose=not final, w=w)
+        del st0
         result = res
         if final and not sub_used:
             break
@@ -823,6 +838,7 @@ def robust_fine_fit(d):
             if np.array_equal(w_new > 0, w > 0) and float(np.max(np.abs(w_new - w))) < 1e-2:
                 break
             sub_used = False
+            warm = idx            # the next full pass starts from this one's directions
         if (w_new > 0).sum() < MIN_ROWS:
             final = True
             continue
