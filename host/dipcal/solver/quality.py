@@ -189,9 +189,13 @@ def sandwich(st, Ya, Ym, wa, wm, wl, sig_a, sig_m, sig_e, chunk=4096):
     return (cov + cov.T) / 2.0, S
 
 
-def _rows(Y, idx):
-    """Y[idx], or Y itself (no copy) when idx is every row in order."""
-    return Y if len(idx) == len(Y) else Y[idx]
+def take_rows(Y, idx):
+    """Y[idx] (idx sorted, unique) laid out column-major, so that its (3, n) transpose is
+    contiguous; Y itself (no copy) when idx is every row."""
+    return Y if len(idx) == len(Y) else np.asarray(Y).T[:, idx].T
+
+
+_rows = take_rows
 
 
 def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
