@@ -627,7 +627,8 @@ def _run_exact(d, st, idx, lam, loose=False, w=None):
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
     # the rows as column-major (n, 3): the solver's (3, n) view of them is no second copy
-    st, res = exact.solve(st, quality.take_rows(d.ya, idx), quality.take_rows(d.ym, idx), wa, wm, wl, max_iter=d.max_iter or (20 if loose else 100),
+    st, res = exact.solve(st, quality.take_rows(d.ya, idx), quality.take_rows(d.ym, idx), wa, wm, wl,
+                          max_iter=d.max_iter or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
                           callback=cb)
     d.time_s += res.time_s
