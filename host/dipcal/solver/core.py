@@ -40,7 +40,10 @@ Stages (each a function of this module, in this order):
    gives a Cauchy weight 1 / (1 + (t / CAUCHY_C)^2) on the row's three terms; rows beyond the
    gross threshold (``segments.gross_z``: a clean row of N exceeds it with probability 1 %)
    are rejected, per pass only those at least half as far out as the worst (swamping), and
-   rejected rows the refit explains again come back.  ``method="paper"`` then runs the
+   rejected rows the refit explains again come back.  Above ``SUBSAMPLE`` units the
+   intermediate passes fit a fixed random subset (every row still scored); the final
+   full pass must reject the same rows with settled weights, else one more full pass
+   runs.  ``method="paper"`` then runs the
    paper's gradient descent (Eq. 14, fixed weights) once on the rows kept.
 6. ``calibration`` -- the v1 calibration dict in the canonical gauge, the field-unit check
    (on the *fitted* field), quality (standard errors, predicted heading error, verdict),
@@ -73,6 +76,8 @@ READMIT = 0.8             # a rejected row comes back below READMIT x the gross 
 MOTION_SCATTER = 0.02     # robust scatter of |g| above which the verdict says the board moved
 CHI2_3_MEDIAN = 2.366
 LOOSE_FTOL = 1e-8         # intermediate IRLS passes
+SUBSAMPLE = 100000        # intermediate IRLS passes fit at most this many units (a fixed random subset;
+                          # every row is still scored); the final pass fits all and checks the rejections
 LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) the pooled one is not averaged
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
@@ -328,8 +333,9 @@ def prepare(d):
                        "relative to the field): also turn the board to other headings and faces")
     d.sa = float(np.median(_norms(Ya[rows])))
     d.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
-    d.ya = np.where(d.keep[:, None], Ya, 0.0) / d.sa
-    d.ym = np.where(d.keep[:, None], Ym, 0.0) / d.sm
+    # stored column-major: the solver's component-major (3, N) view of them is no copy
+    d.ya = np.asfortranarray(np.where(d.keep[:, None], Ya, 0.0) / d.sa)
+    d.ym = np.asfortranarray(np.where(d.keep[:, None], Ym, 0.0) / d.sm)
     # per-row noise (normalised units)
     d.sig_a = d.sig_m = None
     if d.noise is not None:
@@ -502,7 +508,7 @@ def initial_fit(d):
         if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
             # a second quadric (a cylinder, a pair of planes) fits the readings within their
             # noise: e.g. rotations about one axis at two tilts, or directions on one cap
-            U = init.unit_rows(Y[rows] @ (Ha0 if what[0] == "a" else Hm0).T - (va0 if what[0] == "a" else vm0))
+            U = init.unit_rows(init.affine(Y[rows], Ha0 if what[0] == "a" else Hm0, va0 if what[0] == "a" else vm0))
             c = U.mean(0)
             cap = float(np.degrees(np.arccos(np.clip(np.min(U @ (c / np.linalg.norm(c))), -1, 1))))
             hint = ""
@@ -514,8 +520,8 @@ def initial_fit(d):
                            "all faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0], hint))
     d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
     use = d.keep & ~d.screened
-    d.U = init.unit_rows(d.ya[use] @ Ha0.T - va0)
-    d.W = init.unit_rows(d.ym[use] @ Hm0.T - vm0)
+    d.U = init.unit_rows(init.affine(d.ya[use], Ha0, va0))
+    d.W = init.unit_rows(init.affine(d.ym[use], Hm0, vm0))
     return d
 
 
@@ -570,6 +576,7 @@ def _describe_map(P):
 def axes(d):
     """Axis map and field sign: the known map when there is one, else the detected one."""
     det = init.detect_axes(d.U, d.W)
+    del d.U, d.W                  # (N, 3) each: not needed after the detection
     info = det["info"]
     P_s = np.asarray(axis_maps.axis_map(d.sensor), float) if d.sensor else None
     if P_s is None:
@@ -623,23 +630,46 @@ def _state0(d, idx, paper_init=False):
         Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(d.dip_init))
     else:
         Ha, va, R, dd = d.Ha0, d.va0, d.cand["R0"], d.cand["d"]
-    F = init.unit_rows(d.ya[idx] @ Ha.T - va)
-    M = init.unit_rows(d.ym[idx] @ Hm.T - vm)
+    F = _directions(d.ya, idx, Ha, va)
+    M = _directions(d.ym, idx, Hm, vm)
     return exact.State(Ha, va, d.Hm0, d.P, vm, R, dd, F, M)
+
+
+def _directions(Y, idx, H, v):
+    """``init.unit_rows(Y[idx] @ H.T - v)`` laid out column-major (its transpose is the
+    solver's (3, n) array, no copy)."""
+    X = H @ (Y.T if len(idx) == len(Y) else Y[idx].T)
+    X -= np.asarray(v, float)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        X /= np.max(np.abs(X), axis=0)
+        X /= np.sqrt(X[0] * X[0] + X[1] * X[1] + X[2] * X[2])
+    return X.T
 
 
 def _state_for(d, st, idx):
     """st's globals with directions for the rows idx (the locals of rows new to the fit
     start from their calibrated readings)."""
-    F = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
-    M = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
+    F = _directions(d.ya, idx, st.Ha, st.va)
+    M = _directions(d.ym, idx, st.Hm, st.vm)
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 
-def _run_exact(d, st, idx, lam, loose=False):
-    wa = np.sqrt(lam["a"][idx])
-    wm = np.sqrt(lam["m"][idx])
-    wl = np.sqrt(lam["al"][idx])
+def _state_warm(d, st, prev_idx, idx):
+    """``_state_for`` whose rows that were in the fit of st (rows prev_idx) keep st's fitted
+    directions (a warm start of the locals too, for a refit after a few rows changed)."""
+    new = _state_for(d, st, idx)
+    pos = np.minimum(np.searchsorted(prev_idx, idx), len(prev_idx) - 1)
+    same = prev_idx[pos] == idx
+    new.F[same] = st.F[pos[same]]
+    new.M[same] = st.M[pos[same]]
+    return new
+
+
+def _run_exact(d, st, idx, lam, loose=False, w=None):
+    """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given)."""
+    wa = np.sqrt(lam["a"][idx] if w is None else lam["a"][idx] * w[idx])
+    wm = np.sqrt(lam["m"][idx] if w is None else lam["m"][idx] * w[idx])
+    wl = np.sqrt(lam["al"][idx] if w is None else lam["al"][idx] * w[idx])
     cb = None
     if d.progress is not None and d.method == "exact":
         base = d.nit_total
@@ -649,7 +679,9 @@ def _run_exact(d, st, idx, lam, loose=False):
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
     limit = d.max_iter if d.method == "exact" else None      # (paper: max_iter is the descent's)
-    st, res = exact.solve(st, d.ya[idx], d.ym[idx], wa, wm, wl, max_iter=limit or (20 if loose else 100),
+    # the rows as column-major (n, 3): the solver's (3, n) view of them is no second copy
+    st, res = exact.solve(st, quality.take_rows(d.ya, idx), quality.take_rows(d.ym, idx), wa, wm, wl,
+                          max_iter=limit or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
                           callback=cb)
     d.time_s += res.time_s
@@ -667,9 +699,9 @@ def ml_lambdas(d, st, idx, sa_, sm_):
     """ML weights of every kept row: 1/sigma^2 per sensor; the dip's from the robust spread
     of the dip residual over the rows idx, beyond what the sensor noise explains."""
     c2 = 1.0 - st.d ** 2
-    u = init.unit_rows(d.ya[idx] @ st.Ha.T - st.va)
-    w = init.unit_rows(d.ym[idx] @ st.Hm.T - st.vm)
-    s = st.d - np.sum(u * (w @ st.R.T), 1)
+    s = np.empty(len(idx))
+    for a, b, _, _, dots in _row_geometry(d, st, idx):
+        np.subtract(st.d, dots, out=s[a:b])
     # each unit counted by its samples: a few single moving samples must not set the dip's
     # spread for the pose means
     var_obs = _robust_var(s, _unit_counts(d)[idx]) * len(s) / max(1, len(s) - 4)
@@ -698,7 +730,7 @@ def _full(lam, rows, N0):
 def weights_stage(d):
     """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
     idx = np.nonzero(d.keep & ~d.screened)[0]
-    st0 = _state0(d, idx)
+    st0 = _state0(d, idx[:0])     # the globals: each fit starts its rows' directions (_state_for)
     if d.weights_given is not None:
         d.lam = {k: np.full(d.N0, float(d.weights_given.get(k, 1.0))) for k in ("a", "m", "al")}
         d.lam_src, d.lam_info, d.st_start = "given", {}, st0
@@ -709,13 +741,14 @@ def weights_stage(d):
         # started axis-aligned (cross-axis terms still missing), of a first unit-weight fit
         if d.faces:
             lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
-            stref, _ = _run_exact(d, st0, idx, lam1, loose=True)
+            sub = _subsample(idx)
+            stref, _ = _run_exact(d, _state_for(d, st0, sub), sub, lam1, loose=True)
             d.lam_src = "residuals of a first fit"
         else:
             stref = st0
             d.lam_src = "residuals of the ellipsoid fits"
-        ea = np.linalg.norm(d.ya[idx] @ stref.Ha.T - stref.va, axis=1) - 1.0
-        em = np.linalg.norm(d.ym[idx] @ stref.Hm.T - stref.vm, axis=1) - 1.0
+        ea = init.magnitude_residuals(d.ya[idx], stref.Ha, stref.va)
+        em = init.magnitude_residuals(d.ym[idx], stref.Hm, stref.vm)
         f = math.sqrt(len(idx) / max(1, len(idx) - 9))
         s1 = 1.4826 * float(np.median(np.abs(ea - np.median(ea)))) * f
         s2 = 1.4826 * float(np.median(np.abs(em - np.median(em)))) * f
@@ -732,23 +765,56 @@ def weights_stage(d):
 
 
 # --------------------------------------------------------------------------- stage 5
+BLOCK = 65536             # rows per block of the per-row scores (temporaries stay small)
+
+
+def _row_geometry(d, st, rows):
+    """By blocks of the rows: (a, b, |u|, |w|, u.Rw / (|u| |w|)) for rows[a:b], with
+    u = H_a y_a - v_a and w = H_m y_m - v_m, component-major (a block of consecutive rows
+    is a view of the column-major readings, no gather)."""
+    YA, YM = d.ya.T, d.ym.T
+    RHm = st.R @ st.Hm
+    Rvm = st.R @ st.vm
+    for a in range(0, len(rows), BLOCK):
+        rb = rows[a:a + BLOCK]
+        b = a + len(rb)
+        if rb[-1] - rb[0] == len(rb) - 1:
+            ya, ym = YA[:, rb[0]:rb[-1] + 1], YM[:, rb[0]:rb[-1] + 1]
+        else:
+            ya, ym = YA[:, rb], YM[:, rb]
+        u = st.Ha @ ya
+        u -= st.va[:, None]
+        w = RHm @ ym                                  # R w (|R w| = |w|)
+        w -= Rvm[:, None]
+        nu = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        nw = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        dots = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+        dots /= nu * nw
+        yield a, b, nu, nw, dots
+
+
 def standardised(d, st, rows, lam):
     """Per-row standardised residuals (gravity magnitude, field magnitude, dip) at st for
     the rows, from the ML lambdas: each residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
-    ya, ym = d.ya[rows], d.ym[rows]
-    u = ya @ st.Ha.T - st.va
-    w = ym @ st.Hm.T - st.vm
-    nu = np.linalg.norm(u, axis=1)
-    nw = np.linalg.norm(w, axis=1)
-    dots = np.sum(u * (w @ st.R.T), 1) / (nu * nw)
-    s = st.d - dots
-    raw = np.column_stack([nu - 1.0, nw - 1.0, -np.arcsin(np.clip(dots, -1, 1)) + math.asin(st.d)])
-    va, vm = 1.0 / lam["a"][rows], 1.0 / lam["m"][rows]
-    # the dip residual of the readings (not of the fitted directions, which absorb the
-    # noise): the sensor noise propagated, plus the dip's own variance beyond it
-    vs = (1.0 - st.d ** 2) * (va + vm) + d.lam_info.get("dip_var_extra", 0.0)
-    comp = np.column_stack([(nu - 1.0) / np.sqrt(va), (nw - 1.0) / np.sqrt(vm), s / np.sqrt(vs)])
-    return np.sqrt(np.sum(comp * comp, 1)), comp, raw
+    n = len(rows)
+    t, comp, raw = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+    extra = d.lam_info.get("dip_var_extra", 0.0)
+    asin_d = math.asin(st.d)
+    for a, b, nu, nw, dots in _row_geometry(d, st, rows):
+        rb = rows[a:b]
+        va, vm = 1.0 / lam["a"][rb], 1.0 / lam["m"][rb]
+        raw[a:b, 0] = nu - 1.0
+        raw[a:b, 1] = nw - 1.0
+        raw[a:b, 2] = -np.arcsin(np.clip(dots, -1, 1)) + asin_d
+        # the dip residual of the readings (not of the fitted directions, which absorb the
+        # noise): the sensor noise propagated, plus the dip's own variance beyond it
+        vs = (1.0 - st.d ** 2) * (va + vm) + extra
+        c = comp[a:b]
+        c[:, 0] = raw[a:b, 0] / np.sqrt(va)
+        c[:, 1] = raw[a:b, 1] / np.sqrt(vm)
+        c[:, 2] = (st.d - dots) / np.sqrt(vs)
+        t[a:b] = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 2] ** 2)
+    return t, comp, raw
 
 
 _REASONS = (("gravity magnitude", "%+.1f %%", 100.0, "moving?"),
@@ -762,36 +828,52 @@ def _reason(comp, raw, t, thr):
     return "%s off by %s (%s; %.1f sigma, threshold %.1f)" % (what, fmt % (raw[j] * k), hint, t, thr)
 
 
+def _subsample(idx, size=SUBSAMPLE):
+    """idx itself, or a fixed random subset of ``size`` of its entries (sorted), when longer."""
+    if len(idx) <= size:
+        return idx
+    return np.sort(np.random.default_rng(0).choice(idx, size, replace=False))
+
+
 def robust_fine_fit(d):
-    """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked."""
+    """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked.
+    With more than ``SUBSAMPLE`` units the intermediate passes fit a subset (every row is
+    scored at each pass); the final pass fits all, and its scores must reject the same rows,
+    else one more full pass runs with the weights they give."""
     lam = d.lam
+    d.lam = None                  # (set again at the end: one set of per-row weights alive)
     cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
     w = np.where(d.keep & ~d.screened, 1.0, 0.0)
     st = d.st_start
+    d.st_start = None             # its (N, 3) directions are not kept
     result = None
     thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
-    lam_score = _full(lam, cand_rows, d.N0)
     n_cand = _unit_counts(d)[cand_rows]            # the robust scale counts samples, not units
     scale = 1.0
     passes = 0
     last_t = None
     final = not d.robust
+    sub_used = False              # an intermediate pass fitted a subset: the final pass is checked
+    warm = None                   # rows of a full fit whose directions start the next one
     for rpass in range(MAX_PASSES):
         passes = rpass + 1
         idx = np.nonzero(w > 0)[0]
-        lam_w = {k: lam[k] * w for k in lam}
-        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam_w, loose=not final)
+        fit_idx = idx if final else _subsample(idx)
+        sub_used = sub_used or fit_idx is not idx
+        st0 = _state_for(d, st, fit_idx) if warm is None else _state_warm(d, st, warm, fit_idx)
+        warm = None
+        st, res = _run_exact(d, st0, fit_idx, lam, loose=not final, w=w)
+        del st0
         result = res
-        if final:
+        if final and not sub_used:
             break
-        t, comp, raw = standardised(d, st, cand_rows, lam_score)
+        t, comp, raw = standardised(d, st, cand_rows, _full(lam, cand_rows, d.N0))
         inl = w[cand_rows] > 0
         # robust scale: the rows may scatter more than their noise says (poses that disagree
         # a little), never less -- with few poses the fit absorbs part of the noise
         # (36 residuals, 22 unknowns for 12 pose means) and the median would understate it
         scale = max(1.0, math.sqrt(segments.wmedian(t[inl] ** 2, n_cand[inl]) / CHI2_3_MEDIAN))
         t = t / scale
-        last_t = (t, comp / scale, raw)
         w_new = np.zeros(d.N0)
         w_new[cand_rows] = 1.0 / (1.0 + (t / CAUCHY_C) ** 2)
         out_now = ~inl                                        # rejected before this pass
@@ -800,6 +882,17 @@ def robust_fine_fit(d):
         reject = gross & inl & (t >= 0.5 * top)               # only the clearly worst per pass
         stay_out = out_now & ~(t <= READMIT * thr)
         w_new[cand_rows[reject | stay_out]] = 0.0
+        # scores of the rows out (now or before: their reasons), not (n, 3) arrays of all rows
+        o = np.nonzero((w_new[cand_rows] <= 0) | ~inl)[0]
+        last_t = (cand_rows[o], t[o], comp[o] / scale, raw[o])
+        del comp, raw
+        if final:
+            # exact check of the subsampled passes: the full fit rejects the same rows and its
+            # weights agree (the loop's settling test), else one more full pass with them
+            if np.array_equal(w_new > 0, w > 0) and float(np.max(np.abs(w_new - w))) < 1e-2:
+                break
+            sub_used = False
+            warm = idx            # the next full pass starts from this one's directions
         if (w_new > 0).sum() < MIN_ROWS:
             final = True
             continue
@@ -807,7 +900,6 @@ def robust_fine_fit(d):
         if d.weights_given is None:
             # the dip's weight from the rows this fit trusts (the first fit saw the bad ones)
             lam, d.lam_info = ml_lambdas(d, st, np.nonzero(w_new >= 0.5)[0], *d.sig_rows)
-            lam_score = _full(lam, cand_rows, d.N0)
         changed = not np.array_equal(w_new > 0, w > 0)
         dw = float(np.max(np.abs(w_new - w)))
         dal = float(np.max(np.abs(lam["al"] - al_old) / np.maximum(np.abs(al_old), 1e-300)))
@@ -877,9 +969,13 @@ def calibration(d):
     fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
     if len(fine_out):
         cand_rows = np.nonzero(d.keep)[0]
-        pos = np.searchsorted(cand_rows, fine_out)
-        t, comp, raw = d.irls["t"] if d.irls["t"] is not None else standardised(
-            d, st, cand_rows, _full(d.lam, cand_rows, d.N0))
+        lt = d.irls["t"]
+        if lt is not None and np.all(np.isin(fine_out, lt[0])):
+            pos = np.searchsorted(lt[0], fine_out)
+            t, comp, raw = lt[1], lt[2], lt[3]
+        else:
+            pos = np.arange(len(fine_out))
+            t, comp, raw = standardised(d, st, fine_out, _full(d.lam, cand_rows, d.N0))
         for i, j in zip(fine_out, pos):
             why = _reason(comp[j], raw[j], t[j], d.irls["threshold"])
             if d.rows_of is not None and len(d.rows_of[i]) > 1:
@@ -915,7 +1011,7 @@ def calibration(d):
                           + qual["reason"])
     # motion: a still accelerometer reads |g| within well under 1 %; a robust scatter of
     # the gravity magnitude above MOTION_SCATTER means the rows were not still
-    ea = np.linalg.norm(d.ya[idx] @ st.Ha.T - st.va, axis=1) - 1.0
+    ea = init.magnitude_residuals(d.ya if len(idx) == len(d.ya) else d.ya[idx], st.Ha, st.va)
     scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
     qual["gravity_scatter_pct"] = 100.0 * scatter
     if scatter > MOTION_SCATTER:

@@ -37,6 +37,7 @@ from dipcal.solver import gauge, lm
 from dipcal.solver.result import FitResult
 
 NG = 22          # global unknowns
+CHUNK = 1 << 12  # samples per block of the fast path's O(N) loops (stays in cache)
 SLICE_A = slice(0, 9)
 SLICE_M = slice(9, 18)
 SLICE_L = slice(18, 22)
@@ -101,7 +102,7 @@ def dot3(X, Y):
 class State:
     """Parameters of the normalised problem."""
 
-    def __init__(self, Ha, va, G, P, vm, R, d, F, M):
+    def __init__(self, Ha, va, G, P, vm, R, d, F, M, copy=True):
         self.Ha = np.array(Ha, float)
         self.va = np.array(va, float)
         self.G = np.array(G, float)
@@ -109,8 +110,9 @@ class State:
         self.vm = np.array(vm, float)
         self.R = np.array(R, float)
         self.d = float(d)
-        self.F = np.array(F, float)
-        self.M = np.array(M, float)
+        # copy=False: the directions are taken over (the caller gives them up), not copied
+        self.F = np.array(F, float) if copy else np.asarray(F, float)
+        self.M = np.array(M, float) if copy else np.asarray(M, float)
 
     @property
     def Hm(self):
@@ -452,76 +454,50 @@ class Problem:
 
     def unpack(self, x):
         Ha, va, G, vm, R, d, F, M = x
-        return State(Ha, va, G, self.P, vm, R, d, F.T, M.T)
+        return State(Ha, va, G, self.P, vm, R, d, F.T, M.T, copy=False)
 
-    def residuals(self, x):
-        """Unweighted ea, em (3,N), s (N,) and R m (3,N) at x."""
+    def residuals(self, x, sl=slice(None)):
+        """Unweighted ea, em (3,n), s (n,) and R m (3,n) at x, for the samples sl (all)."""
         Ha, va, G, vm, R, d, F, M = x
-        ea = F - Ha @ self.ya
+        F = F[:, sl]
+        M = M[:, sl]
+        ea = F - Ha @ self.ya[:, sl]
         ea += va[:, None]
-        em = M - (self.P @ G) @ self.ym
+        em = M - (self.P @ G) @ self.ym[:, sl]
         em += vm[:, None]
         RM = R @ M
         s = d - _dot_cm(F, RM)
         return ea, em, s, RM
 
-    def cost_of(self, res):
+    def cost_of(self, res, sl=slice(None)):
         ea, em, s, _ = res
-        return float(self.wa2 @ _dot_cm(ea, ea) + self.wm2 @ _dot_cm(em, em) + self.wl2 @ (s * s))
+        return float(self.wa2[sl] @ _dot_cm(ea, ea) + self.wm2[sl] @ _dot_cm(em, em) + self.wl2[sl] @ (s * s))
 
-    def system(self, x, res):
-        """Everything of the step at x (with its residuals res) that does not depend on mu."""
+    def cost(self, x):
+        """The cost at x, block by block (no (3,N) residual arrays are kept)."""
+        total = 0.0
+        for lo in range(0, self.N, CHUNK):
+            sl = slice(lo, min(self.N, lo + CHUNK))
+            total += self.cost_of(self.residuals(x, sl), sl)
+        return total
+
+    def system(self, x, res=None):
+        """Everything of the step at x (with its residuals res, or None: recomputed block by
+        block) that does not depend on mu.
+        The O(N) work runs over blocks of ``CHUNK`` samples (temporaries stay in cache and
+        memory stays O(CHUNK)); the per-sample parts are written into (3,N)/(N,) arrays."""
         N = self.N
-        Ha, va, G, vm, R, d, F, M = x
-        ea, em, s, RM = res
-        wl, wa2, wm2 = self.wl, self.wa2, self.wm2
-        PT = self.P.T
-        RtF = R.T @ F
-        fr = d - s                                   # f . R m
-        af = F * fr
-        af -= RM
-        af *= wl                                     # -wl Pi_f R m
-        am = M * fr
-        am -= RtF
-        am *= wl                                     # -wl Pi_m R^T f
-        Bl = np.empty((4, N))
-        Bl[0:3] = _cross_cm(RM, F)
-        Bl[0:3] *= -wl
-        Bl[3] = wl
-        rl = wl * s
-        # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
-        gf = ea - F * _dot_cm(F, ea)
-        gf *= wa2
-        gf += af * rl
-        gm = em - M * _dot_cm(M, em)
-        gm *= wm2
-        gm += am * rl
-        gg = np.empty(NG)
-        rwa = ea * wa2
-        rwm = em * wm2
-        gg[SLICE_A] = _bt_sum(self.ya, rwa, rwa)
-        gg[SLICE_M] = _bt_sum(self.ym, PT @ rwm, rwm)
-        gg[SLICE_L] = Bl @ rl
-        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
-        c = 1.0 / (1.0 + ag)
-        # sum W^T U^-1 W
-        buf = np.empty((9, N))
-        _bt_rows(buf, self.ya, F * self.wa, F * self.wa)
-        PA = buf @ buf.T
-        Mw = M * self.wm
-        _bt_rows(buf, self.ym, PT @ Mw, Mw)
-        PM = buf @ buf.T
-        sc = np.sqrt(c)
-        Yc = np.empty((NG, N))                       # sqrt(c) Y
-        afc = af * sc
-        amc = am * sc
-        _bt_rows(Yc[SLICE_A], self.ya, afc, afc)
-        _bt_rows(Yc[SLICE_M], self.ym, PT @ amc, amc)
-        np.multiply(Bl, ag * sc, out=Yc[SLICE_L])
-        X = Yc @ (Bl / sc).T
-        SW = -(Yc @ Yc.T)
-        SW[SLICE_A, SLICE_A] += self.VA - PA
-        SW[SLICE_M, SLICE_M] += self.VM - PM
+        gmax = np.zeros(2)
+        gg = np.zeros(NG)
+        SW = np.zeros((NG, NG))
+        VL = np.zeros((4, 4))
+        X = np.zeros((NG, 4))
+        r0 = np.zeros(NG)
+        for lo in range(0, N, CHUNK):
+            sl = slice(lo, min(N, lo + CHUNK))
+            parts = self._system_chunk(sl, x, res, gmax, gg, SW, X, VL, r0)
+        SW[SLICE_A, SLICE_A] += self.VA
+        SW[SLICE_M, SLICE_M] += self.VM
         SW[SLICE_A, SLICE_L] += X[SLICE_A]
         SW[SLICE_L, SLICE_A] += X[SLICE_A].T
         SW[SLICE_M, SLICE_L] += X[SLICE_M]
@@ -530,60 +506,197 @@ class Problem:
         V = np.zeros((NG, NG))
         V[SLICE_A, SLICE_A] = self.VA
         V[SLICE_M, SLICE_M] = self.VM
-        V[SLICE_L, SLICE_L] = Bl @ Bl.T
+        V[SLICE_L, SLICE_L] = VL
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
+        # one block (small N): its per-sample parts are kept for the trial steps (no recompute)
+        return {"x": x, "gmax": gmax, "gg": gg, "V": V, "SW": SW, "dV": dV, "r0": r0,
+                "parts": parts if N <= CHUNK else None}
+
+    def _local_jacobian(self, sl, F, M, R):
+        """For the samples sl at directions F, M (3,n): R m, a_f = -wl Pi_f R m,
+        a_m = -wl Pi_m R^T f (3,n) and Bl (4,n), d rl / d (w, d) -- recomputed by ``step``
+        rather than kept as (3,N) arrays."""
+        wl = self.wl[sl]
+        RM = R @ M
+        RtF = R.T @ F
+        fr = _dot_cm(F, RM)                          # f . R m
+        af = F * fr
+        af -= RM
+        af *= wl
+        am = M * fr
+        am -= RtF
+        am *= wl
+        Bl = np.empty((4, F.shape[1]))
+        Bl[0:3] = _cross_cm(RM, F)
+        Bl[0:3] *= -wl
+        Bl[3] = wl
+        return RM, af, am, Bl
+
+    def _local_parts(self, sl, x, res=None):
+        """Per-sample parts of the samples sl at x, recomputed wherever needed rather than
+        kept as (3,N) arrays: F, M, ea, em (3,n), rl = wl s (n,), a_f, a_m (3,n), Bl (4,n),
+        the local gradient gf, gm as tangent vectors (3,n), ag and c = 1 / (1 + ag) (n,)."""
+        R = x[4]
+        F = x[6][:, sl]
+        M = x[7][:, sl]
+        if res is None:
+            ea, em, s, _ = self.residuals(x, sl)
+        else:
+            ea, em, s, _ = (a[..., sl] for a in res)
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
+        _, af, am, Bl = self._local_jacobian(sl, F, M, R)
+        rl = self.wl[sl] * s
+        # local gradient as tangent vectors: wa^2 Pi_f ea + a_f rl (and the same for m)
+        gf = F * _dot_cm(F, ea)
+        np.subtract(ea, gf, out=gf)
+        gf *= wa2
+        gf += af * rl
+        gm = M * _dot_cm(M, em)
+        np.subtract(em, gm, out=gm)
+        gm *= wm2
+        gm += am * rl
+        ag = _dot_cm(af, af) / wa2 + _dot_cm(am, am) / wm2
+        c = ag + 1.0
+        np.reciprocal(c, out=c)
+        return F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c
+
+    def _system_chunk(self, sl, x, res, gmax, gg, SW, X, VL, r0):
+        """``system`` for the samples sl: sums added to gg, SW (-sum Yc Yc^T and -PA, -PM),
+        X (sum Yc (Bl / sc)^T), VL, r0; the largest |local gradient| to gmax."""
+        F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c = self._local_parts(sl, x, res)
+        ya, ym = self.ya[:, sl], self.ym[:, sl]
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
+        wa, wm = self.wa[sl], self.wm[sl]
+        n = F.shape[1]
+        PT = self.P.T
+        gmax[0] = max(gmax[0], float(np.max(np.abs(gf))))
+        gmax[1] = max(gmax[1], float(np.max(np.abs(gm))))
+        rwa = ea * wa2
+        rwm = em * wm2
+        gg[SLICE_A] += _bt_sum(ya, rwa, rwa)
+        gg[SLICE_M] += _bt_sum(ym, PT @ rwm, rwm)
+        gg[SLICE_L] += Bl @ rl
+        # sum W^T U^-1 W
+        buf = np.empty((9, n))
+        Fw = F * wa
+        _bt_rows(buf, ya, Fw, Fw)
+        SW[SLICE_A, SLICE_A] -= buf @ buf.T
+        Mw = M * wm
+        _bt_rows(buf, ym, PT @ Mw, Mw)
+        SW[SLICE_M, SLICE_M] -= buf @ buf.T
+        sc = np.sqrt(c)
+        Yc = np.empty((NG, n))                       # sqrt(c) Y
+        afc = af * sc
+        amc = am * sc
+        _bt_rows(Yc[SLICE_A], ya, afc, afc)
+        _bt_rows(Yc[SLICE_M], ym, PT @ amc, amc)
+        np.multiply(Bl, ag * sc, out=Yc[SLICE_L])
+        X += Yc @ (Bl / sc).T                        # (22, 4)
+        SW -= Yc @ Yc.T
+        VL += Bl @ Bl.T
         # sum W^T U^-1 gl
         gam = c * (_dot_cm(af, gf) / wa2 + _dot_cm(am, gm) / wm2)
         ua = gf - af * gam                           # wa^2 (U^-1 gl)_f
         um = gm - am * gam
-        r0 = np.empty(NG)
-        r0[SLICE_A] = _bt_sum(self.ya, ua, ua)
-        r0[SLICE_M] = _bt_sum(self.ym, PT @ um, um)
-        r0[SLICE_L] = Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
-        return {"F": F, "M": M, "af": af, "am": am, "Bl": Bl, "gf": gf, "gm": gm, "gg": gg, "c": c,
-                "V": V, "SW": SW, "dV": dV, "r0": r0}
+        r0[SLICE_A] += _bt_sum(ya, ua, ua)
+        r0[SLICE_M] += _bt_sum(ym, PT @ um, um)
+        r0[SLICE_L] += Bl @ (_dot_cm(af, ua) / wa2 + _dot_cm(am, um) / wm2)
+        return F, M, ea, em, rl, af, am, Bl, gf, gm, ag, c
 
-    def step(self, sysd, mu):
-        """Damped GN step: (df, dm (3,N) tangent steps, dg (22,), S, predicted decrease)."""
-        F, M, af, am, Bl, gf, gm, gg, c, V, SW, dV, r0 = (sysd[k] for k in (
-            "F", "M", "af", "am", "Bl", "gf", "gm", "gg", "c", "V", "SW", "dV", "r0"))
-        wa2, wm2 = self.wa2, self.wm2
+    @staticmethod
+    def schur(sysd, mu):
+        """S(mu), the damped Schur complement for the globals (22 x 22)."""
         k = 1.0 / (1.0 + mu)
-        S = V - k * SW
+        S = sysd["V"] - k * sysd["SW"]
         if mu:
-            S[np.diag_indices(NG)] += mu * dV
-        S = (S + S.T) / 2.0
-        rhs = k * r0 - gg
+            S[np.diag_indices(NG)] += mu * sysd["dV"]
+        return (S + S.T) / 2.0
+
+    def _global_step(self, sysd, mu):
+        gg, r0 = sysd["gg"], sysd["r0"]
+        S = self.schur(sysd, mu)
+        rhs = r0 / (1.0 + mu) - gg
         try:
             dg = np.linalg.solve(S, rhs)
         except np.linalg.LinAlgError:
             dg = np.linalg.lstsq(S, rhs, rcond=None)[0]
-        # local steps: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
+        return S, dg
+
+    def _locals(self, sysd, mu, dg, df, dm, Fn=None, Mn=None):
+        """Local steps into df, dm (3,N), or (``df is None``) straight into the new unit
+        directions Fn, Mn; returns (h.g of the locals, their damping term, max |df|^2, max |dm|^2)."""
+        acc = np.zeros(4)
+        dHa = sym_from(dg[0:6])
+        dHm = self.P @ sym_from(dg[9:15])
+        for lo in range(0, self.N, CHUNK):
+            sl = slice(lo, min(self.N, lo + CHUNK))
+            self._step_chunk(sl, sysd, dg, dHa, dHm, 1.0 / (1.0 + mu), mu, df, dm, acc, Fn, Mn)
+        return acc
+
+    def step(self, sysd, mu):
+        """Damped GN step: (df, dm (3,N) tangent steps, dg (22,), S, predicted decrease)."""
+        S, dg = self._global_step(sysd, mu)
+        df = np.empty((3, self.N))
+        dm = np.empty((3, self.N))
+        acc = self._locals(sysd, mu, dg, df, dm)
+        hg = float(acc[0] + dg @ sysd["gg"])
+        damp = float(acc[1] + sysd["dV"] @ (dg * dg)) if mu else 0.0
+        return df, dm, dg, S, mu * damp - hg
+
+    def trial(self, x, sysd, mu):
+        """``step`` and ``apply`` in one pass (no (3,N) step arrays): (new x, step size
+        (max of |dg|, |df|, |dm|), predicted decrease)."""
+        S, dg = self._global_step(sysd, mu)
+        Fn = np.empty((3, self.N))
+        Mn = np.empty((3, self.N))
+        acc = self._locals(sysd, mu, dg, None, None, Fn, Mn)
+        hg = float(acc[0] + dg @ sysd["gg"])
+        damp = float(acc[1] + sysd["dV"] @ (dg * dg)) if mu else 0.0
+        size = max(float(np.max(np.abs(dg))), float(np.sqrt(acc[2])), float(np.sqrt(acc[3])))
+        return self._globals_after(x, dg) + [Fn, Mn], size, mu * damp - hg
+
+    def _step_chunk(self, sl, sysd, dg, dHa, dHm, k, mu, df_out, dm_out, acc, Fn_out=None, Mn_out=None):
+        """Local steps of the samples sl: -(1 + mu)^-1 U^-1 (gl + W dg), as tangent vectors
+        (into df_out, dm_out; or, when they are None, f + df and m + dm normalised into
+        Fn_out, Mn_out)."""
+        parts = sysd.get("parts")
+        F, M, _, _, _, af, am, Bl, gf, gm, _, c = parts if parts is not None else self._local_parts(sl, sysd["x"])
+        wa2, wm2 = self.wa2[sl], self.wm2[sl]
         bl = dg[SLICE_L] @ Bl
-        va = dg[6:9][:, None] - sym_from(dg[0:6]) @ self.ya        # B_a dtheta_a
+        va = dg[6:9][:, None] - dHa @ self.ya[:, sl]                # B_a dtheta_a
         qf = va - F * _dot_cm(F, va)
         qf *= wa2
         qf += gf
         qf += af * bl
-        vm = dg[15:18][:, None] - (self.P @ sym_from(dg[9:15])) @ self.ym
+        vm = dg[15:18][:, None] - dHm @ self.ym[:, sl]
         qm = vm - M * _dot_cm(M, vm)
         qm *= wm2
         qm += gm
         qm += am * bl
         gq = c * (_dot_cm(af, qf) / wa2 + _dot_cm(am, qm) / wm2)
-        df = af * gq
+        df = np.empty_like(F) if df_out is None else df_out[:, sl]
+        np.multiply(af, gq, out=df)
         df -= qf
         df *= k / wa2
-        dm = am * gq
+        dm = np.empty_like(M) if dm_out is None else dm_out[:, sl]
+        np.multiply(am, gq, out=dm)
         dm -= qm
         dm *= k / wm2
-        hg = float(np.einsum("in,in->", df, gf) + np.einsum("in,in->", dm, gm) + dg @ gg)
+        acc[0] += float(np.einsum("in,in->", df, gf) + np.einsum("in,in->", dm, gm))
+        df2 = _dot_cm(df, df)
+        dm2 = _dot_cm(dm, dm)
         if mu:
             ad = _dot_cm(af, df) + _dot_cm(am, dm)
-            damp = float(wa2 @ _dot_cm(df, df) + wm2 @ _dot_cm(dm, dm) + ad @ ad + dV @ (dg * dg))
-        else:
-            damp = 0.0
-        return df, dm, dg, S, mu * damp - hg
+            acc[1] += float(wa2 @ df2 + wm2 @ dm2 + ad @ ad)
+        if Fn_out is not None:
+            acc[2] = max(acc[2], float(np.max(df2)))
+            acc[3] = max(acc[3], float(np.max(dm2)))
+            Fn = Fn_out[:, sl]
+            np.add(F, df, out=Fn)
+            Fn /= np.sqrt(_dot_cm(Fn, Fn))
+            Mn = Mn_out[:, sl]
+            np.add(M, dm, out=Mn)
+            Mn /= np.sqrt(_dot_cm(Mn, Mn))
 
     def apply(self, x, df, dm, dg):
         """New state after a step."""
@@ -592,8 +705,13 @@ class Problem:
         Fn /= np.sqrt(_dot_cm(Fn, Fn))
         Mn = M + dm
         Mn /= np.sqrt(_dot_cm(Mn, Mn))
+        return self._globals_after(x, dg) + [Fn, Mn]
+
+    @staticmethod
+    def _globals_after(x, dg):
+        Ha, va, G, vm, R, d = x[:6]
         return [Ha + sym_from(dg[0:6]), va + dg[6:9], G + sym_from(dg[9:15]), vm + dg[15:18],
-                gauge.expm_so3(dg[18:21]) @ R, float(np.clip(d + dg[21], -1.0, 1.0)), Fn, Mn]
+                gauge.expm_so3(dg[18:21]) @ R, float(np.clip(d + dg[21], -1.0, 1.0))]
 
 
 class FastModel:
@@ -603,27 +721,25 @@ class FastModel:
         self.prob = prob
 
     def evaluate(self, x):
-        r = self.prob.residuals(x)
-        return self.prob.cost_of(r), r
+        return self.prob.cost(x), None          # residuals are recomputed by blocks in system
 
     def linearize(self, x, r):
         return self.prob.system(x, r)
 
     def gradient_norm(self, sysd):
-        return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(np.abs(sysd["gf"]))),
-                   float(np.max(np.abs(sysd["gm"]))))
+        return max(float(np.max(np.abs(sysd["gg"]))), float(np.max(sysd["gmax"])))
 
+    # the driver's x is fixed between linearize and its trial steps: a step is the new
+    # state itself (``Problem.trial``), with its size
     def step(self, sysd, mu):
-        df, dm, dg, _S, pred = self.prob.step(sysd, mu)
-        return (df, dm, dg), pred
+        xn, size, pred = self.prob.trial(sysd["x"], sysd, mu)
+        return (xn, size), pred
 
     def apply(self, x, step):
-        return self.prob.apply(x, *step)
+        return step[0]
 
     def step_norm(self, step):
-        df, dm, dg = step
-        return max(float(np.max(np.abs(dg))), float(np.sqrt(np.max(_dot_cm(df, df)))),
-                   float(np.sqrt(np.max(_dot_cm(dm, dm)))))
+        return step[1]
 
 
 def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None):
@@ -638,8 +754,15 @@ def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0
 def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
     prob = Problem(Ya, Ym, wa, wm, wl, st.P)
+    return fast_information(st, Ya, Ym, wa, wm, wl)[0]
+
+
+def fast_information(st, Ya, Ym, wa, wm, wl):
+    """(``fast_reduced_hessian``, ``cost``) at st from one ``Problem`` (blocks, no (3,N)
+    residual arrays)."""
+    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
     x = prob.pack(st)
-    return prob.step(prob.system(x, prob.residuals(x)), 0.0)[3]
+    return prob.schur(prob.system(x), 0.0), prob.cost(x)
 
 
 solve = fast_solve

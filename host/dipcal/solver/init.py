@@ -39,14 +39,28 @@ def _normalised(Y, what):
     return c0, s0, (Y - c0) / s0
 
 
-def _right_singular(D):
-    """Singular values (descending) and right singular vectors of a tall design D: by SVD,
-    or for many rows from the 10 x 10 Gram matrix (one pass over the data, 4x faster; the
-    data are centred and scaled, so squaring the condition number costs nothing here)."""
-    if len(D) <= 5000:
+def axes_design(X):
+    return np.column_stack([X * X, 2 * X, np.ones(len(X))])
+
+
+def _right_singular(X, w, design):
+    """Singular values (descending) and right singular vectors of the tall design
+    D = design(X) (rows times w, if given): by SVD, or for many rows from the Gram matrix
+    D^T D summed over blocks of rows (one pass, no (N, 10) array; the data are centred and
+    scaled, so squaring the condition number costs nothing here)."""
+    if len(X) <= 5000:
+        D = design(X)
+        if w is not None:
+            D = D * np.asarray(w, float)[:, None]
         _, s, Vt = np.linalg.svd(D, full_matrices=False)
         return s, Vt
-    ev, V = np.linalg.eigh(D.T @ D)
+    gram = 0.0
+    for a in range(0, len(X), 65536):
+        D = design(X[a:a + 65536])
+        if w is not None:
+            D *= np.asarray(w[a:a + 65536], float)[:, None]
+        gram = gram + D.T @ D
+    ev, V = np.linalg.eigh(gram)
     order = np.argsort(ev)[::-1]
     return np.sqrt(np.maximum(ev[order], 0.0)), V[:, order].T
 
@@ -60,10 +74,7 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     (second-smallest / smallest: near 1 when a second quadric fits as well as the ellipsoid,
     the smallest being the noise's; clean sessions show 15-800, see ``core.MIN_GAP``)."""
     c0, s0, X = _normalised(Y, what)
-    D = quadric_design(X)
-    if w is not None:
-        D = D * np.asarray(w, float)[:, None]
-    s, Vt = _right_singular(D)
+    s, Vt = _right_singular(X, w, quadric_design)
     th = Vt[-1]
     A = np.array([[th[0], th[3], th[4]], [th[3], th[1], th[5]], [th[4], th[5], th[2]]])
     b = 2.0 * th[6:9]
@@ -94,10 +105,7 @@ def axes_ellipsoid_fit(Y, what="sensor", w=None):
     ellipsoid needs nine.  The cross-axis terms are left to the joint fit, which gets them
     from the constant dip across the headings of each face.  Same returns as ellipsoid_fit."""
     c0, s0, X = _normalised(Y, what)
-    D = np.column_stack([X * X, 2 * X, np.ones(len(X))])
-    if w is not None:
-        D = D * np.asarray(w, float)[:, None]
-    s, Vt = _right_singular(D)
+    s, Vt = _right_singular(X, w, axes_design)
     th = Vt[-1]
     a, b, c = th[0:3], th[3:6], th[6]
     if np.any(a <= 0) and np.any(a >= 0):
@@ -135,15 +143,53 @@ def unit_rows(X):
     huge readings, no underflow for tiny ones; a zero row stays NaN)."""
     X = np.asarray(X, float)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        Xs = X / np.max(np.abs(X), axis=1)[:, None]
-        return Xs / np.sqrt(np.sum(Xs * Xs, 1))[:, None]
+        if X.ndim == 2 and X.shape[1] == 3:          # the columns' maximum: 4x faster than max(axis=1)
+            m = np.abs(X[:, 0])
+            np.maximum(m, np.abs(X[:, 1]), out=m)
+            np.maximum(m, np.abs(X[:, 2]), out=m)
+        else:
+            m = np.max(np.abs(X), axis=1)
+        Xs = X / m[:, None]
+        Xs /= row_norms(Xs)[:, None]
+        return Xs
+
+
+def affine(Y, H, v):
+    """Y @ H.T - v (each row y -> H y - v), computed as (H Y^T - v)^T: one BLAS product,
+    ~3x faster than Y @ H.T for (N, 3) rows here; the result is column-major."""
+    X = np.asarray(H, float) @ np.asarray(Y, float).T
+    X -= np.asarray(v, float)[:, None]
+    return X.T
+
+
+def row_norms(X):
+    """|x| of each row (einsum: ~5x faster than np.linalg.norm(X, axis=1))."""
+    return np.sqrt(np.einsum("ij,ij->i", X, X))
 
 
 def alignment_fit(U, W):
     """Linear fit of u_k^T M w_k = d; returns (M, d, info) with M scaled to unit mean
     singular value and d accordingly (sign arbitrary)."""
-    Z = np.column_stack([(U[:, :, None] * W[:, None, :]).reshape(len(U), 9), -np.ones(len(U))])
-    _, s, Vt = np.linalg.svd(Z, full_matrices=False)
+    # Z = [u_k w_k^T (9 columns), -1], built by blocks of rows (no (N, 10) or (N, 3, 3)
+    # temporaries): its SVD directly for few rows, else from the Gram matrix Z^T Z summed
+    # over the blocks (as ``_right_singular``: unit vectors, so squaring the condition
+    # number costs nothing here)
+    def design(u, w):
+        Z = np.empty((len(u), 10))
+        for i in range(3):
+            np.multiply(u[:, i:i + 1], w, out=Z[:, 3 * i:3 * i + 3])
+        Z[:, 9] = -1.0
+        return Z
+    if len(U) <= 5000:
+        _, s, Vt = np.linalg.svd(design(U, W), full_matrices=False)
+    else:
+        gram = 0.0
+        for a in range(0, len(U), 65536):
+            Z = design(U[a:a + 65536], W[a:a + 65536])
+            gram = gram + Z.T @ Z
+        ev, V = np.linalg.eigh(gram)
+        order = np.argsort(ev)[::-1]
+        s, Vt = np.sqrt(np.maximum(ev[order], 0.0)), V[:, order].T
     z = Vt[-1]
     M = z[:9].reshape(3, 3)
     d = z[9]
@@ -221,7 +267,7 @@ def coverage(U):
 
 
 def magnitude_residuals(Y, H, v):
-    return np.linalg.norm(Y @ H.T - v, axis=1) - 1.0
+    return row_norms(affine(Y, H, v)) - 1.0
 
 
 def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", seed=0, n_units=None):
@@ -290,24 +336,49 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
         # groups drawn in proportion to their samples: a pose mean of 60 samples is worth
         # more than one single (perhaps moving) sample
         pr = n_units / np.sum(n_units)
-        subsets = [rng.choice(G, size=s, replace=False, p=pr) for _ in range(RANSAC_TRIALS)]
+        if G <= RANSAC_SCORE_MAX:
+            subsets = [rng.choice(G, size=s, replace=False, p=pr) for _ in range(RANSAC_TRIALS)]
+        else:
+            # many groups: the same weighted draw by inverse CDF (rng.choice with p costs O(G)
+            # per subset), repeated draws of a group skipped
+            cdf = np.cumsum(pr)
+            subsets = []
+            for _ in range(RANSAC_TRIALS):
+                got = np.unique(np.minimum(np.searchsorted(cdf, rng.random(4 * s) * cdf[-1]), G - 1))
+                subsets.append(rng.permutation(got)[:s] if len(got) >= s else
+                               rng.choice(G, size=s, replace=False))
+    # each subset is scored on at most RANSAC_SCORE_MAX groups (a fixed random subset when
+    # there are more); the best one's inliers are then taken on every group
+    score_on = None if G <= RANSAC_SCORE_MAX else np.sort(
+        np.random.default_rng(seed + 1).choice(G, RANSAC_SCORE_MAX, replace=False))
     best = None
     for idx in subsets:
         try:
             Hs, hs, vs, _ = efit(Yg[idx], what, w[idx])
         except FitError:
             continue
-        rs = magnitude_residuals(Yg, Hs, vs)
         if sd is None:          # no first fit: the subset's own scatter sets the scale
+            rs = magnitude_residuals(Yg, Hs, vs)
             sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p, n=n_units)
             zs = np.abs(rs) / sd
             sd = group_sd(rs, None if sig_g is None else _radial_noise(Yg, Hs, vs, sig_g), p,
                           zs <= np.median(zs) * 3, n=n_units)
-        rs = np.abs(rs) / sd
+        if score_on is None:
+            rs = np.abs(magnitude_residuals(Yg, Hs, vs)) / sd
+            nu_s = n_units
+        else:
+            rs = np.abs(magnitude_residuals(Yg[score_on], Hs, vs)) / sd[score_on]
+            nu_s = n_units[score_on]
         inl = rs <= zthr
-        score = (float(np.sum(n_units[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300)
+        score = (float(np.sum(nu_s[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300)
         if best is None or score > best[0]:
-            best = (score, inl)
+            best = (score, inl, (Hs, vs))
+    if best is not None and score_on is not None:
+        # the exact check: the best subset's inliers and score over every group
+        Hs, vs = best[2]
+        rs = np.abs(magnitude_residuals(Yg, Hs, vs)) / sd
+        inl = rs <= zthr
+        best = ((float(np.sum(n_units[inl])), -float(np.median(rs[inl])) if inl.any() else -1e300), inl, best[2])
     if best is None or int(best[1].sum()) < p + 1 or best[0][0] < 0.5 * float(np.sum(n_units)):
         if first_error is not None:
             raise first_error
@@ -335,13 +406,14 @@ def robust_ellipsoid_fit(Y, what="sensor", gi=None, sig_row=None, kind="full", s
 
 Z_FLOOR = 4.0          # smallest screening threshold (standardised pose-mean residual)
 RANSAC_TRIALS = 500
+RANSAC_SCORE_MAX = 20000   # groups each RANSAC subset is scored on (a fixed random subset above)
 
 
 def _radial_noise(Yg, H, v, sig_g):
     """Noise of |H y - v| - 1 for group means of noise sd sig_g (per axis): sig |H^T u|."""
-    z = Yg @ H.T - v
-    u = z / np.linalg.norm(z, axis=1)[:, None]
-    return sig_g * np.linalg.norm(u @ H, axis=1)
+    z = affine(Yg, H, v)
+    u = z / row_norms(z)[:, None]
+    return sig_g * row_norms(affine(u, H.T, np.zeros(3)))
 
 
 def _leverage(Yg, w, kind):
