@@ -19,7 +19,6 @@ Example::
     live.run(hz=10, seconds=30)
 """
 
-import sys
 import time
 
 from dipcal_device import store
@@ -28,44 +27,6 @@ from dipcal_device import store
 def heading_text(h_deg):
     """Heading as the LIVE line prints it, in [0, 360): 359.996 reads 0.00, never 360.00."""
     return "%.2f" % (round(h_deg, 2) % 360.0)
-
-
-class _Console:
-    """'q' from the USB console without blocking (a few lines; the logger's poller would
-    bring the whole logger onto a small heap)."""
-
-    def __init__(self):
-        self._sup = None
-        self._poll = None
-        try:
-            import supervisor
-            if hasattr(supervisor, "runtime"):
-                self._sup = supervisor
-        except ImportError:
-            pass
-        if self._sup is None:
-            try:
-                import select
-                self._poll = select.poll()
-                self._poll.register(sys.stdin, select.POLLIN)
-            except Exception:
-                self._poll = None
-
-    def quit(self):
-        try:
-            if self._sup is not None:
-                if not self._sup.runtime.serial_bytes_available:
-                    return False
-            elif self._poll is None or not self._poll.poll(0):
-                return False
-            c = sys.stdin.read(1)
-        except Exception:
-            self._poll = None
-            return False
-        if not c:
-            self._poll = None
-            return False
-        return c in ("q", "Q")
 
 
 def _v(x):
@@ -98,7 +59,10 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
         u = cal.cal["units"]
         print("INFO live hz=%d avg=%d inclination_deg=%.3f accel_norm=%s mag_norm=%s dip_deg=%s units=%s,%s"
               % (hz, avg, cal.inclination_deg, lim[0], lim[1], lim[2], u["accel"], u["mag"]))
-        con = _Console() if console else None
+        con = None
+        if console:
+            from dipcal_device.shims import StdinCommands  # the logger's non-blocking console
+            con = StdinCommands()
         period = 1000 // hz
         step = period // avg if avg > 1 else period
         buf = [0.0] * 9
@@ -137,7 +101,7 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
                   % (t_mid, h, p, r, cal.dip_deg(), ds.accel_err + 1.0, ds.mag_err + 1.0, ds.flags,
                      _v(f), _v(b), _v(ya), _v(ym)))
             n += 1
-            if con is not None and con.quit():
+            if con is not None and con.read_char() in ("q", "Q"):
                 reason = "stopped"
                 break
             now = diff(ticks(), t0)
