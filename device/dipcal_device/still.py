@@ -149,6 +149,21 @@ class StillDetector:
         self.bias[2] = gz
         self.bias_known = True
 
+    def _shadow_restart(self, sample):
+        """Start the shadow sums (the next epoch's) again, about ``sample``."""
+        tref = self._tref
+        t1 = self._t1
+        t2 = self._t2
+        for c in range(self.k):
+            tref[c] = sample[c]
+            t1[c] = 0.0
+            t2[c] = 0.0
+        ta = self._ta
+        tb = self._tb
+        for c in range(6):
+            ta[c] = 0.0
+            tb[c] = 0.0
+
     def push(self, sample):
         """Add one sample (sequence of 6 or 9 floats); return 0 if the window is still,
         else a bit set of FILLING, ACCEL, MAG, GYRO_VAR, GYRO_RATE, DRIFT."""
@@ -173,13 +188,7 @@ class StillDetector:
             for c in range(k):
                 ref[c] = sample[c]
         if since == 0:  # a new epoch: the shadow sums start about this sample
-            for c in range(k):
-                tref[c] = sample[c]
-                t1[c] = 0.0
-                t2[c] = 0.0
-            for c in range(6):
-                self._ta[c] = 0.0
-                self._tb[c] = 0.0
+            self._shadow_restart(sample)
         # Ring slots of the samples that leave the halves (W[0] leaves the window and the
         # oldest half, W[h] joins the oldest half, W[cnt-h] leaves the newest half).
         i_h = ((head + h) % n) * k
@@ -226,13 +235,7 @@ class StillDetector:
             # The board moved away from the epoch's reference: start the shadow sums again
             # about this sample, so that the epoch which completes (and is swapped in the
             # moment the window holds only samples after the move) has exact small sums.
-            for c in range(k):
-                tref[c] = sample[c]
-                t1[c] = 0.0
-                t2[c] = 0.0
-            for c in range(6):
-                self._ta[c] = 0.0
-                self._tb[c] = 0.0
+            self._shadow_restart(sample)
             since = 1
             self._clean = False
         if since >= n:
