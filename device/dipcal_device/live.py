@@ -19,8 +19,6 @@ Example::
     live.run(hz=10, seconds=30)
 """
 
-import time
-
 from dipcal_device import store
 
 
@@ -68,10 +66,12 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
         buf = [0.0] * 9
         ya = [0.0, 0.0, 0.0]
         ym = [0.0, 0.0, 0.0]
-        t0 = time.ticks_ms() if hasattr(time, "ticks_ms") else int(time.monotonic() * 1000)
-        ticks = time.ticks_ms if hasattr(time, "ticks_ms") else (lambda: int(time.monotonic() * 1000))
-        diff = time.ticks_diff if hasattr(time, "ticks_diff") else (lambda a, b: a - b)
-        sleep_ms = time.sleep_ms if hasattr(time, "sleep_ms") else (lambda ms: time.sleep(ms / 1000.0))
+        from dipcal_device.shims import Clock  # the logger's clock (MicroPython, CircuitPython, CPython)
+        clock = Clock()
+        ticks = clock.ticks_ms
+        diff = clock.ticks_diff
+        sleep_ms = clock.sleep_ms
+        t0 = ticks()
         next_t = 0
         reason = "seconds"
         while True:
