@@ -753,7 +753,6 @@ def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0
 
 def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
-    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
     return fast_information(st, Ya, Ym, wa, wm, wl)[0]
 
 

@@ -81,7 +81,6 @@ def heading_sd(st, cov, k=100):
     B = np.einsum("kji,j->ki", C, bw)
     ya = (F + st.va) @ np.linalg.inv(st.Ha).T
     ym = (B @ st.R + st.vm) @ np.linalg.inv(st.Hm).T
-    h0 = _headings(st, ya, ym)
     J = np.empty((k, exact.NG))
     eps = 1e-6
     for j in range(exact.NG):
