@@ -240,14 +240,22 @@ def test_live_sim_json_tracks_the_scripted_hand():
     assert max(abs(u["f_norm"] - 1) for u in clean) < 0.01 and max(abs(u["b_norm"] - 1) for u in clean) < 0.02
 
 
-def _stable_runs(headings, n_min=20, spread=1.5):
-    """Medians of runs of >= n_min consecutive headings within `spread` deg of the run's first."""
+def _stable_runs(headings, n_min=20, spread=3.0):
+    """Medians of runs of >= n_min consecutive headings within `spread` deg of the run's mean.
+
+    A hold's samples scatter by about +-0.8 deg, so a run is judged against its running mean
+    (not its first sample, which may be an outlier); the holds are >= 45 deg apart and a turn
+    moves about 2 deg per update, so a turn never forms a run, and adjacent runs closer than
+    `spread` (one hold cut in two) are merged."""
     runs, cur = [], []
     for h in headings:
-        if cur and _diff(h, cur[0]) > spread:
-            if len(cur) >= n_min:
-                runs.append(cur)
-            cur = []
+        if cur:
+            ref = cur[0]
+            mean = ref + sum(((x - ref + 180.0) % 360.0) - 180.0 for x in cur) / len(cur)
+            if _diff(h, mean) > spread:
+                if len(cur) >= n_min:
+                    runs.append(cur)
+                cur = []
         cur.append(h)
     if len(cur) >= n_min:
         runs.append(cur)
@@ -255,7 +263,10 @@ def _stable_runs(headings, n_min=20, spread=1.5):
     for run in runs:
         ref = run[0]
         d = sorted(((x - ref + 180.0) % 360.0) - 180.0 for x in run)
-        out.append((ref + d[len(d) // 2]) % 360.0)
+        med = (ref + d[len(d) // 2]) % 360.0
+        if out and _diff(med, out[-1]) < spread:
+            continue
+        out.append(med)
     return out
 
 
@@ -316,8 +327,10 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     runs = _stable_runs(heads)
     want = [p[0] for p in simhand.POSES if not p[3]]
     assert len(runs) >= 6, runs
+    assert len(runs) <= len(want), runs
     for k, h in enumerate(runs):
-        assert _diff(h, want[k]) < 1.0, (k, h, want[k], runs)
+        assert _diff(h, want[k]) < 1.0, "hold %d at %.1f deg, want %.1f; all holds seen: %s" % (
+            k, h, want[k], ", ".join("%.1f" % x for x in runs))
 
 
 def test_live_sim_sigterm_cleans_up_its_temporary_folder(tmp_path):
@@ -440,3 +453,17 @@ def test_dev_setup_apt_is_bounded_non_interactive_and_updates_once(tmp_path, mon
     assert len(dev.setup_apt()) == 1
     assert time.monotonic() - t0 < 20
     assert "took over 2 s" in capsys.readouterr().out
+
+
+def test_stable_runs_keep_a_noisy_hold_whole():
+    """The terminal check's hold finder: a hold whose first sample is 0.7 deg low and whose
+    later samples scatter 1.6 deg above it is one hold, not two (CI once saw 315 twice)."""
+    rng = __import__("random").Random(5)
+    hold = [314.3] + [315.0 + rng.uniform(-0.8, 0.9) for _ in range(44)]
+    turn = [315.0 + 1.9 * k for k in range(1, 39)]                       # on to 27 deg
+    heads = [rng.uniform(-0.8, 0.8) % 360.0 for _ in range(45)] + [1.9 * k for k in range(1, 24)] + \
+        [45.0 + rng.uniform(-0.8, 0.8) for _ in range(45)] + hold + turn
+    runs = _stable_runs(heads)
+    assert len(runs) == 3 and [round(_diff(r, w), 0) for r, w in zip(runs, (0.0, 45.0, 315.0))] == [0, 0, 0], runs
+    # and two holds 45 deg apart with no turn between stay two
+    assert len(_stable_runs([10.0] * 25 + [55.0] * 25)) == 2
