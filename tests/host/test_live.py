@@ -319,8 +319,15 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm, _ in samples if tm != "-" and h != "---"]
     held = [(h, tr) for h, tr in held if tr is not None and not tr[3]]
     assert len(held) >= 20, samples
+    # the page shows one update, the mean of 4 samples, with the sensor's noise: as in the JSON
+    # test, each within 2.5 deg and each hold's median within 1 deg
+    by_pose = {}
     for h, tr in held:
-        assert _diff(h, tr[0]) < 1.0, (h, tr)
+        assert _diff(h, tr[0]) < 2.5, (h, tr)
+        by_pose.setdefault(tr[:3], []).append(((h - tr[0] + 180.0) % 360.0) - 180.0)
+    for pose, errs in by_pose.items():
+        errs.sort()
+        assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
     # the terminal view of the same run: one line per update (not a terminal), holds in tour order
     heads = [float(m.group(1)) for m in (re.match(r"heading +([\d.]+) deg", ln) for ln in out_lines) if m]
     assert len(heads) > 300
