@@ -200,6 +200,22 @@ def _holds_ok(updates, key_t="t_ms"):
     return out
 
 
+def _assert_headings_track(pairs):
+    """``pairs``: (shown heading, (true heading, pitch, roll)) of updates inside clean holds.
+
+    One update is the mean of only 4 samples and carries the sensor's noise (one was 1.04 deg
+    off in a fresh-clone run): each within 2.5 deg, each hold's median within 1 deg.  Returns
+    {pose: sorted errors}."""
+    seen = {}
+    for shown, pose in pairs:
+        assert _diff(shown, pose[0]) < 2.5, (shown, pose)
+        seen.setdefault(pose, []).append(((shown - pose[0] + 180.0) % 360.0) - 180.0)
+    for pose, errs in seen.items():
+        errs.sort()
+        assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
+    return seen
+
+
 def test_live_sim_json_tracks_the_scripted_hand():
     r = subprocess.run([DIPCAL, "live", "--sim", "--json", "--seconds", "72"], capture_output=True, text=True,
                        timeout=400)
@@ -213,22 +229,17 @@ def test_live_sim_json_tracks_the_scripted_hand():
     rate = (len(ups) - 1) / span_s
     assert 10.0 <= rate <= 20.0, rate
     held = _holds_ok(ups)
-    seen = {}
+    clean_held = []
     events = {"magnet": [], "push": []}
     for u, (h, p, rr, event) in held:
         if event:
             events[event].append(u)
             continue
-        # one update is the mean of only 4 samples and carries the sensor's noise (one was
-        # 1.04 deg off in a fresh-clone run): each within 2.5 deg, each pose's median within 1 deg
-        assert _diff(u["heading_deg"], h) < 2.5, (u, h)
         assert abs(u["pitch_deg"] - p) < 1.0 and abs(u["roll_deg"] - rr) < 1.0, (u, p, rr)
         assert u["disturbed"] is False, u
-        seen.setdefault((h, p, rr), []).append(((u["heading_deg"] - h + 180.0) % 360.0) - 180.0)
+        clean_held.append((u["heading_deg"], (h, p, rr)))
+    seen = _assert_headings_track(clean_held)
     assert len(seen) == 11, seen          # the whole tour's clean holds
-    for pose, errs in seen.items():       # heading within 1 deg at every known pose
-        errs.sort()
-        assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
     assert len(held) > 300                # 2 s of each 3 s hold (margins) at 15 Hz
     # the flags: a magnet waved nearby reads magnetic (most of the time: its field sweeps
     # through directions that barely change |b| and dip), a push reads motion, always
@@ -319,15 +330,7 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm, _ in samples if tm != "-" and h != "---"]
     held = [(h, tr) for h, tr in held if tr is not None and not tr[3]]
     assert len(held) >= 20, samples
-    # the page shows one update, the mean of 4 samples, with the sensor's noise: as in the JSON
-    # test, each within 2.5 deg and each hold's median within 1 deg
-    by_pose = {}
-    for h, tr in held:
-        assert _diff(h, tr[0]) < 2.5, (h, tr)
-        by_pose.setdefault(tr[:3], []).append(((h - tr[0] + 180.0) % 360.0) - 180.0)
-    for pose, errs in by_pose.items():
-        errs.sort()
-        assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
+    _assert_headings_track([(h, tr[:3]) for h, tr in held])   # the page shows one update each
     # the terminal view of the same run: one line per update (not a terminal), holds in tour order
     heads = [float(m.group(1)) for m in (re.match(r"heading +([\d.]+) deg", ln) for ln in out_lines) if m]
     assert len(heads) > 300
