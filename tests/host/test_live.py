@@ -25,8 +25,13 @@ LINE = ("LIVE t_ms=5600 heading_deg=45.12 pitch_deg=0.10 roll_deg=-0.20 dip_deg=
         "flags=2 f=0.0010,0.0020,1.0010 b=0.4000,0.4100,-0.8100 ya=0.0200,-0.0100,1.0300 ym=0.1000,0.2000,-0.3000")
 
 
+def _signed(a, b):
+    """a - b in degrees, wrapped into [-180, 180)."""
+    return (a - b + 180.0) % 360.0 - 180.0
+
+
 def _diff(a, b):
-    return abs((a - b + 180.0) % 360.0 - 180.0)
+    return abs(_signed(a, b))
 
 
 # ------------------------------------------------------------------------------ fast checks
@@ -209,7 +214,7 @@ def _assert_headings_track(pairs):
     seen = {}
     for shown, pose in pairs:
         assert _diff(shown, pose[0]) < 2.5, (shown, pose)
-        seen.setdefault(pose, []).append(((shown - pose[0] + 180.0) % 360.0) - 180.0)
+        seen.setdefault(pose, []).append(_signed(shown, pose[0]))
     for pose, errs in seen.items():
         errs.sort()
         assert abs(errs[len(errs) // 2]) < 1.0, (pose, errs)
@@ -262,7 +267,7 @@ def _stable_runs(headings, n_min=20, spread=3.0):
     for h in headings:
         if cur:
             ref = cur[0]
-            mean = ref + sum(((x - ref + 180.0) % 360.0) - 180.0 for x in cur) / len(cur)
+            mean = ref + sum(_signed(x, ref) for x in cur) / len(cur)
             if _diff(h, mean) > spread:
                 if len(cur) >= n_min:
                     runs.append(cur)
@@ -273,7 +278,7 @@ def _stable_runs(headings, n_min=20, spread=3.0):
     out = []
     for run in runs:
         ref = run[0]
-        d = sorted(((x - ref + 180.0) % 360.0) - 180.0 for x in run)
+        d = sorted(_signed(x, ref) for x in run)
         med = (ref + d[len(d) // 2]) % 360.0
         if out and _diff(med, out[-1]) < spread:
             continue
