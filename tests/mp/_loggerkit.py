@@ -13,6 +13,7 @@ import sim_lsm9ds1 as sim
 from dipcal_device import logger, plans
 from dipcal_device.lsm9ds1reg import LSM9DS1
 from dipcal_model import logfile
+from _mptest import check
 
 MICROPYTHON = sys.implementation.name == "micropython"
 
@@ -58,10 +59,10 @@ def _check_means(sess, log, motion, model, k_sigma=5.0):
         t_first = t_abs - (n[i] - 1) * sess.sample_ms
         t_data = min(math.floor(t_first * 0.0595) / 0.0595, math.floor(t_first * 0.08) / 0.08)
         seg = sim.window_inside_still(motion, t_abs, t_abs - t_data)
-        assert seg is not None, "pose %d at %d ms overlaps motion or a disturbance" % (i + 1, t_abs)
+        check(seg is not None, "pose %d at %d ms overlaps motion or a disturbance", i + 1, t_abs)
         acc, mag = model.expected(seg[2])
         for c in range(3):
             tol_a = k_sigma * na / math.sqrt(n[i]) + 0.0002
             tol_m = k_sigma * nm / math.sqrt(n[i]) + 0.0002
-            assert abs(cols[c][i] - acc[c]) < tol_a, ("accel", i, c, cols[c][i], acc[c])
-            assert abs(cols[3 + c][i] - mag[c]) < tol_m, ("mag", i, c, cols[3 + c][i], mag[c])
+            check(abs(cols[c][i] - acc[c]) < tol_a, ("accel", i, c, cols[c][i], acc[c]))
+            check(abs(cols[3 + c][i] - mag[c]) < tol_m, ("mag", i, c, cols[3 + c][i], mag[c]))

@@ -4,6 +4,10 @@ Portable tests (tests/mp/test_*.py, tests/ulab/test_*.py) are plain modules
 with ``def test_*():`` functions.  They run under pytest (CPython) and under
 tools/mp_runner.py (MicroPython unix port and the ulab wasm build).
 
+Tests state what they expect with ``check(cond, msg, *args)``, never a bare ``assert``:
+mpy-cross -O1 and above (tests/test_ports.py builds with -O3, as ``dipcal install --mpy``
+does) drop ``assert`` statements, so a bare assert there checks nothing.
+
 Raise ``SkipTest("reason")`` to skip a test; under pytest it is a
 ``unittest.SkipTest`` so pytest reports it as skipped.
 """
@@ -20,6 +24,13 @@ import os
 
 class SkipTest(_SkipBase):
     pass
+
+
+def check(cond, msg="check failed", *args):
+    """Raise AssertionError(msg) unless cond is true; with args the message is msg % args,
+    formatted only on failure (no string work in a passing loop on a small heap)."""
+    if not cond:
+        raise AssertionError(msg % args if args else msg)
 
 
 def _is_seq(x):
@@ -73,7 +84,7 @@ def assert_close(a, b, tol=1e-9, msg=""):
     if approx(a, b, tol):
         return
     d = _first_diff(a, b, tol, "") or "%s != %s" % (_short(a), _short(b))
-    raise AssertionError((msg + ": " if msg else "") + d)
+    check(False, (msg + ": " if msg else "") + d)
 
 
 def raises(exc_type, fn, *args, **kw):
@@ -86,8 +97,8 @@ def raises(exc_type, fn, *args, **kw):
         fn(*args, **kw)
     except exc_type as e:
         return e
-    name = getattr(exc_type, "__name__", str(exc_type))
-    raise AssertionError("%s not raised by %s" % (name, getattr(fn, "__name__", fn)))
+    check(False, "%s not raised by %s", getattr(exc_type, "__name__", exc_type),
+          getattr(fn, "__name__", fn))
 
 
 _counter = [0]

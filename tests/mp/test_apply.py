@@ -2,7 +2,7 @@
 
 import gc
 
-from _mptest import assert_close, raises, tmpdir
+from _mptest import check, assert_close, raises, tmpdir
 from _calfixtures import example_cal
 from dipcal_device import store
 from dipcal_device.apply import Calibrator
@@ -31,8 +31,7 @@ def test_apply_reuses_its_buffers():
     c = Calibrator(calfile.validate(example_cal()))
     f1, b1 = c.apply(*SAMPLES[0])
     f2, b2 = c.apply(*SAMPLES[1])
-    if f1 is not f2 or b1 is not b2:
-        raise AssertionError("apply must fill the same preallocated buffers")
+    check(f1 is f2 and b1 is b2, "apply must fill the same preallocated buffers")
 
 
 def _float_bytes():
@@ -63,9 +62,8 @@ def test_apply_heap_per_sample_is_only_float_results():
         c.apply(ya, ym)
     per = (gc.mem_alloc() - a0) / 20
     gc.enable()
-    if per > 36 * per_float:
-        raise AssertionError("apply allocates %d bytes per sample, more than 36 floats of %d bytes"
-                             % (per, per_float))
+    check(per <= 36 * per_float,
+          "apply allocates %d bytes per sample, more than 36 floats of %d bytes", per, per_float)
 
 
 def test_batch_without_ulab_says_so():
@@ -73,5 +71,4 @@ def test_batch_without_ulab_says_so():
     if c.has_ulab():
         return  # the ulab tests cover this firmware
     e = raises(ValueError, c.apply_batch, [SAMPLES[0][0]], [SAMPLES[0][1]])
-    if "needs ulab" not in str(e):
-        raise AssertionError(str(e))
+    check("needs ulab" in str(e), "%s", e)

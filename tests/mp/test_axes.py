@@ -1,6 +1,6 @@
 """The named axis relation between the LSM9DS1 dies (portable)."""
 
-from _mptest import raises
+from _mptest import check, raises
 from dipcal_model import axes
 from dipcal_model.linalg3 import det3
 
@@ -29,35 +29,28 @@ def is_signed_permutation(P):
 
 def test_lsm9ds1_magnetometer_x_is_reversed():
     P = axes.axis_map("LSM9DS1")
-    if axes.map_vector(P, (0.2, 0.1, -0.4)) != [-0.2, 0.1, -0.4]:
-        raise AssertionError("LSM9DS1 map must reverse X only")
-    if det3(P) != -1:
-        raise AssertionError("the LSM9DS1 map is a reflection")
-    if axes.axis_map("lsm9ds1") is not P:
-        raise AssertionError("names are case-insensitive")
+    check(axes.map_vector(P, (0.2, 0.1, -0.4)) == [-0.2, 0.1, -0.4], "LSM9DS1 map must reverse X only")
+    check(det3(P) == -1, "the LSM9DS1 map is a reflection")
+    check(axes.axis_map("lsm9ds1") is P, "names are case-insensitive")
 
 
 def test_every_map_is_a_signed_permutation():
     for name in axes.AXIS_MAPS:
         P = axes.AXIS_MAPS[name]
-        if not is_signed_permutation(P):
-            raise AssertionError(name)
+        check(is_signed_permutation(P), name)
         # A signed permutation is its own inverse-transpose: P P^T = I.
         for r in range(3):
             for c in range(3):
                 s = sum(P[r][k] * P[c][k] for k in range(3))
-                if s != (1 if r == c else 0):
-                    raise AssertionError(name)
+                check(s == (1 if r == c else 0), name)
 
 
 def test_is_signed_permutation_rejects():
     for bad in (((1, 0, 0), (1, 0, 0), (0, 0, 1)), ((2, 0, 0), (0, 1, 0), (0, 0, 1)),
                 ((1, 0, 0), (0, 1, 0)), ((1, 1, 0), (0, 0, 0), (0, 0, 1))):
-        if is_signed_permutation(bad):
-            raise AssertionError(repr(bad))
+        check(not is_signed_permutation(bad), "%r", bad)
 
 
 def test_unknown_sensor_names_known_ones():
     e = raises(ValueError, axes.axis_map, "MPU9250")
-    if "LSM9DS1" not in str(e) or "MPU9250" not in str(e):
-        raise AssertionError(str(e))
+    check("LSM9DS1" in str(e) and "MPU9250" in str(e), "%s", e)

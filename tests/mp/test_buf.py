@@ -3,13 +3,14 @@
 import sys
 
 from dipcal_model.buf import zeros
+from _mptest import check
 
 
 def test_zeros_are_zeros():
     a = zeros(450)
-    assert len(a) == 450
-    assert [x for x in a if x != 0.0] == []
-    assert len(zeros(0)) == 0
+    check(len(a) == 450, "len(a) %r", len(a))
+    check([x for x in a if x != 0.0] == [], "[x for x in a if x != 0.0] == []")
+    check(len(zeros(0)) == 0, "len(zeros(0)) == 0")
 
 
 def test_zeros_allocates_one_block():
@@ -26,5 +27,5 @@ def test_zeros_allocates_one_block():
         used = gc.mem_alloc() - a0
     finally:
         gc.enable()
-    assert 4 * n <= used < 4 * n + 1024, used
-    assert len(a) == n
+    check(4 * n <= used < 4 * n + 1024, used)
+    check(len(a) == n, "len(a) %r, n %r", len(a), n)

@@ -2,7 +2,7 @@
 
 import json
 
-from _mptest import raises
+from _mptest import check, raises
 from _calfixtures import example_cal, copy_cal
 from dipcal_model import calcheck, calfile
 
@@ -10,13 +10,10 @@ from dipcal_model import calcheck, calfile
 def _rejects(cal, *words):
     e = raises(ValueError, calfile.validate, cal, "cal.json")
     msg = str(e)
-    if not msg.startswith("cal.json: "):
-        raise AssertionError("message does not name the file: %r" % msg)
-    if "\n" in msg:
-        raise AssertionError("message is not one line: %r" % msg)
+    check(msg.startswith("cal.json: "), "message does not name the file: %r", msg)
+    check("\n" not in msg, "message is not one line: %r", msg)
     for w in words:
-        if w not in msg:
-            raise AssertionError("%r not in %r" % (w, msg))
+        check(w in msg, "%r not in %r", w, msg)
     return msg
 
 
@@ -24,30 +21,25 @@ def test_round_trip_is_exact_and_deterministic():
     cal = calfile.validate(example_cal())
     text = calfile.dumps(cal)
     back = calfile.loads(text, "x.json")
-    if back != cal:
-        raise AssertionError("round trip changed the calibration")
-    if calfile.dumps(back) != text:
-        raise AssertionError("dumps is not deterministic")
-    if not text.startswith('{\n  "format": "dipcal-calibration",\n  "version": 1,'):
-        raise AssertionError("format and version must lead the file: %r" % text[:60])
+    check(back == cal, "round trip changed the calibration")
+    check(calfile.dumps(back) == text, "dumps is not deterministic")
+    check(text.startswith('{\n  "format": "dipcal-calibration",\n  "version": 1,'),
+          "format and version must lead the file: %r", text[:60])
     # The text is plain JSON any reader accepts.
-    if json.loads(text)["accel"]["h"] != cal["accel"]["h"]:
-        raise AssertionError("accel.h not preserved")
+    check(json.loads(text)["accel"]["h"] == cal["accel"]["h"], "accel.h not preserved")
 
 
 def test_unknown_keys_are_kept():
     cal = example_cal()
     cal["quality"] = {"verdict": "good", "heading_rms_deg": 0.12}
     back = calfile.loads(calfile.dumps(calfile.validate(cal)))
-    if back["quality"]["verdict"] != "good":
-        raise AssertionError("extra data lost")
+    check(back["quality"]["verdict"] == "good", "extra data lost")
 
 
 def test_rejects_not_an_object_and_bad_json():
     _rejects([1, 2], "expected a JSON object")
     e = raises(ValueError, calfile.loads, "{not json", "c.json")
-    if "not valid JSON" not in str(e) or not str(e).startswith("c.json"):
-        raise AssertionError(str(e))
+    check("not valid JSON" in str(e) and str(e).startswith("c.json"), "%s", e)
 
 
 def test_rejects_foreign_format():
@@ -125,8 +117,7 @@ def test_rejects_singular_models():
 def test_negative_det_mag_is_allowed():
     cal = calfile.validate(example_cal())
     from dipcal_model.linalg3 import det3
-    if not det3(cal["mag"]["T"]) < 0:
-        raise AssertionError("fixture should carry the LSM9DS1 reflection")
+    check(det3(cal["mag"]["T"]) < 0, "fixture should carry the LSM9DS1 reflection")
 
 
 def test_rejects_bad_rotations():
@@ -163,26 +154,23 @@ def test_validate_does_not_modify_input():
     cal = example_cal()
     before = calfile.dumps(copy_cal(cal))
     calfile.validate(cal)
-    if calfile.dumps(cal) != before:
-        raise AssertionError("validate changed its input")
+    check(calfile.dumps(cal) == before, "validate changed its input")
 
 
 def test_settings_mismatch():
     cal = calfile.validate(example_cal())
     errors, warnings = calfile.settings_mismatch(cal, {"name": "lsm9ds1", "accel_range_g": 2,
                                                        "mag_range_gauss": 4})
-    if errors or warnings:
-        raise AssertionError("same settings reported different: %r %r" % (errors, warnings))
+    check(not errors and not warnings, "same settings reported different: %r %r", errors, warnings)
     errors, warnings = calfile.settings_mismatch(cal, {"accel_range_g": 16, "mag_odr_hz": 80})
-    if len(errors) != 1 or "accel_range_g is 2 in the calibration but 16 on the board" not in errors[0]:
-        raise AssertionError(repr(errors))
+    check(len(errors) == 1 and "accel_range_g is 2 in the calibration but 16 on the board" in errors[0],
+          "%r", errors)
     errors, _ = calfile.settings_mismatch(cal, {"accel_unit": "m/s2"})
-    if len(errors) != 1 or "accel_unit" not in errors[0]:
-        raise AssertionError(repr(errors))
+    check(len(errors) == 1 and "accel_unit" in errors[0], "%r", errors)
     cal["sensor"]["mag_odr_hz"] = 20
     errors, warnings = calfile.settings_mismatch(cal, {"mag_odr_hz": 80})
-    if errors or len(warnings) != 1:
-        raise AssertionError("a data-rate change is a warning only: %r %r" % (errors, warnings))
+    check(not errors and len(warnings) == 1,
+          "a data-rate change is a warning only: %r %r", errors, warnings)
 
 
 def test_dumps_refuses_non_finite():
@@ -193,18 +181,15 @@ def test_sensor_from_meta_and_compare_with_a_board():
     meta = {"sensor": "LSM9DS1", "accel_range_g": "2", "mag_range_gauss": "4", "mag_odr_hz": "80",
             "accel_odr_hz": "59.5", "accel_unit": "g", "mag_unit": "gauss", "plan": "12", "version": "1"}
     s = calfile.sensor_from_meta(meta)
-    if s["name"] != "LSM9DS1" or s["accel_range_g"] != 2 or s["accel_odr_hz"] != 59.5:
-        raise AssertionError(repr(s))
-    if "plan" in s or "version" in s:
-        raise AssertionError("only sensor settings are copied: %r" % s)
+    check(s["name"] == "LSM9DS1" and s["accel_range_g"] == 2 and s["accel_odr_hz"] == 59.5, "%r", s)
+    check("plan" not in s and "version" not in s, "only sensor settings are copied: %r", s)
     cal = example_cal()
     cal["sensor"] = s
     cal = calfile.validate(cal)
     board = dict(meta)
     board["mag_range_gauss"] = "16"
     errors, _ = calfile.settings_mismatch(cal, calfile.sensor_from_meta(board))
-    if errors != ["mag_range_gauss is 4 in the calibration but 16 on the board"]:
-        raise AssertionError(repr(errors))
+    check(errors == ["mag_range_gauss is 4 in the calibration but 16 on the board"], "%r", errors)
 
 
 def test_rejects_models_that_overflow():
@@ -225,11 +210,9 @@ def test_rejects_non_finite_versions():
 
 def test_loads_a_bom_and_refuses_deep_nesting():
     text = calfile.dumps(calfile.validate(example_cal()))
-    if calfile.loads("\ufeff" + text, "bom.json")["version"] != 1:
-        raise AssertionError("BOM not accepted")
+    check(calfile.loads("\ufeff" + text, "bom.json")["version"] == 1, "BOM not accepted")
     e = raises(ValueError, calfile.loads, "[" * 3000 + "]" * 3000, "deep.json")
-    if not str(e).startswith("deep.json: "):
-        raise AssertionError(str(e))
+    check(str(e).startswith("deep.json: "), "%s", e)
 
 
 # --- issue 9: one reading rule on host and board ---------------------------------------
@@ -241,8 +224,7 @@ def _text():
 def test_rejects_duplicate_keys():
     text = _text().replace('"inclination_deg": 54.6', '"inclination_deg": 54.6, "inclination_deg": 10.0')
     e = raises(ValueError, calfile.loads, text, "dup.json")
-    if not str(e).startswith("dup.json: ") or "appears twice" not in str(e):
-        raise AssertionError(str(e))
+    check(str(e).startswith("dup.json: ") and "appears twice" in str(e), "%s", e)
 
 
 def test_rejects_a_reflected_accelerometer():
@@ -258,15 +240,14 @@ def test_one_json_rule_trailing_comma_nul_padding_and_depth():
                       ('{"format": "dipcal-calibration", "x": ' + "[" * 995 + "]" * 995 + "}", "nested"),
                       ('{"a": ' + "[" * 2000 + "]" * 2000 + "}", "nested")):
         e = raises(ValueError, calfile.loads, bad, "c.json")
-        if not str(e).startswith("c.json: ") or word not in str(e) or "\n" in str(e):
-            raise AssertionError(str(e))
+        check(str(e).startswith("c.json: ") and word in str(e) and "\n" not in str(e), "%s", e)
 
 
 def test_rejects_non_utf8_and_erased_flash():
     for data in (b"\xff" * 512, _text().encode("utf-8").replace(b"gauss", b"g\xe9uss")):
         e = raises(ValueError, calcheck.loads, data, "cal.json")
-        if not str(e).startswith("cal.json: ") or "UTF-8" not in str(e) or "dipcal push" not in str(e):
-            raise AssertionError(str(e))
+        check(str(e).startswith("cal.json: ") and "UTF-8" in str(e) and "dipcal push" in str(e),
+              "%s", e)
 
 
 def test_integers_too_large_for_a_float():
@@ -276,21 +257,19 @@ def test_integers_too_large_for_a_float():
                      ('"gravity": 1.0', '"gravity": ' + big),
                      ("[1.012,", "[" + big + ",")):
         text = _text()
-        if old not in text:
-            raise AssertionError("fixture lacks " + old)
+        check(old in text, "fixture lacks " + old)
         e = raises(ValueError, calfile.loads, text.replace(old, new), "big.json")
-        if not str(e).startswith("big.json: ") or "\n" in str(e) or len(str(e)) > 300:
-            raise AssertionError(str(e))
+        check(str(e).startswith("big.json: ") and "\n" not in str(e) and len(str(e)) <= 300, "%s", e)
 
 
 def test_disturbance_is_optional_checked_and_kept_in_the_board_copy():
     cal = example_cal()
     cal["disturbance"] = {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}
     out = calfile.validate(cal)
-    if calfile.board_copy(out)["disturbance"] != {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}:
-        raise AssertionError(repr(out.get("disturbance")))
-    if calfile.loads(calfile.dumps(out))["disturbance"]["dip_deg"] != 5.0:
-        raise AssertionError("disturbance lost in a round trip")
+    check(calfile.board_copy(out)["disturbance"] ==
+          {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}, "%r", out.get("disturbance"))
+    check(calfile.loads(calfile.dumps(out))["disturbance"]["dip_deg"] == 5.0,
+          "disturbance lost in a round trip")
     full = {"accel_norm": 0.05, "mag_norm": 0.1, "dip_deg": 5.0}
     for bad, word in ((dict(full, accel_norm=-1.0), "must be positive"), (dict(full, dip_deg=0.0), "must be positive"),
                       (dict(full, mag_norm="x"), "must be a number"), ({"accel_norm": 0.05}, "disturbance.mag_norm"),

@@ -3,7 +3,7 @@ model: clean and still -> 0; a steel part or a magnet nearby -> MAGNETIC; a shak
 
 import math
 
-from _mptest import assert_close, raises
+from _mptest import check, assert_close, raises
 from _calfixtures import copy_cal, example_cal
 from dipcal_device import disturb
 from dipcal_device.apply import Calibrator
@@ -42,7 +42,7 @@ def test_clean_still_samples_are_not_flagged():
         c.apply(acc, m.mag(R, None))
         if c.disturbed():
             s = c.disturbance()
-            raise AssertionError("clean sample flagged: %r" % (s.as_dict(),))
+            check(False, "clean sample flagged: %r", s.as_dict())
 
 
 def test_motion_is_flagged_as_motion_only():
@@ -62,12 +62,10 @@ def test_motion_is_flagged_as_motion_only():
         s = c.disturbance()
         true_err = sim.norm([f_true[i] + extra[i] for i in range(3)]) - 1.0
         n += 1
-        if abs(true_err) > 0.04 and s.flags != disturb.MOTION:
-            raise AssertionError("shake (|f| - 1 = %.3f) not flagged motion only: %r" % (true_err, s.as_dict()))
-        if abs(s.mag_err) > LIMITS["mag_norm"]:
-            raise AssertionError("a shake changed |b|: %r" % (s.as_dict(),))
-    if n != 80:
-        raise AssertionError(n)
+        check(abs(true_err) <= 0.04 or s.flags == disturb.MOTION,
+              "shake (|f| - 1 = %.3f) not flagged motion only: %r", true_err, s.as_dict())
+        check(abs(s.mag_err) <= LIMITS["mag_norm"], "a shake changed |b|: %r", s.as_dict())
+    check(n == 80, n)
 
 
 def test_steel_and_magnets_are_flagged_magnetic():
@@ -79,8 +77,7 @@ def test_steel_and_magnets_are_flagged_magnetic():
         acc, _ = m.accel_gyro(R, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         c.apply(acc, m.mag(R, (0.06, -0.05, 0.06)))
         s = c.disturbance()
-        if s.flags != disturb.MAGNETIC:
-            raise AssertionError("magnet not flagged (only) magnetic: %r" % (s.as_dict(),))
+        check(s.flags == disturb.MAGNETIC, "magnet not flagged (only) magnetic: %r", s.as_dict())
 
 
 def test_dip_term_catches_a_tilted_field_of_the_right_strength():
@@ -97,10 +94,9 @@ def test_dip_term_catches_a_tilted_field_of_the_right_strength():
         acc, _ = m.accel_gyro(R, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         c.apply(acc, m.mag(R, dist))
         s = c.disturbance()
-        if abs(s.mag_err) > LIMITS["mag_norm"]:
-            raise AssertionError("field strength changed: %r" % (s.as_dict(),))
-        if not s.flags & disturb.MAGNETIC or abs(s.dip_err_deg - 8.0) > 1.5:
-            raise AssertionError("bent field not flagged by dip: %r" % (s.as_dict(),))
+        check(abs(s.mag_err) <= LIMITS["mag_norm"], "field strength changed: %r", s.as_dict())
+        check(s.flags & disturb.MAGNETIC and abs(s.dip_err_deg - 8.0) <= 1.5,
+              "bent field not flagged by dip: %r", s.as_dict())
 
 
 def test_numbers_are_the_models():
@@ -112,19 +108,16 @@ def test_numbers_are_the_models():
     assert_close(s.accel_err, fa - 1.0, 1e-9)
     assert_close(s.mag_err, fm - 1.0, 1e-9)
     assert_close(s.dip_err_deg, c.dip_deg() - cal["inclination_deg"], 1e-9)
-    if disturb.describe(3) != "motion+magnetic" or disturb.describe(0) != "ok":
-        raise AssertionError("describe")
+    check(disturb.describe(3) == "motion+magnetic" and disturb.describe(0) == "ok", "describe")
 
 
 def test_thresholds_come_from_the_file_and_old_files_get_defaults():
     tight = {"accel_norm": 0.001, "mag_norm": 0.001, "dip_deg": 0.01}
     c = Calibrator(_cal(tight))
     c.apply((0.1, -0.2, 1.1), (0.3, -0.1, -0.4))
-    if c.disturbed() != disturb.MOTION | disturb.MAGNETIC:
-        raise AssertionError("tight thresholds from the file not used")
+    check(c.disturbed() == disturb.MOTION | disturb.MAGNETIC, "tight thresholds from the file not used")
     old = Calibrator(_cal(None))                      # a file from before the key existed
-    if old.disturbance().limits != (0.03, 0.05, 3.0):
-        raise AssertionError(old.disturbance().limits)
+    check(old.disturbance().limits == (0.03, 0.05, 3.0), old.disturbance().limits)
 
 
 def test_calfile_keeps_and_checks_the_disturbance_object():
@@ -132,27 +125,24 @@ def test_calfile_keeps_and_checks_the_disturbance_object():
     text = calfile.dumps(cal)
     back = calfile.loads(text, "x.json")
     assert_close([back["disturbance"][k] for k in ("accel_norm", "mag_norm", "dip_deg")], [0.03, 0.05, 3.0])
-    if calfile.board_copy(back).get("disturbance") != back["disturbance"]:
-        raise AssertionError("board copy lost the thresholds")
+    check(calfile.board_copy(back).get("disturbance") == back["disturbance"],
+          "board copy lost the thresholds")
     bad = copy_cal(example_cal())
     bad["disturbance"] = {"accel_norm": 0.03, "mag_norm": -1, "dip_deg": 3}
     e = raises(ValueError, calfile.validate, bad, "cal.json")
-    if "cal.json" not in str(e) or "disturbance.mag_norm" not in str(e):
-        raise AssertionError(str(e))
+    check("cal.json" in str(e) and "disturbance.mag_norm" in str(e), "%s", e)
     bad["disturbance"] = [1, 2, 3]
     e = raises(ValueError, calfile.validate, bad, "cal.json")
-    if "disturbance must be an object" not in str(e):
-        raise AssertionError(str(e))
+    check("disturbance must be an object" in str(e), "%s", e)
     bad["disturbance"] = {"accel_norm": 0.03, "dip_deg": 3}
     e = raises(ValueError, calfile.validate, bad, "cal.json")
-    if "disturbance.mag_norm" not in str(e):
-        raise AssertionError(str(e))
+    check("disturbance.mag_norm" in str(e), "%s", e)
 
 
 def test_live_heading_text_rounds_then_wraps():
     """The LIVE line's heading is in [0, 360) after rounding: never 360.00."""
     from dipcal_device.live import heading_text
-    assert heading_text(359.996) == "0.00"
-    assert heading_text(359.994) == "359.99"
-    assert heading_text(0.004) == "0.00"
-    assert heading_text(123.456) == "123.46"
+    check(heading_text(359.996) == "0.00", 'heading_text(359.996) == "0.00"')
+    check(heading_text(359.994) == "359.99", 'heading_text(359.994) == "359.99"')
+    check(heading_text(0.004) == "0.00", 'heading_text(0.004) == "0.00"')
+    check(heading_text(123.456) == "123.46", 'heading_text(123.456) == "123.46"')

@@ -1,6 +1,6 @@
 """Log file format dipcal-log 1: reading, problems, writing (portable)."""
 
-from _mptest import raises
+from _mptest import check, raises
 from dipcal_model import logfile
 
 GOOD = """# dipcal-log 1
@@ -20,99 +20,78 @@ def _parse(text, name="log.csv"):
 
 def test_reads_header_meta_and_columns():
     log = _parse(GOOD)
-    if log.meta.get("format") != "dipcal-log" or log.meta.get("version") != "1":
-        raise AssertionError(repr(log.meta))
-    if log.unit("accel") != "g" or log.unit("mag") != "gauss" or log.meta["sensor"] != "LSM9DS1":
-        raise AssertionError(repr(log.meta))
-    if "a plain comment" in log.meta:
-        raise AssertionError("prose comment taken as metadata")
-    if len(log.rows) != 2 or log.lines != [7, 8] or log.problems:
-        raise AssertionError("rows %r lines %r problems %r" % (log.rows, log.lines, log.problems))
-    if log.column("ax") != [0.01, 0.99] or log.column("label") != ["flat", "edge"]:
-        raise AssertionError("columns wrong")
-    if log.column("pose") != [1.0, 2.0]:
-        raise AssertionError("pose is numeric")
+    check(log.meta.get("format") == "dipcal-log" and log.meta.get("version") == "1", "%r", log.meta)
+    check(log.unit("accel") == "g" and log.unit("mag") == "gauss" and log.meta["sensor"] == "LSM9DS1",
+          "%r", log.meta)
+    check("a plain comment" not in log.meta, "prose comment taken as metadata")
+    check(len(log.rows) == 2 and log.lines == [7, 8] and not log.problems,
+          "rows %r lines %r problems %r", log.rows, log.lines, log.problems)
+    check(log.column("ax") == [0.01, 0.99] and log.column("label") == ["flat", "edge"], "columns wrong")
+    check(log.column("pose") == [1.0, 2.0], "pose is numeric")
     raises(ValueError, log.column, "gx")
 
 
 def test_headerless_six_columns():
     text = "0.01, -0.02, 1.00, 0.20, -0.05, -0.40\n0.99,0.02,0.01,0.21,0.30,-0.10\n"
     log = _parse(text)
-    if not log.headerless or log.columns != list(logfile.REQUIRED):
-        raise AssertionError(repr(log.columns))
-    if log.unit("accel") is not None or log.unit("mag") is not None:
-        raise AssertionError("units must stay unknown")
-    if log.column("mz") != [-0.40, -0.10]:
-        raise AssertionError(repr(log.column("mz")))
+    check(log.headerless and log.columns == list(logfile.REQUIRED), "%r", log.columns)
+    check(log.unit("accel") is None and log.unit("mag") is None, "units must stay unknown")
+    check(log.column("mz") == [-0.40, -0.10], "%r", log.column("mz"))
 
 
 def test_headerless_whitespace_and_crlf():
     log = _parse("1 2 3 4 5 6\r\n7\t8\t9\t10\t11\t12\r\n")
-    if log.column("ax") != [1.0, 7.0] or log.column("mz") != [6.0, 12.0]:
-        raise AssertionError(repr(log.rows))
+    check(log.column("ax") == [1.0, 7.0] and log.column("mz") == [6.0, 12.0], "%r", log.rows)
 
 
 def test_headerless_other_widths_refused():
     e = raises(ValueError, _parse, "1,2,3,4,5,6,7,8,9\n")
     m = str(e)
-    if "log.csv:1:" not in m or "9 numeric columns" not in m or "add a header" not in m:
-        raise AssertionError(m)
+    check("log.csv:1:" in m and "9 numeric columns" in m and "add a header" in m, m)
 
 
 def test_bad_lines_reported_with_numbers():
     text = GOOD + "3100,3,50,0.5,0.5\n4100,4,50,abc,0,1,0,0,0,x\n5100,5,50,nan,0,1,0,0,0,x\n" \
                   "6100,6,50,0.0,0.0,-1.0,0.1,0.1,0.4,down\n"
     log = _parse(text)
-    if len(log.rows) != 3:
-        raise AssertionError("expected 3 good rows, got %d" % len(log.rows))
+    check(len(log.rows) == 3, "expected 3 good rows, got %d", len(log.rows))
     got = [p[0] for p in log.problems]
-    if got != [9, 10, 11]:
-        raise AssertionError("problem lines %r" % got)
-    if "expected 10 fields, got 5" not in log.problems[0][1]:
-        raise AssertionError(log.problems[0][1])
-    if "ax is 'abc'" not in log.problems[1][1] or "ax is 'nan'" not in log.problems[2][1]:
-        raise AssertionError(repr(log.problems))
+    check(got == [9, 10, 11], "problem lines %r", got)
+    check("expected 10 fields, got 5" in log.problems[0][1], log.problems[0][1])
+    check("ax is 'abc'" in log.problems[1][1] and "ax is 'nan'" in log.problems[2][1],
+          "%r", log.problems)
     w = log.warnings()
-    if not w[0].startswith("log.csv:9: "):
-        raise AssertionError(w[0])
+    check(w[0].startswith("log.csv:9: "), w[0])
 
 
 def test_power_cut_partial_last_line():
     # The last line lost its tail and its newline.
     log = _parse(GOOD + "3100,3,50,0.5,0.5,0.7,0.1,0.2")
-    if len(log.rows) != 2 or log.problems[0][0] != 9:
-        raise AssertionError(repr(log.problems))
+    check(len(log.rows) == 2 and log.problems[0][0] == 9, "%r", log.problems)
     # Full width but no newline: its last field may be cut short, so it is dropped too.
     log = _parse(GOOD + "3100,3,50,0.5,0.5,0.7,0.1,0.2,0.3,x")
-    if len(log.rows) != 2 or "no end of line" not in log.problems[0][1]:
-        raise AssertionError(repr(log.problems))
+    check(len(log.rows) == 2 and "no end of line" in log.problems[0][1], "%r", log.problems)
 
 
 def test_no_usable_sample_fails():
     e = raises(ValueError, _parse, "# dipcal-log 1\nax,ay,az,mx,my,mz\n1,2,3\n")
-    if "no usable sample" not in str(e) or "line 3" not in str(e):
-        raise AssertionError(str(e))
+    check("no usable sample" in str(e) and "line 3" in str(e), "%s", e)
     e = raises(ValueError, _parse, "# only comments\n\n")
-    if "empty log" not in str(e):
-        raise AssertionError(str(e))
+    check("empty log" in str(e), "%s", e)
 
 
 def test_header_problems():
     e = raises(ValueError, _parse, "ax,ay,az,mx,my\n1,2,3,4,5\n")
-    if "lacks column(s) mz" not in str(e) or "log.csv:1:" not in str(e):
-        raise AssertionError(str(e))
+    check("lacks column(s) mz" in str(e) and "log.csv:1:" in str(e), "%s", e)
     e = raises(ValueError, _parse, "ax,ay,az,mx,my,mz,ax\n")
-    if "appears twice" not in str(e):
-        raise AssertionError(str(e))
+    check("appears twice" in str(e), "%s", e)
 
 
 def test_unknown_unit_and_version_refused():
     e = raises(ValueError, _parse, "# accel_unit: mg\nax,ay,az,mx,my,mz\n1,2,3,4,5,6\n")
-    if "log.csv:1: accel_unit 'mg'" not in str(e):
-        raise AssertionError(str(e))
+    check("log.csv:1: accel_unit 'mg'" in str(e), "%s", e)
     e = raises(ValueError, _parse, "# dipcal-log 2\nax,ay,az,mx,my,mz\n1,2,3,4,5,6\n")
-    if "newer" not in str(e):
-        raise AssertionError(str(e))
+    check("newer" in str(e), "%s", e)
 
 
 def test_write_then_read_round_trip():
@@ -121,50 +100,41 @@ def test_write_then_read_round_trip():
     text = logfile.header_text(meta, cols)
     text += logfile.format_row([10, 1, 64, 0.0123456789, -1.5e-5, 1.0, 0.25, -0.125, -0.4])
     log = _parse(text)
-    if log.meta["accel_range_g"] != "2" or log.columns != cols:
-        raise AssertionError(repr(log.meta))
-    if abs(log.rows[0][3] - 0.0123457) > 1e-9 or log.rows[0][1] != 1.0:
-        raise AssertionError(repr(log.rows[0]))
+    check(log.meta["accel_range_g"] == "2" and log.columns == cols, "%r", log.meta)
+    check(abs(log.rows[0][3] - 0.0123457) <= 1e-9 and log.rows[0][1] == 1.0, "%r", log.rows[0])
     raises(ValueError, logfile.header_text, {"bad": "two\nlines"}, cols)
 
 
 def test_parse_meta_reads_only_the_comment_block():
     meta = logfile.parse_meta(GOOD.splitlines(True), "log.csv")
-    if meta.get("sensor") != "LSM9DS1" or meta.get("accel_unit") != "g":
-        raise AssertionError(repr(meta))
+    check(meta.get("sensor") == "LSM9DS1" and meta.get("accel_unit") == "g", "%r", meta)
     # Stops at the header: a comment after data is not metadata.
     meta = logfile.parse_meta(["# mag_unit: uT\n", "ax,ay,az,mx,my,mz\n", "# late: 1\n"])
-    if meta != {"mag_unit": "uT"}:
-        raise AssertionError(repr(meta))
+    check(meta == {"mag_unit": "uT"}, "%r", meta)
     raises(ValueError, logfile.parse_meta, ["# mag_unit: tesla\n"])
 
 
 def test_marker_lookalike_comment_is_a_comment():
     log = _parse("# dipcal-logger says hi\nax,ay,az,mx,my,mz\n1,2,3,4,5,6\n")
-    if len(log.rows) != 1 or "version" in log.meta:
-        raise AssertionError(repr(log.meta))
+    check(len(log.rows) == 1 and "version" not in log.meta, "%r", log.meta)
 
 
 def test_cr_only_line_ends_keep_the_last_line():
     log = _parse("# dipcal-log 1\rax,ay,az,mx,my,mz\r1,2,3,4,5,6\r7,8,9,10,11,12\r")
-    if len(log.rows) != 2 or log.problems:
-        raise AssertionError("%r %r" % (log.rows, log.problems))
+    check(len(log.rows) == 2 and not log.problems, "%r %r", log.rows, log.problems)
 
 
 def test_headerless_first_row_with_nan_is_named_as_data():
     e = raises(ValueError, _parse, "1,2,nan,4,5,6\n1,2,3,4,5,6\n")
-    if "log.csv:1: looks like a data line" not in str(e):
-        raise AssertionError(str(e))
+    check("log.csv:1: looks like a data line" in str(e), "%s", e)
 
 
 def test_meta_number_one_rule():
     for text, want in (("16", 16), ("0.5", 0.5), ("2e3", 2000.0), (" 80 ", 80)):
         got = logfile.meta_number(text)
-        if got != want or type(got) is not type(want):
-            raise AssertionError("%r -> %r, want %r" % (text, got, want))
+        check(got == want and type(got) is type(want), "%r -> %r, want %r", text, got, want)
     for text in ("abc", "", "0x10", "2 g", "nan", "inf", "-inf", "0", "-4", "1_6", "1e999"):
-        if logfile.meta_number(text) is not None:
-            raise AssertionError("%r accepted" % text)
+        check(logfile.meta_number(text) is None, "%r accepted", text)
 
 
 def test_typed_meta_names_the_line():
@@ -172,13 +142,11 @@ def test_typed_meta_names_the_line():
     try:
         logfile.typed_meta(log)
     except ValueError as e:
-        if "log.csv:3: mag_odr_hz is 'fast', not a positive number" not in str(e):
-            raise AssertionError(str(e))
+        check("log.csv:3: mag_odr_hz is 'fast', not a positive number" in str(e), "%s", e)
     else:
-        raise AssertionError("accepted")
+        check(False, "accepted")
     ok = logfile.typed_meta(_parse(GOOD.replace("# sensor", "# accel_range_g: 4\n# sensor")))
-    if ok["accel_range_g"] != 4 or ok["sensor"] != "LSM9DS1":
-        raise AssertionError(repr(ok))
+    check(ok["accel_range_g"] == 4 and ok["sensor"] == "LSM9DS1", "%r", ok)
 
 
 def test_version_zero_and_negative_refused():

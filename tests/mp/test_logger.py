@@ -13,6 +13,7 @@ import sim_lsm9ds1 as sim
 from dipcal_device import logger, plans, sensors
 from dipcal_model import console, logfile
 from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
+from _mptest import check
 
 
 def test_guided12_session():
@@ -20,31 +21,43 @@ def test_guided12_session():
     motion = sim.guided_motion(p.targets)
     sess, cap, chip, bus, clock = _session(motion)
     res = sess.run(max_ms=motion.duration_ms + 5000)
-    assert res["reason"] == "complete", (res, cap.lines[-5:])
-    assert res["poses"] == 12 and res["remaining"] == []
+    check(res["reason"] == "complete", (res, cap.lines[-5:]))
+    check(res["poses"] == 12 and res["remaining"] == [],
+          "poses %r, remaining %r", res["poses"], res["remaining"])
     log = _parse(sess.path)
-    assert len(log.rows) == 12 and log.problems == []
-    assert [int(x) for x in log.column("pose")] == list(range(1, 13))
-    assert log.column("target") == [str(i) for i in range(1, 13)]
-    assert log.meta["accel_unit"] == "g" and log.meta["mag_unit"] == "gauss"
-    assert log.meta["gyro_unit"] == "dps" and log.meta["sensor"] == "LSM9DS1"
-    assert log.meta["accel_range_g"] == "4" and log.meta["mag_range_gauss"] == "4"
-    assert float(log.meta["mag_odr_hz"]) == 80.0 and float(log.meta["accel_odr_hz"]) == 59.5
-    assert log.meta["plan"] == "12"
+    check(len(log.rows) == 12 and log.problems == [],
+          "len(log.rows) %r, problems %r", len(log.rows), log.problems)
+    check([int(x) for x in log.column("pose")] == list(range(1, 13)),
+          '[int(x) for x in log.column("pose")] == list(range(1, 13))')
+    check(log.column("target") == [str(i) for i in range(1, 13)],
+          'log.column("target") == [str(i) for i in range(1, 13)]')
+    check(log.meta["accel_unit"] == "g" and log.meta["mag_unit"] == "gauss",
+          "accel_unit %r, mag_unit %r", log.meta["accel_unit"], log.meta["mag_unit"])
+    check(log.meta["gyro_unit"] == "dps" and log.meta["sensor"] == "LSM9DS1",
+          "gyro_unit %r, sensor %r", log.meta["gyro_unit"], log.meta["sensor"])
+    check(log.meta["accel_range_g"] == "4" and log.meta["mag_range_gauss"] == "4",
+          "accel_range_g %r, mag_range_gauss %r", log.meta["accel_range_g"],
+          log.meta["mag_range_gauss"])
+    check(float(log.meta["mag_odr_hz"]) == 80.0 and float(log.meta["accel_odr_hz"]) == 59.5,
+          'float(log.meta["mag_odr_hz"]) %r, float(log.meta["accel_odr_hz"]) %r',
+          float(log.meta["mag_odr_hz"]), float(log.meta["accel_odr_hz"]))
+    check(log.meta["plan"] == "12", "plan %r", log.meta["plan"])
     _check_means(sess, log, motion, chip.model)
     sd = log.column("ax_sd")
     for x in sd:
-        assert 0.001 < x < 0.0035, x
+        check(0.001 < x < 0.0035, x)
     # console: one POSE per row, prompts in the documented form, everything tagged
-    assert len(cap.tagged("POSE")) == 12
+    check(len(cap.tagged("POSE")) == 12, 'len(cap.tagged("POSE")) == 12')
     prompts = cap.tagged("PROMPT")
-    assert prompts[0].startswith("pose 1/12: lay the board flat, chip side up"), prompts[0]
-    assert prompts[1].startswith("pose 2/12: stand the board on its left edge"), prompts[1]
+    check(prompts[0].startswith("pose 1/12: lay the board flat, chip side up"), prompts[0])
+    check(prompts[1].startswith("pose 2/12: stand the board on its left edge"), prompts[1])
     for ln in cap.lines:
-        assert ln.split(" ")[0] in console.TAGS, ln
-    assert cap.tagged("DONE")[0].startswith("reason=complete poses=12")
-    assert cap.tagged("PROGRESS")[-1].startswith("done=12 total=12")
-    assert res["late"] == 0
+        check(ln.split(" ")[0] in console.TAGS, ln)
+    check(cap.tagged("DONE")[0].startswith("reason=complete poses=12"),
+          'cap.tagged("DONE")[0].startswith("reason=complete poses=12")')
+    check(cap.tagged("PROGRESS")[-1].startswith("done=12 total=12"),
+          'cap.tagged("PROGRESS")[-1].startswith("done=12 total=12")')
+    check(res["late"] == 0, "late %r", res["late"])
 
 
 def _bumpy_motion():
@@ -65,16 +78,19 @@ def test_motion_bump_and_disturbance_rejected():
     sess, cap, chip, bus, clock = _session(motion, plan="free", tolerance=1.0, until_complete=False)
     res = sess.run(max_ms=motion.duration_ms)
     log = _parse(sess.path)
-    assert len(log.rows) == 3, (len(log.rows), cap.tagged("POSE"))
+    check(len(log.rows) == 3, (len(log.rows), cap.tagged("POSE")))
     _check_means(sess, log, motion, chip.model)
     ups = [plans.unit((r[log.index("ax")], r[log.index("ay")], r[log.index("az")])) for r in log.rows]
-    assert plans.angle_deg(ups[0], (0, 0, 1)) < 5 and plans.angle_deg(ups[1], (0, -1, 0)) < 5
-    assert plans.angle_deg(ups[2], (1, 0, 0)) < 5
+    check(plans.angle_deg(ups[0], (0, 0, 1)) < 5 and plans.angle_deg(ups[1], (0, -1, 0)) < 5,
+          "plans.angle_deg(ups[0], (0, 0, 1)) < 5 and plans.angle_deg(ups[1], (0, -1, 0)) < 5")
+    check(plans.angle_deg(ups[2], (1, 0, 0)) < 5, "plans.angle_deg(ups[2], (1, 0, 0)) < 5")
     # pose B taken only after the bump left the window
     bump_end = motion.moves[1][1]
-    assert log.column("t_ms")[1] + sess._t0 >= bump_end + sess.still_ms
-    assert [w for w in cap.tagged("WARN") if "magnetic field changing" in w]
-    assert res["reason"] == "timeout"
+    check(log.column("t_ms")[1] + sess._t0 >= bump_end + sess.still_ms,
+          'log.column("t_ms")[1] + sess._t0 >= bump_end + sess.still_ms')
+    check([w for w in cap.tagged("WARN") if "magnetic field changing" in w],
+          '[w for w in cap.tagged("WARN") if "magnetic field changing" in w]')
+    check(res["reason"] == "timeout", "reason %r", res["reason"])
 
 
 def test_min_angle_and_repeat():
@@ -97,11 +113,14 @@ def test_min_angle_and_repeat():
     sess.run(max_ms=m.duration_ms)
     log = _parse(sess.path)
     poses = cap.tagged("POSE")
-    assert len(log.rows) == 3, poses
-    assert "repeat=1" in poses[2] and "repeat=1" not in poses[1]
-    assert [i for i in cap.tagged("INFO") if "within" in i and "of pose 1" in i]
+    check(len(log.rows) == 3, poses)
+    check("repeat=1" in poses[2] and "repeat=1" not in poses[1],
+          "poses[2] %r, poses[1] %r", poses[2], poses[1])
+    check([i for i in cap.tagged("INFO") if "within" in i and "of pose 1" in i],
+          '[i for i in cap.tagged("INFO") if "within" in i and "of pose 1" in i]')
     u = [plans.unit((r[log.index("ax")], r[log.index("ay")], r[log.index("az")])) for r in log.rows]
-    assert plans.angle_deg(u[0], u[1]) > 30 and plans.angle_deg(u[1], u[2]) < 2
+    check(plans.angle_deg(u[0], u[1]) > 30 and plans.angle_deg(u[1], u[2]) < 2,
+          "plans.angle_deg(u[0], u[1]) > 30 and plans.angle_deg(u[1], u[2]) < 2")
 
 
 def test_free_mode_coverage_and_completion():
@@ -109,17 +128,20 @@ def test_free_mode_coverage_and_completion():
     motion = sim.guided_motion(targets[:6])
     sess, cap, chip, bus, clock = _session(motion, plan="free")
     res = sess.run(max_ms=motion.duration_ms)
-    assert res["poses"] == 6 and res["reason"] == "timeout"
+    check(res["poses"] == 6 and res["reason"] == "timeout",
+          "poses %r, reason %r", res["poses"], res["reason"])
     cov = cap.tagged("COVERAGE")[-1]
-    assert cov.startswith("covered=18 total=26"), cov
-    assert "+X+Y+Z" in cov and "-X-Y-Z" in cov
-    assert res["coverage"] == (18, 26) and len(res["missing"]) == 8
+    check(cov.startswith("covered=18 total=26"), cov)
+    check("+X+Y+Z" in cov and "-X-Y-Z" in cov, "cov %r", cov)
+    check(res["coverage"] == (18, 26) and len(res["missing"]) == 8,
+          'coverage %r, len(res["missing"]) %r', res["coverage"], len(res["missing"]))
     # the full 12 directions by hand: covered, ends by itself
     motion = sim.guided_motion(targets, hold_ms=2000)
     sess, cap, chip, bus, clock = _session(motion, plan="free")
     res = sess.run(max_ms=motion.duration_ms + 3000)
-    assert res["reason"] == "complete" and res["poses"] == 12, res
-    assert cap.tagged("COVERAGE")[-1].startswith("covered=26 total=26 ")
+    check(res["reason"] == "complete" and res["poses"] == 12, res)
+    check(cap.tagged("COVERAGE")[-1].startswith("covered=26 total=26 "),
+          'cap.tagged("COVERAGE")[-1].startswith("covered=26 total=26 ")')
 
 
 def test_plan24_session():
@@ -127,13 +149,14 @@ def test_plan24_session():
     motion = sim.guided_motion(p.targets, hold_ms=2000, move_ms=1200)
     sess, cap, chip, bus, clock = _session(motion, plan="24")
     res = sess.run(max_ms=motion.duration_ms + 3000)
-    assert res["reason"] == "complete" and res["poses"] == 24, (res, cap.tagged("INFO")[-5:])
+    check(res["reason"] == "complete" and res["poses"] == 24, (res, cap.tagged("INFO")[-5:]))
     log = _parse(sess.path)
-    assert len(log.rows) == 24
-    assert sorted([int(x) for x in log.column("target")]) == list(range(1, 25))
+    check(len(log.rows) == 24, "len(log.rows) %r", len(log.rows))
+    check(sorted([int(x) for x in log.column("target")]) == list(range(1, 25)),
+          'sorted([int(x) for x in log.column("target")]) == list(range(1, 25))')
     # Six faces reach 18 of the 26 sphere directions: the line says that is the plan's most.
     last = cap.tagged("COVERAGE")[-1]
-    assert "covered=18 total=26 plan_max=18" in last, last
+    check("covered=18 total=26 plan_max=18" in last, last)
 
 
 def test_user_function_accel_only():
@@ -148,15 +171,19 @@ def test_user_function_accel_only():
         return (buf[0] * 9.80665, buf[1] * 9.80665, buf[2] * 9.80665), (buf[3] * 100, buf[4] * 100, buf[5] * 100)
 
     fs = sensors.FunctionSensor(read, accel_unit="m/s2", mag_unit="uT", meta={"sensor": "LSM9DS1"})
-    assert not fs.has_gyro
+    check(not fs.has_gyro, "has_gyro %r", fs.has_gyro)
     cap = sim.Capture()
     sess = logger.Session(fs, plan="12", path=sim.tmp_dir("fn") + "/log.csv", clock=clock, printer=cap)
     res = sess.run(max_ms=motion.duration_ms)
     log = _parse(sess.path)
-    assert res["poses"] == 3 and len(log.rows) == 3
-    assert log.meta["accel_unit"] == "m/s2" and log.meta["mag_unit"] == "uT"
-    assert not log.has("gx") and log.meta["driver"] == "function"
-    assert abs(log.column("az")[0] - 9.80665 * chip.model.expected(motion.stills[0][2])[0][2]) < 0.02
+    check(res["poses"] == 3 and len(log.rows) == 3,
+          "poses %r, len(log.rows) %r", res["poses"], len(log.rows))
+    check(log.meta["accel_unit"] == "m/s2" and log.meta["mag_unit"] == "uT",
+          "accel_unit %r, mag_unit %r", log.meta["accel_unit"], log.meta["mag_unit"])
+    check(not log.has("gx") and log.meta["driver"] == "function",
+          'not log.has("gx") and log.meta["driver"] == "function"')
+    check(abs(log.column("az")[0] - 9.80665 * chip.model.expected(motion.stills[0][2])[0][2]) < 0.02,
+          'abs(log.column("az")[0] - 9.80665 * chip.model.expected(motion.stills[0][2])[0][2]) < 0.02')
 
 
 def test_injected_truth_from_calibration():
@@ -174,7 +201,7 @@ def test_injected_truth_from_calibration():
                           printer=cap)
     sess.run(max_ms=motion.duration_ms)
     log = _parse(sess.path)
-    assert len(log.rows) == 4
+    check(len(log.rows) == 4, "len(log.rows) %r", len(log.rows))
     _check_means(sess, log, motion, model)
 
 
@@ -192,8 +219,8 @@ def test_slow_turn_first_is_not_a_pose_and_does_not_lock_the_session():
         motion.still(2500)
     sess, cap, chip, bus, clock = _session(motion)
     res = sess.run(max_ms=motion.duration_ms + 5000)
-    assert res["reason"] == "complete" and res["poses"] == 12, (res, cap.tagged("INFO")[-3:])
+    check(res["reason"] == "complete" and res["poses"] == 12, (res, cap.tagged("INFO")[-3:]))
     first = [int(x.split("t_ms=")[1].split()[0]) for x in cap.tagged("POSE")][0]
-    assert first + sess._t0 >= 4000, "pose 1 was taken during the turn (t=%d ms)" % first
+    check(first + sess._t0 >= 4000, "pose 1 was taken during the turn (t=%d ms)", first)
     log = _parse(sess.path)
     _check_means(sess, log, motion, chip.model)

@@ -14,6 +14,7 @@ import sim_lsm9ds1 as sim
 from dipcal_device import fs, logfiles, logger, logopen, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
+from _mptest import check
 
 
 def test_power_cut_truncated_then_append():
@@ -24,25 +25,28 @@ def test_power_cut_truncated_then_append():
     path = sess.path
     with open(path) as fh:
         text = fh.read()
-    assert text.endswith("\n")
+    check(text.endswith("\n"), 'text.endswith("\\n")')
     cut = text[:len(text) - 25]  # power cut in the middle of the 7th row
     with open(path, "w") as fh:
         fh.write(cut)
     log = _parse(path)
-    assert len(log.rows) == 6 and len(log.problems) == 1, (len(log.rows), log.problems)
+    check(len(log.rows) == 6 and len(log.problems) == 1, (len(log.rows), log.problems))
     # continue the session later: the cut line is closed off, targets 1-6 stay done
     motion2 = sim.guided_motion(targets[6:])
     clock2, chip2, bus2 = _board(motion2, seed=2)
     cap2 = sim.Capture()
     sess2 = logger.Session(_reader(bus2), plan="12", path=path, append=True, clock=clock2, printer=cap2)
     res = sess2.run(max_ms=motion2.duration_ms + 3000)
-    assert res["reason"] == "complete", (res, cap2.lines[-6:])
-    assert res["new_poses"] == 6 and res["poses"] == 12
-    assert cap2.tagged("PROMPT")[0].startswith("pose 7/12"), cap2.tagged("PROMPT")[0]
+    check(res["reason"] == "complete", (res, cap2.lines[-6:]))
+    check(res["new_poses"] == 6 and res["poses"] == 12,
+          "new_poses %r, poses %r", res["new_poses"], res["poses"])
+    check(cap2.tagged("PROMPT")[0].startswith("pose 7/12"), cap2.tagged("PROMPT")[0])
     log = _parse(path)
-    assert len(log.rows) == 12, (len(log.rows), log.problems)
-    assert len(log.problems) == 1 and "skipped" in log.problems[0][1]
-    assert [int(x) for x in log.column("pose")] == list(range(1, 13))
+    check(len(log.rows) == 12, (len(log.rows), log.problems))
+    check(len(log.problems) == 1 and "skipped" in log.problems[0][1],
+          "len(log.problems) %r, log.problems[0][1] %r", len(log.problems), log.problems[0][1])
+    check([int(x) for x in log.column("pose")] == list(range(1, 13)),
+          '[int(x) for x in log.column("pose")] == list(range(1, 13))')
 
 
 def test_flash_nearly_full_refused():
@@ -56,24 +60,27 @@ def test_flash_nearly_full_refused():
     try:
         sess.run(max_ms=2000)
     except OSError as e:
-        assert "flash nearly full" in str(e)
+        check("flash nearly full" in str(e), "str(e) %r", str(e))
     else:
-        raise AssertionError("started with 8 KB free")
-    assert cap.tagged("ERROR") and "flash nearly full" in cap.tagged("ERROR")[0]
-    assert "log.csv" not in os.listdir(d)
+        check(False, "started with 8 KB free")
+    check(cap.tagged("ERROR") and "flash nearly full" in cap.tagged("ERROR")[0],
+          'cap.tagged("ERROR") and "flash nearly full" in cap.tagged("ERROR")[0]')
+    check("log.csv" not in os.listdir(d), '"log.csv" not in os.listdir(d)')
     # out='auto' streams instead
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="auto", path=d + "/log.csv",
                                            statvfs=tiny)
     res = sess.run(max_ms=2500)
-    assert [w for w in cap.tagged("WARN") if "streaming instead" in w]
-    assert res["poses"] == 1 and len(cap.tagged("LOG")) > 5
+    check([w for w in cap.tagged("WARN") if "streaming instead" in w],
+          '[w for w in cap.tagged("WARN") if "streaming instead" in w]')
+    check(res["poses"] == 1 and len(cap.tagged("LOG")) > 5, "poses %r", res["poses"])
     # out='both' (what `dipcal record` asks for) keeps streaming too, without the file
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="both", path=d + "/log.csv",
                                            statvfs=tiny)
     res = sess.run(max_ms=2500)
-    assert [w for w in cap.tagged("WARN") if "streaming instead" in w]
-    assert res["poses"] == 1 and len(cap.tagged("LOG")) > 5
-    assert "log.csv" not in os.listdir(d)
+    check([w for w in cap.tagged("WARN") if "streaming instead" in w],
+          '[w for w in cap.tagged("WARN") if "streaming instead" in w]')
+    check(res["poses"] == 1 and len(cap.tagged("LOG")) > 5, "poses %r", res["poses"])
+    check("log.csv" not in os.listdir(d), '"log.csv" not in os.listdir(d)')
 
 
 def test_serial_stream_is_a_log():
@@ -83,14 +90,16 @@ def test_serial_stream_is_a_log():
     sess.run(max_ms=motion.duration_ms)
     lines = [x + "\n" for x in cap.tagged("LOG")]
     log = logfile.parse(lines, "stream")
-    assert len(log.rows) == 4 and log.meta["format"] == "dipcal-log"
-    assert not sim.tmp_dir("x") in sess.path and cap.tagged("DONE")[0].endswith("path=-")
+    check(len(log.rows) == 4 and log.meta["format"] == "dipcal-log",
+          "len(log.rows) %r, format %r", len(log.rows), log.meta["format"])
+    check(not sim.tmp_dir("x") in sess.path and cap.tagged("DONE")[0].endswith("path=-"),
+          'not sim.tmp_dir("x") in sess.path and cap.tagged("DONE")[0].endswith("path=-")')
     try:
         os.stat(sess.path)
     except OSError:
         pass
     else:
-        raise AssertionError("out='serial' wrote a file")
+        check(False, "out='serial' wrote a file")
 
 
 def test_stop_early_keeps_poses():
@@ -102,9 +111,10 @@ def test_stop_early_keeps_poses():
     sess = logger.Session(_reader(bus), plan="12", path=sim.tmp_dir("stop") + "/log.csv", clock=clock,
                           printer=cap, console=sim.ScriptedConsole(clock, [(t_q, "q")]))
     res = sess.run()
-    assert res["reason"] == "stopped" and res["poses"] == 3, res
-    assert len(_parse(sess.path).rows) == 3
-    assert [i for i in cap.tagged("INFO") if i.startswith("targets not taken: 4,5,")]
+    check(res["reason"] == "stopped" and res["poses"] == 3, res)
+    check(len(_parse(sess.path).rows) == 3, "len(_parse(sess.path).rows) == 3")
+    check([i for i in cap.tagged("INFO") if i.startswith("targets not taken: 4,5,")],
+          '[i for i in cap.tagged("INFO") if i.startswith("targets not taken: 4,5,")]')
 
 
 def test_raw_samples_file():
@@ -113,12 +123,15 @@ def test_raw_samples_file():
     sess, cap, chip, bus, clock = _session(motion, raw=True)
     sess.run(max_ms=motion.duration_ms)
     raw = _parse(sess.raw_path)
-    assert len(raw.rows) == 2 * sess.window_n
-    assert raw.column("pose")[0] == 1.0 and raw.column("pose")[-1] == 2.0
+    check(len(raw.rows) == 2 * sess.window_n,
+          "len(raw.rows) %r, 2 * sess.window_n %r", len(raw.rows), 2 * sess.window_n)
+    check(raw.column("pose")[0] == 1.0 and raw.column("pose")[-1] == 2.0,
+          'raw.column("pose")[0] == 1.0 and raw.column("pose")[-1] == 2.0')
     log = _parse(sess.path)
     # the raw samples average to the pose mean
     ax = raw.column("ax")[:sess.window_n]
-    assert abs(sum(ax) / len(ax) - log.column("ax")[0]) < 1e-5
+    check(abs(sum(ax) / len(ax) - log.column("ax")[0]) < 1e-5,
+          'abs(sum(ax) / len(ax) - log.column("ax")[0]) < 1e-5')
 
 
 def test_status_led():
@@ -139,7 +152,7 @@ def test_status_led():
     motion = sim.guided_motion(targets[:3])
     sess, cap, chip, bus, clock = _session(motion, led=pin)
     sess.run(max_ms=motion.duration_ms)
-    assert pin.changes > 10 and pin.v == 0
+    check(pin.changes > 10 and pin.v == 0, "changes %r, v %r", pin.changes, pin.v)
 
 
 def test_max_bytes_bounds_the_log():
@@ -147,9 +160,10 @@ def test_max_bytes_bounds_the_log():
     motion = sim.guided_motion(targets)
     sess, cap, chip, bus, clock = _session(motion, max_bytes=2200)
     res = sess.run(max_ms=motion.duration_ms)
-    assert res["reason"] == "log_full", res
-    assert os.stat(sess.path)[6] <= 2200
-    assert len(_parse(sess.path).rows) == res["poses"] >= 1
+    check(res["reason"] == "log_full", res)
+    check(os.stat(sess.path)[6] <= 2200, "os.stat(sess.path)[6] <= 2200")
+    check(len(_parse(sess.path).rows) == res["poses"] >= 1,
+          'len(_parse(sess.path).rows) == res["poses"] >= 1')
 
 
 def test_main_log_entry_point():
@@ -160,8 +174,10 @@ def test_main_log_entry_point():
     res = main_log.run(plan="12", i2c=bus, clock=clock,
                        printer=cap, path=sim.tmp_dir("main") + "/log.csv", max_ms=motion.duration_ms,
                        console=False)
-    assert res["poses"] == 2 and res["reason"] == "timeout"
-    assert cap.tagged("DONE")[0].startswith("reason=timeout poses=2")
+    check(res["poses"] == 2 and res["reason"] == "timeout",
+          "poses %r, reason %r", res["poses"], res["reason"])
+    check(cap.tagged("DONE")[0].startswith("reason=timeout poses=2"),
+          'cap.tagged("DONE")[0].startswith("reason=timeout poses=2")')
 
 
 def test_aborted_sessions_never_lose_an_earlier_log():
@@ -173,22 +189,23 @@ def test_aborted_sessions_never_lose_an_earlier_log():
     with open(path, "w") as fh:
         fh.write(precious)
     sess.run(max_ms=100)  # stopped before any pose: its log has only a header
-    assert "previous log kept as" in " ".join(cap.tagged("INFO"))
+    check("previous log kept as" in " ".join(cap.tagged("INFO")),
+          '"previous log kept as" in " ".join(cap.tagged("INFO"))')
     for _ in range(2):   # and again, twice: the aborted logs are replaced, the old one stays
         s2, cap2, _, _, _ = _session(motion, path=path)
         s2.run(max_ms=100)
     with open(logfiles.old_name(path)) as fh:
-        assert fh.read() == precious
-    assert not fs.exists(logfiles.old_name(path, 2))
+        check(fh.read() == precious, "fh.read() == precious")
+    check(not fs.exists(logfiles.old_name(path, 2)), "not fs.exists(logfiles.old_name(path, 2))")
     # A session with poses is kept too, under the next free name.
     s3, _, _, _, _ = _session(motion, path=path)
     s3.run(max_ms=motion.duration_ms)
     s4, _, _, _, _ = _session(motion, path=path)
     s4.run(max_ms=100)
     with open(logfiles.old_name(path, 2)) as fh:
-        assert len(logfile.parse(fh, "old2").rows) == 2
+        check(len(logfile.parse(fh, "old2").rows) == 2, 'len(logfile.parse(fh, "old2").rows) == 2')
     with open(logfiles.old_name(path)) as fh:
-        assert fh.read() == precious
+        check(fh.read() == precious, "fh.read() == precious")
 
 
 def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
@@ -206,12 +223,14 @@ def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
 
     bus.readfrom_mem_into = flaky
     res = sess.run(max_ms=motion.duration_ms)
-    assert res["reason"] == "error", res
+    check(res["reason"] == "error", res)
     errors = cap.tagged("ERROR")
-    assert errors and "sensor or flash error" in errors[-1]
-    assert cap.lines[-1].startswith("DONE reason=error")
+    check(errors and "sensor or flash error" in errors[-1], "errors %r", errors)
+    check(cap.lines[-1].startswith("DONE reason=error"),
+          'cap.lines[-1].startswith("DONE reason=error")')
     log = _parse(sess.path)
-    assert 1 <= len(log.rows) == res["poses"] < 5
+    check(1 <= len(log.rows) == res["poses"] < 5,
+          "len(log.rows) %r, poses %r", len(log.rows), res["poses"])
 
 
 def test_append_on_a_filesystem_code_cannot_write():
@@ -224,21 +243,22 @@ def test_append_on_a_filesystem_code_cannot_write():
     os.mkdir(path)
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="auto", append=True, path=path)
     res = sess.run(max_ms=2500)
-    assert [w for w in cap.tagged("WARN") if "streaming over serial instead" in w], cap.lines[:5]
-    assert res["poses"] == 1 and len(cap.tagged("LOG")) > 5 and cap.tagged("DONE")
+    check([w for w in cap.tagged("WARN") if "streaming over serial instead" in w], cap.lines[:5])
+    check(res["poses"] == 1 and len(cap.tagged("LOG")) > 5 and cap.tagged("DONE"),
+          "poses %r", res["poses"])
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="file", append=True, path=path)
     try:
         sess.run(max_ms=2500)
     except OSError:
         pass
     else:
-        raise AssertionError("out='file' on a folder did not fail")
-    assert cap.tagged("ERROR") and cap.tagged("DONE")[0].startswith("reason=error"), cap.lines
+        check(False, "out='file' on a folder did not fail")
+    check(cap.tagged("ERROR") and cap.tagged("DONE")[0].startswith("reason=error"), cap.lines)
     clock, chip, bus = _board(motion)
     cap = sim.Capture()
     res = main_log.run(plan="free", sensor=_reader(bus), console=False, max_ms=2500, out="file",
                        append=True, path=path, clock=clock, printer=cap)
-    assert isinstance(res, dict) and res["reason"] == "error", res
+    check(isinstance(res, dict) and res["reason"] == "error", res)
 
 
 def test_rows_are_logfile_format_rows():
@@ -252,7 +272,8 @@ def test_rows_are_logfile_format_rows():
     for i in range(200):
         floats = [rng.gauss() * 10.0 ** (i % 13 - 6) for c in range(2 * k)]
         vals = [i * 997, i, str(i % 13) if i % 3 else "-", 50] + floats
-        assert sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals
+        check(sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals)
         raw = [i * 20 - 5000, i] + floats[:k]
-        assert sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw
-    assert sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head
+        check(sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw)
+    check(sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head,
+          "raw head %r", sess._raw_head)

@@ -3,7 +3,7 @@
 import sim_lsm9ds1 as sim
 from dipcal_device import lsm9ds1reg, sensors
 from dipcal_device.lsm9ds1reg import LSM9DS1
-from _mptest import raises
+from _mptest import check, raises
 
 
 def _board(ms=1000, **kw):
@@ -40,21 +40,34 @@ def test_resets_then_writes_and_reads_back_the_logger_settings():
     clock, chip, bus = _board()
     s = LSM9DS1(bus)
     xg, mag = chip.xg_address, chip.mag_address
-    assert bus.writes_to(xg, 0x22)[0] == 0x05        # SW_RESET (with IF_ADD_INC) first
-    assert bus.writes_to(mag, 0x21)[0] == 0x04       # SOFT_RST
-    assert chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0       # UHP, 80 Hz
-    assert chip.m[0x23] == 0x0C and chip.m[0x22] == 0x00 and chip.m[0x24] == 0x40
-    assert chip.xg[0x10] == 0x40 and chip.xg[0x20] == 0x50 and chip.xg_odr() == 59.5  # 59.5 Hz, 245 dps, 4 g
-    assert chip.xg[0x23] & 0x02 == 0 and chip.xg[0x2E] == 0x00   # FIFO off, bypass
-    assert chip.xg[0x22] == 0x44                                 # BDU, auto-increment
+    check(bus.writes_to(xg, 0x22)[0] == 0x05, "first write to CTRL_REG8 is not SW_RESET with IF_ADD_INC")
+    check(bus.writes_to(mag, 0x21)[0] == 0x04, "first write to CTRL_REG2_M is not SOFT_RST")
+    check(chip.m[0x20] == 0x7C and chip.mag_odr() == 80.0,
+          "m[0x20] %r, mag_odr %r", chip.m[0x20], chip.mag_odr())       # UHP, 80 Hz
+    check(chip.m[0x23] == 0x0C and chip.m[0x22] == 0x00 and chip.m[0x24] == 0x40,
+          "m[0x23] %r, m[0x22] %r, m[0x24] %r", chip.m[0x23], chip.m[0x22], chip.m[0x24])
+    check(chip.xg[0x10] == 0x40 and chip.xg[0x20] == 0x50 and chip.xg_odr() == 59.5,
+          "xg[0x10] %r, xg[0x20] %r, xg_odr %r",  # 59.5 Hz, 245 dps, 4 g
+          chip.xg[0x10], chip.xg[0x20], chip.xg_odr())
+    check(chip.xg[0x23] & 0x02 == 0 and chip.xg[0x2E] == 0x00,
+          "xg[0x23] %r, xg[0x2E] %r", chip.xg[0x23], chip.xg[0x2E])   # FIFO off, bypass
+    check(chip.xg[0x22] == 0x44, "xg[0x22] %r", chip.xg[0x22])   # BDU, auto-increment
     m = s.meta
-    assert m["driver"] == "dipcal lsm9ds1reg" and m["sensor"] == "LSM9DS1"
-    assert m["accel_range_g"] == 4 and m["accel_sensitivity_mg_lsb"] == 0.122
-    assert m["mag_range_gauss"] == 4 and m["mag_sensitivity_mgauss_lsb"] == 0.14
-    assert m["gyro_range_dps"] == 245 and m["gyro_sensitivity_mdps_lsb"] == 8.75
-    assert m["mag_odr_hz"] == 80.0 and m["accel_odr_hz"] == 59.5
-    assert m["mag_mode"] == "ultra-high-performance"
-    assert s.has_gyro and s.mag_per_gauss == 1.0
+    check(m["driver"] == "dipcal lsm9ds1reg" and m["sensor"] == "LSM9DS1",
+          "driver %r, sensor %r", m["driver"], m["sensor"])
+    check(m["accel_range_g"] == 4 and m["accel_sensitivity_mg_lsb"] == 0.122,
+          "accel_range_g %r, accel_sensitivity_mg_lsb %r", m["accel_range_g"],
+          m["accel_sensitivity_mg_lsb"])
+    check(m["mag_range_gauss"] == 4 and m["mag_sensitivity_mgauss_lsb"] == 0.14,
+          "mag_range_gauss %r, mag_sensitivity_mgauss_lsb %r", m["mag_range_gauss"],
+          m["mag_sensitivity_mgauss_lsb"])
+    check(m["gyro_range_dps"] == 245 and m["gyro_sensitivity_mdps_lsb"] == 8.75,
+          "gyro_range_dps %r, gyro_sensitivity_mdps_lsb %r", m["gyro_range_dps"],
+          m["gyro_sensitivity_mdps_lsb"])
+    check(m["mag_odr_hz"] == 80.0 and m["accel_odr_hz"] == 59.5,
+          "mag_odr_hz %r, accel_odr_hz %r", m["mag_odr_hz"], m["accel_odr_hz"])
+    check(m["mag_mode"] == "ultra-high-performance", "mag_mode %r", m["mag_mode"])
+    check(s.has_gyro and s.mag_per_gauss == 1.0, "has_gyro %r", s.has_gyro)
 
 
 def test_reset_waits_for_the_self_clearing_bits():
@@ -62,23 +75,24 @@ def test_reset_waits_for_the_self_clearing_bits():
     clock, chip, bus = _board(reset_us=3000)
     n0 = bus.reads
     LSM9DS1(bus)
-    assert bus.reads - n0 > 40, bus.reads - n0       # polled, not a fixed wait
-    assert chip.xg[0x22] == 0x44 and chip.m[0x21] == 0x00 and chip.m[0x20] == 0x7C
+    check(bus.reads - n0 > 40, bus.reads - n0)       # polled, not a fixed wait
+    check(chip.xg[0x22] == 0x44 and chip.m[0x21] == 0x00 and chip.m[0x20] == 0x7C,
+          "xg[0x22] %r, m[0x21] %r, m[0x20] %r", chip.xg[0x22], chip.m[0x21], chip.m[0x20])
     # a fixed 2 ms would have read the registers while the dies were still resetting
     clock, chip, bus = _board(reset_us=3000)
     bus.writeto_mem(0x6B, 0x22, bytes([0x05]))
-    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01
+    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01, "bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01")
     clock.sleep_ms(3)
-    assert bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04
+    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04, "bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04")
 
 
 def test_a_reset_that_never_ends_names_the_die():
     clock, chip, bus = _board(reset_us=(None, 60))
     e = raises(OSError, LSM9DS1, bus)
-    assert "accel/gyro at 0x6b did not finish its reset within 50 ms" in str(e), e
+    check("accel/gyro at 0x6b did not finish its reset within 50 ms" in str(e), e)
     clock, chip, bus = _board(reset_us=(60, None))
     e = raises(OSError, LSM9DS1, bus)
-    assert "magnetometer at 0x1e did not finish its reset" in str(e) and "power" in str(e), e
+    check("magnetometer at 0x1e did not finish its reset" in str(e) and "power" in str(e), e)
 
 
 def test_a_register_that_does_not_read_back_says_what_to_check():
@@ -91,8 +105,8 @@ def test_a_register_that_does_not_read_back_says_what_to_check():
             chip.m[0x20] = 0x10
     chip.write = stuck
     e = raises(OSError, LSM9DS1, bus)
-    assert "register 0x20 at 0x1e reads 0x10 after writing 0x7c" in str(e), e
-    assert "power and wiring" in str(e) and "no other program uses the bus" in str(e), e
+    check("register 0x20 at 0x1e reads 0x10 after writing 0x7c" in str(e), e)
+    check("power and wiring" in str(e) and "no other program uses the bus" in str(e), e)
 
 
 def test_datasheet_sensitivities_at_every_range():
@@ -104,15 +118,20 @@ def test_datasheet_sensitivities_at_every_range():
         out = [0.0] * 9
         s.read(out)
         for i in range(3):
-            assert abs(out[i] - _c16(chip.xg, 0x28 + 2 * i) * ka * 0.001) < 1e-9, (a_g, i)
-            assert abs(out[3 + i] - _c16(chip.m, 0x28 + 2 * i) * km * 0.001) < 1e-9, (m_g, i)
-            assert abs(out[6 + i] - _c16(chip.xg, 0x18 + 2 * i) * kg * 0.001) < 1e-9, (g_dps, i)
-        assert s.meta["accel_range_g"] == a_g and s.meta["mag_range_gauss"] == m_g
-        assert s.meta["gyro_range_dps"] == g_dps
+            check(abs(out[i] - _c16(chip.xg, 0x28 + 2 * i) * ka * 0.001) < 1e-9, (a_g, i))
+            check(abs(out[3 + i] - _c16(chip.m, 0x28 + 2 * i) * km * 0.001) < 1e-9, (m_g, i))
+            check(abs(out[6 + i] - _c16(chip.xg, 0x18 + 2 * i) * kg * 0.001) < 1e-9, (g_dps, i))
+        check(s.meta["accel_range_g"] == a_g and s.meta["mag_range_gauss"] == m_g,
+              "accel_range_g %r, a_g %r, mag_range_gauss %r, m_g %r", s.meta["accel_range_g"], a_g,
+              s.meta["mag_range_gauss"], m_g)
+        check(s.meta["gyro_range_dps"] == g_dps,
+              "gyro_range_dps %r, g_dps %r", s.meta["gyro_range_dps"], g_dps)
         # and the values are the simulated truth within noise and quantisation
         acc, mag = chip.model.expected(sim.orientation((0.3, -0.2, 0.93)))
         for i in range(3):
-            assert abs(out[i] - acc[i]) < 0.02 and abs(out[3 + i] - mag[i]) < 0.03
+            check(abs(out[i] - acc[i]) < 0.02 and abs(out[3 + i] - mag[i]) < 0.03,
+                  "abs(out[i] - acc[i]) %r, abs(out[3 + i] - mag[i]) %r", abs(out[i] - acc[i]),
+                  abs(out[3 + i] - mag[i]))
 
 
 def test_only_the_logger_interface_ships():
@@ -120,8 +139,8 @@ def test_only_the_logger_interface_ships():
     clock, chip, bus = _board()
     s = LSM9DS1(bus)
     for name in ("accel", "magnet", "gyro", "_vec"):
-        assert not hasattr(s, name), name
-    assert "regs" not in s.meta and not hasattr(lsm9ds1reg, "MAG_MODES")
+        check(not hasattr(s, name), name)
+    check("regs" not in s.meta and not hasattr(lsm9ds1reg, "MAG_MODES"), "meta %r", s.meta)
 
 
 def test_counts_mode():
@@ -129,9 +148,12 @@ def test_counts_mode():
     s = LSM9DS1(bus, counts=True)
     out = [0.0] * 9
     s.read(out)
-    assert out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28)
-    assert s.meta["mag_unit"] == "counts" and abs(s.mag_per_gauss - 1 / 0.00014) < 1e-6
-    assert s.noise["mag"] > 20  # 0.003 gauss in 0.14 mgauss counts
+    check(out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28),
+          "out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28)")
+    check(s.meta["mag_unit"] == "counts" and abs(s.mag_per_gauss - 1 / 0.00014) < 1e-6,
+          "mag_unit %r, abs(s.mag_per_gauss - 1 / 0.00014) %r", s.meta["mag_unit"],
+          abs(s.mag_per_gauss - 1 / 0.00014))
+    check(s.noise["mag"] > 20, "mag %r", s.noise["mag"])  # 0.003 gauss in 0.14 mgauss counts
 
 
 def test_busio_bus_gives_the_same_readings():
@@ -139,16 +161,18 @@ def test_busio_bus_gives_the_same_readings():
     s1 = LSM9DS1(bus)
     clock2, chip2, bus2 = _board()
     s2 = LSM9DS1(_BusioOnly(bus2))
-    assert type(s2.regs).__name__ == "BusioRegs" and isinstance(s1.regs, lsm9ds1reg.MemRegs)
-    assert s1.meta == s2.meta
-    assert chip2.m[0x20] == 0x7C and chip2.xg[0x2E] == 0
+    check(type(s2.regs).__name__ == "BusioRegs" and isinstance(s1.regs, lsm9ds1reg.MemRegs),
+          "type(s2.regs).__name__ %r, regs %r", type(s2.regs).__name__, s1.regs)
+    check(s1.meta == s2.meta, "s1.meta %r, s2.meta %r", s1.meta, s2.meta)
+    check(chip2.m[0x20] == 0x7C and chip2.xg[0x2E] == 0,
+          "m[0x20] %r, xg[0x2E] %r", chip2.m[0x20], chip2.xg[0x2E])
     clock.sleep_ms(40)
     clock2.sleep_ms(40)
     o1 = [0.0] * 9
     o2 = [0.0] * 9
     s1.read(o1)
     s2.read(o2)
-    assert o1 == o2
+    check(o1 == o2, "o1 %r, o2 %r", o1, o2)
 
 
 def test_other_addresses():
@@ -156,57 +180,62 @@ def test_other_addresses():
     clock, chip, bus = sim.make_board(motion, xg_address=0x6A, mag_address=0x1C)
     # found by probing both addresses of each die (SDO pins low)
     s = LSM9DS1(bus)
-    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C
+    check(s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c" and chip.m[0x20] == 0x7C,
+          "i2c_addresses %r, m[0x20] %r", s.meta["i2c_addresses"], chip.m[0x20])
     s = LSM9DS1(bus, xg_address=0x6A, mag_address=0x1C)
-    assert s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c"
+    check(s.meta["i2c_addresses"] == "xg=0x6a mag=0x1c", "i2c_addresses %r", s.meta["i2c_addresses"])
     # mixed pins: accel/gyro high, magnetometer low
     clock, chip, bus = sim.make_board(motion, xg_address=0x6B, mag_address=0x1C)
-    assert LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c"
+    check(LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c",
+          'LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c"')
     # an address given is the only one tried
     e = raises(OSError, LSM9DS1, bus, mag_address=0x1E)
-    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): nothing at 0x1e" in str(e), e
-    assert "SDO_M pin selects 0x1e or 0x1c" in str(e), e
+    check("no LSM9DS1 magnetometer (WHO_AM_I 0x3d): nothing at 0x1e" in str(e), e)
+    check("SDO_M pin selects 0x1e or 0x1c" in str(e), e)
 
 
 def test_nothing_at_either_address_says_what_was_tried():
     clock, chip, bus = _board(xg_address=0x55)
     e = raises(OSError, LSM9DS1, bus)
-    assert "no LSM9DS1 accel/gyro (WHO_AM_I 0x68): nothing at 0x6b, nothing at 0x6a" in str(e), e
-    assert "check power and wiring" in str(e) and bus.writes == []
+    check("no LSM9DS1 accel/gyro (WHO_AM_I 0x68): nothing at 0x6b, nothing at 0x6a" in str(e), e)
+    check("check power and wiring" in str(e) and bus.writes == [],
+          "str(e) %r, writes %r", str(e), bus.writes)
 
 
 def test_who_am_i_mismatch_is_refused_before_any_write():
     clock, chip, bus = _board()
     chip.m[0x0F] = 0x3C   # another chip
     e = raises(OSError, LSM9DS1, bus)
-    assert "no LSM9DS1 magnetometer (WHO_AM_I 0x3d): WHO_AM_I 0x3c at 0x1e, nothing at 0x1c" in str(e), e
-    assert bus.writes == []
+    check("no LSM9DS1 magnetometer (WHO_AM_I 0x3d): WHO_AM_I 0x3c at 0x1e, nothing at 0x1c" in str(e),
+          e)
+    check(bus.writes == [], "writes %r", bus.writes)
 
 
 def test_bad_settings_name_the_choices():
     clock, chip, bus = _board()
     e = raises(ValueError, LSM9DS1, bus, accel_range_g=3)
-    assert "accel range (g) 3 is not one of 2, 4, 8, 16" in str(e), e
+    check("accel range (g) 3 is not one of 2, 4, 8, 16" in str(e), e)
     e = raises(ValueError, LSM9DS1, bus, mag_odr_hz=100)
-    assert "0.625" in str(e) and "80" in str(e), e
+    check("0.625" in str(e) and "80" in str(e), e)
     e = raises(ValueError, LSM9DS1, bus, gyro_range_dps=1000)
-    assert "245, 500, 2000" in str(e), e
+    check("245, 500, 2000" in str(e), e)
     e = raises(TypeError, LSM9DS1, object())
-    assert "not an I2C bus" in str(e)
+    check("not an I2C bus" in str(e), "str(e) %r", str(e))
 
 
 def test_make_sensor_defaults_to_the_own_reader():
     clock, chip, bus = _board()
     s = sensors.make_sensor(i2c=bus, accel_range_g=8)
-    assert isinstance(s, LSM9DS1) and type(s) is LSM9DS1 and s.meta["accel_range_g"] == 8
+    check(isinstance(s, LSM9DS1) and type(s) is LSM9DS1 and s.meta["accel_range_g"] == 8, "s %r", s)
     e = raises(ValueError, sensors.make_sensor, i2c=bus, driver="lsm9ds2")
-    assert "dipcal, lsm9ds1, adafruit_lsm9ds1" in str(e)
+    check("dipcal, lsm9ds1, adafruit_lsm9ds1" in str(e), "str(e) %r", str(e))
 
 
 def test_the_adapter_names_of_sensors_still_reach_the_drivers():
     from dipcal_device import drivers
-    assert sensors.MipLSM9DS1 is drivers.MipLSM9DS1
-    assert sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1
+    check(sensors.MipLSM9DS1 is drivers.MipLSM9DS1, "sensors.MipLSM9DS1 is drivers.MipLSM9DS1")
+    check(sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1,
+          "sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1")
     raises(AttributeError, getattr, sensors, "NoSuchSensor")
 
 
@@ -214,11 +243,12 @@ def test_make_sensor_takes_the_micropython_lib_names_too():
     # dipcal_board.json files and calls written for the driver adapter keep working
     clock, chip, bus = _board()
     s = sensors.make_sensor(i2c=bus, accel_scale=2, magnet_scale=8, gyro_scale=500)
-    assert s.meta["accel_range_g"] == 2 and s.meta["mag_range_gauss"] == 8
-    assert s.meta["gyro_range_dps"] == 500
+    check(s.meta["accel_range_g"] == 2 and s.meta["mag_range_gauss"] == 8,
+          "accel_range_g %r, mag_range_gauss %r", s.meta["accel_range_g"], s.meta["mag_range_gauss"])
+    check(s.meta["gyro_range_dps"] == 500, "gyro_range_dps %r", s.meta["gyro_range_dps"])
     e = raises(ValueError, sensors.make_sensor, i2c=bus, accel_g=2)
-    assert "sensor keyword 'accel_g' unknown; use one of accel_range_g, accel_scale," in str(e), e
-    assert " imu" not in str(e) and " lsm" not in str(e), e   # the other adapters' own keywords
+    check("sensor keyword 'accel_g' unknown; use one of accel_range_g, accel_scale," in str(e), e)
+    check(" imu" not in str(e) and " lsm" not in str(e), e)   # the other adapters' own keywords
     raises(ValueError, sensors.make_sensor, i2c=bus, imu=None)
 
 
@@ -226,26 +256,30 @@ def test_main_log_reports_a_sensor_it_cannot_open_and_returns():
     from dipcal_device import main_log
     clock, chip, bus = _board()
     chip.xg[0x0F] = 0x00   # not an LSM9DS1 (WHO_AM_I)
-    assert main_log.run(plan="12", i2c=bus, clock=clock, console=False, max_ms=100) is None
+    check(main_log.run(plan="12", i2c=bus, clock=clock, console=False, max_ms=100) is None,
+          "main_log.run without an LSM9DS1 is not None")
     clock, chip, bus = _board()
-    assert main_log.run(plan="12", i2c=bus, sensor_kw={"accel_g": 2}, clock=clock, console=False,
-                        max_ms=100) is None
+    check(main_log.run(plan="12", i2c=bus, sensor_kw={"accel_g": 2}, clock=clock, console=False,
+                       max_ms=100) is None, "main_log.run with an unknown sensor keyword is not None")
 
 
 def test_a_driver_asked_for_but_absent_says_how_to_get_it():
     clock, chip, bus = _board()
     e = raises(ImportError, sensors.make_sensor, i2c=bus, driver="lsm9ds1")
-    assert "mpremote mip install lsm9ds1" in str(e) and "leave out --driver" in str(e), e
-    assert bus.writes == []
+    check("mpremote mip install lsm9ds1" in str(e) and "leave out --driver" in str(e), e)
+    check(bus.writes == [], "writes %r", bus.writes)
 
 
 def test_the_fits_axis_map_agrees_with_the_simulators_figure_1_geometry():
     from dipcal_model.axes import axis_map
     P = sim.die_map()
-    assert [list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")]
-    assert sim.ErrorModel().P == P
+    check([list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")],
+          '[list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")]')
+    check(sim.ErrorModel().P == P, "sim.ErrorModel().P == P")
     # the geometry is not a trivial identity: mag X opposite accel X, a reflection
-    assert P[0][0] == -1 and P[1][1] == 1 and P[2][2] == 1
+    check(P[0][0] == -1 and P[1][1] == 1 and P[2][2] == 1,
+          "P[0][0] %r, P[1][1] %r, P[2][2] %r", P[0][0], P[1][1], P[2][2])
     # a swapped figure would give a different map
     other = {"accel_gyro": sim.FIGURE1_AXES["accel_gyro"], "mag": ((0, 1, 0), (1, 0, 0), (0, 0, 1))}
-    assert [list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")]
+    check([list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")],
+          '[list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")]')

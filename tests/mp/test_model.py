@@ -2,7 +2,7 @@
 
 import math
 
-from _mptest import assert_close, raises
+from _mptest import check, assert_close, raises
 from _calfixtures import example_cal, identity3, rot_zyx
 from dipcal_model import calfile, model
 from dipcal_model.linalg3 import mat_vec, transpose3, inv3, matmul3
@@ -66,8 +66,7 @@ def test_heading_pitch_roll_match_the_pose():
         want = math.degrees(math.atan2(C[0][0], C[1][0])) % 360.0
         got = m.heading_deg()
         err = (got - want + 180.0) % 360.0 - 180.0
-        if abs(err) > 1e-3:
-            raise AssertionError("heading %.5f, want %.5f at %r" % (got, want, (yaw, pitch, roll)))
+        check(abs(err) <= 1e-3, "heading %.5f, want %.5f at %r", got, want, (yaw, pitch, roll))
         p, r = m.pitch_roll_deg()
         # Rz(yaw)Ry(pitch)Rx(roll) with z up: a positive Ry tips x down.
         assert_close(p, -pitch, 1e-3, "pitch")
@@ -123,8 +122,7 @@ def test_heading_undefined_raises():
 def test_coefficients_are_the_inverse_model():
     cal = calfile.validate(example_cal())
     c = model.coefficients(cal)
-    if len(c) != 24:
-        raise AssertionError(len(c))
+    check(len(c) == 24, len(c))
     A = [[c[0], c[1], c[2]], [c[4], c[5], c[6]], [c[8], c[9], c[10]]]
     assert_close(matmul3(A, cal["accel"]["T"]), identity3(), 1e-12)
     B = [[c[12], c[13], c[14]], [c[16], c[17], c[18]], [c[20], c[21], c[22]]]
@@ -139,5 +137,4 @@ def test_check_reports_errors_of_a_wrong_field():
     chk = m.check()
     assert_close(chk["dip_error_deg"], 60.0 - DIP, 1e-3)
     for key in ("accel_norm", "mag_norm", "dip_deg", "heading_deg", "pitch_deg", "roll_deg"):
-        if key not in chk:
-            raise AssertionError(key)
+        check(key in chk, key)

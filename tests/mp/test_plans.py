@@ -1,6 +1,7 @@
 """Pose plans and coverage (portable: pytest and the MicroPython unix port)."""
 
 from dipcal_device import plans
+from _mptest import check
 
 
 def _raises(exc, fn, *a):
@@ -8,71 +9,78 @@ def _raises(exc, fn, *a):
         fn(*a)
     except exc as e:
         return e
-    raise AssertionError("%s not raised" % exc.__name__)
+    check(False, "%s not raised", exc.__name__)
 
 
 def test_plan12_spread():
     p = plans.get("12")
     t = p.targets
-    assert len(t) == 12 and not p.uses_heading
+    check(len(t) == 12 and not p.uses_heading, "len(t) %r, uses_heading %r", len(t), p.uses_heading)
     worst = 180.0
     for i in range(12):
         for j in range(i + 1, 12):
             a = plans.angle_deg(t[i].up, t[j].up)
             if a < worst:
                 worst = a
-    assert worst >= 45.0 - 1e-6, worst
+    check(worst >= 45.0 - 1e-6, worst)
     # every target has its opposite
     for a in t:
         opp = (-a.up[0], -a.up[1], -a.up[2])
-        assert min([plans.angle_deg(opp, b.up) for b in t]) < 1e-3
+        check(min([plans.angle_deg(opp, b.up) for b in t]) < 1e-3,
+              "min([plans.angle_deg(opp, b.up) for b in t]) < 1e-3")
     # all 26 cube directions within 45 deg (corners within 35.3)
     cov, tot, gap, missing = plans.coverage([x.up for x in t])
-    assert (cov, tot) == (26, 26) and missing == [] and gap <= 45.0 + 1e-6, (cov, gap, missing)
+    check((cov, tot) == (26, 26) and missing == [] and gap <= 45.0 + 1e-6, (cov, gap, missing))
     # headings vary: all four used, opposite targets differ
-    assert sorted(set([x.heading for x in t])) == [0, 1, 2, 3]
+    check(sorted(set([x.heading for x in t])) == [0, 1, 2, 3],
+          "sorted(set([x.heading for x in t])) == [0, 1, 2, 3]")
 
 
 def test_plan12_prompts():
     t = plans.get("12").targets
     s = t[1].prompt(2, 12)
-    assert s.startswith("pose 2/12: stand the board on its left edge"), s
-    assert s.endswith(", hold still")
+    check(s.startswith("pose 2/12: stand the board on its left edge"), s)
+    check(s.endswith(", hold still"), 's.endswith(", hold still")')
     for x in t:
         # the heading's reference axis must lie horizontal for that target
         i = "XYZ".index(x.ref_axis)
-        assert abs(x.up[i]) < 1e-9, (x.index, x.ref_axis, x.up)
+        check(abs(x.up[i]) < 1e-9, (x.index, x.ref_axis, x.up))
 
 
 def test_plan24_faces_headings():
     p = plans.get("24")
-    assert len(p.targets) == 24 and p.uses_heading
+    check(len(p.targets) == 24 and p.uses_heading,
+          "len(p.targets) %r, uses_heading %r", len(p.targets), p.uses_heading)
     for f in range(6):
         ts = [x for x in p.targets if x.face == f]
-        assert len(ts) == 4
-        assert [x.heading for x in ts] == [0, 1, 2, 3]
-        assert len(set([x.describe() for x in ts])) == 4
+        check(len(ts) == 4, "len(ts) %r", len(ts))
+        check([x.heading for x in ts] == [0, 1, 2, 3], "[x.heading for x in ts] == [0, 1, 2, 3]")
+        check(len(set([x.describe() for x in ts])) == 4, "len(set([x.describe() for x in ts])) == 4")
 
 
 def test_free_and_unknown():
-    assert plans.get("free").targets == ()
+    check(plans.get("free").targets == (), 'plans.get("free").targets %r', plans.get("free").targets)
     e = _raises(ValueError, plans.get, "13")
-    assert "12" in str(e)
+    check("12" in str(e), "str(e) %r", str(e))
 
 
 def test_coverage_report():
     cov, tot, gap, missing = plans.coverage([])
-    assert cov == 0 and tot == 26 and gap == 180.0 and len(missing) == 26
+    check(cov == 0 and tot == 26 and gap == 180.0 and len(missing) == 26,
+          "cov %r, tot %r, gap %r, len(missing) %r", cov, tot, gap, len(missing))
     cov, tot, gap, missing = plans.coverage([(0.0, 0.0, 1.0)])
     # +Z covers itself and its 4 edges at 45 deg and 4 corners at 54.7 > 50: 5
-    assert cov == 5, (cov, missing)
-    assert "+Z" not in missing and "-Z" in missing and "+X+Y+Z" in missing
+    check(cov == 5, (cov, missing))
+    check("+Z" not in missing and "-Z" in missing and "+X+Y+Z" in missing, "missing %r", missing)
     six = [(1.0, 0, 0), (-1.0, 0, 0), (0, 1.0, 0), (0, -1.0, 0), (0, 0, 1.0), (0, 0, -1.0)]
     cov, tot, gap, missing = plans.coverage(six)
-    assert cov == 18 and len(missing) == 8 and 54.0 < gap < 55.0, (cov, gap)
+    check(cov == 18 and len(missing) == 8 and 54.0 < gap < 55.0, (cov, gap))
 
 
 def test_angle_deg_robust():
-    assert plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)) == 0.0
-    assert abs(plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)) - 180.0) < 1e-9
-    assert abs(plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)) - 45.0) < 1e-6
+    check(plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)) == 0.0,
+          "plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)) == 0.0")
+    check(abs(plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)) - 180.0) < 1e-9,
+          "abs(plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)) - 180.0) < 1e-9")
+    check(abs(plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)) - 45.0) < 1e-6,
+          "abs(plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)) - 45.0) < 1e-6")

@@ -4,16 +4,18 @@ import json
 
 from dipcal_device import selfcheck
 from dipcal_model import console
+from _mptest import check
 
 
 def test_non_finite_numbers_become_null():
     nan = float("nan")
     inf = float("inf")
     text = selfcheck._json({"accel_norm": nan, "mag_norm": inf, "dip_deg": -inf, "ok": 1.5})
-    assert "nan" not in text.lower() and "inf" not in text.lower(), text
+    check("nan" not in text.lower() and "inf" not in text.lower(), text)
     back = json.loads(text)
-    assert back == {"accel_norm": None, "mag_norm": None, "dip_deg": None, "ok": 1.5}, back
-    assert selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK "
+    check(back == {"accel_norm": None, "mag_norm": None, "dip_deg": None, "ok": 1.5}, back)
+    check(selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK ",
+          'selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK "')
 
 
 class _NanSensor:
@@ -33,5 +35,6 @@ def test_a_sensor_reading_nan_gives_a_note_not_numbers():
     p = tmpdir() + "/calibration.json"
     store.save(p, example_cal())
     res = selfcheck.run(p, _NanSensor(), n=2, dt_ms=0)
-    assert "note" in res and "accel_norm" not in res, res
-    assert json.loads(selfcheck._json(dict(res)))["file"] == p
+    check("note" in res and "accel_norm" not in res, res)
+    check(json.loads(selfcheck._json(dict(res)))["file"] == p,
+          'json.loads(selfcheck._json(dict(res)))["file"] == p')

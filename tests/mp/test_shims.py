@@ -1,6 +1,7 @@
 """Platform shims: the work timer on each platform branch (portable)."""
 
 from dipcal_device import shims
+from _mptest import check
 
 
 class _Calls:
@@ -18,7 +19,7 @@ def test_micropython_uses_ticks_us():
 
     t = T()
     now, diff = shims.select_perf(t)
-    assert now() == 5 and diff(10, 3) == -993
+    check(now() == 5 and diff(10, 3) == -993, "now() == 5 and diff(10, 3) == -993")
 
 
 def test_cpython_uses_perf_counter():
@@ -27,10 +28,10 @@ def test_cpython_uses_perf_counter():
             return 2.5
 
         def monotonic_ns(self):
-            raise AssertionError("monotonic_ns needs long ints and allocates")
+            check(False, "monotonic_ns needs long ints and allocates")
 
     now, diff = shims.select_perf(T())
-    assert now() == 2.5 and diff(2.5, 2.25) == 250000
+    check(now() == 2.5 and diff(2.5, 2.25) == 250000, "now() == 2.5 and diff(2.5, 2.25) == 250000")
 
 
 class _Sup:
@@ -44,13 +45,13 @@ class _Sup:
 def test_circuitpython_without_long_ints_uses_supervisor_ticks_ms():
     class T:  # no ticks_us, no perf_counter, no monotonic_ns: a small CircuitPython build
         def monotonic(self):
-            raise AssertionError("supervisor.ticks_ms comes first")
+            check(False, "supervisor.ticks_ms comes first")
 
     sup = _Sup()
     now, diff = shims.select_perf(T(), sup)
     a = now()
     sup.t = 4  # wrapped: 7 ms later
-    assert diff(now(), a) == 7000, diff(now(), a)
+    check(diff(now(), a) == 7000, diff(now(), a))
 
 
 def test_circuitpython_without_supervisor_ticks_uses_monotonic():
@@ -59,17 +60,18 @@ def test_circuitpython_without_supervisor_ticks_uses_monotonic():
             return 100.0
 
         def monotonic_ns(self):
-            raise AssertionError("monotonic_ns needs long ints and allocates")
+            check(False, "monotonic_ns needs long ints and allocates")
 
     class NoTicks:
         pass
 
     now, diff = shims.select_perf(T(), NoTicks())
-    assert now() == 100.0 and diff(100.5, 100.0) == 500000
+    check(now() == 100.0 and diff(100.5, 100.0) == 500000,
+          "now() == 100.0 and diff(100.5, 100.0) == 500000")
 
 
 def test_the_module_timer_works_here():
     a = shims.perf_us()
     b = shims.perf_us()
     d = shims.perf_diff(b, a)
-    assert isinstance(d, int) and 0 <= d < 1000000, d
+    check(isinstance(d, int) and 0 <= d < 1000000, d)

@@ -6,6 +6,7 @@ import math
 from dipcal_device import still
 from dipcal_model.buf import zeros
 from sim_lsm9ds1 import Rng
+from _mptest import check
 
 NOISE = {"accel": 0.003, "mag": 0.003, "gyro": 0.2}
 
@@ -30,18 +31,19 @@ SIM_SD = (0.002, 0.0025, 0.08)
 def test_still_noise_only():
     det = still.StillDetector(50, NOISE, True)
     rng = Rng(3)
-    assert _feed(det, 49, BASE, SIM_SD, rng) == still.FILLING
+    check(_feed(det, 49, BASE, SIM_SD, rng) == still.FILLING,
+          "_feed(det, 49, BASE, SIM_SD, rng) == still.FILLING")
     ok = 0
     for i in range(300):
         if _feed(det, 1, BASE, SIM_SD, rng) == 0:
             ok += 1
-    assert ok == 300, ok
+    check(ok == 300, ok)
     mean = array.array("f", [0.0] * 9)
     sd = array.array("f", [0.0] * 9)
-    assert det.stats(mean, sd) == 50
+    check(det.stats(mean, sd) == 50, "det.stats(mean, sd) == 50")
     for c in range(9):
-        assert abs(mean[c] - BASE[c]) < 5 * SIM_SD[c // 3] / math.sqrt(50) + 1e-6, (c, mean[c])
-        assert 0.5 * SIM_SD[c // 3] < sd[c] < 1.6 * SIM_SD[c // 3], (c, sd[c])
+        check(abs(mean[c] - BASE[c]) < 5 * SIM_SD[c // 3] / math.sqrt(50) + 1e-6, (c, mean[c]))
+        check(0.5 * SIM_SD[c // 3] < sd[c] < 1.6 * SIM_SD[c // 3], (c, sd[c]))
 
 
 def test_step_and_bump_rejected():
@@ -53,11 +55,11 @@ def test_step_and_bump_rejected():
     bumped[6] += 40.0
     s = array.array("f", bumped)
     code = det.push(s)
-    assert code & still.ACCEL and code & still.GYRO_VAR, code
+    check(code & still.ACCEL and code & still.GYRO_VAR, code)
     # stays rejected until the bump leaves the window
     codes = [_feed(det, 1, BASE, SIM_SD, rng) for i in range(49)]
-    assert all([c != 0 for c in codes])
-    assert _feed(det, 1, BASE, SIM_SD, rng) == 0
+    check(all([c != 0 for c in codes]), "all([c != 0 for c in codes])")
+    check(_feed(det, 1, BASE, SIM_SD, rng) == 0, "_feed(det, 1, BASE, SIM_SD, rng) == 0")
 
 
 def test_magnetic_disturbance_only_mag():
@@ -66,9 +68,10 @@ def test_magnetic_disturbance_only_mag():
     ramp = [0.0] * 9
     ramp[3] = 0.002  # 0.1 gauss drift over the window
     code = _feed(det, 50, BASE, SIM_SD, rng, ramp)
-    assert code == still.MAG, code
+    check(code == still.MAG, code)
     det2 = still.StillDetector(50, NOISE, True, use_mag=False)
-    assert _feed(det2, 50, BASE, SIM_SD, Rng(5), ramp) == 0
+    check(_feed(det2, 50, BASE, SIM_SD, Rng(5), ramp) == 0,
+          "_feed(det2, 50, BASE, SIM_SD, Rng(5), ramp) == 0")
 
 
 def _turn_ramp(dps, sample_s=0.02, h_gauss=0.21):
@@ -86,9 +89,9 @@ def test_slow_turn_caught_by_gyro_rate_after_bias():
     turning = list(BASE)
     turning[8] += 3.0  # a steady 3 dps turn about z: tiny variance, mean off the bias
     code = _feed(det, 50, turning, SIM_SD, rng, _turn_ramp(3.0))
-    assert code & still.GYRO_RATE and code & still.DRIFT, code
-    assert "turning" in still.reason_text(code)
-    assert det.bias_relearned == 0
+    check(code & still.GYRO_RATE and code & still.DRIFT, code)
+    check("turning" in still.reason_text(code), '"turning" in still.reason_text(code)')
+    check(det.bias_relearned == 0, "bias_relearned %r", det.bias_relearned)
 
 
 def test_slow_turn_caught_before_the_first_pose():
@@ -98,8 +101,8 @@ def test_slow_turn_caught_before_the_first_pose():
     turning = list(BASE)
     turning[8] += 4.0
     code = _feed(det, 60, turning, SIM_SD, rng, _turn_ramp(4.0))
-    assert code == still.DRIFT, code
-    assert "slow turn" in still.reason_text(code)
+    check(code == still.DRIFT, code)
+    check("slow turn" in still.reason_text(code), '"slow turn" in still.reason_text(code)')
 
 
 def test_gyro_bias_that_moved_is_relearned():
@@ -112,19 +115,20 @@ def test_gyro_bias_that_moved_is_relearned():
     warm = list(BASE)
     warm[6] += 3.0
     code = _feed(det, 50, warm, SIM_SD, rng)
-    assert code == 0 and det.bias_relearned == 1, (code, det.bias_relearned)
-    assert abs(det.bias[0] - warm[6]) < 0.1
+    check(code == 0 and det.bias_relearned == 1, (code, det.bias_relearned))
+    check(abs(det.bias[0] - warm[6]) < 0.1, "abs(det.bias[0] - warm[6]) %r", abs(det.bias[0] - warm[6]))
 
 
 def test_accel_only():
     det = still.StillDetector(50, NOISE, False)
-    assert det.k == 6
+    check(det.k == 6, "k %r", det.k)
     rng = Rng(7)
-    assert _feed(det, 50, BASE, SIM_SD, rng) == 0
+    check(_feed(det, 50, BASE, SIM_SD, rng) == 0, "_feed(det, 50, BASE, SIM_SD, rng) == 0")
     tilted = list(BASE)
     ramp = [0.0] * 9
     ramp[1] = 0.001  # tilting: 0.05 g over the window
-    assert _feed(det, 50, tilted, SIM_SD, rng, ramp) & still.ACCEL
+    check(_feed(det, 50, tilted, SIM_SD, rng, ramp) & still.ACCEL,
+          "_feed(det, 50, tilted, SIM_SD, rng, ramp) & still.ACCEL")
 
 
 def test_float32_large_offsets():
@@ -137,9 +141,9 @@ def test_float32_large_offsets():
     for i in range(500):
         if _feed(det, 1, base, (8.0, 10.0, 12.0), rng) == 0:
             ok += 1
-    assert ok == 500 - 49, ok
+    check(ok == 500 - 49, ok)
     v = det.variance(0)
-    assert 30.0 < v < 110.0, v
+    check(30.0 < v < 110.0, v)
 
 
 def test_bad_arguments():
@@ -148,7 +152,7 @@ def test_bad_arguments():
             still.StillDetector(*args)
         except ValueError:
             continue
-        raise AssertionError("no ValueError for %r" % (args,))
+        check(False, "no ValueError for %r", args)
 
 
 def _direct(det, n_used):
@@ -195,11 +199,10 @@ def test_running_sums_match_the_window_at_every_length():
             det.stats(mean, sd)
             m2, sd2, ha, hb = _direct(det, det.count)
             for c in range(9):
-                if abs(mean[c] - m2[c]) > 2e-5 or abs(sd[c] - sd2[c]) > 2e-4:
-                    raise AssertionError((n, i, c, mean[c], m2[c], sd[c], sd2[c]))
+                check(abs(mean[c] - m2[c]) <= 2e-5 and abs(sd[c] - sd2[c]) <= 2e-4,
+                      (n, i, c, mean[c], m2[c], sd[c], sd2[c]))
             if det.count == n:
                 for c in range(6):
-                    if abs(det._ha[c] - (ha[c] - (n // 2) * det._ref[c])) > 1e-3 or \
-                            abs(det._hb[c] - (hb[c] - (n // 2) * det._ref[c])) > 1e-3:
-                        raise AssertionError(("half", n, i, c))
-    assert checked[0] > 500, checked
+                    check(abs(det._ha[c] - (ha[c] - (n // 2) * det._ref[c])) <= 1e-3 and
+                          abs(det._hb[c] - (hb[c] - (n // 2) * det._ref[c])) <= 1e-3, ("half", n, i, c))
+    check(checked[0] > 500, checked)

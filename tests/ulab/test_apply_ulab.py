@@ -1,6 +1,6 @@
 """ulab batch apply: same numbers as the per-sample pure path (runs under real ulab)."""
 
-from _mptest import SkipTest, assert_close, raises
+from _mptest import check, SkipTest, assert_close, raises
 from _calfixtures import example_cal
 from dipcal_model import calfile
 
@@ -22,11 +22,9 @@ def test_batch_matches_pure_path():
     _need_ulab()
     from dipcal_device.apply import Calibrator
     c = Calibrator(calfile.validate(example_cal()))
-    if not c.has_ulab():
-        raise AssertionError("ulab imported but the Calibrator did not use it")
+    check(c.has_ulab(), "ulab imported but the Calibrator did not use it")
     F, B = c.apply_batch(ACC, MAG)
-    if F.shape != (4, 3) or B.shape != (4, 3):
-        raise AssertionError("shapes %r %r" % (F.shape, B.shape))
+    check(F.shape == (4, 3) and B.shape == (4, 3), "shapes %r %r", F.shape, B.shape)
     dips = c.dips_deg(F, B)
     for k in range(len(ACC)):
         f, b = c.apply(ACC[k], MAG[k])
@@ -40,8 +38,6 @@ def test_batch_accepts_ndarrays_and_checks_shapes():
     from dipcal_device.apply import Calibrator
     c = Calibrator(calfile.validate(example_cal()))
     F, _ = c.apply_batch(np.array(ACC), np.array(MAG))
-    if F.shape != (4, 3):
-        raise AssertionError(F.shape)
+    check(F.shape == (4, 3), F.shape)
     e = raises(ValueError, c.apply_batch, ACC, MAG[:3])
-    if "N x 3" not in str(e):
-        raise AssertionError(str(e))
+    check("N x 3" in str(e), "%s", e)

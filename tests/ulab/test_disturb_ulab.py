@@ -3,7 +3,7 @@ on simulated clean, shaken and magnet-disturbed samples (runs under real ulab)."
 
 import math
 
-from _mptest import SkipTest
+from _mptest import check, SkipTest
 from _calfixtures import example_cal
 from dipcal_device import disturb
 from dipcal_model import calfile
@@ -40,13 +40,10 @@ def test_batch_flags_match_per_sample_flags():
         mag.append(b)
         c.apply(a, b)
         flags = c.disturbed()
-        if flags != kind:
-            raise AssertionError("row %d: per-sample flags %d, simulated %d" % (i, flags, kind))
+        check(flags == kind, "row %d: per-sample flags %d, simulated %d", i, flags, kind)
         want.append(flags)
     F, B = c.apply_batch(acc, mag)
     got = c.disturbed_batch(F, B)
-    if len(got) != len(want):
-        raise AssertionError((len(got), len(want)))
+    check(len(got) == len(want), (len(got), len(want)))
     for i in range(len(want)):
-        if int(got[i]) != want[i]:
-            raise AssertionError("row %d: batch %r, per sample %d" % (i, got[i], want[i]))
+        check(int(got[i]) == want[i], "row %d: batch %r, per sample %d", i, got[i], want[i])
