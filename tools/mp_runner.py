@@ -11,7 +11,8 @@ The last line is exactly ``N passed, N failed`` (plus ``, N skipped``).
 Exit code 1 if anything failed (including import errors and "no tests").
 
 Portable tests skip themselves by raising ``_mptest.SkipTest`` (any exception
-whose class is named ``SkipTest`` counts as a skip).
+whose class is named ``SkipTest`` counts as a skip), and fail through
+``_mptest.check`` (an ``assert`` statement is gone from mpy-cross -O1+ bytecode).
 """
 
 import sys

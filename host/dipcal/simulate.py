@@ -27,7 +27,7 @@ Orientation plans (``plan_orientations``): the board's own, from ``dipcal_device
 * ``"24"``: 6 faces x 4 headings (quarter turns on the table): only 6 distinct gravity
   directions when placed perfectly -- the joint fit still determines everything, because
   the four headings of a face pin its gravity direction in magnetometer axes through the
-  constant dip (see ``dipcal.solver.init.faces_ellipsoid_fit``);
+  constant dip (see ``dipcal.solver.init.axes_ellipsoid_fit``);
 * ``"random"``: uniformly random orientations.
 
 Each placed by hand: a random rotation with each Euler angle uniform in

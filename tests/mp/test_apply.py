@@ -62,7 +62,7 @@ def test_apply_heap_per_sample_is_only_float_results():
         c.apply(ya, ym)
     per = (gc.mem_alloc() - a0) / 20
     gc.enable()
-    check(per <= 36 * per_float,
+    check(not per > 36 * per_float,   # tests/host/test_docs.py reads the 36 from this line
           "apply allocates %d bytes per sample, more than 36 floats of %d bytes", per, per_float)
 
 
