@@ -1,15 +1,7 @@
 """Pose plans and coverage (portable: pytest and the MicroPython unix port)."""
 
 from dipcal_device import plans
-from _mptest import check
-
-
-def _raises(exc, fn, *a):
-    try:
-        fn(*a)
-    except exc as e:
-        return e
-    check(False, "%s not raised", exc.__name__)
+from _mptest import check, raises
 
 
 def test_plan12_spread():
@@ -60,7 +52,7 @@ def test_plan24_faces_headings():
 
 def test_free_and_unknown():
     check(plans.get("free").targets == (), 'plans.get("free").targets %r', plans.get("free").targets)
-    e = _raises(ValueError, plans.get, "13")
+    e = raises(ValueError, plans.get, "13")
     check("12" in str(e), "str(e) %r", str(e))
 
 
