@@ -9,8 +9,8 @@ from _mptest import check
 def test_zeros_are_zeros():
     a = zeros(450)
     check(len(a) == 450, "len(a) %r", len(a))
-    check([x for x in a if x != 0.0] == [], "[x for x in a if x != 0.0] == []")
-    check(len(zeros(0)) == 0, "len(zeros(0)) == 0")
+    check([x for x in a if x != 0.0] == [], "nonzero entries %r", [x for x in a if x != 0.0])
+    check(len(zeros(0)) == 0, "len(zeros(0)) %r", len(zeros(0)))
 
 
 def test_zeros_allocates_one_block():

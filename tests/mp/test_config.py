@@ -64,4 +64,5 @@ def test_open_sensor_refuses_a_record_without_bus_description():
 
 def test_main_log_names_the_board_file_as_config_does():
     from dipcal_device import main_log
-    check(main_log.BOARD_FILE == config.BOARD_FILE, "main_log.BOARD_FILE == config.BOARD_FILE")
+    check(main_log.BOARD_FILE == config.BOARD_FILE,
+          "main_log %r, config %r", main_log.BOARD_FILE, config.BOARD_FILE)

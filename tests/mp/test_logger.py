@@ -28,9 +28,9 @@ def test_guided12_session():
     check(len(log.rows) == 12 and log.problems == [],
           "len(log.rows) %r, problems %r", len(log.rows), log.problems)
     check([int(x) for x in log.column("pose")] == list(range(1, 13)),
-          '[int(x) for x in log.column("pose")] == list(range(1, 13))')
+          "pose column %r", log.column("pose"))
     check(log.column("target") == [str(i) for i in range(1, 13)],
-          'log.column("target") == [str(i) for i in range(1, 13)]')
+          "target column %r", log.column("target"))
     check(log.meta["accel_unit"] == "g" and log.meta["mag_unit"] == "gauss",
           "accel_unit %r, mag_unit %r", log.meta["accel_unit"], log.meta["mag_unit"])
     check(log.meta["gyro_unit"] == "dps" and log.meta["sensor"] == "LSM9DS1",
@@ -47,16 +47,16 @@ def test_guided12_session():
     for x in sd:
         check(0.001 < x < 0.0035, x)
     # console: one POSE per row, prompts in the documented form, everything tagged
-    check(len(cap.tagged("POSE")) == 12, 'len(cap.tagged("POSE")) == 12')
+    check(len(cap.tagged("POSE")) == 12, "%d POSE lines", len(cap.tagged("POSE")))
     prompts = cap.tagged("PROMPT")
     check(prompts[0].startswith("pose 1/12: lay the board flat, chip side up"), prompts[0])
     check(prompts[1].startswith("pose 2/12: stand the board on its left edge"), prompts[1])
     for ln in cap.lines:
         check(ln.split(" ")[0] in console.TAGS, ln)
     check(cap.tagged("DONE")[0].startswith("reason=complete poses=12"),
-          'cap.tagged("DONE")[0].startswith("reason=complete poses=12")')
+          "DONE %r", cap.tagged("DONE")[0])
     check(cap.tagged("PROGRESS")[-1].startswith("done=12 total=12"),
-          'cap.tagged("PROGRESS")[-1].startswith("done=12 total=12")')
+          "last PROGRESS %r", cap.tagged("PROGRESS")[-1])
     check(res["late"] == 0, "late %r", res["late"])
 
 
@@ -82,14 +82,17 @@ def test_motion_bump_and_disturbance_rejected():
     _check_means(sess, log, motion, chip.model)
     ups = [plans.unit((r[log.index("ax")], r[log.index("ay")], r[log.index("az")])) for r in log.rows]
     check(plans.angle_deg(ups[0], (0, 0, 1)) < 5 and plans.angle_deg(ups[1], (0, -1, 0)) < 5,
-          "plans.angle_deg(ups[0], (0, 0, 1)) < 5 and plans.angle_deg(ups[1], (0, -1, 0)) < 5")
-    check(plans.angle_deg(ups[2], (1, 0, 0)) < 5, "plans.angle_deg(ups[2], (1, 0, 0)) < 5")
+          "poses 1, 2 off target by %.1f, %.1f deg",
+          plans.angle_deg(ups[0], (0, 0, 1)), plans.angle_deg(ups[1], (0, -1, 0)))
+    check(plans.angle_deg(ups[2], (1, 0, 0)) < 5,
+          "pose 3 off target by %.1f deg", plans.angle_deg(ups[2], (1, 0, 0)))
     # pose B taken only after the bump left the window
     bump_end = motion.moves[1][1]
     check(log.column("t_ms")[1] + sess._t0 >= bump_end + sess.still_ms,
-          'log.column("t_ms")[1] + sess._t0 >= bump_end + sess.still_ms')
+          "pose 2 at %r ms, bump end %r + still window %r ms", log.column("t_ms")[1] + sess._t0,
+          bump_end, sess.still_ms)
     check([w for w in cap.tagged("WARN") if "magnetic field changing" in w],
-          '[w for w in cap.tagged("WARN") if "magnetic field changing" in w]')
+          "no magnetic WARN in %r", cap.tagged("WARN"))
     check(res["reason"] == "timeout", "reason %r", res["reason"])
 
 
@@ -117,10 +120,10 @@ def test_min_angle_and_repeat():
     check("repeat=1" in poses[2] and "repeat=1" not in poses[1],
           "poses[2] %r, poses[1] %r", poses[2], poses[1])
     check([i for i in cap.tagged("INFO") if "within" in i and "of pose 1" in i],
-          '[i for i in cap.tagged("INFO") if "within" in i and "of pose 1" in i]')
+          "no 'within ... of pose 1' INFO in %r", cap.tagged("INFO"))
     u = [plans.unit((r[log.index("ax")], r[log.index("ay")], r[log.index("az")])) for r in log.rows]
     check(plans.angle_deg(u[0], u[1]) > 30 and plans.angle_deg(u[1], u[2]) < 2,
-          "plans.angle_deg(u[0], u[1]) > 30 and plans.angle_deg(u[1], u[2]) < 2")
+          "angles 1-2 %.1f, 2-3 %.1f deg", plans.angle_deg(u[0], u[1]), plans.angle_deg(u[1], u[2]))
 
 
 def test_free_mode_coverage_and_completion():
@@ -141,7 +144,7 @@ def test_free_mode_coverage_and_completion():
     res = sess.run(max_ms=motion.duration_ms + 3000)
     check(res["reason"] == "complete" and res["poses"] == 12, res)
     check(cap.tagged("COVERAGE")[-1].startswith("covered=26 total=26 "),
-          'cap.tagged("COVERAGE")[-1].startswith("covered=26 total=26 ")')
+          "last COVERAGE %r", cap.tagged("COVERAGE")[-1])
 
 
 def test_plan24_session():
@@ -153,7 +156,7 @@ def test_plan24_session():
     log = _parse(sess.path)
     check(len(log.rows) == 24, "len(log.rows) %r", len(log.rows))
     check(sorted([int(x) for x in log.column("target")]) == list(range(1, 25)),
-          'sorted([int(x) for x in log.column("target")]) == list(range(1, 25))')
+          "target column %r", log.column("target"))
     # Six faces reach 18 of the 26 sphere directions: the line says that is the plan's most.
     last = cap.tagged("COVERAGE")[-1]
     check("covered=18 total=26 plan_max=18" in last, last)
@@ -181,9 +184,10 @@ def test_user_function_accel_only():
     check(log.meta["accel_unit"] == "m/s2" and log.meta["mag_unit"] == "uT",
           "accel_unit %r, mag_unit %r", log.meta["accel_unit"], log.meta["mag_unit"])
     check(not log.has("gx") and log.meta["driver"] == "function",
-          'not log.has("gx") and log.meta["driver"] == "function"')
+          "has gx %r, driver %r", log.has("gx"), log.meta.get("driver"))
     check(abs(log.column("az")[0] - 9.80665 * chip.model.expected(motion.stills[0][2])[0][2]) < 0.02,
-          'abs(log.column("az")[0] - 9.80665 * chip.model.expected(motion.stills[0][2])[0][2]) < 0.02')
+          "az %r m/s2, truth %r", log.column("az")[0],
+          9.80665 * chip.model.expected(motion.stills[0][2])[0][2])
 
 
 def test_injected_truth_from_calibration():

@@ -25,7 +25,7 @@ def test_power_cut_truncated_then_append():
     path = sess.path
     with open(path) as fh:
         text = fh.read()
-    check(text.endswith("\n"), 'text.endswith("\\n")')
+    check(text.endswith("\n"), "the log ends %r", text[-40:])
     cut = text[:len(text) - 25]  # power cut in the middle of the 7th row
     with open(path, "w") as fh:
         fh.write(cut)
@@ -46,7 +46,7 @@ def test_power_cut_truncated_then_append():
     check(len(log.problems) == 1 and "skipped" in log.problems[0][1],
           "len(log.problems) %r, log.problems[0][1] %r", len(log.problems), log.problems[0][1])
     check([int(x) for x in log.column("pose")] == list(range(1, 13)),
-          '[int(x) for x in log.column("pose")] == list(range(1, 13))')
+          "pose column %r", log.column("pose"))
 
 
 def test_flash_nearly_full_refused():
@@ -64,23 +64,23 @@ def test_flash_nearly_full_refused():
     else:
         check(False, "started with 8 KB free")
     check(cap.tagged("ERROR") and "flash nearly full" in cap.tagged("ERROR")[0],
-          'cap.tagged("ERROR") and "flash nearly full" in cap.tagged("ERROR")[0]')
-    check("log.csv" not in os.listdir(d), '"log.csv" not in os.listdir(d)')
+          "ERROR lines %r", cap.tagged("ERROR"))
+    check("log.csv" not in os.listdir(d), "files %r", os.listdir(d))
     # out='auto' streams instead
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="auto", path=d + "/log.csv",
                                            statvfs=tiny)
     res = sess.run(max_ms=2500)
     check([w for w in cap.tagged("WARN") if "streaming instead" in w],
-          '[w for w in cap.tagged("WARN") if "streaming instead" in w]')
+          "no 'streaming instead' WARN in %r", cap.tagged("WARN"))
     check(res["poses"] == 1 and len(cap.tagged("LOG")) > 5, "poses %r", res["poses"])
     # out='both' (what `dipcal record` asks for) keeps streaming too, without the file
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="both", path=d + "/log.csv",
                                            statvfs=tiny)
     res = sess.run(max_ms=2500)
     check([w for w in cap.tagged("WARN") if "streaming instead" in w],
-          '[w for w in cap.tagged("WARN") if "streaming instead" in w]')
+          "no 'streaming instead' WARN in %r", cap.tagged("WARN"))
     check(res["poses"] == 1 and len(cap.tagged("LOG")) > 5, "poses %r", res["poses"])
-    check("log.csv" not in os.listdir(d), '"log.csv" not in os.listdir(d)')
+    check("log.csv" not in os.listdir(d), "files %r", os.listdir(d))
 
 
 def test_serial_stream_is_a_log():
@@ -93,7 +93,7 @@ def test_serial_stream_is_a_log():
     check(len(log.rows) == 4 and log.meta["format"] == "dipcal-log",
           "len(log.rows) %r, format %r", len(log.rows), log.meta["format"])
     check(not sim.tmp_dir("x") in sess.path and cap.tagged("DONE")[0].endswith("path=-"),
-          'not sim.tmp_dir("x") in sess.path and cap.tagged("DONE")[0].endswith("path=-")')
+          "path %r, DONE %r", sess.path, cap.tagged("DONE"))
     try:
         os.stat(sess.path)
     except OSError:
@@ -112,9 +112,9 @@ def test_stop_early_keeps_poses():
                           printer=cap, console=sim.ScriptedConsole(clock, [(t_q, "q")]))
     res = sess.run()
     check(res["reason"] == "stopped" and res["poses"] == 3, res)
-    check(len(_parse(sess.path).rows) == 3, "len(_parse(sess.path).rows) == 3")
+    check(len(_parse(sess.path).rows) == 3, "%d rows in the log", len(_parse(sess.path).rows))
     check([i for i in cap.tagged("INFO") if i.startswith("targets not taken: 4,5,")],
-          '[i for i in cap.tagged("INFO") if i.startswith("targets not taken: 4,5,")]')
+          "no 'targets not taken' INFO in %r", cap.tagged("INFO"))
 
 
 def test_raw_samples_file():
@@ -126,12 +126,12 @@ def test_raw_samples_file():
     check(len(raw.rows) == 2 * sess.window_n,
           "len(raw.rows) %r, 2 * sess.window_n %r", len(raw.rows), 2 * sess.window_n)
     check(raw.column("pose")[0] == 1.0 and raw.column("pose")[-1] == 2.0,
-          'raw.column("pose")[0] == 1.0 and raw.column("pose")[-1] == 2.0')
+          "raw poses %r to %r", raw.column("pose")[0], raw.column("pose")[-1])
     log = _parse(sess.path)
     # the raw samples average to the pose mean
     ax = raw.column("ax")[:sess.window_n]
     check(abs(sum(ax) / len(ax) - log.column("ax")[0]) < 1e-5,
-          'abs(sum(ax) / len(ax) - log.column("ax")[0]) < 1e-5')
+          "raw mean %r, pose mean %r", sum(ax) / len(ax), log.column("ax")[0])
 
 
 def test_status_led():
@@ -161,9 +161,9 @@ def test_max_bytes_bounds_the_log():
     sess, cap, chip, bus, clock = _session(motion, max_bytes=2200)
     res = sess.run(max_ms=motion.duration_ms)
     check(res["reason"] == "log_full", res)
-    check(os.stat(sess.path)[6] <= 2200, "os.stat(sess.path)[6] <= 2200")
+    check(os.stat(sess.path)[6] <= 2200, "the log is %d bytes", os.stat(sess.path)[6])
     check(len(_parse(sess.path).rows) == res["poses"] >= 1,
-          'len(_parse(sess.path).rows) == res["poses"] >= 1')
+          "%d rows, poses %r", len(_parse(sess.path).rows), res["poses"])
 
 
 def test_main_log_entry_point():
@@ -177,7 +177,7 @@ def test_main_log_entry_point():
     check(res["poses"] == 2 and res["reason"] == "timeout",
           "poses %r, reason %r", res["poses"], res["reason"])
     check(cap.tagged("DONE")[0].startswith("reason=timeout poses=2"),
-          'cap.tagged("DONE")[0].startswith("reason=timeout poses=2")')
+          "DONE %r", cap.tagged("DONE")[0])
 
 
 def test_aborted_sessions_never_lose_an_earlier_log():
@@ -190,22 +190,22 @@ def test_aborted_sessions_never_lose_an_earlier_log():
         fh.write(precious)
     sess.run(max_ms=100)  # stopped before any pose: its log has only a header
     check("previous log kept as" in " ".join(cap.tagged("INFO")),
-          '"previous log kept as" in " ".join(cap.tagged("INFO"))')
+          "INFO lines %r", cap.tagged("INFO"))
     for _ in range(2):   # and again, twice: the aborted logs are replaced, the old one stays
         s2, cap2, _, _, _ = _session(motion, path=path)
         s2.run(max_ms=100)
     with open(logfiles.old_name(path)) as fh:
-        check(fh.read() == precious, "fh.read() == precious")
-    check(not fs.exists(logfiles.old_name(path, 2)), "not fs.exists(logfiles.old_name(path, 2))")
+        check(fh.read() == precious, "the earlier log was changed")
+    check(not fs.exists(logfiles.old_name(path, 2)), "%s exists", logfiles.old_name(path, 2))
     # A session with poses is kept too, under the next free name.
     s3, _, _, _, _ = _session(motion, path=path)
     s3.run(max_ms=motion.duration_ms)
     s4, _, _, _, _ = _session(motion, path=path)
     s4.run(max_ms=100)
     with open(logfiles.old_name(path, 2)) as fh:
-        check(len(logfile.parse(fh, "old2").rows) == 2, 'len(logfile.parse(fh, "old2").rows) == 2')
+        check(len(logfile.parse(fh, "old2").rows) == 2, "the second kept log does not hold its 2 poses")
     with open(logfiles.old_name(path)) as fh:
-        check(fh.read() == precious, "fh.read() == precious")
+        check(fh.read() == precious, "the earlier log was changed")
 
 
 def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
@@ -227,7 +227,7 @@ def test_a_bus_error_mid_session_ends_with_error_and_keeps_the_poses():
     errors = cap.tagged("ERROR")
     check(errors and "sensor or flash error" in errors[-1], "errors %r", errors)
     check(cap.lines[-1].startswith("DONE reason=error"),
-          'cap.lines[-1].startswith("DONE reason=error")')
+          "last line %r", cap.lines[-1])
     log = _parse(sess.path)
     check(1 <= len(log.rows) == res["poses"] < 5,
           "len(log.rows) %r, poses %r", len(log.rows), res["poses"])

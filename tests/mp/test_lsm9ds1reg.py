@@ -81,9 +81,9 @@ def test_reset_waits_for_the_self_clearing_bits():
     # a fixed 2 ms would have read the registers while the dies were still resetting
     clock, chip, bus = _board(reset_us=3000)
     bus.writeto_mem(0x6B, 0x22, bytes([0x05]))
-    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01, "bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01")
+    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] & 0x01, "SW_RESET reads 0 right after the reset write")
     clock.sleep_ms(3)
-    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04, "bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04")
+    check(bus.readfrom_mem(0x6B, 0x22, 1)[0] == 0x04, "CTRL_REG8 is not 0x04 once the reset is over")
 
 
 def test_a_reset_that_never_ends_names_the_die():
@@ -149,7 +149,8 @@ def test_counts_mode():
     out = [0.0] * 9
     s.read(out)
     check(out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28),
-          "out[3] == _c16(chip.m, 0x28) and out[0] == _c16(chip.xg, 0x28)")
+          "mag x %r, counts %r; accel x %r, counts %r",
+          out[3], _c16(chip.m, 0x28), out[0], _c16(chip.xg, 0x28))
     check(s.meta["mag_unit"] == "counts" and abs(s.mag_per_gauss - 1 / 0.00014) < 1e-6,
           "mag_unit %r, abs(s.mag_per_gauss - 1 / 0.00014) %r", s.meta["mag_unit"],
           abs(s.mag_per_gauss - 1 / 0.00014))
@@ -187,7 +188,7 @@ def test_other_addresses():
     # mixed pins: accel/gyro high, magnetometer low
     clock, chip, bus = sim.make_board(motion, xg_address=0x6B, mag_address=0x1C)
     check(LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c",
-          'LSM9DS1(bus).meta["i2c_addresses"] == "xg=0x6b mag=0x1c"')
+          "mixed SDO pins: not found at xg=0x6b mag=0x1c")
     # an address given is the only one tried
     e = raises(OSError, LSM9DS1, bus, mag_address=0x1E)
     check("no LSM9DS1 magnetometer (WHO_AM_I 0x3d): nothing at 0x1e" in str(e), e)
@@ -233,9 +234,9 @@ def test_make_sensor_defaults_to_the_own_reader():
 
 def test_the_adapter_names_of_sensors_still_reach_the_drivers():
     from dipcal_device import drivers
-    check(sensors.MipLSM9DS1 is drivers.MipLSM9DS1, "sensors.MipLSM9DS1 is drivers.MipLSM9DS1")
+    check(sensors.MipLSM9DS1 is drivers.MipLSM9DS1, "sensors.MipLSM9DS1 is %r", sensors.MipLSM9DS1)
     check(sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1,
-          "sensors.AdafruitLSM9DS1 is drivers.AdafruitLSM9DS1")
+          "sensors.AdafruitLSM9DS1 is %r", sensors.AdafruitLSM9DS1)
     raises(AttributeError, getattr, sensors, "NoSuchSensor")
 
 
@@ -274,12 +275,12 @@ def test_the_fits_axis_map_agrees_with_the_simulators_figure_1_geometry():
     from dipcal_model.axes import axis_map
     P = sim.die_map()
     check([list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")],
-          '[list(r) for r in P] == [list(r) for r in axis_map("LSM9DS1")]')
-    check(sim.ErrorModel().P == P, "sim.ErrorModel().P == P")
+          "simulator map %r, fit map %r", P, axis_map("LSM9DS1"))
+    check(sim.ErrorModel().P == P, "ErrorModel().P %r", sim.ErrorModel().P)
     # the geometry is not a trivial identity: mag X opposite accel X, a reflection
     check(P[0][0] == -1 and P[1][1] == 1 and P[2][2] == 1,
           "P[0][0] %r, P[1][1] %r, P[2][2] %r", P[0][0], P[1][1], P[2][2])
     # a swapped figure would give a different map
     other = {"accel_gyro": sim.FIGURE1_AXES["accel_gyro"], "mag": ((0, 1, 0), (1, 0, 0), (0, 0, 1))}
     check([list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")],
-          '[list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")]')
+          "a swapped figure gives the same map %r", sim.die_map(other))

@@ -19,20 +19,20 @@ def test_plan12_spread():
     for a in t:
         opp = (-a.up[0], -a.up[1], -a.up[2])
         check(min([plans.angle_deg(opp, b.up) for b in t]) < 1e-3,
-              "min([plans.angle_deg(opp, b.up) for b in t]) < 1e-3")
+              "no opposite of %r", a.up)
     # all 26 cube directions within 45 deg (corners within 35.3)
     cov, tot, gap, missing = plans.coverage([x.up for x in t])
     check((cov, tot) == (26, 26) and missing == [] and gap <= 45.0 + 1e-6, (cov, gap, missing))
     # headings vary: all four used, opposite targets differ
     check(sorted(set([x.heading for x in t])) == [0, 1, 2, 3],
-          "sorted(set([x.heading for x in t])) == [0, 1, 2, 3]")
+          "headings %r", sorted(set([x.heading for x in t])))
 
 
 def test_plan12_prompts():
     t = plans.get("12").targets
     s = t[1].prompt(2, 12)
     check(s.startswith("pose 2/12: stand the board on its left edge"), s)
-    check(s.endswith(", hold still"), 's.endswith(", hold still")')
+    check(s.endswith(", hold still"), "%r", s)
     for x in t:
         # the heading's reference axis must lie horizontal for that target
         i = "XYZ".index(x.ref_axis)
@@ -46,8 +46,8 @@ def test_plan24_faces_headings():
     for f in range(6):
         ts = [x for x in p.targets if x.face == f]
         check(len(ts) == 4, "len(ts) %r", len(ts))
-        check([x.heading for x in ts] == [0, 1, 2, 3], "[x.heading for x in ts] == [0, 1, 2, 3]")
-        check(len(set([x.describe() for x in ts])) == 4, "len(set([x.describe() for x in ts])) == 4")
+        check([x.heading for x in ts] == [0, 1, 2, 3], "headings %r", [x.heading for x in ts])
+        check(len(set([x.describe() for x in ts])) == 4, "prompts %r", [x.describe() for x in ts])
 
 
 def test_free_and_unknown():
@@ -71,8 +71,8 @@ def test_coverage_report():
 
 def test_angle_deg_robust():
     check(plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)) == 0.0,
-          "plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)) == 0.0")
+          "angle %r", plans.angle_deg((1.0, 0, 0), (1.0, 0, 0)))
     check(abs(plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)) - 180.0) < 1e-9,
-          "abs(plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)) - 180.0) < 1e-9")
+          "angle %r", plans.angle_deg((1.0, 0, 0), (-1.0, 0, 0)))
     check(abs(plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)) - 45.0) < 1e-6,
-          "abs(plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)) - 45.0) < 1e-6")
+          "angle %r", plans.angle_deg(plans.unit((1, 1, 0)), (1.0, 0, 0)))

@@ -15,7 +15,7 @@ def test_non_finite_numbers_become_null():
     back = json.loads(text)
     check(back == {"accel_norm": None, "mag_norm": None, "dip_deg": None, "ok": 1.5}, back)
     check(selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK ",
-          'selfcheck.PREFIX == console.CHECK_PREFIX == "DIPCAL-CHECK "')
+          "PREFIX %r, CHECK_PREFIX %r", selfcheck.PREFIX, console.CHECK_PREFIX)
 
 
 class _NanSensor:
@@ -37,4 +37,4 @@ def test_a_sensor_reading_nan_gives_a_note_not_numbers():
     res = selfcheck.run(p, _NanSensor(), n=2, dt_ms=0)
     check("note" in res and "accel_norm" not in res, res)
     check(json.loads(selfcheck._json(dict(res)))["file"] == p,
-          'json.loads(selfcheck._json(dict(res)))["file"] == p')
+          "%s", selfcheck._json(dict(res)))

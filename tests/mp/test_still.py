@@ -58,7 +58,7 @@ def test_step_and_bump_rejected():
     check(code & still.ACCEL and code & still.GYRO_VAR, code)
     # stays rejected until the bump leaves the window
     codes = [_feed(det, 1, BASE, SIM_SD, rng) for i in range(49)]
-    check(all([c != 0 for c in codes]), "all([c != 0 for c in codes])")
+    check(all([c != 0 for c in codes]), "codes %r", codes)
     check(_feed(det, 1, BASE, SIM_SD, rng) == 0, "_feed(det, 1, BASE, SIM_SD, rng) == 0")
 
 
@@ -90,7 +90,7 @@ def test_slow_turn_caught_by_gyro_rate_after_bias():
     turning[8] += 3.0  # a steady 3 dps turn about z: tiny variance, mean off the bias
     code = _feed(det, 50, turning, SIM_SD, rng, _turn_ramp(3.0))
     check(code & still.GYRO_RATE and code & still.DRIFT, code)
-    check("turning" in still.reason_text(code), '"turning" in still.reason_text(code)')
+    check("turning" in still.reason_text(code), "%r", still.reason_text(code))
     check(det.bias_relearned == 0, "bias_relearned %r", det.bias_relearned)
 
 
@@ -102,7 +102,7 @@ def test_slow_turn_caught_before_the_first_pose():
     turning[8] += 4.0
     code = _feed(det, 60, turning, SIM_SD, rng, _turn_ramp(4.0))
     check(code == still.DRIFT, code)
-    check("slow turn" in still.reason_text(code), '"slow turn" in still.reason_text(code)')
+    check("slow turn" in still.reason_text(code), "%r", still.reason_text(code))
 
 
 def test_gyro_bias_that_moved_is_relearned():
