@@ -1,16 +1,16 @@
 """Continuing an existing log (``Session(..., append=True)``): read it with
 dipcal_model.logfile, the host's reader, check that it was made with the same sensor
 settings and columns, take over its poses and targets, and close off a line cut by a
-power cut.  Imported by dipcal_device.logopen only while a session opens.
+power cut.  Imported by dipcal_device.logopen only while a session opens; it imports
+nothing of the logger.
 
 Example::
 
     from dipcal_device import logappend
-    appended = logappend.load_existing(sess)   # False: a new log was started instead
+    last = logappend.load_existing("dipcal_log.csv", columns, meta, sess.poses)
 """
 
 from dipcal_model import logfile
-from dipcal_device import logopen
 from dipcal_device.fs import size as _size
 
 # Header keys that must agree to append to an existing log.
@@ -27,40 +27,41 @@ def _ends_with_newline(path):
         return fh.read(1) == b"\n"
 
 
-def load_existing(s):
-    """Read an existing log (dipcal_model.logfile) to continue it; True if appending."""
+def load_existing(path, columns, meta, poses):
+    """Take over the log at ``path`` to continue it: it must have this session's
+    ``columns`` and agree with its header ``meta`` on MATCH_KEYS.  Its poses go into the
+    pose table ``poses`` (targets taken marked done) and a line cut by a power cut is
+    closed off.  Returns the log's last pose number; ValueError saying why it cannot be
+    continued (the log and ``poses`` are then untouched)."""
     try:
-        with open(s.path) as fh:
-            log = logfile.parse(fh, s.path)
+        with open(path) as fh:
+            log = logfile.parse(fh, path)
     except ValueError as e:  # no usable pose, a foreign file, a newer version
-        s.say("WARN", "cannot continue %s (%s); starting a new log" % (s.path, e))
-        return logopen.start_new(s)
-    if log.columns != s.columns:
-        s.say("WARN", "%s has other columns (%s); starting a new log" % (s.path, ",".join(log.columns)))
-        return logopen.start_new(s)
-    mine = logopen.header_meta(s)
+        raise ValueError("cannot continue %s (%s)" % (path, e))
+    if log.columns != columns:
+        raise ValueError("%s has other columns (%s)" % (path, ",".join(log.columns)))
     for key in MATCH_KEYS:
         a = log.meta.get(key)
-        b = mine.get(key)
+        b = meta.get(key)
         if (a is not None or b is not None) and str(a) != str(b):
-            s.say("WARN", "%s was made with %s=%s, now %s; starting a new log" % (s.path, key, a, b))
-            return logopen.start_new(s)
+            raise ValueError("%s was made with %s=%s, now %s" % (path, key, a, b))
     ia = log.index("ax")
     ix = log.index("mx")
     ip = log.index("pose")
     it = log.index("target")
+    done = poses.done  # empty in a free session: no row marks a target
+    pose_id = 0
     for r in log.rows:
-        s.poses.remember((r[ia], r[ia + 1], r[ia + 2]), (r[ix], r[ix + 1], r[ix + 2]))
-        if r[ip] > s.pose_id:
-            s.pose_id = int(r[ip])
+        poses.remember((r[ia], r[ia + 1], r[ia + 2]), (r[ix], r[ix + 1], r[ix + 2]))
+        if r[ip] > pose_id:
+            pose_id = int(r[ip])
         t = r[it]
-        if s.guided and t.isdigit() and 0 < int(t) <= len(s.poses.done):
-            s.poses.done[int(t) - 1] = 1
-    cut = not _ends_with_newline(s.path)
-    with open(s.path, "a") as fh:
+        if t.isdigit() and 0 < int(t) <= len(done):
+            done[int(t) - 1] = 1
+    cut = not _ends_with_newline(path)
+    with open(path, "a") as fh:
         if cut:
             # close off a line cut by a power cut so it can never parse as a pose
             fh.write(",#cut\n")
-        fh.write("# appended session, %d poses before\n" % s.poses.n)
-    s.say("INFO", "continuing %s: %d poses already" % (s.path, s.poses.n))
-    return True
+        fh.write("# appended session, %d poses before\n" % poses.n)
+    return pose_id

@@ -9,9 +9,10 @@ Runs unchanged on MicroPython, CircuitPython and CPython.  Example (MicroPython)
 
 The console line protocol (LOG, PROMPT, POSE ... DONE) is dipcal_model.console; the
 other jobs live in their own modules: shims (clock, work timer, LED, console commands),
-led (status LED), logfiles (rotation, free space), logio (file and stream output),
-logopen and logappend (opening and continuing a log, imported only at the start),
-poses (pose table, matching, coverage), still (the still detector), plans.
+led (status LED), logfiles (rotation, free space), logio (the LogWriter: the log's files,
+stream, byte count and row formats), logopen and logappend (opening and continuing a log,
+imported only at the start), poses (pose table, matching, coverage), still (the still
+detector), plans.
 
 Console commands (one letter + Enter, when a console is attached): ``r`` take the next
 still pose even if it repeats one, ``s`` skip the prompted target, ``q`` stop (everything
@@ -30,8 +31,8 @@ except ImportError:  # pragma: no cover
 
 from dipcal_model import console
 from dipcal_model.linalg3 import unit
-from dipcal_device import logio, plans, shims, still
-from dipcal_device import poses  # noqa: F401  (the session's pose table: kept for the session)
+from dipcal_device import plans, shims, still
+from dipcal_device import logio, poses  # noqa: F401  (the session's writer and pose table: kept for the session)
 
 
 class Session:
@@ -122,81 +123,79 @@ class Session:
         self.say("COVERAGE", console.COVERAGE % (cov, tot, extra, gap, ",".join(missing) or "-"))
         return cov == tot
 
-    def _try_pose(self, now):
-        det = self.det
-        n = det.stats(self._mean, self._sd)
+    def _accept(self, now):
+        """A still window while armed: the pose it makes, (target index or -1, n, accel
+        mean, mag mean, up, repeat), or None when it repeats a pose, matches no remaining
+        target, or the session holds max_poses (each said on the console)."""
+        n = self.det.stats(self._mean, self._sd)
         mean = self._mean
         if self.has_gyro:
-            det.set_bias(mean[6], mean[7], mean[8])
+            self.det.set_bias(mean[6], mean[7], mean[8])
         a = (mean[0], mean[1], mean[2])
         m = (mean[3], mean[4], mean[5])
         u = unit(a)
-        hm = self.poses.horizontal(u, m)
         repeat = self._repeat
         self._repeat = False
         self._armed = False
         self._last_event = now
         if not repeat:
-            close = self.poses.closest(u, hm, self.min_angle_deg)
+            close = self.poses.closest(u, self.poses.horizontal(u, m), self.min_angle_deg)
             if close is not None:
                 self.say("INFO", "still, but within %.1f deg of pose %d: move to a new orientation "
                           "(or send r to repeat it)" % (close[1], close[0] + 1))
-                return False
-        target = None
+                return None
+        target = -1
         if self.guided:
-            target, ang = self.poses.match(u, self.current, self.match_deg, repeat)
-            if target is None and not (self.extras or repeat):
+            i = self.poses.match(u, self.current, self.match_deg, repeat)[0]
+            if i is not None:
+                target = i
+            elif not (self.extras or repeat):
                 nearest = self.poses.match(u, self.current, self.match_deg, True)
                 if nearest[0] is not None:
                     hint = "target %d is %.0f deg away" % (nearest[0] + 1, nearest[1])
                 else:
                     hint = "no target within %.0f deg" % self.match_deg
                 self.say("INFO", "still, but not a planned orientation (%s); adjust the board" % hint)
-                return False
+                return None
         if self.n_poses >= self.max_poses:
             self._finish("max_poses")
-            return False
+            return None
+        return target, n, a, m, u, repeat
+
+    def _record(self, now, pose):
+        """Log an accepted pose (the row, raw samples), say so, and move the plan on."""
+        target, n, a, m, u, repeat = pose
         t_ms = self.clock.ticks_diff(now, self._t0)
-        pid = self.pose_id + 1
-        vals = [t_ms, pid, str(target + 1) if target is not None else "-", n]
-        for c in range(self.k):
-            vals.append(mean[c])
-        for c in range(self.k):
-            vals.append(self._sd[c])
-        row = self._row_fmt % tuple(vals)  # logfile.format_row's line (logio.prepare)
-        if self._file is not None and self._bytes + len(row) > self.max_bytes:
-            self.say("WARN", "log reached max_bytes=%d; stopping (poses so far are saved)" % self.max_bytes)
+        tag = str(target + 1) if target >= 0 else "-"
+        w = self.writer
+        pid = w.write_pose(t_ms, tag, n, self._mean, self._sd)
+        if not pid:
+            self.say("WARN", "log reached max_bytes=%d; stopping (poses so far are saved)" % w.max_bytes)
             self._finish("log_full")
-            return False
-        logio.write(self, row)
-        if self.raw:
-            logio.write_raw(self, pid, t_ms, n)
-        self.pose_id = pid
+            return
+        w.write_raw(pid, t_ms, n, self.det, self.sample_ms)
         self.n_new += 1
         self.poses.remember(a, m)
         self._blink_until = self.clock.ticks_add(now, 600)
-        self.say("POSE", console.POSE % (pid, vals[2], n, t_ms, u[0], u[1], u[2], " repeat=1" if repeat else ""))
-        if target is not None:
+        self.say("POSE", console.POSE % (pid, tag, n, t_ms, u[0], u[1], u[2], " repeat=1" if repeat else ""))
+        if target >= 0:
             self._done[target] = 1
         self._progress()
         complete = self._coverage_line()
         if self.guided:
             if not self._remaining():
                 self._finish("complete")
-                return True
-            if target is not None and target == self.current:
-                self._next_target()
-            elif self._done[self.current]:
+                return
+            if self._done[self.current]:  # the prompted target was taken
                 self._next_target()
         elif complete and self.n_poses >= self.min_poses and self.until_complete:
             self.say("INFO", "gravity sphere covered with %d poses" % self.n_poses)
             self._finish("complete")
-            return True
+            return
         if self.n_poses >= self.max_poses:
             self._finish("max_poses")
-            return True
+            return
         self._prompt()
-        return True
 
     # ------------------------------------------------------------------ control
     def request_repeat(self):
@@ -282,7 +281,7 @@ class Session:
             "reason": self.reason, "poses": self.n_poses, "new_poses": self.n_new,
             "remaining": self._remaining() if self.guided else [],
             "coverage": (cov, tot), "gap_deg": gap, "missing": missing,
-            "path": None if self.out == "serial" else self.path,
+            "path": None if self.writer.out == "serial" else self.path,
             "loops": self.loops, "late": self.late,
             "loop_us_mean": (self.work_us_sum // self.loops) if self.loops else 0,
             "loop_us_max": self.work_us_max, "heap_free_min": self.heap_free_min,
@@ -291,16 +290,12 @@ class Session:
     # ------------------------------------------------------------------ main loop
     def start(self):
         """Check the flash, open the log, write the header, print the first prompt."""
-        head = logio.open_log(self)
-        clock = self.clock
-        self._t0 = clock.ticks_ms()
+        self.writer.open(self)
+        self._t0 = self.clock.ticks_ms()
         self._last_event = self._t0
-        if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
-            logio.write(self, head)
-        head = None
-        where = self.path if self._file is not None else "serial console"
         self.say("INFO", "dipcal logger: plan %s, %s, still %d ms at %d ms/sample, log to %s" % (
-            self.plan.name, self.sensor.meta.get("driver", "?"), self.still_ms, self.sample_ms, where))
+            self.plan.name, self.sensor.meta.get("driver", "?"), self.still_ms, self.sample_ms,
+            self.writer.where()))
         if self.guided:
             if not self._remaining():
                 self._finish("complete")
@@ -319,7 +314,9 @@ class Session:
             self.say("INFO", "gyro zero-rate level moved (warm-up?): re-learned from a still window")
         if code == 0:
             if self._armed:
-                self._try_pose(now)
+                pose = self._accept(now)
+                if pose is not None:
+                    self._record(now, pose)
         else:
             self._feedback(now, code)
         self._led(now, code)
@@ -366,7 +363,7 @@ class Session:
                 # Flash full or not writable with out='file' (the ERROR line is printed):
                 # nothing was taken; DONE still ends the session for a host waiting for it.
                 self._finish("error")
-                logio.close(self)
+                self.writer.close()
                 self.say("DONE", console.DONE % (self.reason, self.n_poses, 0, "-"))
                 raise
             try:
@@ -380,7 +377,7 @@ class Session:
         except KeyboardInterrupt:
             self._finish("stopped")
         finally:
-            logio.close(self)
+            self.writer.close()
         if self.led is not None:
             self.led.set(False)
         s = self.summary()

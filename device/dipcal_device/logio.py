@@ -1,14 +1,15 @@
-"""File and stream output of the logger: write and flush rows, raw samples, close.
-Opening (dipcal_device.logopen) and continuing a log (dipcal_device.logappend, with
-dipcal_model.logfile, the host's reader) are imported only while a session starts.
+"""The logger's output: ``LogWriter`` owns the log and raw-log files, the bytes in the
+log, the row formats, the pose numbers and the ``LOG``/``RAW`` stream.  Opening a log
+(dipcal_device.logopen: room on flash, rotation, appending, read-only drives) is
+imported only while a session starts.
 
-Functions take the logger's Session (dipcal_device.logger), whose output state they keep.
-
-Example (what Session.start does)::
+Example (what Session does)::
 
     from dipcal_device import logio
-    head = logio.open_log(sess)     # the log's header text
-    logio.write(sess, head)
+    w = logio.LogWriter("file", "dipcal_log.csv", None, columns, 9, 65536, print)
+    w.open(sess)                                  # header written (or continued)
+    pid = w.write_pose(t_ms, "3", n, mean, sd)    # 0: the row would pass max_bytes
+    w.close()
 """
 
 import sys
@@ -18,9 +19,7 @@ try:
 except ImportError:  # pragma: no cover
     import uos as os
 
-
-def streaming(s):
-    return s.out in ("serial", "both")
+from dipcal_model.buf import zeros
 
 
 def flush(f):
@@ -30,66 +29,107 @@ def flush(f):
         sync()
 
 
-def write(s, text, raw=False, flush_now=True):
-    """Write log text to the file (flushed unless told) and/or stream it."""
-    f = s._raw_file if raw else s._file
-    if f is not None:
-        f.write(text)
-        if flush_now:
-            flush(f)
-        s._bytes += len(text)
-    if streaming(s):
-        tag = "RAW " if raw else "LOG "
-        start = 0
-        while start < len(text):
-            end = text.find("\n", start)
-            if end < 0:
-                end = len(text)
-            s.printer(tag + text[start:end])
-            start = end + 1
+class LogWriter:
+    """The log of one session.  ``out`` is 'file', 'serial', 'both' or 'auto' (opening
+    may turn it into 'serial'); ``raw_path`` None logs no raw samples; ``columns`` are the
+    log's (``k`` channels: 6 or 9); ``printer`` takes the streamed LOG/RAW lines."""
 
+    def __init__(self, out, path, raw_path, columns, k, max_bytes, printer):
+        self.out = out
+        self.path = path
+        self.raw_path = raw_path
+        self.columns = columns
+        self.k = k
+        self.max_bytes = max_bytes
+        self.printer = printer
+        self.pose_id = 0        # the last pose number in the log
+        self._file = None
+        self._raw_file = None
+        self._bytes = 0         # bytes on flash: the log's (appended included) and raw rows
+        self._row_fmt = None    # logfile.format_row's line as a % template (logopen.prepare)
+        self._raw_fmt = None
+        self._raw_head = None   # the raw log's header until it is written
+        self._raw_row = zeros(k) if raw_path else None
 
-def write_raw(s, pid, t_end, n):
-    """The pose window's samples, one row each, flushed once per pose (flash wear)."""
-    if s._raw_file is None and not streaming(s):
-        return
-    if not s._raw_header:
-        if s._raw_file is None or s._raw_file.tell() == 0:
-            write(s, s._raw_head, True)
-        s._raw_header = True
-        s._raw_head = None
-    row = s._raw_row
-    fmt = s._raw_fmt
-    for j in range(n):
-        s.det.sample(j, row)
-        vals = [t_end - (n - 1 - j) * s.sample_ms, pid]
-        for c in range(s.k):
-            vals.append(row[c])
-        write(s, fmt % tuple(vals), True, flush_now=False)
-    if s._raw_file is not None:
-        flush(s._raw_file)
+    def open(self, s):
+        """Open the log of session ``s`` and write its header unless continuing one (logopen
+        and the log format, imported for this call only: it runs once per session)."""
+        import dipcal_device
+        names = ("dipcal_device.logopen", "dipcal_device.logfiles", "dipcal_model.logfile", "dipcal_device.fs")
+        had = dipcal_device.loaded(names)
+        from dipcal_device import logopen
+        try:
+            self.out, self._file, self._bytes, self._raw_file, self.pose_id = logopen.open_log(s, self)
+            head, self._row_fmt, self._raw_fmt, self._raw_head = logopen.prepare(s, self)
+        finally:
+            dipcal_device.unload(names, had)
+        if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
+            self.write(head)
 
+    def where(self):
+        return self.path if self._file is not None else "serial console"
 
-def open_log(s):
-    """logopen.open_log (room on flash, rotation, appending, read-only drives) and the
-    header text (logopen.prepare), imported for the call only: it runs once per session."""
-    import dipcal_device
-    names = ("dipcal_device.logopen", "dipcal_device.logfiles", "dipcal_model.logfile", "dipcal_device.fs")
-    had = dipcal_device.loaded(names)
-    from dipcal_device import logopen
-    try:
-        logopen.open_log(s)
-        return logopen.prepare(s)
-    finally:
-        dipcal_device.unload(names, had)
-
-
-def close(s):
-    for f in (s._file, s._raw_file):
+    def write(self, text, raw=False, flush_now=True):
+        """Write log text to the file (flushed unless told) and/or stream it."""
+        f = self._raw_file if raw else self._file
         if f is not None:
-            try:
-                f.close()
-            except OSError:
-                pass
-    s._file = None
-    s._raw_file = None
+            f.write(text)
+            if flush_now:
+                flush(f)
+            self._bytes += len(text)
+        if self.out in ("serial", "both"):
+            tag = "RAW " if raw else "LOG "
+            start = 0
+            while start < len(text):
+                end = text.find("\n", start)
+                if end < 0:
+                    end = len(text)
+                self.printer(tag + text[start:end])
+                start = end + 1
+
+    def write_pose(self, t_ms, target, n, mean, sd):
+        """Log a pose row, numbered after the last one; returns its number, or 0 (nothing
+        written) when the row would take the log past max_bytes."""
+        pid = self.pose_id + 1
+        vals = [t_ms, pid, target, n]
+        for c in range(self.k):
+            vals.append(mean[c])
+        for c in range(self.k):
+            vals.append(sd[c])
+        row = self._row_fmt % tuple(vals)
+        if self._file is not None and self._bytes + len(row) > self.max_bytes:
+            return 0
+        self.write(row)
+        self.pose_id = pid
+        return pid
+
+    def write_raw(self, pid, t_end, n, det, sample_ms):
+        """The pose window's samples (``det``'s ring), one row each, flushed once per pose
+        (flash wear); nothing without raw samples."""
+        f = self._raw_file
+        if self._raw_row is None or (f is None and self.out not in ("serial", "both")):
+            return
+        if self._raw_head is not None:
+            if f is None or f.tell() == 0:
+                self.write(self._raw_head, True)
+            self._raw_head = None
+        row = self._raw_row
+        fmt = self._raw_fmt
+        for j in range(n):
+            det.sample(j, row)
+            vals = [t_end - (n - 1 - j) * sample_ms, pid]
+            for c in range(self.k):
+                vals.append(row[c])
+            self.write(fmt % tuple(vals), True, flush_now=False)
+        if f is not None:
+            flush(f)
+
+    def close(self):
+        for f in (self._file, self._raw_file):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        self._file = None
+        self._raw_file = None

@@ -1,12 +1,14 @@
 """Opening the logger's output: room on flash, an old log kept aside, continuing one
 (dipcal_device.logappend), and a filesystem the code cannot write (CircuitPython's
-default): ``out='auto'|'both'`` then streams, ``'file'`` gets ERROR and OSError.
-Imported by dipcal_device.logio only while a session starts.
+default): ``out='auto'|'both'`` then streams, ``'file'`` gets ERROR and OSError; the
+log's header text and row formats.  Imported by ``LogWriter.open`` (dipcal_device.logio)
+only while a session starts: it decides, the writer keeps what it returns.
 
-Example::
+Example (what LogWriter.open does)::
 
     from dipcal_device import logopen
-    logopen.open_log(sess)        # sess: a dipcal_device.logger.Session
+    out, f, nbytes, raw_f, pose_id = logopen.open_log(sess, writer)
+    head, row_fmt, raw_fmt, raw_head = logopen.prepare(sess, writer)
 """
 
 import sys
@@ -51,95 +53,102 @@ def header_meta(s):
     return m
 
 
-def prepare(s):
-    """The log's header text, and the row formats of the log and raw log in the session
-    (``s._row_fmt % tuple(values)`` is ``logfile.format_row(values)``, made once here:
-    the session's heap keeps no format module)."""
-    k = s.k
-    s._row_fmt = logfile.format_row(["%d", "%d", "%s", "%d"] + ["%.6g"] * (2 * k))
-    s._raw_fmt = logfile.format_row(["%d", "%d"] + ["%.6g"] * k)
-    if s.raw:
+def prepare(s, w):
+    """The header text of the log of session ``s``, and the writer ``w``'s row formats
+    and raw-log header: (head, row format, raw row format, raw head or None).  A row
+    format ``% tuple(values)`` is ``logfile.format_row(values)``, made once here: the
+    session's heap keeps no format module."""
+    k = w.k
+    row_fmt = logfile.format_row(["%d", "%d", "%s", "%d"] + ["%.6g"] * (2 * k))
+    raw_fmt = logfile.format_row(["%d", "%d"] + ["%.6g"] * k)
+    raw_head = None
+    if w.raw_path:
         m = header_meta(s)
         m["kind"] = "raw samples of the pose windows"
-        s._raw_head = logfile.header_text(m, ["t_ms", "pose"] + s.columns[4:4 + k])
-    return logfile.header_text(header_meta(s), s.columns)
+        raw_head = logfile.header_text(m, ["t_ms", "pose"] + w.columns[4:4 + k])
+    return logfile.header_text(header_meta(s), w.columns), row_fmt, raw_fmt, raw_head
 
 
-def estimate_bytes(s):
-    per_pose = 11 * len(s.columns) + 8
-    if s.raw:
-        per_pose += s.window_n * (11 * (s.k + 2) + 2)
+def estimate_bytes(s, w):
+    per_pose = 11 * len(w.columns) + 8
+    if w.raw_path:
+        per_pose += s.window_n * (11 * (w.k + 2) + 2)
     return 2048 + s.max_poses * per_pose
 
 
-def open_log(s):
-    """Check the room on flash and open the log (and raw log); may switch to streaming."""
-    if s.out == "serial":
-        return
-    need = estimate_bytes(s)
-    if need > s.max_bytes:
-        need = s.max_bytes
-    free = logfiles.free_bytes(s.path, s.statvfs)
+def open_log(s, w):
+    """Check the room on flash and open the log of session ``s`` (and its raw log) for the
+    writer ``w``: returns its (out, file, bytes in the file, raw file, last pose number);
+    out 'serial' streams instead.  OSError, after an ERROR line, when out='file' cannot
+    write."""
+    if w.out == "serial":
+        return "serial", None, 0, None, 0
+    path = w.path
+    need = estimate_bytes(s, w)
+    if need > w.max_bytes:
+        need = w.max_bytes
+    free = logfiles.free_bytes(path, s.statvfs)
     if free is not None and free < need + s.reserve_bytes:
         msg = ("flash nearly full: %d bytes free, this session needs up to %d (+%d reserve); "
                "delete old logs (%s) or stream over serial (out='serial')"
-               % (free, need, s.reserve_bytes, logfiles.old_name(s.path)))
-        if s.out in ("auto", "both"):  # the stream carries the log anyway
+               % (free, need, s.reserve_bytes, logfiles.old_name(path)))
+        if w.out in ("auto", "both"):  # the stream carries the log anyway
             s.say("WARN", msg + "; streaming instead")
-            s.out = "serial"
-            return
+            return "serial", None, 0, None, 0
         s.say("ERROR", msg)
         raise OSError(msg)
-    appended = False
+    pose_id = None
     try:
-        if s.append and _exists(s.path):
-            appended = _continue(s)
-        elif _exists(s.path):
-            old = logfiles.keep_previous(s.path)
-            if old:
-                s.say("INFO", "previous log kept as %s" % old)
-        s._file = open(s.path, "a" if appended else "w")
+        if s.append and _exists(path):
+            pose_id = _continue(s, w)
+        elif _exists(path):
+            _keep_previous(s, path)
+        f = open(path, "a" if pose_id is not None else "w")
     except OSError as e:
-        return _open_failed(s, e)
-    s._bytes = _size(s.path) if appended else 0
-    if s.raw:
+        return _open_failed(s, w, e)
+    raw_f = None
+    if w.raw_path:
         try:
-            s._raw_file = open(s.raw_path, "a" if (appended and _exists(s.raw_path)) else "w")
+            raw_f = open(w.raw_path, "a" if (pose_id is not None and _exists(w.raw_path)) else "w")
         except OSError as e:
-            s.say("WARN", "cannot write %s (%s); raw samples not saved" % (s.raw_path, e))
+            s.say("WARN", "cannot write %s (%s); raw samples not saved" % (w.raw_path, e))
+    if pose_id is None:
+        return w.out, f, 0, raw_f, 0
+    return w.out, f, _size(path), raw_f, pose_id
 
 
-def _continue(s):
-    """logappend.load_existing, imported for the call only (most sessions never append)."""
+def _continue(s, w):
+    """logappend.load_existing, imported for the call only (most sessions never append):
+    the last pose number of the log continued, or None when a new log was started."""
     import dipcal_device
     names = ("dipcal_device.logappend",)
     had = dipcal_device.loaded(names)
     from dipcal_device import logappend
     try:
-        return logappend.load_existing(s)
+        pose_id = logappend.load_existing(w.path, w.columns, header_meta(s), s.poses)
+    except ValueError as e:  # another sensor setting, other columns, no usable pose
+        s.say("WARN", "%s; starting a new log" % e)
+        s.poses.reset()
+        _keep_previous(s, w.path)
+        return None
     finally:
         dipcal_device.unload(names, had)
+    s.say("INFO", "continuing %s: %d poses already" % (w.path, s.poses.n))
+    return pose_id
 
 
-def start_new(s):
-    """Forget the poses read so far and move the old log aside."""
-    s.poses.reset()
-    s.pose_id = 0
-    old = logfiles.keep_previous(s.path)
+def _keep_previous(s, path):
+    old = logfiles.keep_previous(path)
     if old:
         s.say("INFO", "previous log kept as %s" % old)
-    return False
 
 
-def _open_failed(s, e):
+def _open_failed(s, w, e):
     s.poses.reset()
-    s.pose_id = 0
-    if s.out in ("auto", "both"):  # the stream carries the log anyway
+    if w.out in ("auto", "both"):  # the stream carries the log anyway
         s.say("WARN", "cannot write %s (%s): the drive is read-only to code (CircuitPython "
-                      "without a boot.py remount); streaming over serial instead" % (s.path, e))
-        s.out = "serial"
-        s._file = None
-        return
-    msg = "cannot write %s: %s" % (s.path, e)
+                      "without a boot.py remount); streaming over serial instead" % (w.path, e))
+        return "serial", None, 0, None, 0
+    msg = "cannot write %s: %s" % (w.path, e)
     s.say("ERROR", msg)
     raise OSError(msg)

@@ -1,6 +1,6 @@
 """Setting up a logger Session (dipcal_device.logger): options checked against their
 defaults, buffers allocated (the still detector's ring first: it is the largest block),
-the plan and pose table made.  Imported by Session.__init__ for that call only.
+the plan, the pose table and the log's writer (dipcal_device.logio) made.  Imported by Session.__init__ for that call only.
 
 Example::
 
@@ -9,7 +9,7 @@ Example::
 """
 
 from dipcal_model.buf import zeros
-from dipcal_device import plans, poses, shims, still
+from dipcal_device import logio, plans, poses, shims, still
 
 # Session options beyond sensor, plan, out, path, with their defaults (see Session).
 OPTIONS = {
@@ -46,45 +46,36 @@ def setup(s, sensor, plan, out, path, options):
     s._sample = zeros(9)
     s.det = still.StillDetector(s.window_n, sensor.noise, s.has_gyro, s.tolerance,
                                    s.use_mag)
+    s._mean = zeros(s.k)
+    s._sd = zeros(s.k)
     s.plan = plans.get(plan)
     s.guided = len(s.plan.targets) > 0
-    s.out = out
+    if s.max_poses is None:
+        s.max_poses = 2 * len(s.plan.targets) if s.guided else 48
+    if s.max_poses < 1:
+        raise ValueError("max_poses must be >= 1")
+    s.poses = poses.Poses(s.plan, s.max_poses, sensor.meta.get("sensor", "IDENTITY"),
+                             s.field_h_gauss * getattr(sensor, "mag_per_gauss", 1.0),
+                             s.min_heading_deg)
     s.path = path
     if not s.raw_path:  # dipcal_log.csv -> dipcal_log_raw.csv
         s.raw_path = path[:-4] + "_raw.csv" if path.endswith(".csv") else path + "_raw"
-    ntarg = len(s.plan.targets)
-    if s.max_poses is None:
-        s.max_poses = 2 * ntarg if s.guided else 48
-    if s.max_poses < 1:
-        raise ValueError("max_poses must be >= 1")
     if s.led is not None and not hasattr(s.led, "set"):
         from dipcal_device.led import Led
         s.led = Led(s.led)
     s.clock = s.clock or shims.Clock()
     s.printer = s.printer or print
     s.user_meta = s.meta or {}
-    s.poses = poses.Poses(s.plan, s.max_poses, sensor.meta.get("sensor", "IDENTITY"),
-                             s.field_h_gauss * getattr(sensor, "mag_per_gauss", 1.0),
-                             s.min_heading_deg)
+    s.writer = logio.LogWriter(out, path, s.raw_path if s.raw else None, columns(s.has_gyro),
+                               s.k, s.max_bytes, s.printer)
     s._plan_cover = None
     s._bias_relearned = 0
-    s._mean = zeros(s.k)
-    s._sd = zeros(s.k)
-    s._raw_row = zeros(s.k)
-    s._raw_header = False
-    s._raw_head = None
-    s._row_fmt = None
-    s._raw_fmt = None
     s.n_new = 0        # poses taken in this session
-    s.pose_id = 0      # last pose number in the log
     s.current = 0      # index of the prompted target
     s.reason = None
     s._stop = False
     s._repeat = False
     s._armed = True
-    s._file = None
-    s._raw_file = None
-    s._bytes = 0
     s._t0 = 0
     s._last_event = 0
     s._mag_warned = False
@@ -95,14 +86,14 @@ def setup(s, sensor, plan, out, path, options):
     s.work_us_max = 0
     s.late = 0
     s.heap_free_min = None
-    s.columns = columns(s)
 
 
-def columns(s):
+def columns(has_gyro):
+    """The log's columns (dipcal_model.logfile): time, pose, target, count, means, sds."""
     c = ["t_ms", "pose", "target", "n", "ax", "ay", "az", "mx", "my", "mz"]
-    if s.has_gyro:
+    if has_gyro:
         c += ["gx", "gy", "gz"]
     c += ["ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd"]
-    if s.has_gyro:
+    if has_gyro:
         c += ["gx_sd", "gy_sd", "gz_sd"]
     return c

@@ -242,17 +242,18 @@ def test_append_on_a_filesystem_code_cannot_write():
 
 
 def test_rows_are_logfile_format_rows():
-    # The session formats rows with templates made by logfile.format_row (logopen.prepare):
+    # The writer formats rows with templates made by logfile.format_row (logopen.prepare):
     # the same text as logfile.format_row itself, for every kind of number.
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(100)
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="serial", raw=True)
-    logopen.prepare(sess)
+    head, row_fmt, raw_fmt, raw_head = logopen.prepare(sess, sess.writer)
     k = sess.k
     rng = sim.Rng(3)
     for i in range(200):
         floats = [rng.gauss() * 10.0 ** (i % 13 - 6) for c in range(2 * k)]
         vals = [i * 997, i, str(i % 13) if i % 3 else "-", 50] + floats
-        assert sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals
+        assert row_fmt % tuple(vals) == logfile.format_row(vals), vals
         raw = [i * 20 - 5000, i] + floats[:k]
-        assert sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw
-    assert sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head
+        assert raw_fmt % tuple(raw) == logfile.format_row(raw), raw
+    assert head.startswith("# dipcal-log 1\n") and "kind: raw samples" not in head
+    assert raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in raw_head
