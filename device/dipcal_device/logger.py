@@ -295,7 +295,7 @@ class Session:
         self._last_event = self._t0
         self.say("INFO", "dipcal logger: plan %s, %s, still %d ms at %d ms/sample, log to %s" % (
             self.plan.name, self.sensor.meta.get("driver", "?"), self.still_ms, self.sample_ms,
-            self.writer.where()))
+            "serial console" if self.writer.out == "serial" else self.path))
         if self.guided:
             if not self._remaining():
                 self._finish("complete")

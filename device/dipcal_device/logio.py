@@ -66,9 +66,6 @@ class LogWriter:
         if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
             self.write(head)
 
-    def where(self):
-        return self.path if self._file is not None else "serial console"
-
     def write(self, text, raw=False, flush_now=True):
         """Write log text to the file (flushed unless told) and/or stream it."""
         f = self._raw_file if raw else self._file

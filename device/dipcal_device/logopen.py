@@ -48,8 +48,8 @@ def header_meta(s):
     m["noise_accel"] = _g(s.sensor.noise["accel"])
     m["noise_mag"] = _g(s.sensor.noise["mag"])
     m["logger"] = "dipcal_device %s on %s" % (_VERSION, sys.implementation.name)
-    for key in s.user_meta:
-        m[key] = s.user_meta[key]
+    for key in s.meta:
+        m[key] = s.meta[key]
     return m
 
 

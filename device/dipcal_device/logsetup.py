@@ -65,7 +65,7 @@ def setup(s, sensor, plan, out, path, options):
         s.led = Led(s.led)
     s.clock = s.clock or shims.Clock()
     s.printer = s.printer or print
-    s.user_meta = s.meta or {}
+    s.meta = s.meta or {}  # extra header keys of the log
     s.writer = logio.LogWriter(out, path, s.raw_path if s.raw else None, columns(s.has_gyro),
                                s.k, s.max_bytes, s.printer)
     s._plan_cover = None
