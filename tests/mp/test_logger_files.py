@@ -241,6 +241,46 @@ def test_append_on_a_filesystem_code_cannot_write():
     assert isinstance(res, dict) and res["reason"] == "error", res
 
 
+def _warned_new_log(cap, why):
+    warns = [w for w in cap.tagged("WARN") if w.endswith("; starting a new log")]
+    if len(warns) != 1 or why not in warns[0]:
+        raise AssertionError("expected one WARN ... %r ...; starting a new log, got %r" % (why, cap.lines[:4]))
+
+
+def test_append_refuses_a_log_it_cannot_continue():
+    # logappend says why (other settings, not a log, other columns); the session starts a
+    # new log and keeps the old file aside, byte for byte.
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(3000)
+    path = sim.tmp_dir("refuse") + "/log.csv"
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, sensor_kw={"accel_range_g": 8})
+    sess.run(max_ms=2500)
+    with open(path) as fh:
+        first = fh.read()
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, append=True)
+    res = sess.run(max_ms=2500)
+    _warned_new_log(cap, "was made with accel_range_g=8, now 4")
+    with open(logfiles.old_name(path)) as fh:
+        if fh.read() != first:
+            raise AssertionError("the log that could not be continued was not kept as it was")
+    if res["poses"] != 1 or [int(x) for x in _parse(path).column("pose")] != [1]:
+        raise AssertionError("the new log does not start at pose 1: %r" % (res,))
+    with open(path, "w") as fh:
+        fh.write("not a log\nat all\n")
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, append=True)
+    sess.run(max_ms=2500)
+    _warned_new_log(cap, "cannot continue %s (" % path)
+    with open(logfiles.old_name(path, 2)) as fh:
+        if fh.read() != "not a log\nat all\n":
+            raise AssertionError("the foreign file was not kept as it was")
+    six = sensors.FunctionSensor(lambda: ((0.0, 0.0, 1.0), (0.2, 0.0, -0.4)))
+    clock, chip, bus = _board(motion)
+    cap = sim.Capture()
+    logger.Session(six, plan="free", path=path, append=True, clock=clock, printer=cap).run(max_ms=200)
+    _warned_new_log(cap, "%s has other columns (t_ms,pose,target,n,ax,ay,az,mx,my,mz,gx," % path)
+    if not fs.exists(logfiles.old_name(path, 3)):
+        raise AssertionError("the 9-column log was not kept")
+
+
 def test_rows_are_logfile_format_rows():
     # The writer formats rows with templates made by logfile.format_row (logopen.prepare):
     # the same text as logfile.format_row itself, for every kind of number.
