@@ -261,19 +261,56 @@ def test_append_on_a_filesystem_code_cannot_write():
     check(isinstance(res, dict) and res["reason"] == "error", res)
 
 
+def _warned_new_log(cap, why):
+    warns = [w for w in cap.tagged("WARN") if w.endswith("; starting a new log")]
+    check(len(warns) == 1 and why in warns[0], "expected one WARN ... %r ...; starting a new log, got %r", why,
+          cap.lines[:4])
+
+
+def test_append_refuses_a_log_it_cannot_continue():
+    # logappend says why (other settings, not a log, other columns); the session starts a
+    # new log and keeps the old file aside, byte for byte.
+    motion = sim.Motion(sim.orientation((0, 0, 1))).still(3000)
+    path = sim.tmp_dir("refuse") + "/log.csv"
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, sensor_kw={"accel_range_g": 8})
+    sess.run(max_ms=2500)
+    with open(path) as fh:
+        first = fh.read()
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, append=True)
+    res = sess.run(max_ms=2500)
+    _warned_new_log(cap, "was made with accel_range_g=8, now 4")
+    with open(logfiles.old_name(path)) as fh:
+        check(fh.read() == first, "the log that could not be continued was not kept as it was")
+    check(res["poses"] == 1 and [int(x) for x in _parse(path).column("pose")] == [1],
+          "the new log does not start at pose 1: %r", res)
+    with open(path, "w") as fh:
+        fh.write("not a log\nat all\n")
+    sess, cap, chip, bus, clock = _session(motion, plan="free", path=path, append=True)
+    sess.run(max_ms=2500)
+    _warned_new_log(cap, "cannot continue %s (" % path)
+    with open(logfiles.old_name(path, 2)) as fh:
+        check(fh.read() == "not a log\nat all\n", "the foreign file was not kept as it was")
+    six = sensors.FunctionSensor(lambda: ((0.0, 0.0, 1.0), (0.2, 0.0, -0.4)))
+    clock, chip, bus = _board(motion)
+    cap = sim.Capture()
+    logger.Session(six, plan="free", path=path, append=True, clock=clock, printer=cap).run(max_ms=200)
+    _warned_new_log(cap, "%s has other columns (t_ms,pose,target,n,ax,ay,az,mx,my,mz,gx," % path)
+    check(fs.exists(logfiles.old_name(path, 3)), "the 9-column log was not kept")
+
+
 def test_rows_are_logfile_format_rows():
-    # The session formats rows with templates made by logfile.format_row (logopen.prepare):
+    # The writer formats rows with templates made by logfile.format_row (logopen.prepare):
     # the same text as logfile.format_row itself, for every kind of number.
     motion = sim.Motion(sim.orientation((0, 0, 1))).still(100)
     sess, cap, chip, bus, clock = _session(motion, plan="free", out="serial", raw=True)
-    logopen.prepare(sess)
+    head, row_fmt, raw_fmt, raw_head = logopen.prepare(sess, sess.writer)
     k = sess.k
     rng = sim.Rng(3)
     for i in range(200):
         floats = [rng.gauss() * 10.0 ** (i % 13 - 6) for c in range(2 * k)]
         vals = [i * 997, i, str(i % 13) if i % 3 else "-", 50] + floats
-        check(sess._row_fmt % tuple(vals) == logfile.format_row(vals), vals)
+        check(row_fmt % tuple(vals) == logfile.format_row(vals), vals)
         raw = [i * 20 - 5000, i] + floats[:k]
-        check(sess._raw_fmt % tuple(raw) == logfile.format_row(raw), raw)
-    check(sess._raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in sess._raw_head,
-          "raw head %r", sess._raw_head)
+        check(raw_fmt % tuple(raw) == logfile.format_row(raw), raw)
+    check(head.startswith("# dipcal-log 1\n") and "kind: raw samples" not in head, "head %r", head)
+    check(raw_head.startswith("# dipcal-log 1\n") and "kind: raw samples" in raw_head, "raw head %r", raw_head)
