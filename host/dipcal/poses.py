@@ -68,6 +68,7 @@ class Poses:
         self.meta = {}
         self.accel_unit = self.mag_unit = None
         self.sd_a = self.sd_m = self.n = None
+        self.t_s = None                  # (N,) sample times in s when every file has t_ms
 
     def __len__(self):
         return len(self.accel)
@@ -589,7 +590,8 @@ def combine(parts, paths, forced=None):
     P.accel_unit, P.mag_unit = units
     have_sd = all(all(c in p.cols for c in _SD) and "n" in p.cols for p in parts)
     have_pose = [("pose" in p.cols) for p in parts]
-    A, M, SA, SM, NN, G, F, L, PO = [], [], [], [], [], [], [], [], []
+    A, M, SA, SM, NN, G, F, L, PO, TS = [], [], [], [], [], [], [], [], [], []
+    t_end = 0.0
     offset = 0
     for k, part in enumerate(parts):
         c = part.cols
@@ -609,6 +611,13 @@ def combine(parts, paths, forced=None):
         else:
             G.append(np.full(m, -1, np.int64))
             PO.append(np.full(m, -1, np.int64))
+        if "t_ms" in c and TS is not None and m:
+            # sample times (s), each file after the previous one's last: a stream's motion window
+            t = (c["t_ms"] - c["t_ms"][0]) / 1000.0
+            TS.append(t + t_end)
+            t_end = float(np.max(t) + t_end) + 3600.0 if np.all(np.isfinite(t)) else t_end
+        elif m:
+            TS = None
         F.append(np.full(m, k, np.int32))
         L.append(part.lines.astype(np.int64))
         if have_sd:
@@ -626,6 +635,7 @@ def combine(parts, paths, forced=None):
     P.file_index = cat(F)
     P.line = cat(L)
     P.pose = cat(PO)
+    P.t_s = cat(TS) if TS else None
     _drop_failed_reads(P)
     return P
 
@@ -662,7 +672,7 @@ def _drop_failed_reads(P):
         raise DipcalError("%s: every row reads zero or nonsense; nothing to calibrate" % ", ".join(P.names))
     if bad.any():
         keep = ~bad
-        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose"):
+        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose", "t_s"):
             v = getattr(P, name)
             if v is not None:
                 setattr(P, name, v[keep])

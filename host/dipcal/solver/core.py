@@ -61,7 +61,7 @@ import time
 
 import numpy as np
 
-from dipcal.solver import exact, gauge, init, paper, quality, segments
+from dipcal.solver import exact, gauge, init, paper, quality, segments, stream
 from dipcal.solver.errors import FitError
 from dipcal.solver.result import FitResult
 from dipcal_model import axes as axis_maps
@@ -109,6 +109,7 @@ class FitData:
         self.nit_total = 0
         self.root = self             # the data object of the log's rows (see to_pose_means)
         self.rows_of = None          # unit -> its rows, when the units are pose means
+        self.stream = False          # a hand-held stream: fitted row by row (``stream_fit``)
 
     def __getattr__(self, name):     # options as attributes (d.method, d.units, ...)
         opts = self.__dict__.get("opts", {})
@@ -185,7 +186,9 @@ def _units_check(d):
     rows = np.nonzero(d.keep)[0]
     na = _norms(d.Ya[rows])
     med = float(np.median(na))
-    lo, hi = np.percentile(na, [5, 95])
+    # judged on the bulk of the rows: a few spikes (a tap, a bump) are outliers of one unit,
+    # mixed units show in a tenth of the rows or more
+    lo, hi = np.percentile(na, [10, 90])
     if lo > 0 and hi / lo > 4.0:
         i, j = rows[int(np.argmin(na))], rows[int(np.argmax(na))]
         raise FitError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
@@ -296,7 +299,11 @@ def prepare(d):
     ga = init.unit_rows(d.gi.means(Ya))
     k_dist = init.distinct_directions(ga)
     d.faces = False
-    if k_dist < MIN_DISTINCT:
+    d.stream = _is_stream(d, k_dist)
+    if d.stream:
+        d.notes.append("hand-held stream: %s; every row is fitted, weighted by its motion (%d distinct gravity "
+                       "directions in still segments)" % (d.group_source, k_dist))
+    elif k_dist < MIN_DISTINCT:
         # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
         # determined by the accelerometer alone.  Six faces with several headings each (the
         # board's 24-pose plan placed on a table) are still enough for the joint fit: the
@@ -354,6 +361,21 @@ def prepare(d):
         else:
             d.noise_src = None
     return d
+
+
+def _is_stream(d, k_dist):
+    """A hand-held stream (no pose column, not pose means, >= MIN_STREAM_ROWS rows) whose
+    still segments cannot carry the pose path: fewer than MIN_DISTINCT distinct gravity
+    directions, or less than half of the rows in still segments."""
+    if d.groups_given is not None and np.any(d.groups_given[d.keep] >= 0):
+        return False
+    if not str(d.group_source).startswith("still segments"):
+        return False
+    n = int(d.keep.sum())
+    if n < stream.MIN_STREAM_ROWS:
+        return False
+    in_seg = int(np.sum(d.groups[d.keep] >= 0))
+    return k_dist < MIN_DISTINCT or in_seg < 0.5 * n
 
 
 def _groups(d):
@@ -912,20 +934,132 @@ def robust_fine_fit(d):
     d.idx = idx
     d.lam_used = {k: lam[k] * w for k in lam}
     if d.method == "paper":
-        pw = dict(paper.DEFAULT_WEIGHTS)
-        if d.weights_given is not None:
-            pw.update(d.weights_given)
-        st, res = paper.solve(_state0(d, idx, paper_init=True), d.ya[idx], d.ym[idx], pw,
-                              max_iter=d.max_iter or paper.MAX_ITER, ftol=d.tol or paper.FTOL,
-                              max_time_s=d.max_time_s if d.max_time_s is not None else paper.MAX_TIME_S,
-                              progress=d.progress)
-        d.time_s += res.time_s
-        d.lam_used = {k: np.full(d.N0, float(pw[k])) for k in ("a", "m", "al")}
-        d.lam_src = "paper (fixed constants)"
-        result = res
+        st, result = _paper_refit(d, idx)
     d.st = st
     d.result = result
     return d
+
+
+def _paper_refit(d, idx):
+    """``method="paper"``: the paper's gradient descent (Eq. 14, fixed weights) on the rows idx."""
+    pw = dict(paper.DEFAULT_WEIGHTS)
+    if d.weights_given is not None:
+        pw.update(d.weights_given)
+    st, res = paper.solve(_state0(d, idx, paper_init=True), d.ya[idx], d.ym[idx], pw,
+                          max_iter=d.max_iter or paper.MAX_ITER, ftol=d.tol or paper.FTOL,
+                          max_time_s=d.max_time_s if d.max_time_s is not None else paper.MAX_TIME_S,
+                          progress=d.progress)
+    d.time_s += res.time_s
+    d.lam_used = {k: np.full(d.N0, float(pw[k])) for k in ("a", "m", "al")}
+    d.lam_src = "paper (fixed constants)"
+    return st, res
+
+
+# --------------------------------------------------------------------------- stages 2-5 of a stream
+def _stream_starts(d, t, half):
+    """(name, Ha, va) starts of the accelerometer: the motion-weighted ellipsoid when it is
+    plausible, and always the nominal sphere."""
+    starts = []
+    na = init.row_norms(d.ya)
+    spikes = d.keep & ((na > stream.SPIKE_FACTOR) | (na < 1.0 / stream.SPIKE_FACTOR))
+    rho2 = stream.motion_level(np.where(d.keep & ~spikes, na - float(np.median(na[d.keep])), 0.0), t, half)
+    w0 = np.where(d.keep & ~spikes, 1.0 / np.sqrt(1.0 + rho2 / 0.005 ** 2), 0.0)
+    try:
+        Ha, _, va, _ = stream.robust_ellipsoid(d.ya, w0, "accelerometer")
+        if stream.plausible_accel(Ha, va):
+            starts.append(("ellipsoid of the quasi-still rows", Ha, va))
+    except FitError:
+        pass
+    starts.append(("nominal sphere", np.eye(3), np.zeros(3)))
+    return starts, spikes, w0
+
+
+def stream_fit(d):
+    """Stages 2-5 for a hand-held stream (``dipcal.solver.stream``): robust magnetometer
+    ellipsoid of every row, accelerometer starts, the axis map, then the exact LM with
+    per-row, per-term motion weights, iterated.  Several starts: the first that reaches a
+    valid calibration is kept; none -> FitError naming what the stream lacks."""
+    t, half = stream.time_axis(d.t_s, d.N0)
+    keep = d.keep
+    Hm0, _, vm0, s_m = stream.robust_ellipsoid(d.ym, keep.astype(float), "magnetometer")
+    starts, spikes, w0 = _stream_starts(d, t, half)
+    if d.sensor:
+        P = np.asarray(axis_maps.axis_map(d.sensor), float)
+    else:
+        P = None
+    quiet = keep & ~spikes & (w0 >= np.median(w0[keep & ~spikes]))
+    sig_m = max(s_m, 1e-4)
+    errors = []
+    for name, Ha, va in starts:
+        U = init.unit_rows(init.affine(d.ya[quiet], Ha, va))
+        W = init.unit_rows(init.affine(d.ym[quiet], Hm0, vm0))
+        det = init.detect_axes(U, W)
+        want = None if d.dip_deg is None else -math.sin(math.radians(d.dip_deg))
+        if P is None:
+            if not det["info"]["determined"]:
+                raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
+                               "this stream: give --sensor (e.g. lsm9ds1)")
+            cand, _note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
+            Pc = cand["P"]
+        else:
+            cand, _ = init.with_known_map(det, P)
+            Pc = P
+        r_starts = [("the data's axis relation", cand["R0"], cand["d"])]
+        if want is not None:
+            # the known map is right: a start whose dip disagrees with the expected one is a
+            # wrong start, not a wrong map; R = I (a few degrees off) and the expected dip then
+            if cand["d"] * want < 0:
+                r_starts = []
+            r_starts.append(("R = I and the expected dip", np.eye(3), want))
+        for rname, R0, d0 in r_starts:
+            st = exact.State(Ha, va, Hm0, Pc, Pc @ vm0, R0, d0, np.zeros((0, 3)), np.zeros((0, 3)))
+            sig_a = 1e-3
+            try:
+                for rpass in range(stream.PASSES):
+                    lam, rho2, ra, rm = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, spikes | ~keep)
+                    if rpass == 0:
+                        # the accelerometer's sd: the robust spread of the start's magnitude
+                        # residuals (motion included), at least 1e-3 of g
+                        sig_a = max(1.4826 * float(np.median(np.abs(ra[keep & ~spikes]))), 1e-3)
+                        lam, rho2, ra, rm = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m,
+                                                                  spikes | ~keep)
+                    idx = np.nonzero(lam["a"] > 0)[0]
+                    st, res = _run_exact(d, _state_for(d, st, idx), idx, lam)
+                    if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0):
+                        raise FitError("a reflected matrix")
+                cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
+                scale_check(cal, d.sa, d.sm)
+            except (FitError, np.linalg.LinAlgError) as e:
+                errors.append("%s, %s: %s" % (name, rname, e))
+                continue
+            d.notes.append("stream start: accelerometer from the %s, %s" % (name, rname))
+            if errors:
+                d.notes.append("%d start(s) failed first (%s)" % (len(errors), "; ".join(errors)[:300]))
+            w = np.where(keep & ~spikes, 1.0, 0.0)
+            d.P = Pc
+            d.Ha0, d.va0, d.Hm0, d.vm0 = Ha, va, Hm0, vm0
+            d.dip_init = d.dip_deg if d.dip_deg is not None else _dip_of(d0)
+            d.st, d.result, d.idx = st, res, idx
+            d.lam = lam
+            d.lam_used = lam
+            d.lam_info = {}
+            d.lam_src = "stream: sensor noise, inflated by the local motion (+-%g %s)" % (
+                half, "s" if half == stream.HALF_WINDOW_S else "rows")
+            d.noise_src = d.noise_src or d.lam_src
+            d.sig_a = d.sig_m = None        # the covariance takes the residuals' own scale
+            if d.method == "paper":
+                d.st, d.result = _paper_refit(d, idx)
+            d.irls = {"w": w, "passes": stream.PASSES, "scale": 1.0,
+                      "threshold": float(stream.SPIKE_FACTOR), "t": None}
+            d.motion = {"rows_moving": int(np.sum(keep & (rho2 > 9 * sig_a ** 2))),
+                        "rows_spikes": int(np.sum(keep & spikes)),
+                        "motion_rms_pct": 100.0 * float(np.sqrt(np.mean(rho2[keep & ~spikes])))}
+            return d
+    U = init.unit_rows(d.ya[quiet])
+    seen = stream.faces_seen(U)
+    raise FitError("no start of this hand-held stream reached a valid calibration (%s); gravity was seen "
+                   "still only along %s: record again, turning the board slowly through all sides, also "
+                   "%s" % ("; ".join(errors)[:200], ", ".join(seen) or "no face", stream.missing_sides_text(seen)))
 
 
 # --------------------------------------------------------------------------- stage 6
@@ -1014,11 +1148,22 @@ def calibration(d):
     ea = init.magnitude_residuals(d.ya if len(idx) == len(d.ya) else d.ya[idx], st.Ha, st.va)
     scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
     qual["gravity_scatter_pct"] = 100.0 * scatter
+    if d.stream:
+        qual["motion"] = dict(d.motion, weighted=True)
     if scatter > MOTION_SCATTER:
-        qual["verdict"] = "poor"
-        qual["reason"] = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well "
-                          "under 1 %%): the board was moving; hold it still at each orientation, or turn it slowly "
-                          "and smoothly; " % (100.0 * scatter) + qual["reason"])
+        # the motion is weighted (a stream) or scored (poses): it lowers the verdict to usable
+        # while the predicted heading error, from the actual scatter, is within 2 deg
+        motion = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well under "
+                  "1 %%): the board was moving%s" % (100.0 * scatter, ", its rows weighted by their motion"
+                                                      if d.stream else ""))
+        if qual["heading_error_deg"] <= 2.0 and qual["verdict"] != "poor":
+            qual["verdict"] = "usable"
+            qual["reason"] = motion + " (predicted heading error %.2f deg); " % qual["heading_error_deg"] \
+                + qual["reason"]
+        else:
+            qual["verdict"] = "poor"
+            qual["reason"] = (motion + "; hold it still at each orientation, or turn it slowly and smoothly; "
+                              + qual["reason"])
     if int(result.status) <= 0:
         # stopped by a limit (iterations, time, the caller): the numbers are not the optimum
         qual["converged"] = False
@@ -1079,7 +1224,7 @@ def calibration(d):
 def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
         sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
         expected_field=None, sensor_meta=None, progress=None, noise=None, weights=None,
-        max_iter=None, tol=None, max_time_s=None, verbose=False):
+        max_iter=None, tol=None, max_time_s=None, verbose=False, t_s=None):
     """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
 
     dip_deg: expected dip (WMM sign) for the sign decision, the paper's initialisation and
@@ -1092,6 +1237,7 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     (default: file None, line i + 1, pose = groups[i]).  weights: dict of explicit lambdas (keys
     a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
     ones.  ranges: full scale (accel, mag) in input units for the saturation check.
+    t_s: (N,) sample times in seconds (a stream's motion window), or None.
     progress: callable(iteration, cost), called during the optimisation.  max_iter: the
     method's iteration limit (exact: each LM solve; paper: the gradient descent, default
     ``paper.MAX_ITER``); max_time_s: the paper method's wall-clock limit (default
@@ -1116,13 +1262,16 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
                 sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
                 expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
-                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s)
+                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s, t_s=t_s)
     t0 = time.perf_counter()
     try:
         prepare(d)
-        d = to_pose_means(d)
-        for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
-            stage(d)
+        if d.stream:
+            stream_fit(d)
+        else:
+            d = to_pose_means(d)
+            for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
+                stage(d)
         res = calibration(d)
     except FitError as e:
         hint = motion_hint(d, str(e))
