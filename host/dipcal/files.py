@@ -9,7 +9,7 @@ Example::
 
 import os
 
-from dipcal_model import calfile
+from dipcal_model import calcheck, calfile
 from dipcal.errors import DipcalError
 
 
@@ -35,11 +35,32 @@ def read_calibration(path):
         raise DipcalError("%s: nested too deep to be a calibration; fit again" % path)
 
 
+def within_size(cal, dumps):
+    """``dumps(cal)``, its solver records trimmed (listed outliers, then notes, then the
+    convergence curve, each halved in turn) until the text is under the readers' limit
+    ``calcheck.MAX_FILE_BYTES``; what was left out is counted in ``solver.trimmed``."""
+    text = dumps(cal)
+    solver = cal.get("solver") if isinstance(cal.get("solver"), dict) else None
+    while len(text.encode("utf-8")) > calcheck.MAX_FILE_BYTES and solver is not None:
+        for key in ("outliers", "notes", "cost_history"):
+            v = solver.get(key)
+            if isinstance(v, list) and len(v) > 1:
+                trimmed = solver.setdefault("trimmed", {})
+                trimmed[key] = trimmed.get(key, 0) + len(v) - len(v) // 2
+                solver[key] = v[:len(v) // 2]
+                break
+        else:
+            break                     # nothing left to trim: the readers say why
+        text = dumps(cal)
+    return text
+
+
 def write_calibration(path, cal, inputs=()):
-    """Validate, then write through ``write_output``: the old file survives any failure."""
+    """Validate, then write through ``write_output``: the old file survives any failure.
+    The file stays under the readers' size limit (``within_size``)."""
     try:
         checked = calfile.validate(cal, path)
-        text = calfile.dumps(checked)
+        text = within_size(checked, calfile.dumps)
     except ValueError as e:
         raise DipcalError(str(e))
 

@@ -25,6 +25,7 @@ Example::
 """
 
 import io
+import math
 import os
 import stat
 import warnings
@@ -51,6 +52,7 @@ MOTIONCAL_LSB_PER_G = 8192.0
 MOTIONCAL_LSB_PER_DPS = 16.0
 MOTIONCAL_LSB_PER_UT = 10.0
 PLAIN9 = ("ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz")
+GYRO_TO_RAD_S = {"dps": math.pi / 180.0, "rad/s": 1.0}
 _SD = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")
 _HEAD_CHUNK = 65536
 
@@ -69,6 +71,7 @@ class Poses:
         self.accel_unit = self.mag_unit = None
         self.sd_a = self.sd_m = self.n = None
         self.t_s = None                  # (N,) sample times in s when every file has t_ms
+        self.gyro_rad_s = None           # (N, 3) when every file has gyro columns and their unit
 
     def __len__(self):
         return len(self.accel)
@@ -590,7 +593,7 @@ def combine(parts, paths, forced=None):
     P.accel_unit, P.mag_unit = units
     have_sd = all(all(c in p.cols for c in _SD) and "n" in p.cols for p in parts)
     have_pose = [("pose" in p.cols) for p in parts]
-    A, M, SA, SM, NN, G, F, L, PO, TS = [], [], [], [], [], [], [], [], [], []
+    A, M, SA, SM, NN, G, F, L, PO, TS, GY = [], [], [], [], [], [], [], [], [], [], []
     t_end = 0.0
     offset = 0
     for k, part in enumerate(parts):
@@ -618,6 +621,12 @@ def combine(parts, paths, forced=None):
             t_end = float(np.max(t) + t_end) + 3600.0 if np.all(np.isfinite(t)) else t_end
         elif m:
             TS = None
+        # the gyroscope in rad/s, when the file has its columns and says their unit
+        gu = GYRO_TO_RAD_S.get(part.meta.get("gyro_unit")) if isinstance(part.meta.get("gyro_unit"), str) else None
+        if GY is not None and all(x in c for x in ("gx", "gy", "gz")) and gu is not None:
+            GY.append(np.column_stack((c["gx"], c["gy"], c["gz"])) * gu)
+        elif m:
+            GY = None
         F.append(np.full(m, k, np.int32))
         L.append(part.lines.astype(np.int64))
         if have_sd:
@@ -636,6 +645,7 @@ def combine(parts, paths, forced=None):
     P.line = cat(L)
     P.pose = cat(PO)
     P.t_s = cat(TS) if TS else None
+    P.gyro_rad_s = cat(GY) if GY else None
     _drop_failed_reads(P)
     return P
 
@@ -672,7 +682,8 @@ def _drop_failed_reads(P):
         raise DipcalError("%s: every row reads zero or nonsense; nothing to calibrate" % ", ".join(P.names))
     if bad.any():
         keep = ~bad
-        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose", "t_s"):
+        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose", "t_s",
+                     "gyro_rad_s"):
             v = getattr(P, name)
             if v is not None:
                 setattr(P, name, v[keep])

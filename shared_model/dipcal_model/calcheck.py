@@ -27,6 +27,9 @@ R_TOL = 1e-4  # |R R^T - I|: files carry ~1e-9; allows single-precision round tr
 SINGULAR_TOL = 1e-7  # |det T| / |T|_F^3 below this is a singular model
 MAX_DEPTH = 16  # a calibration nests 4 deep; host solver records a few more
 BOARD_MAX_BYTES = 16384
+# The largest calibration file a reader takes; the host's writer keeps every file under it
+# (dipcal.files.write_calibration trims the solver's records), so no fit fails its read-back.
+MAX_FILE_BYTES = BOARD_MAX_BYTES * 16
 # What a board keeps of a calibration (solver records can be tens of KB).
 BOARD_KEYS = ("format", "version", "created", "units", "sensor", "accel", "mag", "R",
               "inclination_deg", "gravity", "field", "disturbance")
@@ -344,7 +347,7 @@ def loads(data, source="calibration"):
     """Parse and validate calibration JSON (bytes or text) under the one rule."""
     if isinstance(data, str):
         data = data.encode("utf-8")
-    if len(data) > BOARD_MAX_BYTES * 16:
+    if len(data) > MAX_FILE_BYTES:
         _fail(source, "%d bytes is far too large for a calibration" % len(data))
     if data[:3] == b"\xef\xbb\xbf":
         data = data[3:]  # a byte-order mark from a Windows editor

@@ -167,7 +167,8 @@ def run(args):
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
                            sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
                            robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, t_s=P.t_s, **kw)
+                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, t_s=P.t_s,
+                           gyro_rad_s=P.gyro_rad_s, **kw)
         finally:
             if kw.get("progress") is not None:
                 sys.stderr.write("\r%78s\r" % "")

@@ -68,6 +68,7 @@ from dipcal_model import axes as axis_maps
 
 MAX_PASSES = 12
 HISTORY_POINTS = 500
+OUTLIERS_LISTED = 50      # rows left out that a calibration file lists (the rest are counted)
 MIN_ROWS = 9
 MIN_DISTINCT = 9
 CAUCHY_C = 4.0            # Cauchy scale on t (chi_3 standardised): 98 % efficiency on clean rows
@@ -110,6 +111,7 @@ class FitData:
         self.root = self             # the data object of the log's rows (see to_pose_means)
         self.rows_of = None          # unit -> its rows, when the units are pose means
         self.stream = False          # a hand-held stream: fitted row by row (``stream_fit``)
+        self.prior = None            # the prior of a stream's fit (``exact.stream_prior``)
 
     def __getattr__(self, name):     # options as attributes (d.method, d.units, ...)
         opts = self.__dict__.get("opts", {})
@@ -301,8 +303,7 @@ def prepare(d):
     d.faces = False
     d.stream = _is_stream(d, k_dist)
     if d.stream:
-        d.notes.append("hand-held stream: %s; every row is fitted, weighted by its motion (%d distinct gravity "
-                       "directions in still segments)" % (d.group_source, k_dist))
+        d.notes.append("hand-held stream (%s): every row is fitted, weighted by its motion" % d.group_source)
     elif k_dist < MIN_DISTINCT:
         # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
         # determined by the accelerometer alone.  Six faces with several headings each (the
@@ -328,8 +329,9 @@ def prepare(d):
     # orientation a rotation about one axis -- lie in one plane, the ellipsoid is not
     # determined: the centred directions then have no spread out of that plane
     if min(init.coverage(ua_raw), init.coverage(init.unit_rows(Ya[rows] - Ya[rows].mean(0)))) < 0.02:
-        raise FitError("all orientations are rotations about one axis (gravity stays on one circle): "
-                       "also tilt the board onto its other faces")
+        raise FitError("all orientations are rotations about one axis (gravity stays on one circle; %s): "
+                       "also tilt the board onto its other faces"
+                       % stream.sides_text(stream.faces_seen(init.unit_rows(Ya[rows]))))
     dm = Ym[rows] - Ym[rows].mean(0)
     cm = float(np.max(np.abs(dm)))
     if not cm > 1e-9 * float(np.max(np.abs(Ym[rows]))):
@@ -364,9 +366,11 @@ def prepare(d):
 
 
 def _is_stream(d, k_dist):
-    """A hand-held stream (no pose column, not pose means, >= MIN_STREAM_ROWS rows) whose
-    still segments cannot carry the pose path: fewer than MIN_DISTINCT distinct gravity
-    directions, or less than half of the rows in still segments."""
+    """A hand-held stream: no pose column, not pose means, >= MIN_STREAM_ROWS rows, and its
+    still segments cannot carry the pose path -- fewer than MIN_DISTINCT distinct gravity
+    directions among the segments that last ``stream.MIN_POSE_S`` (``MIN_POSE_ROWS`` rows
+    without a time column), or less than half of the rows in them.  (At 285 Hz a hand
+    turning the board slowly leaves many still segments of a few ms: they are no poses.)"""
     if d.groups_given is not None and np.any(d.groups_given[d.keep] >= 0):
         return False
     if not str(d.group_source).startswith("still segments"):
@@ -374,8 +378,26 @@ def _is_stream(d, k_dist):
     n = int(d.keep.sum())
     if n < stream.MIN_STREAM_ROWS:
         return False
-    in_seg = int(np.sum(d.groups[d.keep] >= 0))
-    return k_dist < MIN_DISTINCT or in_seg < 0.5 * n
+    gi = d.gi
+    rows = gi.rows()
+    g = gi.gid[rows]
+    in_seg = d.groups[rows] >= 0
+    t, half = stream.time_axis(d.t_s, d.N0)
+    if d.t_s is not None and half == stream.HALF_WINDOW_S:
+        tt = t[rows]
+        span = np.full(gi.G, -np.inf)
+        np.maximum.at(span, g, tt)
+        first = np.full(gi.G, np.inf)
+        np.minimum.at(first, g, tt)
+        long_ = (span - first) >= stream.MIN_POSE_S
+    else:
+        long_ = gi.counts >= stream.MIN_POSE_ROWS
+    long_rows = in_seg & long_[g]
+    if long_rows.sum() < 0.5 * n:
+        return True
+    pose_groups = np.unique(g[long_rows])
+    k_long = init.distinct_directions(init.unit_rows(gi.means(d.Ya)[pose_groups]))
+    return k_long < MIN_DISTINCT
 
 
 def _groups(d):
@@ -687,8 +709,9 @@ def _state_warm(d, st, prev_idx, idx):
     return new
 
 
-def _run_exact(d, st, idx, lam, loose=False, w=None):
-    """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given)."""
+def _run_exact(d, st, idx, lam, loose=False, w=None, ya=None):
+    """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given);
+    ``ya``: the accelerometer rows to fit instead of d.ya (a stream's, ``stream_fit``)."""
     wa = np.sqrt(lam["a"][idx] if w is None else lam["a"][idx] * w[idx])
     wm = np.sqrt(lam["m"][idx] if w is None else lam["m"][idx] * w[idx])
     wl = np.sqrt(lam["al"][idx] if w is None else lam["al"][idx] * w[idx])
@@ -702,10 +725,11 @@ def _run_exact(d, st, idx, lam, loose=False, w=None):
     # converges to the full tolerance
     limit = d.max_iter if d.method == "exact" else None      # (paper: max_iter is the descent's)
     # the rows as column-major (n, 3): the solver's (3, n) view of them is no second copy
-    st, res = exact.solve(st, quality.take_rows(d.ya, idx), quality.take_rows(d.ym, idx), wa, wm, wl,
+    st, res = exact.solve(st, quality.take_rows(d.ya if ya is None else ya, idx), quality.take_rows(d.ym, idx),
+                          wa, wm, wl,
                           max_iter=limit or (20 if loose else 100),
                           ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
-                          callback=cb)
+                          callback=cb, prior=d.prior)
     d.time_s += res.time_s
     d.nit_total += res.nit
     return st, res
@@ -956,110 +980,150 @@ def _paper_refit(d, idx):
 
 
 # --------------------------------------------------------------------------- stages 2-5 of a stream
-def _stream_starts(d, t, half):
-    """(name, Ha, va) starts of the accelerometer: the motion-weighted ellipsoid when it is
-    plausible, and always the nominal sphere."""
+def _stream_starts(d, t, half, spikes):
+    """(name, Ha, va) starts of the accelerometer: the motion-weighted ellipsoid of the quiet
+    rows when it is plausible for a MEMS part, and always the nominal sphere; and the rows'
+    start weights (1 / sd)."""
     starts = []
+    ok = d.keep & ~spikes
     na = init.row_norms(d.ya)
-    spikes = d.keep & ((na > stream.SPIKE_FACTOR) | (na < 1.0 / stream.SPIKE_FACTOR))
-    rho2 = stream.motion_level(np.where(d.keep & ~spikes, na - float(np.median(na[d.keep])), 0.0), t, half)
-    w0 = np.where(d.keep & ~spikes, 1.0 / np.sqrt(1.0 + rho2 / 0.005 ** 2), 0.0)
+    rho2 = stream.motion_level(np.where(ok, na - float(np.median(na[ok])), 0.0), t, half)
+    w0 = np.where(ok, 1.0 / np.sqrt(1.0 + rho2 / 0.005 ** 2), 0.0)
     try:
-        Ha, _, va, _ = stream.robust_ellipsoid(d.ya, w0, "accelerometer")
+        Ha, _, va, _, _ = stream.robust_ellipsoid(d.ya, w0, "accelerometer")
         if stream.plausible_accel(Ha, va):
-            starts.append(("ellipsoid of the quasi-still rows", Ha, va))
+            starts.append(("ellipsoid of the quiet rows", Ha, va))
     except FitError:
         pass
     starts.append(("nominal sphere", np.eye(3), np.zeros(3)))
-    return starts, spikes, w0
+    return starts, w0
+
+
+def _stream_refusal(d, what):
+    """FitError: what failed, after the sides the stream never showed (from the gravity
+    directions of every row) when it lacks any."""
+    seen = stream.faces_seen(init.unit_rows(d.ya[d.keep]))
+    if len(seen) < 6:
+        return FitError("this hand-held stream does not show every side of the board (%s), and %s: record "
+                        "again, turning the board slowly through all sides (upside down too), or record the "
+                        "12-pose plan" % (stream.sides_text(seen), what))
+    return FitError("%s: record again, turning the board more slowly and smoothly, or record the 12-pose plan"
+                    % what)
+
+
+def _stream_passes(d, st, t, half, spikes, sig_m):
+    """The IRLS passes of a stream from the start st: weights at st, directions of the
+    moving rows only, the exact LM.  Returns (st, result, lam, rho2, sig_a)."""
+    keep = d.keep
+    sig_a = 1e-3
+    n_corr = stream.correlated_rows(t, half)
+    out = ~keep
+    for rpass in range(stream.PASSES):
+        lam, rho2, ra, rm, moving = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, out, spikes,
+                                                          d.gyro_rad_s, n_corr)
+        # the accelerometer's sd: the robust spread of the magnitude residuals of the rows
+        # that hold still (local scatter under RHO_MAX), at least 1e-3 of g
+        still = ~out & ~moving & ~spikes
+        sig_new = max(1.4826 * float(np.median(np.abs(ra[still]))), 1e-3) if still.any() else 0.05
+        if abs(sig_new - sig_a) > 0.1 * sig_a:
+            sig_a = sig_new
+            lam, rho2, ra, rm, moving = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, out, spikes,
+                                                              d.gyro_rad_s, n_corr)
+        idx = np.nonzero(~out)[0]
+        ya_fit = d.ya.copy(order="F")
+        mv = (moving | spikes) & ~out
+        ya_fit[mv] = stream.onto_ellipsoid(d.ya[mv], st.Ha, st.va)
+        # the passes before the last stop early (their weights change anyway)
+        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam, loose=rpass < stream.PASSES - 1, ya=ya_fit)
+        if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0):
+            raise FitError("a matrix came out reflected")
+    cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
+    scale_check(cal, d.sa, d.sm)
+    return st, res, lam, rho2, sig_a
 
 
 def stream_fit(d):
-    """Stages 2-5 for a hand-held stream (``dipcal.solver.stream``): robust magnetometer
+    """Stages 2-5 for a hand-held stream (``dipcal.solver.stream``): the robust magnetometer
     ellipsoid of every row, accelerometer starts, the axis map, then the exact LM with
-    per-row, per-term motion weights, iterated.  Several starts: the first that reaches a
-    valid calibration is kept; none -> FitError naming what the stream lacks."""
+    per-row, per-term motion weights and the stream prior, iterated.  Several starts: the
+    first that reaches a valid calibration is kept; none -> FitError naming the sides the
+    stream never showed."""
     t, half = stream.time_axis(d.t_s, d.N0)
     keep = d.keep
-    Hm0, _, vm0, s_m = stream.robust_ellipsoid(d.ym, keep.astype(float), "magnetometer")
-    starts, spikes, w0 = _stream_starts(d, t, half)
-    if d.sensor:
-        P = np.asarray(axis_maps.axis_map(d.sensor), float)
-    else:
-        P = None
-    quiet = keep & ~spikes & (w0 >= np.median(w0[keep & ~spikes]))
+    want = None if d.dip_deg is None else -math.sin(math.radians(d.dip_deg))
+    d.prior = exact.stream_prior(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD, want,
+                                 math.cos(math.radians(d.dip_deg or 0.0)) * math.radians(stream.PRIOR_DIP_SD_DEG),
+                                 math.radians(stream.PRIOR_R_SD_DEG))
+    na = init.row_norms(d.ya)
+    spikes = keep & ((na > stream.SPIKE_FACTOR) | (na < 1.0 / stream.SPIKE_FACTOR))
+    try:
+        Hm0, _, vm0, s_m, info_m = stream.robust_ellipsoid(d.ym, keep.astype(float), "magnetometer")
+    except FitError:
+        raise _stream_refusal(d, "its magnetometer readings do not determine an ellipsoid") from None
+    if not stream.determined(info_m):
+        raise _stream_refusal(d, "its magnetometer readings do not determine their ellipsoid (another quadric "
+                                 "fits them as well)")
+    starts, w0 = _stream_starts(d, t, half, spikes)
+    P = None if not d.sensor else np.asarray(axis_maps.axis_map(d.sensor), float)
+    ok = keep & ~spikes
+    quiet = ok & (w0 >= np.median(w0[ok]))
+    ok = keep                             # a spike's magnetometer reading counts (its accelerometer's does not)
     sig_m = max(s_m, 1e-4)
     errors = []
     for name, Ha, va in starts:
-        U = init.unit_rows(init.affine(d.ya[quiet], Ha, va))
-        W = init.unit_rows(init.affine(d.ym[quiet], Hm0, vm0))
-        det = init.detect_axes(U, W)
-        want = None if d.dip_deg is None else -math.sin(math.radians(d.dip_deg))
+        det = init.detect_axes(init.unit_rows(init.affine(d.ya[quiet], Ha, va)),
+                               init.unit_rows(init.affine(d.ym[quiet], Hm0, vm0)))
         if P is None:
             if not det["info"]["determined"]:
                 raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
-                               "this stream: give --sensor (e.g. lsm9ds1)")
-            cand, _note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
+                               "this hand-held stream: give --sensor (e.g. lsm9ds1)")
+            cand, note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
             Pc = cand["P"]
         else:
             cand, _ = init.with_known_map(det, P)
             Pc = P
         r_starts = [("the data's axis relation", cand["R0"], cand["d"])]
         if want is not None:
-            # the known map is right: a start whose dip disagrees with the expected one is a
-            # wrong start, not a wrong map; R = I (a few degrees off) and the expected dip then
+            # a stream's quiet rows (often all flat) determine the relation poorly; the
+            # known map is right, so R = I (a few degrees off) and the expected dip come
+            # first, and a relation whose dip disagrees with the expected one is no start
             if cand["d"] * want < 0:
                 r_starts = []
-            r_starts.append(("R = I and the expected dip", np.eye(3), want))
+            r_starts.insert(0, ("R = I and the expected dip", np.eye(3), want))
         for rname, R0, d0 in r_starts:
             st = exact.State(Ha, va, Hm0, Pc, Pc @ vm0, R0, d0, np.zeros((0, 3)), np.zeros((0, 3)))
-            sig_a = 1e-3
             try:
-                for rpass in range(stream.PASSES):
-                    lam, rho2, ra, rm = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, spikes | ~keep)
-                    if rpass == 0:
-                        # the accelerometer's sd: the robust spread of the start's magnitude
-                        # residuals (motion included), at least 1e-3 of g
-                        sig_a = max(1.4826 * float(np.median(np.abs(ra[keep & ~spikes]))), 1e-3)
-                        lam, rho2, ra, rm = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m,
-                                                                  spikes | ~keep)
-                    idx = np.nonzero(lam["a"] > 0)[0]
-                    st, res = _run_exact(d, _state_for(d, st, idx), idx, lam)
-                    if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0):
-                        raise FitError("a reflected matrix")
-                cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
-                scale_check(cal, d.sa, d.sm)
+                st, res, lam, rho2, sig_a = _stream_passes(d, st, t, half, spikes, sig_m)
             except (FitError, np.linalg.LinAlgError) as e:
-                errors.append("%s, %s: %s" % (name, rname, e))
+                errors.append("%s, %s: %s" % (name, rname, str(e).split(": the poses")[0].split(" (")[0]))
                 continue
-            d.notes.append("stream start: accelerometer from the %s, %s" % (name, rname))
-            if errors:
-                d.notes.append("%d start(s) failed first (%s)" % (len(errors), "; ".join(errors)[:300]))
-            w = np.where(keep & ~spikes, 1.0, 0.0)
+            d.notes.append("hand-held stream: accelerometer started from the %s, %s%s"
+                           % (name, rname, "" if not errors else " (%d start(s) failed first: %s)"
+                              % (len(errors), "; ".join(errors))))
+            moving = rho2 > stream.RHO_MAX ** 2
             d.P = Pc
             d.Ha0, d.va0, d.Hm0, d.vm0 = Ha, va, Hm0, vm0
             d.dip_init = d.dip_deg if d.dip_deg is not None else _dip_of(d0)
-            d.st, d.result, d.idx = st, res, idx
-            d.lam = lam
-            d.lam_used = lam
+            d.idx = np.nonzero(ok)[0]
+            d.st, d.result = st, res
+            d.lam = d.lam_used = lam
             d.lam_info = {}
-            d.lam_src = "stream: sensor noise, inflated by the local motion (+-%g %s)" % (
-                half, "s" if half == stream.HALF_WINDOW_S else "rows")
+            d.lam_src = ("hand-held stream: sensor noise, inflated by the local motion (+-%g %s)%s, and a prior"
+                         % (half, "s" if half == stream.HALF_WINDOW_S else "rows",
+                            "" if d.gyro_rad_s is None else " and the gyroscope's rate"))
             d.noise_src = d.noise_src or d.lam_src
             d.sig_a = d.sig_m = None        # the covariance takes the residuals' own scale
             if d.method == "paper":
-                d.st, d.result = _paper_refit(d, idx)
-            d.irls = {"w": w, "passes": stream.PASSES, "scale": 1.0,
+                d.st, d.result = _paper_refit(d, d.idx)
+            d.irls = {"w": ok.astype(float), "passes": stream.PASSES, "scale": 1.0,
                       "threshold": float(stream.SPIKE_FACTOR), "t": None}
-            d.motion = {"rows_moving": int(np.sum(keep & (rho2 > 9 * sig_a ** 2))),
-                        "rows_spikes": int(np.sum(keep & spikes)),
-                        "motion_rms_pct": 100.0 * float(np.sqrt(np.mean(rho2[keep & ~spikes])))}
+            still = ok & ~moving & ~spikes
+            d.held_rows = np.nonzero(still)[0]
+            d.motion = {"rows_moving": int(np.sum(ok & (moving | spikes))), "rows_spikes": int(np.sum(spikes)),
+                        "rows_still": int(np.sum(still)),
+                        "motion_rms_pct": 100.0 * float(np.sqrt(np.mean(np.minimum(rho2[ok & ~spikes], 1.0))))}
             return d
-    U = init.unit_rows(d.ya[quiet])
-    seen = stream.faces_seen(U)
-    raise FitError("no start of this hand-held stream reached a valid calibration (%s); gravity was seen "
-                   "still only along %s: record again, turning the board slowly through all sides, also "
-                   "%s" % ("; ".join(errors)[:200], ", ".join(seen) or "no face", stream.missing_sides_text(seen)))
+    raise _stream_refusal(d, "no fit from it reached a valid calibration (%s)" % "; ".join(errors))
 
 
 # --------------------------------------------------------------------------- stage 6
@@ -1093,6 +1157,37 @@ def _cal_from_state(st, sa, sm, units, sensor_meta):
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
 
 
+def _stream_verdict(d, qual, cal):
+    """The verdict of a hand-held stream: at best usable (its motion named), while the
+    predicted heading error is within 2 deg -- or its magnetometer part is, the rest held
+    by the prior (then the reason says what the stream did not determine); else poor."""
+    m = d.motion
+    qual["motion"] = dict(m, weighted=True)
+    motion = ("hand-held stream: %d of %d rows moving (%.1f %% of g RMS), their accelerometer weighted by the "
+              "motion (%d beyond 2 g or under g/2, taps, bumps or throws, count for the magnetometer only)"
+              % (m["rows_moving"], m["rows_moving"] + m["rows_still"], m["motion_rms_pct"], m["rows_spikes"]))
+    h = qual["heading_error_deg"]
+    hm = qual.get("heading_error_mag_deg", float("inf"))
+    if qual["verdict"] == "poor" and not np.isfinite(h):
+        return
+    if h <= 2.0:
+        qual["verdict"] = "usable"
+        qual["reason"] = "%s; predicted heading error %.2f deg" % (motion, h)
+    elif hm <= 2.0:
+        se = qual.get("std_errors") or {}
+        off_mg = 1000.0 * max(se.get("accel_h") or [0.0]) / cal["gravity"]
+        r_deg = math.sqrt(sum(x * x for x in (se.get("R_deg") or [0.0])))
+        qual["verdict"] = "usable"
+        qual["reason"] = ("%s; the magnetometer is calibrated (its part of the heading error %.2f deg); the "
+                          "accelerometer and the alignment stay near a nominal part, which this stream does not "
+                          "determine better than +-%.0f mg and +-%.1f deg: held tilted, the heading may be off by "
+                          "%.1f deg RMS (record the 12-pose plan for those)" % (motion, hm, off_mg, r_deg, h))
+    else:
+        qual["verdict"] = "poor"
+        qual["reason"] = ("%s; predicted heading error %.2f deg (its magnetometer part %.2f deg): turn the board "
+                          "more slowly, through all sides, or record the 12-pose plan" % (motion, h, hm))
+
+
 def calibration(d):
     """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
     st, idx, result = d.st, d.idx, d.result
@@ -1115,7 +1210,9 @@ def calibration(d):
             if d.rows_of is not None and len(d.rows_of[i]) > 1:
                 why = "pose's mean: " + why
             for r in _rows(d, i):
-                d.outliers.append(_where_record(d.root, r, why))
+                rec = _where_record(d.root, r, why)
+                rec["sigma"] = float(t[j])
+                d.outliers.append(rec)
     d.outliers.sort(key=lambda o: o["row"])
     lam = d.lam_used
     lam_out = {k: float(np.median(lam[k][idx])) for k in ("a", "m", "al")}
@@ -1124,7 +1221,8 @@ def calibration(d):
     try:
         qual = quality.assess(st, d.ya, d.ym, idx, lam, d.sa, d.sm, cal, d.dip_deg, d.dip_source,
                               d.expected_field, d.units, d.outliers, d.root.N0, d.method, ml=ml, noise=noise,
-                              counts=None if d.rows_of is None else _unit_counts(d))
+                              counts=None if d.rows_of is None else _unit_counts(d), prior=d.prior,
+                              held_rows=d.held_rows if d.stream else None)
     except ValueError as e:
         raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
@@ -1149,8 +1247,8 @@ def calibration(d):
     scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
     qual["gravity_scatter_pct"] = 100.0 * scatter
     if d.stream:
-        qual["motion"] = dict(d.motion, weighted=True)
-    if scatter > MOTION_SCATTER:
+        _stream_verdict(d, qual, cal)
+    elif scatter > MOTION_SCATTER:
         # the motion is weighted (a stream) or scored (poses): it lowers the verdict to usable
         # while the predicted heading error, from the actual scatter, is within 2 deg
         motion = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well under "
@@ -1206,12 +1304,13 @@ def calibration(d):
     res.std_errors = qual.get("std_errors")
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    outl = [{k: o[k] for k in ("file", "line", "pose", "reason", "row")} for o in d.outliers]
+    outl, summary = outlier_records(d.outliers)
     n_rows = d.root.N0
     rows_used = int(len(idx)) if d.rows_of is None else int(sum(len(d.rows_of[j]) for j in idx))
     cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
                      "time_s": float(d.time_s), "status": int(res.status), "message": res.message,
-                     "weights": res.weights, "robust": robust_rec, "outliers": outl, "axis_map": d.P.tolist(),
+                     "weights": res.weights, "robust": robust_rec, "outliers": outl, "outlier_summary": summary,
+                     "axis_map": d.P.tolist(),
                      "notes": res.notes, "rows_used": rows_used, "rows": int(n_rows),
                      "units": "pose means" if d.rows_of is not None else "rows", "units_used": int(len(idx))}
     hist, every = history_points(res.cost_history)
@@ -1224,7 +1323,7 @@ def calibration(d):
 def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
         sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
         expected_field=None, sensor_meta=None, progress=None, noise=None, weights=None,
-        max_iter=None, tol=None, max_time_s=None, verbose=False, t_s=None):
+        max_iter=None, tol=None, max_time_s=None, verbose=False, t_s=None, gyro_rad_s=None):
     """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
 
     dip_deg: expected dip (WMM sign) for the sign decision, the paper's initialisation and
@@ -1237,7 +1336,9 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     (default: file None, line i + 1, pose = groups[i]).  weights: dict of explicit lambdas (keys
     a, m, al; for the paper method also an, mn, R) in normalised units instead of the ML
     ones.  ranges: full scale (accel, mag) in input units for the saturation check.
-    t_s: (N,) sample times in seconds (a stream's motion window), or None.
+    t_s: (N,) sample times in seconds (a stream's motion window), or None.  gyro_rad_s:
+    (N, 3) angular rates (raw, rad/s), or None: a stream's rows turning fast carry a
+    centripetal acceleration, weighted in.
     progress: callable(iteration, cost), called during the optimisation.  max_iter: the
     method's iteration limit (exact: each LM solve; paper: the gradient descent, default
     ``paper.MAX_ITER``); max_time_s: the paper method's wall-clock limit (default
@@ -1262,7 +1363,8 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
     d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
                 sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
                 expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
-                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s, t_s=t_s)
+                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s, t_s=t_s,
+                gyro_rad_s=None if gyro_rad_s is None else np.asarray(gyro_rad_s, float))
     t0 = time.perf_counter()
     try:
         prepare(d)
@@ -1280,6 +1382,37 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
         raise FitError(str(e) + hint) from None
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def _reason_kind(reason):
+    """A record's reason without its numbers: 'gravity magnitude off by # % (moving?)'."""
+    head = reason.split(" (")[0] if " (" in reason else reason
+    out, num = [], False
+    for ch in head:
+        if ch.isdigit() or (num and ch in ".e+-"):
+            if not num:
+                out.append("#")
+            num = True
+        else:
+            num = False
+            out.append(ch)
+    return "".join(out).replace("+#", "#").replace("-#", "#")
+
+
+def outlier_records(outliers, listed=OUTLIERS_LISTED):
+    """The calibration file's record of the rows left out: at most ``listed`` of them (the
+    worst by sigma, those without a score first: dropped before the fit), in row order,
+    and a summary -- the count, the count per reason (numbers left out), how many are
+    listed.  Never one entry per row of a long log."""
+    keys = ("file", "line", "pose", "reason", "row")
+    order = sorted(range(len(outliers)), key=lambda i: -outliers[i].get("sigma", float("inf")))
+    pick = sorted(order[:listed], key=lambda i: outliers[i]["row"])
+    by_reason = {}
+    for o in outliers:
+        k = _reason_kind(o["reason"])
+        by_reason[k] = by_reason.get(k, 0) + 1
+    summary = {"count": len(outliers), "listed": len(pick), "by_reason": by_reason}
+    return [{k: outliers[i][k] for k in keys} for i in pick], summary
 
 
 def history_points(history, max_points=HISTORY_POINTS):

@@ -432,8 +432,12 @@ class Problem:
     """One weighted problem (normalised readings Ya, Ym (N, 3), square-root weights wa, wm,
     wl (N,), axis map P), component-major, with its data-only blocks."""
 
-    def __init__(self, Ya, Ym, wa, wm, wl, P):
+    def __init__(self, Ya, Ym, wa, wm, wl, P, prior=None):
         self.N = len(Ya)
+        # an optional Gaussian prior on the globals p = [sym(H_a), v_a, sym(G), v_m, 0, d]
+        # (the rotation's entries carry weight 0): the cost gains sum w2 (p - p0)^2
+        # (``stream_prior``)
+        self.prior = None if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
         self.ya = np.ascontiguousarray(np.asarray(Ya, float).T)
         self.ym = np.ascontiguousarray(np.asarray(Ym, float).T)
         self.wa = np.ascontiguousarray(wa, float)
@@ -473,9 +477,19 @@ class Problem:
         ea, em, s, _ = res
         return float(self.wa2[sl] @ _dot_cm(ea, ea) + self.wm2[sl] @ _dot_cm(em, em) + self.wl2[sl] @ (s * s))
 
+    def prior_residual(self, x):
+        """p - p0 of the globals (22,), or None without a prior."""
+        if self.prior is None:
+            return None
+        # R's entries: its rotation vector (a global step w turns R into exp(w) R, so
+        # d rotvec / d w = I for the small rotations a prior is about)
+        return np.concatenate([sym_to(x[0]), x[1], sym_to(x[2]), x[3], gauge.logm_so3(x[4]), [x[5]]]) \
+            - self.prior[0]
+
     def cost(self, x):
         """The cost at x, block by block (no (3,N) residual arrays are kept)."""
-        total = 0.0
+        e = self.prior_residual(x)
+        total = 0.0 if e is None else float(self.prior[1] @ (e * e))
         for lo in range(0, self.N, CHUNK):
             sl = slice(lo, min(self.N, lo + CHUNK))
             total += self.cost_of(self.residuals(x, sl), sl)
@@ -507,6 +521,12 @@ class Problem:
         V[SLICE_A, SLICE_A] = self.VA
         V[SLICE_M, SLICE_M] = self.VM
         V[SLICE_L, SLICE_L] = VL
+        e = self.prior_residual(x)
+        if e is not None:
+            # the prior's residual w (p - p0) has Jacobian diag(w) in the globals: J^T r and
+            # J^T J gain w2 (p - p0) and diag(w2); the locals do not see it
+            gg += self.prior[1] * e
+            V[np.diag_indices(NG)] += self.prior[1]
         dV = np.maximum(np.diag(V), 1e-12 * max(1.0, float(np.max(np.diag(V)))))
         # one block (small N): its per-sample parts are kept for the trial steps (no recompute)
         return {"x": x, "gmax": gmax, "gg": gg, "V": V, "SW": SW, "dV": dV, "r0": r0,
@@ -742,26 +762,46 @@ class FastModel:
         return step[1]
 
 
-def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None):
-    """``solve_reference``'s iterations on the fast path (O(N), BLAS products)."""
-    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
+def fast_solve(st, Ya, Ym, wa, wm, wl, max_iter=100, ftol=1e-12, xtol=1e-10, mu0=1e-4, callback=None, prior=None):
+    """``solve_reference``'s iterations on the fast path (O(N), BLAS products); ``prior``
+    = (p0, w2) on the globals (``stream_prior``), or None."""
+    prob = Problem(Ya, Ym, wa, wm, wl, st.P, prior)
     x, info = lm.levenberg_marquardt(FastModel(prob), prob.pack(st), max_iter=max_iter, ftol=ftol, xtol=xtol,
                                      mu0=mu0, callback=callback)
     st = prob.unpack(x)
     return st, _result(st, info)
 
 
-def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl):
+def fast_reduced_hessian(st, Ya, Ym, wa, wm, wl, prior=None):
     """Schur complement of J^T J for the 22 globals (mu = 0) at st."""
-    return fast_information(st, Ya, Ym, wa, wm, wl)[0]
+    return fast_information(st, Ya, Ym, wa, wm, wl, prior)[0]
 
 
-def fast_information(st, Ya, Ym, wa, wm, wl):
+def fast_information(st, Ya, Ym, wa, wm, wl, prior=None):
     """(``fast_reduced_hessian``, ``cost``) at st from one ``Problem`` (blocks, no (3,N)
-    residual arrays)."""
-    prob = Problem(Ya, Ym, wa, wm, wl, st.P)
+    residual arrays); the prior's information included when given."""
+    prob = Problem(Ya, Ym, wa, wm, wl, st.P, prior)
     x = prob.pack(st)
     return prob.schur(prob.system(x), 0.0), prob.cost(x)
+
+
+def stream_prior(scale_sd, offset_sd, d0=None, d_sd=None, R_sd=None):
+    """A weak prior for what a hand-held stream leaves open.  In normalised units (readings
+    over their median size): H_a = I within ``scale_sd`` per entry (scale and cross-axis
+    terms of a nominal accelerometer) and v_a = 0 within ``offset_sd`` (its offsets, in g);
+    and, when given, the dip's d = -sin(dip) at d0 within d_sd (the expected dip).  The
+    magnetometer and R are left to the data.  Returns (p0, w2) for ``solve``."""
+    p0 = np.zeros(NG)
+    w2 = np.zeros(NG)
+    p0[0:6] = sym_to(np.eye(3))
+    w2[0:6] = 1.0 / scale_sd ** 2
+    w2[6:9] = 1.0 / offset_sd ** 2
+    if d0 is not None:
+        p0[21] = d0
+        w2[21] = 1.0 / d_sd ** 2
+    if R_sd is not None:
+        w2[18:21] = 1.0 / R_sd ** 2            # R = I (one package: the dies nearly aligned)
+    return p0, w2
 
 
 solve = fast_solve

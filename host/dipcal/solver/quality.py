@@ -70,15 +70,20 @@ def _headings(st, ya, ym):
     return model_np.heading_deg(Fc, Bc)
 
 
-def heading_sd(st, cov, k=100):
+def heading_sd(st, cov, k=100, held=None):
     """Predicted RMS heading error (deg) over test orientations from the covariance of
-    the globals, and the test readings used (normalised units)."""
-    C = test_orientations(k)
-    dip = -math.asin(max(-1.0, min(1.0, st.d)))
-    up = np.array([0.0, 0.0, 1.0])
-    bw = np.array([0.0, math.cos(dip), -math.sin(dip)])
-    F = np.einsum("kji,j->ki", C, up)
-    B = np.einsum("kji,j->ki", C, bw)
+    the globals: k orientations tilted up to 60 deg, or ``held`` = (F, B) unit gravity and
+    field directions (accelerometer axes) of the orientations a log held."""
+    if held is None:
+        C = test_orientations(k)
+        dip = -math.asin(max(-1.0, min(1.0, st.d)))
+        up = np.array([0.0, 0.0, 1.0])
+        bw = np.array([0.0, math.cos(dip), -math.sin(dip)])
+        F = np.einsum("kji,j->ki", C, up)
+        B = np.einsum("kji,j->ki", C, bw)
+    else:
+        F, B = (np.asarray(x, float) for x in held)
+        k = len(F)
     ya = (F + st.va) @ np.linalg.inv(st.Ha).T
     ym = (B @ st.R + st.vm) @ np.linalg.inv(st.Hm).T
     J = np.empty((k, exact.NG))
@@ -92,6 +97,14 @@ def heading_sd(st, cov, k=100):
         J[:, j] = ((hp - hm + 180.0) % 360.0 - 180.0) / (2 * eps)
     var = np.einsum("ki,ij,kj->k", J, cov, J)
     return float(np.sqrt(np.mean(np.maximum(var, 0.0))))
+
+
+def _on_dip_cone(F, B, d):
+    """B turned about F x B onto the cone f . b = d (unit rows)."""
+    e = init.unit_rows(np.cross(F, B))
+    h = init.unit_rows(np.cross(e, F))             # horizontal, towards the field
+    s = math.sqrt(max(0.0, 1.0 - d * d))
+    return h * s + F * d
 
 
 def canonical_state(st):
@@ -197,7 +210,7 @@ def take_rows(Y, idx):
 _rows = take_rows
 
 
-def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
+def covariance(st, ya, ym, idx, lam, ml=True, noise=None, prior=None):
     """Covariance of the 22 globals at the (canonical) state st.
 
     ml=True (weights are the inverse noise variances): inverse of the reduced information S
@@ -210,14 +223,24 @@ def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
     wm = np.sqrt(lam["m"][idx])
     wl = np.sqrt(lam["al"][idx])
     Ya, Ym = _rows(ya, idx), _rows(ym, idx)
-    S, c = exact.fast_information(st, Ya, Ym, wa, wm, wl)
+    S, c = exact.fast_information(st, Ya, Ym, wa, wm, wl, prior)
     dof = max(1, 3 * len(idx) - exact.NG)
+    if prior is not None:
+        # the prior's information is known, not estimated: only the data's is scaled by
+        # their reduced chi-square, cov = (S_data / chi2 + S_prior)^-1
+        e = exact.Problem(Ya[:0], Ym[:0], wa[:0], wm[:0], wl[:0], st.P, prior).prior_residual(
+            [st.Ha, st.va, st.G, st.vm, st.R, st.d])
+        P2 = np.diag(prior[1])
+        c = c - float(prior[1] @ (e * e))
+        S = S - P2
     chi2 = c / dof
     try:
-        cond = float(np.linalg.cond(S))
+        cond = float(np.linalg.cond(S if prior is None else S + P2))
         if not np.isfinite(cond) or cond > 1e15:
             raise np.linalg.LinAlgError("singular")
-        if ml:
+        if ml and prior is not None:
+            cov = np.linalg.inv(S / max(chi2, 1e-300) + P2)
+        elif ml:
             cov = np.linalg.inv(S) * chi2
         else:
             base_a = np.ones(len(idx)) if noise is None else np.asarray(noise[0], float)[idx]
@@ -231,11 +254,14 @@ def covariance(st, ya, ym, idx, lam, ml=True, noise=None):
 
 
 def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected_field, units,
-           outliers, n_rows, method, ml=True, noise=None, counts=None):
+           outliers, n_rows, method, ml=True, noise=None, counts=None, prior=None, held_rows=None):
     """Quality record of a fit (see the module docstring).  ``noise`` = per-row (sigma_a,
     sigma_m) when the noise level is known (log sd / sqrt(n), or given); with ML weights the
     reduced chi-square then says how far the poses disagree beyond that noise.  ``counts``:
-    the rows behind each unit when the units are pose means (n_rows is then the log's rows)."""
+    the rows behind each unit when the units are pose means (n_rows is then the log's rows).
+    ``prior``: the prior of the fit (``exact.stream_prior``), part of its information.
+    ``held_rows``: rows whose orientations the predicted heading error is also given for
+    (``heading_error_held_deg``: a stream's still rows)."""
     notes = []
     Yi, Mi = _rows(ya, idx), _rows(ym, idx)          # (the rows used only: no copies when all)
     ea, em, ed = row_scores(st, Yi, Mi)
@@ -252,7 +278,7 @@ def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected
     q["distinct_orientations"] = init.distinct_directions(U)
     del U, W
     st2 = canonical_state(st)
-    cov, chi2, cond = covariance(st2, ya, ym, idx, lam, ml=ml, noise=noise)
+    cov, chi2, cond = covariance(st2, ya, ym, idx, lam, ml=ml, noise=noise, prior=prior)
     q["covariance"] = "inverse information x reduced chi-square (ML weights)" if ml else \
         "sandwich (weights are not the inverse noise variances)"
     q["chi2_reduced"] = float(chi2)
@@ -281,6 +307,18 @@ def assess(st, ya, ym, idx, lam, sa, sm, cal, dip_expected, dip_source, expected
         q["dip_se_deg"] = float(sd[27])
         q["misalignment_se_deg"] = float(np.sqrt(np.sum(sd[24:27] ** 2)))
         q["heading_error_deg"] = heading_sd(st2, cov)
+        if prior is not None:
+            # the magnetometer's part alone (the rest of the covariance set to 0): what a
+            # stream determines well, beside what its prior holds
+            cm = np.zeros_like(cov)
+            cm[exact.SLICE_M, exact.SLICE_M] = cov[exact.SLICE_M, exact.SLICE_M]
+            q["heading_error_mag_deg"] = heading_sd(st2, cm)
+        if held_rows is not None and len(held_rows):
+            hr = np.asarray(held_rows)[:: max(1, len(held_rows) // 200)]
+            Fh = init.unit_rows(init.affine(_rows(ya, hr), st2.Ha, st2.va))
+            Bh = init.unit_rows(init.affine(_rows(ym, hr), st2.Hm, st2.vm)) @ st2.R.T
+            # the dip of the held rows is the fitted one (the test readings of heading_sd)
+            q["heading_error_held_deg"] = heading_sd(st2, cov, held=(Fh, _on_dip_cone(Fh, Bh, st2.d)))
     else:
         q["std_errors"] = None
         q["dip_se_deg"] = float("inf")
