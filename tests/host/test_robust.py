@@ -105,12 +105,20 @@ def test_hand_held_stream_fits_better_than_without_robust_steps(seed):
     assert np.mean(w[mov]) < 0.5 * np.mean(w[~mov])
 
 
-def test_fast_hand_held_stream_is_fitted_but_named_as_motion():
-    truth, sim = S.session(3, n_random=300, moving=1.0)
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_fast_hand_held_stream_is_fitted_usable_and_named_as_motion(seed):
+    # 300 rows, every one moving: the stream path.  The magnetometer is determined, the
+    # accelerometer and R stay near the prior; the verdict is usable, names the motion and
+    # says what was not determined, and the predicted heading error is honest.
+    truth, sim = S.session(seed, n_random=300, moving=1.0)
     res = solver.fit(sim["Ya"], sim["Ym"], units=("g", "gauss"), dip_deg=DIP, sensor="LSM9DS1")
     q = res.quality
-    assert q["verdict"] == "poor" and q["reason"].startswith("the gravity magnitude scatters by ")
-    assert "the board was moving; hold it still at each orientation, or turn it slowly" in q["reason"]
+    assert q["verdict"] == "usable", q["reason"]
+    assert q["reason"].startswith("hand-held stream: 300 of 300 rows moving"), q["reason"]
+    assert "the magnetometer is calibrated" in q["reason"] and "record the 12-pose plan" in q["reason"]
+    assert q["heading_error_mag_deg"] <= 2.0 < q["heading_error_deg"]
+    err = S.evaluate(res.calibration, truth)["heading_rms_deg"]
+    assert 0.5 * q["heading_error_deg"] <= err <= 1.5 * q["heading_error_deg"], (err, q["heading_error_deg"])
 
 
 def test_disturbed_poses_precision_and_recall():

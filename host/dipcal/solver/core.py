@@ -637,8 +637,14 @@ def axes(d):
         name = str(d.sensor).upper()
         cand, P_det = init.with_known_map(det, P_s)
         if d.dip_deg is not None and abs(d.dip_deg) >= 5.0:
-            if cand["d"] * -math.sin(math.radians(d.dip_deg)) < 0:
-                raise FitError(_conflict(d.sensor, cand["d"], d.dip_source, d.dip_deg))
+            want = -math.sin(math.radians(d.dip_deg))
+            if cand["d"] * want < 0:
+                # the known map is right: a start whose dip disagrees with the expected one is
+                # suspect, not the map; the fit starts from R = I and the expected dip, and only
+                # a fitted dip of the wrong sign is refused (``calibration``)
+                d.notes.append("the start's axis relation gives a dip of %.1f deg against the expected %.1f deg: "
+                               "started from R = I and the expected dip instead" % (_dip_of(cand["d"]), d.dip_deg))
+                cand = dict(cand, R0=np.eye(3), d=want, angle_deg=0.0)
             d.notes.append("field sign decided by the %s axis map (det %+d); agrees with the expected dip "
                            "(%s, %.2f deg)" % (name, int(round(np.linalg.det(P_s))), d.dip_source or "--dip",
                                                d.dip_deg))
@@ -1191,6 +1197,9 @@ def _stream_verdict(d, qual, cal):
 def calibration(d):
     """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
     st, idx, result = d.st, d.idx, d.result
+    if d.sensor and d.dip_deg is not None and abs(d.dip_deg) >= 5.0 \
+            and st.d * -math.sin(math.radians(d.dip_deg)) < 0:
+        raise FitError(_conflict(d.sensor, st.d, d.dip_source, d.dip_deg))
     cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
     scale_check(cal, d.sa, d.sm)
     field_units_check(cal["field"], d.units[1])
