@@ -32,9 +32,9 @@ import warnings
 
 import numpy as np
 
-from dipcal import files
+from dipcal import files, readings
 from dipcal.errors import DipcalError
-from dipcal.solver import core as solver_core
+from dipcal.readings import COUNTS_MIN, unit_of_size
 from dipcal_model import logfile
 
 FORMATS = ("dipcal", "motioncal", "plain")
@@ -42,10 +42,7 @@ MAX_LOG_BYTES = 512 * 1024 * 1024   # a log larger than this is refused (10^6 ra
 MAX_LINE_BYTES = 4096               # so is a line longer than this
 SD_MAX = 1e9                        # per-axis sd beyond this is refused
 N_MAX = 1e9                         # samples per pose beyond this is refused
-# |reading| beyond READING_MAX in any unit is not a sensor value; a row whose largest |y_i| is
-# under ZERO_REL[sensor] of the median one is a failed read (one definition, the solver's)
-READING_MAX = solver_core.MAX_READING
-ZERO_REL = solver_core.ZERO_REL
+READING_MAX = readings.MAX_READING   # (dipcal.readings holds the rules of a reading)
 
 # MotionCal "Raw:" integer scalings (Adafruit_AHRS examples/calibration, PJRC MotionCal).
 MOTIONCAL_LSB_PER_G = 8192.0
@@ -92,10 +89,7 @@ class Poses:
 
     def label(self, i):
         """'a.csv:12 (pose 3)' or 'a.csv:12'."""
-        w = self.where(i)
-        if w["pose"] is None:
-            return "%s:%d" % (w["file"], w["line"])
-        return "%s:%d (pose %d)" % (w["file"], w["line"], w["pose"])
+        return readings.location(self.where(i))
 
     def warnings(self, limit=20):
         """'file:line: reason' for each problem and dropped row, at most ``limit`` lines."""
@@ -507,15 +501,6 @@ def load_bytes(data, source, fmt=None, units=None):
     return combine([parse_bytes(data, source, fmt)], [source], units)
 
 
-# The unit of a sensor whose file states none, from the median size |y| of its readings
-# (the earth's field is 0.22-0.67 gauss; hard-iron offsets add up to about as much again);
-# anything else is raw counts (LSM9DS1: ~1400 counts per g, ~850+ for the earth's field).
-ACCEL_SIZES = (("g", 0.75, 1.33), ("m/s2", 7.0, 13.0))
-MAG_SIZES = (("gauss", 0.1, 2.0), ("uT", 10.0, 200.0))
-COUNTS_MIN = (16.0, 200.0)       # accel, mag: a median |y| below this is not raw counts
-_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
-
-
 def reading_size(cols, names):
     """Median |y| over the rows that read something finite and non-zero (nan if none)."""
     with np.errstate(all="ignore"):
@@ -524,12 +509,7 @@ def reading_size(cols, names):
     return float(np.median(n)) if len(n) else float("nan")
 
 
-def unit_of_size(size, sensor):
-    """'g' / 'm/s2' / 'counts' (sensor 0) or 'gauss' / 'uT' / 'counts' (sensor 1)."""
-    for u, lo, hi in (ACCEL_SIZES, MAG_SIZES)[sensor]:
-        if lo <= size <= hi:
-            return u
-    return "counts"
+_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
 
 
 def _resolve_units(part, path, forced):
@@ -651,32 +631,17 @@ def combine(parts, paths, forced=None):
 
 
 def _drop_failed_reads(P):
-    """Drop rows of zeros (a failed I2C read), of a tiny magnitude (1e-300) and of absurd size."""
-    with np.errstate(all="ignore"):
-        amax = np.abs(P.accel).max(axis=1)
-        mmax = np.abs(P.mag).max(axis=1)
-    reasons = []
-    for Y, mx, what in ((P.accel, amax, "accelerometer"), (P.mag, mmax, "magnetometer")):
-        pos = mx[mx > 0]
-        if not len(pos):
-            raise DipcalError("%s: the %s reads 0, 0, 0 in every row: it is not answering (check its "
-                              "wiring and I2C address), so there is nothing to calibrate"
-                              % (", ".join(P.names), what))
-        med = float(np.median(pos))
-        tiny = (mx > 0) & (mx < ZERO_REL[what] * med)
-        nzero = int(np.sum((mx == 0) | tiny))
-        if nzero > 0.5 * len(mx):
-            raise DipcalError("%s: %s" % (", ".join(P.names), solver_core.zero_majority(what, nzero, len(mx))))
-        reasons.append((mx == 0, "%s reads 0, 0, 0 (a failed sensor read?); row dropped" % what))
-        reasons.append((tiny, "%s magnitude is under %.0e of the others' (a failed read?); row dropped"
-                        % (what, ZERO_REL[what])))
-        reasons.append((mx > READING_MAX, "%s value beyond %.0e is not a sensor reading; row dropped"
-                        % (what, READING_MAX)))
+    """Drop rows of zeros (a failed I2C read), of a tiny magnitude (1e-300) and of absurd size
+    (``readings.failed_reads``, the rule the solver applies to library callers' arrays)."""
+    try:
+        reasons = readings.failed_reads(P.accel, P.mag)
+    except ValueError as e:
+        raise DipcalError("%s: %s" % (", ".join(P.names), e))
     bad = np.zeros(len(P.accel), bool)
     for mask, why in reasons:
         new = mask & ~bad
         for i in np.flatnonzero(new)[:1000]:
-            P.dropped.append((int(P.file_index[i]), int(P.line[i]), why))
+            P.dropped.append((int(P.file_index[i]), int(P.line[i]), why + "; row dropped"))
         bad |= mask
     if bad.all():
         raise DipcalError("%s: every row reads zero or nonsense; nothing to calibrate" % ", ".join(P.names))

@@ -1,4 +1,4 @@
-"""``fit``: the calibration pipeline, as named stages passing one ``FitData`` object.
+"""``fit``: the calibration pipeline, as named stages, each returning a small result.
 
 Example::
 
@@ -7,9 +7,11 @@ Example::
                      groups=pose_ids)            # or None: still segments are found
     res.calibration, res.quality, res.outliers, res.notes, res.status, res.message
 
-Stages (each a function of this module, in this order):
+The caller's parameters are one frozen ``FitOptions``; what the fit says as it goes
+(notes, the records of rows left out, solver time) is one ``Record``.  Stages (each a
+function of this module, in this order) and what they return:
 
-1. ``prepare`` -- checks and scaling.  Non-finite rows, rows whose accelerometer (or
+1. ``prepare`` -> ``Rows`` -- checks and scaling.  Non-finite rows, rows whose accelerometer (or
    magnetometer) reads zero (a failed I2C read) and saturated rows are dropped and listed;
    >= 9 rows; accelerometer units against the magnitudes; pose groups: the caller's
    (a pose column) or, for a plain stream, still segments found from the data
@@ -20,20 +22,22 @@ Stages (each a function of this module, in this order):
    plane.  Scaling: y_a / s_a, y_m / s_m (s_a = median |y_a|, s_m = RMS spread of y_m).
    Per-row noise: the log's sd / sqrt(n), else the pooled within-group sd, else (stage 4)
    from a first fit.
-   ``to_pose_means`` then replaces a raw log that has pose groups by its pose means (noise:
+   A hand-held stream (no pose column, its still segments too few or too short to carry
+   the fit: ``_is_stream``) goes to ``stream_fit`` (stages 2-5 of ``dipcal.solver.stream``).
+   ``to_pose_means`` -> ``Rows`` of the means replaces a raw log that has pose groups (noise:
    the within-pose sd / sqrt(n)); a pose whose samples scatter beyond 4x that noise is not
    averaged (its rows are judged one by one), and rows in no pose start outside the fit.
-2. ``initial_fit`` -- ellipsoid fits of both sensors on the *group means*
+2. ``initial_fit`` -> ``Start`` -- ellipsoid fits of both sensors on the *group means*
    (``init.robust_ellipsoid_fit``: screened with thresholds from the measured noise, RANSAC
    over groups only when a group is out); the field must change direction between poses.
-3. ``axes`` -- the axis map and the field sign.  A known map (``sensor``) is used; the
+3. ``axes`` -> ``AxisMap`` -- the axis map and the field sign.  A known map (``sensor``) is used; the
    data's own detection (``init.detect_axes``) is then a check that adds a note with numbers.
    Without a known map the detection decides, and the field sign needs the expected dip.
-4. ``weights_stage`` (``weights`` is ``fit``'s parameter) -- lambda_a = 1/sigma_a^2,
+4. ``weights_stage`` -> ``Weights`` (``weights`` is ``fit``'s parameter) -- lambda_a = 1/sigma_a^2,
    lambda_m = 1/sigma_m^2 per row, lambda_al from the robust spread of the dip residuals
    beyond what sensor noise explains (floored at 1 % of the propagated part): the
    maximum-likelihood weights.
-5. ``robust_fine_fit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
+5. ``robust_fine_fit`` -> ``FineFit`` -- the exact LM (``exact.solve``) inside iteratively reweighted
    least squares: each row's residual (gravity magnitude, field magnitude, dip), standardised
    by its noise and by the robust scale of all rows (median of t^2 over chi2_3's median,
    each unit counted by its samples, when above 1),
@@ -45,10 +49,11 @@ Stages (each a function of this module, in this order):
    full pass must reject the same rows with settled weights, else one more full pass
    runs.  ``method="paper"`` then runs the
    paper's gradient descent (Eq. 14, fixed weights) once on the rows kept.
-6. ``calibration`` -- the v1 calibration dict in the canonical gauge, the field-unit check
+6. ``calibration`` -> ``FitResult`` -- the v1 calibration dict in the canonical gauge, the field-unit check
    (on the *fitted* field), quality (standard errors, predicted heading error, verdict),
-   the solver record (method, status, message, weights, IRLS summary, outliers, notes,
-   convergence curve of the final pass).
+   the solver record (method, status, message, weights, IRLS summary, outliers -- at most
+   ``OUTLIERS_LISTED``, all counted --, notes, convergence curve of the final pass); its
+   four jobs are ``_record_rejections``, ``_assess``, ``_result`` and ``_solver_record``.
 
 Every refusal is a ``FitError`` (a ``DipcalError``) with a one-line message that says what
 to record instead; the list is in docs/robust.md with the test that builds each case.
@@ -56,11 +61,12 @@ to record instead; the list is in docs/robust.md with the test that builds each 
 
 import datetime
 import math
-import os
 import time
 
 import numpy as np
 
+from dipcal import readings
+from dipcal.readings import FIELD_RANGE
 from dipcal.solver import exact, gauge, init, paper, quality, segments, stream
 from dipcal.solver.errors import FitError
 from dipcal.solver.result import FitResult
@@ -83,74 +89,139 @@ LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) t
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
                           # the gap is small, which no clean session shows: gap >= 15)
-MIN_READING, MAX_READING = 1e-9, 1e9     # typical |reading| of any sensor in any unit lies within
-# |y| at most this fraction of the log's typical reading is a failed read (zeros, 1e-300);
-# ``dipcal.poses`` drops such rows when it reads a log, this module again for library callers
-ZERO_REL = {"accelerometer": 1e-3, "magnetometer": 1e-6}
-G0 = 9.80665
-ACCEL_MAG = {"g": 1.0, "m/s2": G0}
-FIELD_RANGE = {"gauss": (0.15, 0.8), "uT": (15.0, 80.0)}
 MAX_SCALE_RATIO = 2.0     # fitted gravity (field) against the readings' size: beyond, a wrong fit
 
 
-class FitData:
-    """What the stages pass on: the readings (raw ``Ya``, ``Ym`` and normalised ``ya``,
-    ``ym``), the row mask ``keep``, groups, noise, notes and outlier records, and each
-    stage's results (ellipsoids, axis map, weights, state)."""
+class FitOptions:
+    """What the caller asked for: ``fit``'s parameters, fixed for the whole fit (frozen)."""
 
-    def __init__(self, Ya, Ym, **opts):
-        self.Ya = Ya
-        self.Ym = Ym
-        self.N0 = len(Ya)
-        self.opts = opts
+    __slots__ = ("method", "dip_deg", "dip_source", "sensor", "units", "sd_a", "sd_m", "n", "groups", "where",
+                 "robust", "ranges", "expected_field", "sensor_meta", "progress", "noise", "weights", "max_iter",
+                 "tol", "max_time_s", "t_s", "gyro_rad_s")
+
+    def __init__(self, **kw):
+        for k in self.__slots__:
+            object.__setattr__(self, k, kw.pop(k, None))
+        if kw:
+            raise TypeError("unknown fit options: %s" % ", ".join(sorted(kw)))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("FitOptions are fixed for the fit (%s)" % name)
+
+    @property
+    def ml(self):
+        """The weights are the maximum-likelihood ones (the exact method, none given)."""
+        return self.method == "exact" and self.weights is None
+
+
+class Record:
+    """What the fit says as it goes, shared by every stage: notes, the records of rows left
+    out ({file, line, pose, reason, row}), the solver's time and iterations."""
+
+    def __init__(self):
         self.notes = []
-        self.outliers = []           # records of rows dropped before the fine fit
-        self.keep = np.ones(self.N0, bool)
+        self.outliers = []
         self.time_s = 0.0
-        self.nit_total = 0
-        self.root = self             # the data object of the log's rows (see to_pose_means)
-        self.rows_of = None          # unit -> its rows, when the units are pose means
-        self.stream = False          # a hand-held stream: fitted row by row (``stream_fit``)
-        self.prior = None            # the prior of a stream's fit (``exact.stream_prior``)
+        self.nit = 0
 
-    def __getattr__(self, name):     # options as attributes (d.method, d.units, ...)
-        opts = self.__dict__.get("opts", {})
-        if name in opts:
-            return opts[name]
-        raise AttributeError(name)
+
+class Rows:
+    """Stage 1's result, and what stages 2-6 work on: the units of the fit -- the log's rows,
+    or (``to_pose_means``) its pose means.
+
+    ``Ya``, ``Ym`` raw (N, 3); ``ya``, ``ym`` normalised by ``sa``, ``sm``; ``keep`` the rows
+    in play; ``sig_a``, ``sig_m`` per-unit noise (normalised, or None) and ``noise_src``;
+    ``groups`` (the log's rows' pose groups), ``gi`` (this object's group index),
+    ``group_source``, ``within`` (pooled within-group sd per sensor, or None), ``moving`` /
+    ``loose`` (groups scattering beyond LOOSE_GROUP x that noise), ``faces`` (gravity on the
+    six faces only), ``stream`` (a hand-held stream); for pose means ``rows_of`` (unit ->
+    its rows) and ``root`` (the Rows of the log's rows, which the records name)."""
+
+    def __init__(self, Ya, Ym):
+        self.Ya, self.Ym = Ya, Ym
+        self.N0 = len(Ya)
+        self.keep = np.ones(self.N0, bool)
+        self.ya = self.ym = None
+        self.sa = self.sm = None
+        self.sig_a = self.sig_m = None
+        self.noise_src = None
+        self.groups = self.gi = None
+        self.group_source = None
+        self.within = self.moving = self.loose = None
+        self.faces = False
+        self.stream = False
+        self.rows_of = None
+        self.root = self
+
+    def counts(self):
+        """Samples behind each unit (N,): 1 per row, or each pose mean's row count."""
+        if self.rows_of is None:
+            return np.ones(self.N0)
+        return np.array([len(r) for r in self.rows_of], float)
+
+    def rows(self, j):
+        """The log's rows of unit j."""
+        return [int(j)] if self.rows_of is None else [int(i) for i in self.rows_of[j]]
+
+
+class Start:
+    """Stage 2: the ellipsoid fits (normalised) and the units screened out of the first fit."""
+
+    def __init__(self, Ha0, va0, Hm0, vm0, screened):
+        self.Ha0, self.va0, self.Hm0, self.vm0 = Ha0, va0, Hm0, vm0
+        self.screened = screened
+
+
+class AxisMap:
+    """Stage 3: the axis map P, the start of R and d (``R0``, ``d``), the dip the paper
+    method starts from."""
+
+    def __init__(self, P, R0, d, dip_init):
+        self.P, self.R0, self.d, self.dip_init = P, R0, d, dip_init
+
+
+class Weights:
+    """Stage 4: the per-unit lambdas, where they came from, the dip's variance beyond the
+    noise (``info``), the state the fine fit starts from and the per-unit sd used."""
+
+    def __init__(self, lam, src, info, st_start, sig_rows=None):
+        self.lam, self.src, self.info, self.st_start, self.sig_rows = lam, src, info, st_start, sig_rows
+
+
+class FineFit:
+    """Stage 5: the fitted state and solver result, the units used (``idx``), the lambdas of
+    the final pass (``lam``) and as used with the IRLS weights (``lam_used``), their source
+    and dip-variance info, the IRLS record (``irls``: w, passes, scale, threshold, t), and for
+    a stream its prior, the rows it held still and its motion summary."""
+
+    def __init__(self, st, result, idx, lam, lam_used, src, info, irls, prior=None, held_rows=None, motion=None):
+        self.st, self.result, self.idx = st, result, idx
+        self.lam, self.lam_used, self.src, self.info, self.irls = lam, lam_used, src, info, irls
+        self.prior, self.held_rows, self.motion = prior, held_rows, motion
 
 
 # --------------------------------------------------------------------------- helpers of stage 1:
 # outlier records, row norms, saturation, the unit and scale checks, noise from sd and n
-def _where_record(d, i, reason):
+def _where_record(opts, i, reason):
     """The outlier record of row i: {file, line, pose, reason, row}."""
     i = int(i)
-    if d.where_fn is not None:
-        w = dict(d.where_fn(i) or {})
+    if opts.where is not None:
+        w = dict(opts.where(i) or {})
     else:
-        g = d.groups_given
+        g = opts.groups
         w = {"file": None, "line": i + 1, "pose": int(g[i]) if g is not None and g[i] >= 0 else None}
     return {"file": w.get("file"), "line": w.get("line"), "pose": w.get("pose"), "reason": reason, "row": i}
 
 
-def _where_text(d, i):
+def _where_text(opts, i):
     """'s.csv:12 (pose 3)', or 'row 12' without a file, for messages."""
-    rec = _where_record(d, i, "")
-    f, ln, p = rec["file"], rec["line"], rec["pose"]
-    s = "%s:%s" % (os.path.basename(str(f)), ln) if f else "row %s" % ln
-    return s + (" (pose %s)" % p if p is not None else "")
+    return readings.location(_where_record(opts, i, ""))
 
 
-def zero_majority(what, k, n):
-    """The message for a sensor that reads zero in most rows (k of n)."""
-    return ("the %s reads zero in %d of %d rows: is it connected and enabled? (check the wiring, the I2C "
-            "address and the logger's sensor setup)" % (what, k, n))
-
-
-def _drop(d, mask, reason_of):
-    for i in np.nonzero(mask & d.keep)[0]:
-        d.outliers.append(_where_record(d, i, reason_of(i)))
-    d.keep &= ~mask
+def _drop(rows, opts, rec, mask, reason_of):
+    for i in np.nonzero(mask & rows.keep)[0]:
+        rec.outliers.append(_where_record(opts, i, reason_of(i)))
+    rows.keep &= ~mask
 
 
 def _norms(Y):
@@ -183,23 +254,23 @@ def _saturated(Y, full_scale):
     return out
 
 
-def _units_check(d):
-    ua = d.units[0]
-    rows = np.nonzero(d.keep)[0]
-    na = _norms(d.Ya[rows])
+def _units_check(rows, opts):
+    ua = opts.units[0]
+    idx = np.nonzero(rows.keep)[0]
+    na = _norms(rows.Ya[idx])
     med = float(np.median(na))
     # judged on the bulk of the rows: a few spikes (a tap, a bump) are outliers of one unit,
     # mixed units show in a tenth of the rows or more
     lo, hi = np.percentile(na, [10, 90])
     if lo > 0 and hi / lo > 4.0:
-        i, j = rows[int(np.argmin(na))], rows[int(np.argmax(na))]
+        i, j = idx[int(np.argmin(na))], idx[int(np.argmax(na))]
         raise FitError("the accelerometer magnitude varies from %.3g (%s) to %.3g (%s): mixed units in one "
                        "log, or the board was moving; record still poses in one unit"
-                       % (na.min(), _where_text(d, i), na.max(), _where_text(d, j)))
-    if ua in ACCEL_MAG:
-        ratio = med / ACCEL_MAG[ua]
+                       % (na.min(), _where_text(opts, i), na.max(), _where_text(opts, j)))
+    if ua in readings.ACCEL_MAG:
+        ratio = med / readings.ACCEL_MAG[ua]
         if not (0.75 < ratio < 1.33):
-            guess = "m/s2" if 7 < med < 13 else ("g" if 0.75 < med < 1.33 else "counts")
+            guess = readings.unit_of_size(med, 0)
             raise FitError("the accelerometer reads %.4g at rest but the log says %s; the unit is "
                            "probably %s: fix the '# accel_unit:' line (or the logger's scale)" % (med, ua, guess))
 
@@ -257,302 +328,285 @@ def _noise_from_sd(sd, n, scale, N):
 
 
 # --------------------------------------------------------------------------- stage 1
-def prepare(d):
-    """Checks, dropped rows, groups, distinct orientations, scaling, per-row noise."""
-    Ya, Ym = d.Ya, d.Ym
+def prepare(Ya, Ym, opts, rec):
+    """Checks, dropped rows, groups, distinct orientations, scaling, per-row noise: the Rows."""
+    r = Rows(Ya, Ym)
     bad = ~(np.all(np.isfinite(Ya), 1) & np.all(np.isfinite(Ym), 1))
-    _drop(d, bad, lambda i: "not a finite number")
-    na = _norms(np.where(d.keep[:, None], Ya, 0.0))
-    nm = _norms(np.where(d.keep[:, None], Ym, 0.0))
-    if d.keep.any():
-        # a failed I2C read logs zeros (or denormal garbage): |y| far below the log's own
-        # typical reading; such rows are dropped and listed, and a log of them refused
-        k0 = int(d.keep.sum())
-        for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
-            zero = d.keep & (nn <= ZERO_REL[what] * float(np.max(nn[d.keep])))
-            if zero.sum() > 0.5 * k0:
-                raise FitError(zero_majority(what, int(zero.sum()), k0))
-            _drop(d, zero, lambda i, what=what: "%s reads zero (a failed sensor read?)" % what)
+    _drop(r, opts, rec, bad, lambda i: "not a finite number")
+    if r.keep.any():
+        # a failed I2C read logs zeros (or denormal garbage): the one rule of dipcal.readings
+        # (the log reader has applied it already; library callers' arrays meet it here)
+        try:
+            failed = readings.failed_reads(Ya, Ym, r.keep)
+        except ValueError as e:
+            raise FitError(str(e)) from None
+        for mask, why in failed:
+            _drop(r, opts, rec, mask, lambda i, why=why: why)
+    na = _norms(np.where(r.keep[:, None], Ya, 0.0))
+    nm = _norms(np.where(r.keep[:, None], Ym, 0.0))
     for nn, what in ((na, "accelerometer"), (nm, "magnetometer")):
-        if d.keep.any():
-            med = float(np.median(nn[d.keep]))
-            if not (MIN_READING <= med <= MAX_READING):
+        if r.keep.any():
+            med = float(np.median(nn[r.keep]))
+            if not (readings.MIN_READING <= med <= readings.MAX_READING):
                 raise FitError("the %s readings are of size %.3g: no sensor reads that in g, m/s2, gauss, uT "
                                "or counts; check the log's columns and units" % (what, med))
-    for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", d.ranges[0]), (Ym, "magnetometer", d.ranges[1]))):
-        sat = _saturated(np.where(d.keep[:, None], Y, 0.0), fs) & d.keep
+    ranges = opts.ranges or (None, None)
+    for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", ranges[0]), (Ym, "magnetometer", ranges[1]))):
+        sat = _saturated(np.where(r.keep[:, None], Y, 0.0), fs) & r.keep
         if sat.any():
-            frac = sat.sum() / max(1, d.keep.sum())
+            frac = sat.sum() / max(1, r.keep.sum())
             if frac > 0.3:
                 first = int(np.nonzero(sat)[0][0])
                 raise FitError("%d of %d rows saturate the %s%s (first: %s, %s): set a larger full-scale "
                                "range and record again"
-                               % (sat.sum(), d.keep.sum(), what, " at +-%g %s" % (fs, d.units[j]) if fs else "",
-                                  _where_text(d, first), " ".join("%.4g" % v for v in Y[first])))
-            _drop(d, sat, lambda i, what=what: "%s saturated" % what)
-    if d.keep.sum() < MIN_ROWS:
+                               % (sat.sum(), r.keep.sum(), what, " at +-%g %s" % (fs, opts.units[j]) if fs else "",
+                                  _where_text(opts, first), " ".join("%.4g" % v for v in Y[first])))
+            _drop(r, opts, rec, sat, lambda i, what=what: "%s saturated" % what)
+    if r.keep.sum() < MIN_ROWS:
         raise FitError("only %d usable rows: record at least 12 still orientations (see the 12-pose plan)"
-                       % d.keep.sum())
-    _units_check(d)
-    _groups(d)
-    rows = np.nonzero(d.keep)[0]
-    ua_raw = init.unit_rows(Ya[rows])
+                       % r.keep.sum())
+    _units_check(r, opts)
+    _groups(r, opts, rec)
+    idx = np.nonzero(r.keep)[0]
+    ua_raw = init.unit_rows(Ya[idx])
     # orientations counted on the group means (a raw stream's rows repeat their pose)
-    ga = init.unit_rows(d.gi.means(Ya))
+    ga = init.unit_rows(r.gi.means(Ya))
     k_dist = init.distinct_directions(ga)
-    d.faces = False
-    d.stream = _is_stream(d, k_dist)
-    if d.stream:
-        d.notes.append("hand-held stream (%s): every row is fitted, weighted by its motion" % d.group_source)
+    r.stream = _is_stream(r, opts)
+    if r.stream:
+        rec.notes.append("hand-held stream (%s): every row is fitted, weighted by its motion" % r.group_source)
     elif k_dist < MIN_DISTINCT:
         # Gravity on fewer than nine directions: a full accelerometer ellipsoid is not
         # determined by the accelerometer alone.  Six faces with several headings each (the
         # board's 24-pose plan placed on a table) are still enough for the joint fit: the
         # constant dip across the headings of a face pins its gravity direction in
         # magnetometer axes.  Start from an axis-aligned ellipsoid then.
-        gm = d.gi.means(Ym)
+        gm = r.gi.means(Ym)
         k_pose = init.distinct_poses(ga, init.unit_rows(gm - gm.mean(0)))
         axes_ok = False
         if k_dist >= 6 and k_pose >= 12:
             try:
-                axes_ok = init.axes_ellipsoid_fit(Ya[rows])[3]["sv_ratio"] > 1e-6
+                axes_ok = init.axes_ellipsoid_fit(Ya[idx])[3]["sv_ratio"] > 1e-6
             except FitError:
                 axes_ok = False
         if not axes_ok:
             raise FitError("only %d distinct gravity directions in %d distinct poses: record the 12-pose "
                            "plan (faces and 45-degree tilts), or all six faces with four headings each "
                            "(the 24-pose plan)" % (k_dist, k_pose))
-        d.faces = True
-        d.notes.append("gravity on only %d directions (%d poses): accelerometer started from an axis-aligned "
-                       "ellipsoid, its cross-axis terms determined by the dip across headings" % (k_dist, k_pose))
+        r.faces = True
+        rec.notes.append("gravity on only %d directions (%d poses): accelerometer started from an axis-aligned "
+                         "ellipsoid, its cross-axis terms determined by the dip across headings" % (k_dist, k_pose))
     # gravity (field) directions on one circle -- a great circle or a cone: every
     # orientation a rotation about one axis -- lie in one plane, the ellipsoid is not
     # determined: the centred directions then have no spread out of that plane
-    if min(init.coverage(ua_raw), init.coverage(init.unit_rows(Ya[rows] - Ya[rows].mean(0)))) < 0.02:
+    if min(init.coverage(ua_raw), init.coverage(init.unit_rows(Ya[idx] - Ya[idx].mean(0)))) < 0.02:
         raise FitError("all orientations are rotations about one axis (gravity stays on one circle; %s): "
-                       "also tilt the board onto its other faces"
-                       % stream.sides_text(stream.faces_seen(init.unit_rows(Ya[rows]))))
-    dm = Ym[rows] - Ym[rows].mean(0)
+                       "also tilt the board onto its other faces" % stream.sides_text(stream.faces_seen(ua_raw)))
+    dm = Ym[idx] - Ym[idx].mean(0)
     cm = float(np.max(np.abs(dm)))
-    if not cm > 1e-9 * float(np.max(np.abs(Ym[rows]))):
+    if not cm > 1e-9 * float(np.max(np.abs(Ym[idx]))):
         raise FitError("the magnetometer readings do not change between samples: turn the board through "
                        "at least 12 different orientations (is the magnetometer connected?)")
     if init.coverage(init.unit_rows(dm)) < 0.02:
         raise FitError("the field directions lie in one plane (every orientation a rotation about one axis "
                        "relative to the field): also turn the board to other headings and faces")
-    d.sa = float(np.median(_norms(Ya[rows])))
-    d.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
+    r.sa = float(np.median(_norms(Ya[idx])))
+    r.sm = cm * float(np.sqrt(np.mean(np.sum((dm / cm) ** 2, 1))))
     # stored column-major: the solver's component-major (3, N) view of them is no copy
-    d.ya = np.asfortranarray(np.where(d.keep[:, None], Ya, 0.0) / d.sa)
-    d.ym = np.asfortranarray(np.where(d.keep[:, None], Ym, 0.0) / d.sm)
+    r.ya = np.asfortranarray(np.where(r.keep[:, None], Ya, 0.0) / r.sa)
+    r.ym = np.asfortranarray(np.where(r.keep[:, None], Ym, 0.0) / r.sm)
     # per-row noise (normalised units)
-    d.sig_a = d.sig_m = None
-    if d.noise is not None:
-        d.sig_a = np.broadcast_to(np.asarray(d.noise[0], float) / d.sa, (d.N0,)).copy()
-        d.sig_m = np.broadcast_to(np.asarray(d.noise[1], float) / d.sm, (d.N0,)).copy()
-        d.noise_src = "given"
+    if opts.noise is not None:
+        r.sig_a = np.broadcast_to(np.asarray(opts.noise[0], float) / r.sa, (r.N0,)).copy()
+        r.sig_m = np.broadcast_to(np.asarray(opts.noise[1], float) / r.sm, (r.N0,)).copy()
+        r.noise_src = "given"
     else:
-        sa_ = _noise_from_sd(d.sd_a, d.n, d.sa, d.N0)
-        sm_ = _noise_from_sd(d.sd_m, d.n, d.sm, d.N0)
+        sa_ = _noise_from_sd(opts.sd_a, opts.n, r.sa, r.N0)
+        sm_ = _noise_from_sd(opts.sd_m, opts.n, r.sm, r.N0)
         if sa_ is not None and sm_ is not None:
-            d.sig_a, d.sig_m, d.noise_src = sa_, sm_, "log sd/sqrt(n)"
-        elif d.within is not None:
-            d.sig_a = np.full(d.N0, d.within[0] / d.sa)
-            d.sig_m = np.full(d.N0, d.within[1] / d.sm)
-            d.noise_src = "within-pose spread of the samples"
-        else:
-            d.noise_src = None
-    return d
+            r.sig_a, r.sig_m, r.noise_src = sa_, sm_, "log sd/sqrt(n)"
+        elif r.within is not None:
+            r.sig_a = np.full(r.N0, r.within[0] / r.sa)
+            r.sig_m = np.full(r.N0, r.within[1] / r.sm)
+            r.noise_src = "within-pose spread of the samples"
+    return r
 
 
-def _is_stream(d, k_dist):
+def _is_stream(r, opts):
     """A hand-held stream: no pose column, not pose means, >= MIN_STREAM_ROWS rows, and its
     still segments cannot carry the pose path -- fewer than MIN_DISTINCT distinct gravity
     directions among the segments that last ``stream.MIN_POSE_S`` (``MIN_POSE_ROWS`` rows
     without a time column), or less than half of the rows in them.  (At 285 Hz a hand
     turning the board slowly leaves many still segments of a few ms: they are no poses.)"""
-    if d.groups_given is not None and np.any(d.groups_given[d.keep] >= 0):
+    g0 = opts.groups
+    if g0 is not None and np.any(g0[r.keep] >= 0):
         return False
-    if not str(d.group_source).startswith("still segments"):
+    if not str(r.group_source).startswith("still segments"):
         return False
-    n = int(d.keep.sum())
+    n = int(r.keep.sum())
     if n < stream.MIN_STREAM_ROWS:
         return False
-    gi = d.gi
+    gi = r.gi
     rows = gi.rows()
     g = gi.gid[rows]
-    in_seg = d.groups[rows] >= 0
-    t, half = stream.time_axis(d.t_s, d.N0)
-    if d.t_s is not None and half == stream.HALF_WINDOW_S:
+    in_seg = r.groups[rows] >= 0
+    t, half = stream.time_axis(opts.t_s, r.N0)
+    if half == stream.HALF_WINDOW_S:
         tt = t[rows]
-        span = np.full(gi.G, -np.inf)
-        np.maximum.at(span, g, tt)
+        last = np.full(gi.G, -np.inf)
+        np.maximum.at(last, g, tt)
         first = np.full(gi.G, np.inf)
         np.minimum.at(first, g, tt)
-        long_ = (span - first) >= stream.MIN_POSE_S
+        long_ = (last - first) >= stream.MIN_POSE_S
     else:
         long_ = gi.counts >= stream.MIN_POSE_ROWS
     long_rows = in_seg & long_[g]
     if long_rows.sum() < 0.5 * n:
         return True
     pose_groups = np.unique(g[long_rows])
-    k_long = init.distinct_directions(init.unit_rows(gi.means(d.Ya)[pose_groups]))
-    return k_long < MIN_DISTINCT
+    return init.distinct_directions(init.unit_rows(gi.means(r.Ya)[pose_groups])) < MIN_DISTINCT
 
 
-def _groups(d):
+def _groups(r, opts, rec):
     """Pose groups (given, or still segments), the within-group noise, in-group outliers."""
-    g = d.groups_given
-    pose_means = _noise_from_sd(d.sd_a, d.n, 1.0, d.N0) is not None
-    if (g is None or not np.any(g[d.keep] >= 0)) and pose_means:
-        g = np.arange(d.N0)                 # rows are pose means (sd and n given)
-        d.group_source = "one pose per row (pose means)"
-    elif g is None or not np.any(g[d.keep] >= 0):
-        rows = np.nonzero(d.keep)[0]
-        seg, info = segments.still_segments(d.Ya[rows], d.Ym[rows])
-        g = np.full(d.N0, -1, int)
-        g[rows] = seg
-        d.group_source = "still segments found in the data (%d segments, %d of %d rows)" % (
-            info["segments"], info["rows_in_segments"], len(rows))
+    g = opts.groups
+    pose_means = _noise_from_sd(opts.sd_a, opts.n, 1.0, r.N0) is not None
+    if (g is None or not np.any(g[r.keep] >= 0)) and pose_means:
+        g = np.arange(r.N0)                 # rows are pose means (sd and n given)
+        r.group_source = "one pose per row (pose means)"
+    elif g is None or not np.any(g[r.keep] >= 0):
+        idx = np.nonzero(r.keep)[0]
+        seg, info = segments.still_segments(r.Ya[idx], r.Ym[idx])
+        g = np.full(r.N0, -1, int)
+        g[idx] = seg
+        r.group_source = "still segments found in the data (%d segments, %d of %d rows)" % (
+            info["segments"], info["rows_in_segments"], len(idx))
         if info["segments"]:
-            d.notes.append("no pose column: %s" % d.group_source)
+            rec.notes.append("no pose column: %s" % r.group_source)
     else:
-        d.group_source = "pose column"
-    d.groups = g
-    gi = segments.GroupIndex(g, d.keep)
-    wa = segments.within_noise(d.Ya, gi)
-    wm = segments.within_noise(d.Ym, gi)
-    d.within = (wa, wm) if wa and wm else None
-    d.moving = _loose_groups(d, gi)          # before the in-group drop, which may take whole poses
-    if d.robust and d.within is not None:
-        z = segments.gross_z(int(d.keep.sum()), k=3)
-        rows, t, which = segments.in_group_outliers(d.Ya, d.Ym, gi, wa, wm, z)
+        r.group_source = "pose column"
+    r.groups = g
+    gi = segments.GroupIndex(g, r.keep)
+    wa = segments.within_noise(r.Ya, gi)
+    wm = segments.within_noise(r.Ym, gi)
+    r.within = (wa, wm) if wa and wm else None
+    r.moving = _loose_groups(r, gi)          # before the in-group drop, which may take whole poses
+    dropped = False
+    if opts.robust and r.within is not None:
+        z = segments.gross_z(int(r.keep.sum()), k=3)
+        out, t, which = segments.in_group_outliers(r.Ya, r.Ym, gi, wa, wm, z)
         why = {int(i): "%s reading %.1f sigma from its pose's mean (a spike or a bump?)" % (w, s)
-               for i, s, w in zip(rows, t, which)}
-        m = np.zeros(d.N0, bool)
-        m[rows] = True
-        _drop(d, m, lambda i: why[int(i)])
-    dropped = d.robust and d.within is not None and len(rows)
-    d.gi = segments.GroupIndex(g, d.keep) if dropped else gi
-    d.loose = _loose_groups(d, d.gi) if dropped else d.moving
+               for i, s, w in zip(out, t, which)}
+        m = np.zeros(r.N0, bool)
+        m[out] = True
+        _drop(r, opts, rec, m, lambda i: why[int(i)])
+        dropped = bool(len(out))
+    r.gi = segments.GroupIndex(g, r.keep) if dropped else gi
+    r.loose = _loose_groups(r, r.gi) if dropped else r.moving
 
 
-def _loose_groups(d, gi):
+def _loose_groups(r, gi):
     """(G,) bool: the groups of ``gi`` whose samples scatter beyond LOOSE_GROUP x the pooled
     noise (moving in the pose, or two poses under one id); None without a within-group noise."""
-    if d.within is None or not np.any(gi.counts >= 2):
+    if r.within is None or not np.any(gi.counts >= 2):
         return None
     rows = gi.rows()
     g = gi.gid[rows]
-    res2 = np.sum((d.Ya[rows] - gi.means(d.Ya)[g]) ** 2, 1) / d.within[0] ** 2 \
-        + np.sum((d.Ym[rows] - gi.means(d.Ym)[g]) ** 2, 1) / d.within[1] ** 2
+    res2 = np.sum((r.Ya[rows] - gi.means(r.Ya)[g]) ** 2, 1) / r.within[0] ** 2 \
+        + np.sum((r.Ym[rows] - gi.means(r.Ym)[g]) ** 2, 1) / r.within[1] ** 2
     dof = np.maximum(6.0 * (gi.counts - 1.0), 1.0)
     ratio = np.bincount(g, res2, minlength=gi.G) / dof
     return (gi.counts >= 2) & (ratio > LOOSE_GROUP)
 
 
-def motion_hint(d, message=""):
+def motion_hint(rows, message=""):
     """'; N of G poses were moving: ...' when the pose groups showed motion, else ''
     (the advice left out when ``message`` already gives it)."""
-    loose = d.root.__dict__.get("moving")
+    loose = None if rows is None else rows.root.moving
     if loose is None or not loose.any():
         return ""
     return "; %d of %d poses were moving%s" % (int(loose.sum()), len(loose), "" if "hold the board still"
                                                in message else ": hold the board still at each pose")
 
 
-def to_pose_means(d):
+def to_pose_means(r, rec):
     """A raw log with pose groups (given, or still segments) is fitted on its pose means:
     a still pose has one orientation, and a row-by-row fit gives every sample its own (up
-    to 2x the heading error on the 12-pose plan, and N-sized work).  Returns the data object
-    of the means (each unit one group: mean, noise = within-pose sd / sqrt(n); a row in no
-    group stays a unit of its own), or d itself when no group has two rows or the noise is
+    to 2x the heading error on the 12-pose plan, and N-sized work).  Returns the Rows of the
+    means (each unit one group: mean, noise = within-pose sd / sqrt(n); a row in no group
+    stays a unit of its own), or r itself when no group has two rows or the noise is
     unknown.  The stages after this one work on units; records name the rows."""
-    gi = d.gi
-    if d.within is None or not np.any(gi.counts >= 2) or gi.G >= int(d.keep.sum()) \
-            or d.noise_src == "log sd/sqrt(n)":
+    gi = r.gi
+    if r.within is None or not np.any(gi.counts >= 2) or gi.G >= int(r.keep.sum()) \
+            or r.noise_src == "log sd/sqrt(n)":
         # (rows that are pose means already are never averaged: two logs' "pose 3" are
         # different poses)
-        return d
+        return r
     # a group whose samples scatter far beyond the pooled noise (moving in the pose, or two
     # poses under one id) is not averaged: its rows stay units of their own
     rows = gi.rows()
     g = gi.gid[rows]
-    loose = d.loose
-    if loose.any():
-        groups = d.groups.copy()
-        groups[rows[loose[g]]] = -1
-        d.notes.append("%d of %d poses scatter beyond %.0fx the pooled sample noise (moving?): their rows are "
-                       "judged one by one" % (int(loose.sum()), gi.G, math.sqrt(LOOSE_GROUP)))
-        gi = segments.GroupIndex(groups, d.keep)
-        d.gi = gi
+    if r.loose.any():
+        groups = r.groups.copy()
+        groups[rows[r.loose[g]]] = -1
+        rec.notes.append("%d of %d poses scatter beyond %.0fx the pooled sample noise (moving?): their rows are "
+                         "judged one by one" % (int(r.loose.sum()), gi.G, math.sqrt(LOOSE_GROUP)))
+        gi = segments.GroupIndex(groups, r.keep)
+        r.gi = gi
         if not np.any(gi.counts >= 2):
-            return d
+            return r
     rows = gi.rows()
-    e = FitData(gi.means(d.Ya), gi.means(d.Ym), **d.opts)
-    e.root = d
-    order = np.argsort(gi.gid[rows], kind="stable")
+    g = gi.gid[rows]
+    e = Rows(gi.means(r.Ya), gi.means(r.Ym))
+    e.root = r
+    order = np.argsort(g, kind="stable")
     bounds = np.cumsum(np.concatenate([[0], gi.counts.astype(int)]))
     e.rows_of = [rows[order[bounds[j]:bounds[j + 1]]] for j in range(gi.G)]
-    e.notes, e.outliers = d.notes, d.outliers
-    e.sa, e.sm, e.faces, e.within = d.sa, d.sm, d.faces, d.within
-    e.ya, e.ym = e.Ya / d.sa, e.Ym / d.sm
+    e.sa, e.sm, e.faces, e.within = r.sa, r.sm, r.faces, r.within
+    e.ya, e.ym = e.Ya / r.sa, e.Ym / r.sm
     n = gi.counts
-    e.sig_a = np.sqrt(np.bincount(gi.gid[rows], d.sig_a[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
-    e.sig_m = np.sqrt(np.bincount(gi.gid[rows], d.sig_m[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
+    e.sig_a = np.sqrt(np.bincount(g, r.sig_a[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
+    e.sig_m = np.sqrt(np.bincount(g, r.sig_m[rows] ** 2, minlength=gi.G) / n) / np.sqrt(n)
     e.noise_src = "pose means of the samples (within-pose sd / sqrt(n))"
-    e.groups = d.groups
-    e.group_source = d.group_source
+    e.groups = r.groups
+    e.group_source = r.group_source
     e.gi = segments.GroupIndex(np.arange(gi.G), e.keep)
-    d.notes.append("fitted on %d pose means of %d rows (noise: the within-pose spread)" % (gi.G, len(rows)))
+    rec.notes.append("fitted on %d pose means of %d rows (noise: the within-pose spread)" % (gi.G, len(rows)))
     return e
 
 
-def _unit_counts(d):
-    """Samples behind each unit (N,): 1 per row, or each pose mean's row count."""
-    if d.rows_of is None:
-        return np.ones(d.N0)
-    return np.array([len(r) for r in d.rows_of], float)
-
-
-def _rows(d, j):
-    """The original rows of unit j."""
-    return [int(j)] if d.rows_of is None else [int(i) for i in d.rows_of[j]]
-
-
 # --------------------------------------------------------------------------- stage 2
-def initial_fit(d):
-    """Ellipsoid fits of both sensors (on group means, robust) and the field-direction check."""
-    rows = np.nonzero(d.keep)[0]
-    kind = "axes" if d.faces else "full"
-    if d.robust:
-        sa_row = None if d.sig_a is None else d.sig_a
-        sm_row = None if d.sig_m is None else d.sig_m
-        nu = _unit_counts(d)
-        Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(d.ya, "accelerometer", d.gi, sa_row, kind=kind,
+def initial_fit(u, opts, rec):
+    """Ellipsoid fits of both sensors (on group means, robust) and the field-direction
+    check: the Start, and the unit directions of the units it keeps (for ``axes``)."""
+    rows = np.nonzero(u.keep)[0]
+    kind = "axes" if u.faces else "full"
+    if opts.robust:
+        nu = u.counts()
+        Ha0, ha0, va0, infa, ina = init.robust_ellipsoid_fit(u.ya, "accelerometer", u.gi, u.sig_a, kind=kind,
                                                              n_units=nu)
-        Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(d.ym, "magnetometer", d.gi, sm_row, n_units=nu)
-        d.screened = d.keep & ~(ina & inm)          # initial weight 0; the fine fit may take them back
-        if d.rows_of is not None:
+        Hm0, hm0, vm0, infm, inm = init.robust_ellipsoid_fit(u.ym, "magnetometer", u.gi, u.sig_m, n_units=nu)
+        screened = u.keep & ~(ina & inm)          # initial weight 0; the fine fit may take them back
+        if u.rows_of is not None:
             # rows in no still pose (moving between or during poses) start outside the fit
             # when the pose means can carry it alone; each is then judged against that fit
-            multi = _unit_counts(d) >= 2
-            if int(np.sum(multi & d.keep & ~d.screened)) >= MIN_ROWS:
-                d.screened |= d.keep & ~multi
+            multi = nu >= 2
+            if int(np.sum(multi & u.keep & ~screened)) >= MIN_ROWS:
+                screened |= u.keep & ~multi
         for what, inf in (("accelerometer", infa), ("magnetometer", infm)):
             if len(inf.get("groups_out", [])):
-                d.notes.append("%s ellipsoid: %d of %d poses set aside by the screen (|z| > %.1f)"
-                               % (what, len(inf["groups_out"]), inf["groups"], inf["z_threshold"]))
+                rec.notes.append("%s ellipsoid: %d of %d poses set aside by the screen (|z| > %.1f)"
+                                 % (what, len(inf["groups_out"]), inf["groups"], inf["z_threshold"]))
     else:
-        efit = init.axes_ellipsoid_fit if d.faces else init.ellipsoid_fit
-        Ha0, ha0, va0, infa = efit(d.ya[rows], "accelerometer")
-        Hm0, hm0, vm0, infm = init.ellipsoid_fit(d.ym[rows], "magnetometer")
-        d.screened = np.zeros(d.N0, bool)
-    for what, inf, Y in (("accelerometer", infa, d.ya), ("magnetometer", infm, d.ym)):
+        efit = init.axes_ellipsoid_fit if u.faces else init.ellipsoid_fit
+        Ha0, ha0, va0, infa = efit(u.ya[rows], "accelerometer")
+        Hm0, hm0, vm0, infm = init.ellipsoid_fit(u.ym[rows], "magnetometer")
+        screened = np.zeros(u.N0, bool)
+    for what, inf, Y, H, v in (("accelerometer", infa, u.ya, Ha0, va0), ("magnetometer", infm, u.ym, Hm0, vm0)):
         if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
             # a second quadric (a cylinder, a pair of planes) fits the readings within their
             # noise: e.g. rotations about one axis at two tilts, or directions on one cap
-            U = init.unit_rows(init.affine(Y[rows], Ha0 if what[0] == "a" else Hm0, va0 if what[0] == "a" else vm0))
+            U = init.unit_rows(init.affine(Y[rows], H, v))
             c = U.mean(0)
             cap = float(np.degrees(np.arccos(np.clip(np.min(U @ (c / np.linalg.norm(c))), -1, 1))))
             hint = ""
@@ -562,11 +616,10 @@ def initial_fit(d):
             raise FitError("the orientations do not determine the %s ellipsoid (another quadric fits them as "
                            "well: singular values %.3g, %.3g of the fit)%s: record 12 or more poses spread over "
                            "all faces" % (what, inf["sv"][-2] / inf["sv"][0], inf["sv"][-1] / inf["sv"][0], hint))
-    d.Ha0, d.va0, d.Hm0, d.vm0 = Ha0, va0, Hm0, vm0
-    use = d.keep & ~d.screened
-    d.U = init.unit_rows(init.affine(d.ya[use], Ha0, va0))
-    d.W = init.unit_rows(init.affine(d.ym[use], Hm0, vm0))
-    return d
+    use = u.keep & ~screened
+    U = init.unit_rows(init.affine(u.ya[use], Ha0, va0))
+    W = init.unit_rows(init.affine(u.ym[use], Hm0, vm0))
+    return Start(Ha0, va0, Hm0, vm0, screened), U, W
 
 
 # --------------------------------------------------------------------------- stage 3
@@ -617,72 +670,71 @@ def _describe_map(P):
     return "accel (x,y,z) = mag (%s)" % ",".join(parts)
 
 
-def axes(d):
-    """Axis map and field sign: the known map when there is one, else the detected one."""
-    det = init.detect_axes(d.U, d.W)
-    del d.U, d.W                  # (N, 3) each: not needed after the detection
+def axes(U, W, opts, rec):
+    """Axis map and field sign from the start's unit directions U, W: the known map when
+    there is one, else the detected one.  Returns the AxisMap."""
+    det = init.detect_axes(U, W)
     info = det["info"]
-    P_s = np.asarray(axis_maps.axis_map(d.sensor), float) if d.sensor else None
+    P_s = np.asarray(axis_maps.axis_map(opts.sensor), float) if opts.sensor else None
     if P_s is None:
         if not info["determined"]:
             raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
                            "these poses (singular-value spread %.2f, gap %.2f, second solution at %.2g): give "
                            "--sensor (e.g. lsm9ds1), or record the 12- or 24-pose plan again, still and away from "
                            "metal" % (info["m_spread"], info["gap"], info["sv2"]))
-        cand, note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
-        d.notes.append(note)
-        d.notes.append("axis map detected: %s (det %+d); residual misalignment %.1f deg"
-                       % (_describe_map(cand["P"]), int(round(np.linalg.det(cand["P"]))), cand["angle_deg"]))
+        cand, note = decide_sign(det["candidates"], opts.dip_deg, opts.dip_source, None)
+        rec.notes.append(note)
+        rec.notes.append("axis map detected: %s (det %+d); residual misalignment %.1f deg"
+                         % (_describe_map(cand["P"]), int(round(np.linalg.det(cand["P"]))), cand["angle_deg"]))
     else:
-        name = str(d.sensor).upper()
+        name = str(opts.sensor).upper()
         cand, P_det = init.with_known_map(det, P_s)
-        if d.dip_deg is not None and abs(d.dip_deg) >= 5.0:
-            want = -math.sin(math.radians(d.dip_deg))
+        if opts.dip_deg is not None and abs(opts.dip_deg) >= 5.0:
+            want = -math.sin(math.radians(opts.dip_deg))
             if cand["d"] * want < 0:
                 # the known map is right: a start whose dip disagrees with the expected one is
                 # suspect, not the map; the fit starts from R = I and the expected dip, and only
                 # a fitted dip of the wrong sign is refused (``calibration``)
-                d.notes.append("the start's axis relation gives a dip of %.1f deg against the expected %.1f deg: "
-                               "started from R = I and the expected dip instead" % (_dip_of(cand["d"]), d.dip_deg))
+                rec.notes.append("the start's axis relation gives a dip of %.1f deg against the expected %.1f deg: "
+                                 "started from R = I and the expected dip instead"
+                                 % (_dip_of(cand["d"]), opts.dip_deg))
                 cand = dict(cand, R0=np.eye(3), d=want, angle_deg=0.0)
-            d.notes.append("field sign decided by the %s axis map (det %+d); agrees with the expected dip "
-                           "(%s, %.2f deg)" % (name, int(round(np.linalg.det(P_s))), d.dip_source or "--dip",
-                                               d.dip_deg))
+            rec.notes.append("field sign decided by the %s axis map (det %+d); agrees with the expected dip "
+                             "(%s, %.2f deg)" % (name, int(round(np.linalg.det(P_s))), opts.dip_source or "--dip",
+                                                 opts.dip_deg))
         else:
-            d.notes.append("field sign decided by the %s axis map (det %+d)%s"
-                           % (name, int(round(np.linalg.det(P_s))),
-                              "" if d.dip_deg is None else
-                              " (the expected dip %.1f deg is too close to 0 to decide)" % d.dip_deg))
+            rec.notes.append("field sign decided by the %s axis map (det %+d)%s"
+                             % (name, int(round(np.linalg.det(P_s))),
+                                "" if opts.dip_deg is None else
+                                " (the expected dip %.1f deg is too close to 0 to decide)" % opts.dip_deg))
         if not info["determined"]:
-            d.notes.append("WARNING: these poses determine the axis relation poorly (singular-value spread "
-                           "%.2f, gap %.2f); fitted with the %s map" % (info["m_spread"], info["gap"], name))
+            rec.notes.append("WARNING: these poses determine the axis relation poorly (singular-value spread "
+                             "%.2f, gap %.2f); fitted with the %s map" % (info["m_spread"], info["gap"], name))
             if cand["angle_deg"] > 30.0:
                 cand = dict(cand, R0=np.eye(3), angle_deg=0.0)
         elif not np.allclose(P_det, P_s):
-            d.notes.append("WARNING: the data's axis map (%s) differs from the %s map by a %.0f deg rotation "
-                           "(magnetometer mounted turned/upside down?); fitted with the %s map, R carries "
-                           "the %.0f deg" % (_describe_map(P_det), name, gauge.angle_deg(P_det @ P_s.T), name,
-                                             cand["angle_deg"]))
+            rec.notes.append("WARNING: the data's axis map (%s) differs from the %s map by a %.0f deg rotation "
+                             "(magnetometer mounted turned/upside down?); fitted with the %s map, R carries "
+                             "the %.0f deg" % (_describe_map(P_det), name, gauge.angle_deg(P_det @ P_s.T), name,
+                                               cand["angle_deg"]))
         else:
-            d.notes.append("axis map: %s (%s, det %+d); the data agree, residual misalignment %.1f deg"
-                           % (_describe_map(P_s), name, int(round(np.linalg.det(P_s))), cand["angle_deg"]))
-    d.cand = cand
-    d.P = cand["P"]
-    d.dip_init = d.dip_deg if d.dip_deg is not None else _dip_of(cand["d"])
-    return d
+            rec.notes.append("axis map: %s (%s, det %+d); the data agree, residual misalignment %.1f deg"
+                             % (_describe_map(P_s), name, int(round(np.linalg.det(P_s))), cand["angle_deg"]))
+    dip_init = opts.dip_deg if opts.dip_deg is not None else _dip_of(cand["d"])
+    return AxisMap(cand["P"], cand["R0"], cand["d"], dip_init)
 
 
 # --------------------------------------------------------------------------- stage 4
-def _state0(d, idx, paper_init=False):
-    Hm = d.P @ d.Hm0
-    vm = d.P @ d.vm0
+def _state0(u, start, amap, idx, paper_init=False):
+    Hm = amap.P @ start.Hm0
+    vm = amap.P @ start.vm0
     if paper_init:
-        Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(d.dip_init))
+        Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(amap.dip_init))
     else:
-        Ha, va, R, dd = d.Ha0, d.va0, d.cand["R0"], d.cand["d"]
-    F = _directions(d.ya, idx, Ha, va)
-    M = _directions(d.ym, idx, Hm, vm)
-    return exact.State(Ha, va, d.Hm0, d.P, vm, R, dd, F, M)
+        Ha, va, R, dd = start.Ha0, start.va0, amap.R0, amap.d
+    F = _directions(u.ya, idx, Ha, va)
+    M = _directions(u.ym, idx, Hm, vm)
+    return exact.State(Ha, va, start.Hm0, amap.P, vm, R, dd, F, M)
 
 
 def _directions(Y, idx, H, v):
@@ -696,18 +748,18 @@ def _directions(Y, idx, H, v):
     return X.T
 
 
-def _state_for(d, st, idx):
+def _state_for(u, st, idx):
     """st's globals with directions for the rows idx (the locals of rows new to the fit
     start from their calibrated readings)."""
-    F = _directions(d.ya, idx, st.Ha, st.va)
-    M = _directions(d.ym, idx, st.Hm, st.vm)
+    F = _directions(u.ya, idx, st.Ha, st.va)
+    M = _directions(u.ym, idx, st.Hm, st.vm)
     return exact.State(st.Ha, st.va, st.G, st.P, st.vm, st.R, st.d, F, M)
 
 
-def _state_warm(d, st, prev_idx, idx):
+def _state_warm(u, st, prev_idx, idx):
     """``_state_for`` whose rows that were in the fit of st (rows prev_idx) keep st's fitted
     directions (a warm start of the locals too, for a refit after a few rows changed)."""
-    new = _state_for(d, st, idx)
+    new = _state_for(u, st, idx)
     pos = np.minimum(np.searchsorted(prev_idx, idx), len(prev_idx) - 1)
     same = prev_idx[pos] == idx
     new.F[same] = st.F[pos[same]]
@@ -715,29 +767,29 @@ def _state_warm(d, st, prev_idx, idx):
     return new
 
 
-def _run_exact(d, st, idx, lam, loose=False, w=None, ya=None):
-    """The exact LM on the rows idx with weights lam (times the IRLS weights w, if given);
-    ``ya``: the accelerometer rows to fit instead of d.ya (a stream's, ``stream_fit``)."""
+def _run_exact(u, opts, rec, st, idx, lam, loose=False, w=None, ya=None, prior=None):
+    """The exact LM on the units idx with weights lam (times the IRLS weights w, if given);
+    ``ya``: the accelerometer rows to fit instead of u.ya (a stream's, ``stream_fit``);
+    ``prior``: a stream's (``exact.stream_prior``)."""
     wa = np.sqrt(lam["a"][idx] if w is None else lam["a"][idx] * w[idx])
     wm = np.sqrt(lam["m"][idx] if w is None else lam["m"][idx] * w[idx])
     wl = np.sqrt(lam["al"][idx] if w is None else lam["al"][idx] * w[idx])
     cb = None
-    if d.progress is not None and d.method == "exact":
-        base = d.nit_total
+    if opts.progress is not None and opts.method == "exact":
+        base = rec.nit
 
         def cb(it, c):
-            d.progress(base + it, c)
+            opts.progress(base + it, c)
     # intermediate IRLS passes stop early (their weights change anyway); the final pass
     # converges to the full tolerance
-    limit = d.max_iter if d.method == "exact" else None      # (paper: max_iter is the descent's)
+    limit = opts.max_iter if opts.method == "exact" else None      # (paper: max_iter is the descent's)
     # the rows as column-major (n, 3): the solver's (3, n) view of them is no second copy
-    st, res = exact.solve(st, quality.take_rows(d.ya if ya is None else ya, idx), quality.take_rows(d.ym, idx),
-                          wa, wm, wl,
-                          max_iter=limit or (20 if loose else 100),
-                          ftol=LOOSE_FTOL if loose else (d.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
-                          callback=cb, prior=d.prior)
-    d.time_s += res.time_s
-    d.nit_total += res.nit
+    st, res = exact.solve(st, quality.take_rows(u.ya if ya is None else ya, idx), quality.take_rows(u.ym, idx),
+                          wa, wm, wl, max_iter=limit or (20 if loose else 100),
+                          ftol=LOOSE_FTOL if loose else (opts.tol or 1e-12), xtol=1e-6 if loose else 1e-10,
+                          callback=cb, prior=prior)
+    rec.time_s += res.time_s
+    rec.nit += res.nit
     return st, res
 
 
@@ -745,27 +797,6 @@ def _robust_var(x, w=None):
     """Robust second moment: (1.4826 MAD)^2 + median^2, medians weighted by w."""
     med = segments.wmedian(x, w)
     return (1.4826 * segments.wmedian(np.abs(x - med), w)) ** 2 + med ** 2
-
-
-def ml_lambdas(d, st, idx, sa_, sm_):
-    """ML weights of every kept row: 1/sigma^2 per sensor; the dip's from the robust spread
-    of the dip residual over the rows idx, beyond what the sensor noise explains."""
-    c2 = 1.0 - st.d ** 2
-    s = np.empty(len(idx))
-    for a, b, _, _, dots in _row_geometry(d, st, idx):
-        np.subtract(st.d, dots, out=s[a:b])
-    # each unit counted by its samples: a few single moving samples must not set the dip's
-    # spread for the pose means
-    var_obs = _robust_var(s, _unit_counts(d)[idx]) * len(s) / max(1, len(s) - 4)
-    extra = max(var_obs - float(np.median(c2 * (sa_[idx] ** 2 + sm_[idx] ** 2))), 0.0)
-    rows = np.nonzero(d.keep)[0]
-    prop = c2 * (sa_[rows] ** 2 + sm_[rows] ** 2)
-    sal2 = np.maximum(extra, 0.01 * prop)
-    lam = {"a": np.zeros(d.N0), "m": np.zeros(d.N0), "al": np.zeros(d.N0)}
-    lam["a"][rows] = 1.0 / sa_[rows] ** 2
-    lam["m"][rows] = 1.0 / sm_[rows] ** 2
-    lam["al"][rows] = 1.0 / sal2
-    return lam, {"sigma_al": float(np.sqrt(np.mean(sal2))), "dip_var_extra": extra}
 
 
 def _full(lam, rows, N0):
@@ -779,52 +810,71 @@ def _full(lam, rows, N0):
     return out
 
 
-def weights_stage(d):
-    """ML weights lambda (per row), from the known noise or the residuals of a first fit."""
-    idx = np.nonzero(d.keep & ~d.screened)[0]
-    st0 = _state0(d, idx[:0])     # the globals: each fit starts its rows' directions (_state_for)
-    if d.weights_given is not None:
-        d.lam = {k: np.full(d.N0, float(d.weights_given.get(k, 1.0))) for k in ("a", "m", "al")}
-        d.lam_src, d.lam_info, d.st_start = "given", {}, st0
-        return d
-    if d.sig_a is None or d.sig_m is None:
+def ml_lambdas(u, st, idx, sa_, sm_):
+    """ML weights of every kept row: 1/sigma^2 per sensor; the dip's from the robust spread
+    of the dip residual over the rows idx, beyond what the sensor noise explains."""
+    c2 = 1.0 - st.d ** 2
+    s = np.empty(len(idx))
+    for a, b, _, _, dots in _row_geometry(u, st, idx):
+        np.subtract(st.d, dots, out=s[a:b])
+    # each unit counted by its samples: a few single moving samples must not set the dip's
+    # spread for the pose means
+    var_obs = _robust_var(s, u.counts()[idx]) * len(s) / max(1, len(s) - 4)
+    extra = max(var_obs - float(np.median(c2 * (sa_[idx] ** 2 + sm_[idx] ** 2))), 0.0)
+    rows = np.nonzero(u.keep)[0]
+    prop = c2 * (sa_[rows] ** 2 + sm_[rows] ** 2)
+    sal2 = np.maximum(extra, 0.01 * prop)
+    lam = {"a": np.zeros(u.N0), "m": np.zeros(u.N0), "al": np.zeros(u.N0)}
+    lam["a"][rows] = 1.0 / sa_[rows] ** 2
+    lam["m"][rows] = 1.0 / sm_[rows] ** 2
+    lam["al"][rows] = 1.0 / sal2
+    return lam, {"sigma_al": float(np.sqrt(np.mean(sal2))), "dip_var_extra": extra}
+
+
+def weights_stage(u, start, amap, opts, rec):
+    """ML weights lambda (per unit), from the known noise or the residuals of a first fit:
+    the Weights."""
+    idx = np.nonzero(u.keep & ~start.screened)[0]
+    st0 = _state0(u, start, amap, idx[:0])     # the globals: each fit starts its rows' directions
+    if opts.weights is not None:
+        lam = {k: np.full(u.N0, float(opts.weights.get(k, 1.0))) for k in ("a", "m", "al")}
+        return Weights(lam, "given", {}, st0)
+    if u.sig_a is None or u.sig_m is None:
         # noise unknown: the robust spread (MAD) of the magnitude residuals -- of the
         # ellipsoid fits (each is its sensor's own ML fit), or, when the accelerometer
         # started axis-aligned (cross-axis terms still missing), of a first unit-weight fit
-        if d.faces:
-            lam1 = {k: np.ones(d.N0) for k in ("a", "m", "al")}
+        if u.faces:
+            lam1 = {k: np.ones(u.N0) for k in ("a", "m", "al")}
             sub = _subsample(idx)
-            stref, _ = _run_exact(d, _state_for(d, st0, sub), sub, lam1, loose=True)
-            d.lam_src = "residuals of a first fit"
+            stref, _ = _run_exact(u, opts, rec, _state_for(u, st0, sub), sub, lam1, loose=True)
+            src = "residuals of a first fit"
         else:
             stref = st0
-            d.lam_src = "residuals of the ellipsoid fits"
-        ea = init.magnitude_residuals(d.ya[idx], stref.Ha, stref.va)
-        em = init.magnitude_residuals(d.ym[idx], stref.Hm, stref.vm)
+            src = "residuals of the ellipsoid fits"
+        ea = init.magnitude_residuals(u.ya[idx], stref.Ha, stref.va)
+        em = init.magnitude_residuals(u.ym[idx], stref.Hm, stref.vm)
         f = math.sqrt(len(idx) / max(1, len(idx) - 9))
         s1 = 1.4826 * float(np.median(np.abs(ea - np.median(ea)))) * f
         s2 = 1.4826 * float(np.median(np.abs(em - np.median(em)))) * f
-        sa_rows = np.full(d.N0, max(s1, 1e-7))
-        sm_rows = np.full(d.N0, max(s2, 1e-7))
+        sa_rows = np.full(u.N0, max(s1, 1e-7))
+        sm_rows = np.full(u.N0, max(s2, 1e-7))
     else:
-        sa_rows, sm_rows = d.sig_a, d.sig_m
+        sa_rows, sm_rows = u.sig_a, u.sig_m
         stref = st0
-        d.lam_src = d.noise_src
-    d.sig_rows = (sa_rows, sm_rows)
-    d.lam, d.lam_info = ml_lambdas(d, stref, idx, sa_rows, sm_rows)
-    d.st_start = stref
-    return d
+        src = u.noise_src
+    lam, info = ml_lambdas(u, stref, idx, sa_rows, sm_rows)
+    return Weights(lam, src, info, stref, (sa_rows, sm_rows))
 
 
 # --------------------------------------------------------------------------- stage 5
 BLOCK = 65536             # rows per block of the per-row scores (temporaries stay small)
 
 
-def _row_geometry(d, st, rows):
+def _row_geometry(u, st, rows):
     """By blocks of the rows: (a, b, |u|, |w|, u.Rw / (|u| |w|)) for rows[a:b], with
     u = H_a y_a - v_a and w = H_m y_m - v_m, component-major (a block of consecutive rows
     is a view of the column-major readings, no gather)."""
-    YA, YM = d.ya.T, d.ym.T
+    YA, YM = u.ya.T, u.ym.T
     RHm = st.R @ st.Hm
     Rvm = st.R @ st.vm
     for a in range(0, len(rows), BLOCK):
@@ -834,25 +884,26 @@ def _row_geometry(d, st, rows):
             ya, ym = YA[:, rb[0]:rb[-1] + 1], YM[:, rb[0]:rb[-1] + 1]
         else:
             ya, ym = YA[:, rb], YM[:, rb]
-        u = st.Ha @ ya
-        u -= st.va[:, None]
+        x = st.Ha @ ya
+        x -= st.va[:, None]
         w = RHm @ ym                                  # R w (|R w| = |w|)
         w -= Rvm[:, None]
-        nu = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        nu = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
         nw = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        dots = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+        dots = x[0] * w[0] + x[1] * w[1] + x[2] * w[2]
         dots /= nu * nw
         yield a, b, nu, nw, dots
 
 
-def standardised(d, st, rows, lam):
+def standardised(u, st, rows, lam, info):
     """Per-row standardised residuals (gravity magnitude, field magnitude, dip) at st for
-    the rows, from the ML lambdas: each residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
+    the rows, from the ML lambdas (``info``: their dip variance beyond the noise): each
+    residual over its sd.  Returns (t (n,), components (n, 3), raw (n, 3))."""
     n = len(rows)
     t, comp, raw = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
-    extra = d.lam_info.get("dip_var_extra", 0.0)
+    extra = info.get("dip_var_extra", 0.0)
     asin_d = math.asin(st.d)
-    for a, b, nu, nw, dots in _row_geometry(d, st, rows):
+    for a, b, nu, nw, dots in _row_geometry(u, st, rows):
         rb = rows[a:b]
         va, vm = 1.0 / lam["a"][rb], 1.0 / lam["m"][rb]
         raw[a:b, 0] = nu - 1.0
@@ -887,24 +938,23 @@ def _subsample(idx, size=SUBSAMPLE):
     return np.sort(np.random.default_rng(0).choice(idx, size, replace=False))
 
 
-def robust_fine_fit(d):
+def robust_fine_fit(u, start, amap, wts, opts, rec):
     """IRLS around the exact LM (Cauchy weights, gross outliers out), then ``paper`` if asked.
     With more than ``SUBSAMPLE`` units the intermediate passes fit a subset (every row is
     scored at each pass); the final pass fits all, and its scores must reject the same rows,
-    else one more full pass runs with the weights they give."""
-    lam = d.lam
-    d.lam = None                  # (set again at the end: one set of per-row weights alive)
-    cand_rows = np.nonzero(d.keep)[0]                       # rows the fine fit judges
-    w = np.where(d.keep & ~d.screened, 1.0, 0.0)
-    st = d.st_start
-    d.st_start = None             # its (N, 3) directions are not kept
+    else one more full pass runs with the weights they give.  Returns the FineFit."""
+    lam, info = wts.lam, wts.info
+    cand_rows = np.nonzero(u.keep)[0]                       # rows the fine fit judges
+    w = np.where(u.keep & ~start.screened, 1.0, 0.0)
+    st = wts.st_start
+    wts.st_start = None           # its (N, 3) directions are not kept
     result = None
     thr = max(GROSS_FLOOR, segments.gross_z(len(cand_rows), k=3))
-    n_cand = _unit_counts(d)[cand_rows]            # the robust scale counts samples, not units
+    n_cand = u.counts()[cand_rows]            # the robust scale counts samples, not units
     scale = 1.0
     passes = 0
     last_t = None
-    final = not d.robust
+    final = not opts.robust
     sub_used = False              # an intermediate pass fitted a subset: the final pass is checked
     warm = None                   # rows of a full fit whose directions start the next one
     for rpass in range(MAX_PASSES):
@@ -912,21 +962,21 @@ def robust_fine_fit(d):
         idx = np.nonzero(w > 0)[0]
         fit_idx = idx if final else _subsample(idx)
         sub_used = sub_used or fit_idx is not idx
-        st0 = _state_for(d, st, fit_idx) if warm is None else _state_warm(d, st, warm, fit_idx)
+        st0 = _state_for(u, st, fit_idx) if warm is None else _state_warm(u, st, warm, fit_idx)
         warm = None
-        st, res = _run_exact(d, st0, fit_idx, lam, loose=not final, w=w)
+        st, res = _run_exact(u, opts, rec, st0, fit_idx, lam, loose=not final, w=w)
         del st0
         result = res
         if final and not sub_used:
             break
-        t, comp, raw = standardised(d, st, cand_rows, _full(lam, cand_rows, d.N0))
+        t, comp, raw = standardised(u, st, cand_rows, _full(lam, cand_rows, u.N0), info)
         inl = w[cand_rows] > 0
         # robust scale: the rows may scatter more than their noise says (poses that disagree
         # a little), never less -- with few poses the fit absorbs part of the noise
         # (36 residuals, 22 unknowns for 12 pose means) and the median would understate it
         scale = max(1.0, math.sqrt(segments.wmedian(t[inl] ** 2, n_cand[inl]) / CHI2_3_MEDIAN))
         t = t / scale
-        w_new = np.zeros(d.N0)
+        w_new = np.zeros(u.N0)
         w_new[cand_rows] = 1.0 / (1.0 + (t / CAUCHY_C) ** 2)
         out_now = ~inl                                        # rejected before this pass
         gross = t > thr
@@ -949,54 +999,51 @@ def robust_fine_fit(d):
             final = True
             continue
         al_old = lam["al"]
-        if d.weights_given is None:
+        if opts.weights is None:
             # the dip's weight from the rows this fit trusts (the first fit saw the bad ones)
-            lam, d.lam_info = ml_lambdas(d, st, np.nonzero(w_new >= 0.5)[0], *d.sig_rows)
+            lam, info = ml_lambdas(u, st, np.nonzero(w_new >= 0.5)[0], *wts.sig_rows)
         changed = not np.array_equal(w_new > 0, w > 0)
         dw = float(np.max(np.abs(w_new - w)))
         dal = float(np.max(np.abs(lam["al"] - al_old) / np.maximum(np.abs(al_old), 1e-300)))
         w = w_new
         if (not changed and dw < 1e-2 and dal < 1e-2) or rpass == MAX_PASSES - 2:
             final = True          # weights settled (or pass limit): one converged pass with them
-    d.lam = lam
-    d.irls = {"w": w, "passes": passes, "scale": scale, "threshold": thr, "t": last_t}
+    irls = {"w": w, "passes": passes, "scale": scale, "threshold": thr, "t": last_t}
     idx = np.nonzero(w > 0)[0]
-    d.idx = idx
-    d.lam_used = {k: lam[k] * w for k in lam}
-    if d.method == "paper":
-        st, result = _paper_refit(d, idx)
-    d.st = st
-    d.result = result
-    return d
+    fine = FineFit(st, result, idx, lam, {k: lam[k] * w for k in lam}, wts.src, info, irls)
+    if opts.method == "paper":
+        _paper_refit(u, start, amap, opts, rec, fine)
+    return fine
 
 
-def _paper_refit(d, idx):
-    """``method="paper"``: the paper's gradient descent (Eq. 14, fixed weights) on the rows idx."""
+def _paper_refit(u, start, amap, opts, rec, fine):
+    """``method="paper"``: the paper's gradient descent (Eq. 14, fixed weights) on the units
+    ``fine.idx``; it replaces the fine fit's state, result and weights."""
+    idx = fine.idx
     pw = dict(paper.DEFAULT_WEIGHTS)
-    if d.weights_given is not None:
-        pw.update(d.weights_given)
-    st, res = paper.solve(_state0(d, idx, paper_init=True), d.ya[idx], d.ym[idx], pw,
-                          max_iter=d.max_iter or paper.MAX_ITER, ftol=d.tol or paper.FTOL,
-                          max_time_s=d.max_time_s if d.max_time_s is not None else paper.MAX_TIME_S,
-                          progress=d.progress)
-    d.time_s += res.time_s
-    d.lam_used = {k: np.full(d.N0, float(pw[k])) for k in ("a", "m", "al")}
-    d.lam_src = "paper (fixed constants)"
-    return st, res
+    if opts.weights is not None:
+        pw.update(opts.weights)
+    fine.st, fine.result = paper.solve(_state0(u, start, amap, idx, paper_init=True), u.ya[idx], u.ym[idx], pw,
+                                       max_iter=opts.max_iter or paper.MAX_ITER, ftol=opts.tol or paper.FTOL,
+                                       max_time_s=opts.max_time_s if opts.max_time_s is not None
+                                       else paper.MAX_TIME_S, progress=opts.progress)
+    rec.time_s += fine.result.time_s
+    fine.lam_used = {k: np.full(u.N0, float(pw[k])) for k in ("a", "m", "al")}
+    fine.src = "paper (fixed constants)"
 
 
 # --------------------------------------------------------------------------- stages 2-5 of a stream
-def _stream_starts(d, t, half, spikes):
+def _stream_starts(u, t, half, spikes):
     """(name, Ha, va) starts of the accelerometer: the motion-weighted ellipsoid of the quiet
     rows when it is plausible for a MEMS part, and always the nominal sphere; and the rows'
     start weights (1 / sd)."""
     starts = []
-    ok = d.keep & ~spikes
-    na = init.row_norms(d.ya)
+    ok = u.keep & ~spikes
+    na = init.row_norms(u.ya)
     rho2 = stream.motion_level(np.where(ok, na - float(np.median(na[ok])), 0.0), t, half)
     w0 = np.where(ok, 1.0 / np.sqrt(1.0 + rho2 / 0.005 ** 2), 0.0)
     try:
-        Ha, _, va, _, _ = stream.robust_ellipsoid(d.ya, w0, "accelerometer")
+        Ha, _, va, _, _ = stream.robust_ellipsoid(u.ya, w0, "accelerometer")
         if stream.plausible_accel(Ha, va):
             starts.append(("ellipsoid of the quiet rows", Ha, va))
     except FitError:
@@ -1005,10 +1052,10 @@ def _stream_starts(d, t, half, spikes):
     return starts, w0
 
 
-def _stream_refusal(d, what):
+def _stream_refusal(u, what):
     """FitError: what failed, after the sides the stream never showed (from the gravity
     directions of every row) when it lacks any."""
-    seen = stream.faces_seen(init.unit_rows(d.ya[d.keep]))
+    seen = stream.faces_seen(init.unit_rows(u.ya[u.keep]))
     if len(seen) < 6:
         return FitError("this hand-held stream does not show every side of the board (%s), and %s: record "
                         "again, turning the board slowly through all sides (upside down too), or record the "
@@ -1017,73 +1064,72 @@ def _stream_refusal(d, what):
                     % what)
 
 
-def _stream_passes(d, st, t, half, spikes, sig_m):
+def _stream_passes(u, opts, rec, st, t, half, spikes, sig_m, prior):
     """The IRLS passes of a stream from the start st: weights at st, directions of the
     moving rows only, the exact LM.  Returns (st, result, lam, rho2, sig_a)."""
-    keep = d.keep
     sig_a = 1e-3
     n_corr = stream.correlated_rows(t, half)
-    out = ~keep
+    out = ~u.keep
     for rpass in range(stream.PASSES):
-        lam, rho2, ra, rm, moving = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, out, spikes,
-                                                          d.gyro_rad_s, n_corr)
+        lam, rho2, ra, rm, moving = stream.stream_weights(u.ya, u.ym, st, t, half, sig_a, sig_m, out, spikes,
+                                                          opts.gyro_rad_s, n_corr)
         # the accelerometer's sd: the robust spread of the magnitude residuals of the rows
         # that hold still (local scatter under RHO_MAX), at least 1e-3 of g
         still = ~out & ~moving & ~spikes
         sig_new = max(1.4826 * float(np.median(np.abs(ra[still]))), 1e-3) if still.any() else 0.05
         if abs(sig_new - sig_a) > 0.1 * sig_a:
             sig_a = sig_new
-            lam, rho2, ra, rm, moving = stream.stream_weights(d.ya, d.ym, st, t, half, sig_a, sig_m, out, spikes,
-                                                              d.gyro_rad_s, n_corr)
+            lam, rho2, ra, rm, moving = stream.stream_weights(u.ya, u.ym, st, t, half, sig_a, sig_m, out, spikes,
+                                                              opts.gyro_rad_s, n_corr)
         idx = np.nonzero(~out)[0]
-        ya_fit = d.ya.copy(order="F")
+        ya_fit = u.ya.copy(order="F")
         mv = (moving | spikes) & ~out
-        ya_fit[mv] = stream.onto_ellipsoid(d.ya[mv], st.Ha, st.va)
+        ya_fit[mv] = stream.onto_ellipsoid(u.ya[mv], st.Ha, st.va)
         # the passes before the last stop early (their weights change anyway)
-        st, res = _run_exact(d, _state_for(d, st, idx), idx, lam, loose=rpass < stream.PASSES - 1, ya=ya_fit)
+        st, res = _run_exact(u, opts, rec, _state_for(u, st, idx), idx, lam, loose=rpass < stream.PASSES - 1,
+                             ya=ya_fit, prior=prior)
         if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0):
             raise FitError("a matrix came out reflected")
-    cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
-    scale_check(cal, d.sa, d.sm)
+    cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
+    scale_check(cal, u.sa, u.sm)
     return st, res, lam, rho2, sig_a
 
 
-def stream_fit(d):
+def stream_fit(u, opts, rec):
     """Stages 2-5 for a hand-held stream (``dipcal.solver.stream``): the robust magnetometer
     ellipsoid of every row, accelerometer starts, the axis map, then the exact LM with
     per-row, per-term motion weights and the stream prior, iterated.  Several starts: the
     first that reaches a valid calibration is kept; none -> FitError naming the sides the
-    stream never showed."""
-    t, half = stream.time_axis(d.t_s, d.N0)
-    keep = d.keep
-    want = None if d.dip_deg is None else -math.sin(math.radians(d.dip_deg))
-    d.prior = exact.stream_prior(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD, want,
-                                 math.cos(math.radians(d.dip_deg or 0.0)) * math.radians(stream.PRIOR_DIP_SD_DEG),
-                                 math.radians(stream.PRIOR_R_SD_DEG))
-    na = init.row_norms(d.ya)
+    stream never showed.  Returns (AxisMap, FineFit)."""
+    t, half = stream.time_axis(opts.t_s, u.N0)
+    keep = u.keep
+    want = None if opts.dip_deg is None else -math.sin(math.radians(opts.dip_deg))
+    prior = exact.stream_prior(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD, want,
+                               math.cos(math.radians(opts.dip_deg or 0.0)) * math.radians(stream.PRIOR_DIP_SD_DEG),
+                               math.radians(stream.PRIOR_R_SD_DEG))
+    na = init.row_norms(u.ya)
     spikes = keep & ((na > stream.SPIKE_FACTOR) | (na < 1.0 / stream.SPIKE_FACTOR))
     try:
-        Hm0, _, vm0, s_m, info_m = stream.robust_ellipsoid(d.ym, keep.astype(float), "magnetometer")
+        Hm0, _, vm0, s_m, info_m = stream.robust_ellipsoid(u.ym, keep.astype(float), "magnetometer")
     except FitError:
-        raise _stream_refusal(d, "its magnetometer readings do not determine an ellipsoid") from None
+        raise _stream_refusal(u, "its magnetometer readings do not determine an ellipsoid") from None
     if not stream.determined(info_m):
-        raise _stream_refusal(d, "its magnetometer readings do not determine their ellipsoid (another quadric "
+        raise _stream_refusal(u, "its magnetometer readings do not determine their ellipsoid (another quadric "
                                  "fits them as well)")
-    starts, w0 = _stream_starts(d, t, half, spikes)
-    P = None if not d.sensor else np.asarray(axis_maps.axis_map(d.sensor), float)
-    ok = keep & ~spikes
-    quiet = ok & (w0 >= np.median(w0[ok]))
-    ok = keep                             # a spike's magnetometer reading counts (its accelerometer's does not)
+    starts, w0 = _stream_starts(u, t, half, spikes)
+    P = None if not opts.sensor else np.asarray(axis_maps.axis_map(opts.sensor), float)
+    quiet = keep & ~spikes
+    quiet &= w0 >= np.median(w0[quiet])
     sig_m = max(s_m, 1e-4)
     errors = []
     for name, Ha, va in starts:
-        det = init.detect_axes(init.unit_rows(init.affine(d.ya[quiet], Ha, va)),
-                               init.unit_rows(init.affine(d.ym[quiet], Hm0, vm0)))
+        det = init.detect_axes(init.unit_rows(init.affine(u.ya[quiet], Ha, va)),
+                               init.unit_rows(init.affine(u.ym[quiet], Hm0, vm0)))
         if P is None:
             if not det["info"]["determined"]:
                 raise FitError("the relation between the accelerometer and magnetometer axes is not determined by "
                                "this hand-held stream: give --sensor (e.g. lsm9ds1)")
-            cand, note = decide_sign(det["candidates"], d.dip_deg, d.dip_source, None)
+            cand, _ = decide_sign(det["candidates"], opts.dip_deg, opts.dip_source, None)
             Pc = cand["P"]
         else:
             cand, _ = init.with_known_map(det, P)
@@ -1099,40 +1145,33 @@ def stream_fit(d):
         for rname, R0, d0 in r_starts:
             st = exact.State(Ha, va, Hm0, Pc, Pc @ vm0, R0, d0, np.zeros((0, 3)), np.zeros((0, 3)))
             try:
-                st, res, lam, rho2, sig_a = _stream_passes(d, st, t, half, spikes, sig_m)
+                st, res, lam, rho2, sig_a = _stream_passes(u, opts, rec, st, t, half, spikes, sig_m, prior)
             except (FitError, np.linalg.LinAlgError) as e:
                 errors.append("%s, %s: %s" % (name, rname, str(e).split(": the poses")[0].split(" (")[0]))
                 continue
-            d.notes.append("hand-held stream: accelerometer started from the %s, %s%s"
-                           % (name, rname, "" if not errors else " (%d start(s) failed first: %s)"
-                              % (len(errors), "; ".join(errors))))
+            rec.notes.append("hand-held stream: accelerometer started from the %s, %s%s"
+                             % (name, rname, "" if not errors else " (%d start(s) failed first: %s)"
+                                % (len(errors), "; ".join(errors))))
             moving = rho2 > stream.RHO_MAX ** 2
-            d.P = Pc
-            d.Ha0, d.va0, d.Hm0, d.vm0 = Ha, va, Hm0, vm0
-            d.dip_init = d.dip_deg if d.dip_deg is not None else _dip_of(d0)
-            d.idx = np.nonzero(ok)[0]
-            d.st, d.result = st, res
-            d.lam = d.lam_used = lam
-            d.lam_info = {}
-            d.lam_src = ("hand-held stream: sensor noise, inflated by the local motion (+-%g %s)%s, and a prior"
-                         % (half, "s" if half == stream.HALF_WINDOW_S else "rows",
-                            "" if d.gyro_rad_s is None else " and the gyroscope's rate"))
-            d.noise_src = d.noise_src or d.lam_src
-            d.sig_a = d.sig_m = None        # the covariance takes the residuals' own scale
-            if d.method == "paper":
-                d.st, d.result = _paper_refit(d, d.idx)
-            d.irls = {"w": ok.astype(float), "passes": stream.PASSES, "scale": 1.0,
-                      "threshold": float(stream.SPIKE_FACTOR), "t": None}
-            still = ok & ~moving & ~spikes
-            d.held_rows = np.nonzero(still)[0]
-            d.motion = {"rows_moving": int(np.sum(ok & (moving | spikes))), "rows_spikes": int(np.sum(spikes)),
-                        "rows_still": int(np.sum(still)),
-                        "motion_rms_pct": 100.0 * float(np.sqrt(np.mean(np.minimum(rho2[ok & ~spikes], 1.0))))}
-            return d
-    raise _stream_refusal(d, "no fit from it reached a valid calibration (%s)" % "; ".join(errors))
+            still = keep & ~moving & ~spikes
+            motion = {"rows_moving": int(np.sum(keep & (moving | spikes))), "rows_spikes": int(np.sum(spikes)),
+                      "rows_still": int(np.sum(still)),
+                      "motion_rms_pct": 100.0 * float(np.sqrt(np.mean(np.minimum(rho2[keep & ~spikes], 1.0))))}
+            src = ("hand-held stream: sensor noise, inflated by the local motion (+-%g %s)%s, and a prior"
+                   % (half, "s" if half == stream.HALF_WINDOW_S else "rows",
+                      "" if opts.gyro_rad_s is None else " and the gyroscope's rate"))
+            irls = {"w": keep.astype(float), "passes": stream.PASSES, "scale": 1.0,
+                    "threshold": float(stream.SPIKE_FACTOR), "t": None}
+            amap = AxisMap(Pc, R0, d0, opts.dip_deg if opts.dip_deg is not None else _dip_of(d0))
+            fine = FineFit(st, res, np.nonzero(keep)[0], lam, lam, src, {}, irls, prior=prior,
+                           held_rows=np.nonzero(still)[0], motion=motion)
+            if opts.method == "paper":
+                _paper_refit(u, Start(Ha, va, Hm0, vm0, np.zeros(u.N0, bool)), amap, opts, rec, fine)
+            u.sig_a = u.sig_m = None        # the covariance takes the residuals' own scale
+            return amap, fine
+    raise _stream_refusal(u, "no fit from it reached a valid calibration (%s)" % "; ".join(errors))
 
 
-# --------------------------------------------------------------------------- stage 6
 def _cal_from_state(st, sa, sm, units, sensor_meta):
     if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0 and np.all(np.isfinite(st.Ha))
             and np.all(np.isfinite(st.G))):
@@ -1163,19 +1202,17 @@ def _cal_from_state(st, sa, sm, units, sensor_meta):
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
 
 
-def _stream_verdict(d, qual, cal):
+def _stream_verdict(fine, qual, cal):
     """The verdict of a hand-held stream: at best usable (its motion named), while the
     predicted heading error is within 2 deg -- or its magnetometer part is, the rest held
     by the prior (then the reason says what the stream did not determine); else poor."""
-    m = d.motion
+    m = fine.motion
     qual["motion"] = dict(m, weighted=True)
     motion = ("hand-held stream: %d of %d rows moving (%.1f %% of g RMS), their accelerometer weighted by the "
               "motion (%d beyond 2 g or under g/2, taps, bumps or throws, count for the magnetometer only)"
               % (m["rows_moving"], m["rows_moving"] + m["rows_still"], m["motion_rms_pct"], m["rows_spikes"]))
     h = qual["heading_error_deg"]
     hm = qual.get("heading_error_mag_deg", float("inf"))
-    if qual["verdict"] == "poor" and not np.isfinite(h):
-        return
     if h <= 2.0:
         qual["verdict"] = "usable"
         qual["reason"] = "%s; predicted heading error %.2f deg" % (motion, h)
@@ -1194,54 +1231,52 @@ def _stream_verdict(d, qual, cal):
                           "more slowly, through all sides, or record the 12-pose plan" % (motion, h, hm))
 
 
-def calibration(d):
-    """Calibration dict, field-unit check, quality, the solver record; returns the FitResult."""
-    st, idx, result = d.st, d.idx, d.result
-    if d.sensor and d.dip_deg is not None and abs(d.dip_deg) >= 5.0 \
-            and st.d * -math.sin(math.radians(d.dip_deg)) < 0:
-        raise FitError(_conflict(d.sensor, st.d, d.dip_source, d.dip_deg))
-    cal = _cal_from_state(st, d.sa, d.sm, d.units, d.sensor_meta)
-    scale_check(cal, d.sa, d.sm)
-    field_units_check(cal["field"], d.units[1])
-    # rows the fine fit left out: their reason from the final fit
-    fine_out = np.nonzero(d.keep & (d.irls["w"] <= 0))[0]
+# --------------------------------------------------------------------------- stage 6
+def _record_rejections(u, fine, opts, rec):
+    """Records of the units the fine fit left out, with their reason from the final fit
+    (and its sigma, by which the file lists the worst); the records in row order."""
+    st = fine.st
+    fine_out = np.nonzero(u.keep & (fine.irls["w"] <= 0))[0]
     if len(fine_out):
-        cand_rows = np.nonzero(d.keep)[0]
-        lt = d.irls["t"]
+        cand_rows = np.nonzero(u.keep)[0]
+        lt = fine.irls["t"]
         if lt is not None and np.all(np.isin(fine_out, lt[0])):
             pos = np.searchsorted(lt[0], fine_out)
             t, comp, raw = lt[1], lt[2], lt[3]
         else:
             pos = np.arange(len(fine_out))
-            t, comp, raw = standardised(d, st, fine_out, _full(d.lam, cand_rows, d.N0))
+            t, comp, raw = standardised(u, st, fine_out, _full(fine.lam, cand_rows, u.N0), fine.info)
         for i, j in zip(fine_out, pos):
-            why = _reason(comp[j], raw[j], t[j], d.irls["threshold"])
-            if d.rows_of is not None and len(d.rows_of[i]) > 1:
+            why = _reason(comp[j], raw[j], t[j], fine.irls["threshold"])
+            if u.rows_of is not None and len(u.rows_of[i]) > 1:
                 why = "pose's mean: " + why
-            for r in _rows(d, i):
-                rec = _where_record(d.root, r, why)
-                rec["sigma"] = float(t[j])
-                d.outliers.append(rec)
-    d.outliers.sort(key=lambda o: o["row"])
-    lam = d.lam_used
-    lam_out = {k: float(np.median(lam[k][idx])) for k in ("a", "m", "al")}
-    ml = d.method == "exact" and d.weights_given is None
-    noise = None if d.sig_a is None or d.sig_m is None else (d.sig_a, d.sig_m)
+            for r in u.rows(i):
+                o = _where_record(opts, r, why)
+                o["sigma"] = float(t[j])
+                rec.outliers.append(o)
+    rec.outliers.sort(key=lambda o: o["row"])
+
+
+def _assess(u, fine, cal, opts, rec):
+    """quality.assess of the fit, and the reasons of the verdict that only the pipeline
+    knows: the dip's scatter beyond the noise, motion (or a stream's verdict), convergence."""
+    st, idx, result = fine.st, fine.idx, fine.result
+    noise = None if u.sig_a is None or u.sig_m is None else (u.sig_a, u.sig_m)
     try:
-        qual = quality.assess(st, d.ya, d.ym, idx, lam, d.sa, d.sm, cal, d.dip_deg, d.dip_source,
-                              d.expected_field, d.units, d.outliers, d.root.N0, d.method, ml=ml, noise=noise,
-                              counts=None if d.rows_of is None else _unit_counts(d), prior=d.prior,
-                              held_rows=d.held_rows if d.stream else None)
+        qual = quality.assess(st, u.ya, u.ym, idx, fine.lam_used, u.sa, u.sm, cal, opts.dip_deg, opts.dip_source,
+                              opts.expected_field, opts.units, rec.outliers, u.root.N0, opts.method, ml=opts.ml,
+                              noise=noise, counts=None if u.rows_of is None else u.counts(), prior=fine.prior,
+                              held_rows=fine.held_rows)
     except ValueError as e:
         raise FitError("the fit did not reach a valid calibration (%s): hold the board still at each "
                        "orientation (the 12-pose plan), or turn it slowly and smoothly" % e)
-    if d.rows_of is not None:
-        qual["poses_used"], qual["poses_rejected"] = int(len(idx)), int(d.N0 - len(idx))
+    if u.rows_of is not None:
+        qual["poses_used"], qual["poses_rejected"] = int(len(idx)), int(u.N0 - len(idx))
     if not np.isfinite(qual["heading_error_deg"]):
         raise FitError("these poses do not determine all 22 calibration parameters (information matrix "
                        "singular, condition %.2g): record the 12-pose plan, or all six faces with four "
                        "headings each (the 24-pose plan)" % qual["condition"])
-    extra = d.lam_info.get("dip_var_extra", 0.0) if ml else 0.0
+    extra = fine.info.get("dip_var_extra", 0.0) if opts.ml else 0.0
     excess_deg = math.degrees(math.sqrt(extra)) / max(math.sqrt(1.0 - st.d ** 2), 1e-3)
     if qual["verdict"] != "good" and noise is not None and excess_deg > 0.5 \
             and not qual["reason"].startswith("residuals"):
@@ -1252,17 +1287,16 @@ def calibration(d):
                           + qual["reason"])
     # motion: a still accelerometer reads |g| within well under 1 %; a robust scatter of
     # the gravity magnitude above MOTION_SCATTER means the rows were not still
-    ea = init.magnitude_residuals(d.ya if len(idx) == len(d.ya) else d.ya[idx], st.Ha, st.va)
+    ea = init.magnitude_residuals(u.ya if len(idx) == len(u.ya) else u.ya[idx], st.Ha, st.va)
     scatter = 1.4826 * float(np.median(np.abs(ea - np.median(ea))))
     qual["gravity_scatter_pct"] = 100.0 * scatter
-    if d.stream:
-        _stream_verdict(d, qual, cal)
+    if fine.motion is not None:
+        _stream_verdict(fine, qual, cal)
     elif scatter > MOTION_SCATTER:
-        # the motion is weighted (a stream) or scored (poses): it lowers the verdict to usable
-        # while the predicted heading error, from the actual scatter, is within 2 deg
+        # the motion is scored: it lowers the verdict to usable while the predicted heading
+        # error, from the actual scatter, is within 2 deg
         motion = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well under "
-                  "1 %%): the board was moving%s" % (100.0 * scatter, ", its rows weighted by their motion"
-                                                      if d.stream else ""))
+                  "1 %%): the board was moving" % (100.0 * scatter))
         if qual["heading_error_deg"] <= 2.0 and qual["verdict"] != "poor":
             qual["verdict"] = "usable"
             qual["reason"] = motion + " (predicted heading error %.2f deg); " % qual["heading_error_deg"] \
@@ -1277,54 +1311,85 @@ def calibration(d):
         if qual["verdict"] == "good":
             qual["verdict"] = "usable"
         qual["reason"] = "not converged (%s); " % result.message + qual["reason"]
-    w = d.irls["w"]
-    wk = w[d.keep]
-    robust_rec = None
-    if d.robust:
-        robust_rec = {"loss": "cauchy", "c": CAUCHY_C, "scale": float(d.irls["scale"]),
-                      "gross_threshold": float(d.irls["threshold"]), "passes": int(d.irls["passes"]),
-                      "groups": d.group_source, "noise": d.noise_src or d.lam_src,
-                      "rows_weighted": int(np.sum(wk > 0)), "rows_rejected": int(np.sum(wk <= 0)),
-                      "rows_below_half_weight": int(np.sum((wk > 0) & (wk < 0.5))),
-                      "weight_min": float(np.min(wk[wk > 0])) if np.any(wk > 0) else 0.0,
-                      "weight_median": float(np.median(wk[wk > 0])) if np.any(wk > 0) else 0.0}
-    res = FitResult(result)
-    res.method = d.method
+    return qual
+
+
+def _robust_record(u, fine, opts):
+    """The IRLS summary of the solver record (None without robust fitting)."""
+    if not opts.robust:
+        return None
+    wk = fine.irls["w"][u.keep]
+    return {"loss": "cauchy", "c": CAUCHY_C, "scale": float(fine.irls["scale"]),
+            "gross_threshold": float(fine.irls["threshold"]), "passes": int(fine.irls["passes"]),
+            "groups": u.group_source, "noise": u.noise_src or fine.src,
+            "rows_weighted": int(np.sum(wk > 0)), "rows_rejected": int(np.sum(wk <= 0)),
+            "rows_below_half_weight": int(np.sum((wk > 0) & (wk < 0.5))),
+            "weight_min": float(np.min(wk[wk > 0])) if np.any(wk > 0) else 0.0,
+            "weight_median": float(np.median(wk[wk > 0])) if np.any(wk > 0) else 0.0}
+
+
+def _result(u, amap, fine, cal, qual, opts, rec):
+    """The FitResult: the solver's result with the calibration, quality, records, weights."""
+    idx, w = fine.idx, fine.irls["w"]
+    res = FitResult(fine.result)
+    res.method = opts.method
     res.calibration = cal
     res.quality = qual
-    res.outliers = d.outliers
-    res.notes = d.notes + qual.pop("notes", [])
-    res.weights = {"lambda": lam_out, "source": d.lam_src, **d.lam_info}
-    if d.rows_of is not None:
-        w_rows = np.zeros(d.root.N0)
-        for j in range(d.N0):
-            w_rows[d.rows_of[j]] = w[j]
+    res.outliers = rec.outliers
+    res.notes = rec.notes + qual.pop("notes", [])
+    lam_out = {k: float(np.median(fine.lam_used[k][idx])) for k in ("a", "m", "al")}
+    res.weights = {"lambda": lam_out, "source": fine.src, **fine.info}
+    if u.rows_of is not None:
+        w_rows = np.zeros(u.root.N0)
+        for j in range(u.N0):
+            w_rows[u.rows_of[j]] = w[j]
         res.weights_irls = w_rows
         res.pose_weights = w
     else:
         res.weights_irls = w
-    res.robust = robust_rec
-    res.groups = d.groups
-    res.axis_map = d.P.tolist()
-    res.scale = (d.sa, d.sm)
-    res.time_s = d.time_s
+    res.robust = _robust_record(u, fine, opts)
+    res.groups = u.groups
+    res.axis_map = amap.P.tolist()
+    res.scale = (u.sa, u.sm)
+    res.time_s = rec.time_s
     res.rows_used = idx
     res.idx = idx
     res.std_errors = qual.get("std_errors")
+    return res
+
+
+def _solver_record(u, amap, fine, res, opts):
+    """The calibration file's ``solver`` entry: method, status, weights, IRLS summary, the
+    rows left out (listed and counted), notes, the convergence curve."""
+    idx = fine.idx
+    outl, summary = outlier_records(res.outliers)
+    rows_used = int(len(idx)) if u.rows_of is None else int(sum(len(u.rows_of[j]) for j in idx))
+    hist, every = history_points(res.cost_history)
+    return {"method": opts.method, "iterations": int(res.nit), "cost": float(res.cost),
+            "time_s": float(res.time_s), "status": int(res.status), "message": res.message,
+            "weights": res.weights, "robust": res.robust, "outliers": outl, "outlier_summary": summary,
+            "axis_map": amap.P.tolist(), "notes": res.notes, "rows_used": rows_used, "rows": int(u.root.N0),
+            "units": "pose means" if u.rows_of is not None else "rows", "units_used": int(len(idx)),
+            "cost_history": hist, "cost_history_every": every}
+
+
+def calibration(u, amap, fine, opts, rec):
+    """Stage 6: the calibration dict (canonical gauge; the dip's sign, scale and field-unit
+    checks), the rejected rows' records, quality and verdict, the FitResult with the
+    solver record in the file."""
+    st = fine.st
+    if opts.sensor and opts.dip_deg is not None and abs(opts.dip_deg) >= 5.0 \
+            and st.d * -math.sin(math.radians(opts.dip_deg)) < 0:
+        raise FitError(_conflict(opts.sensor, st.d, opts.dip_source, opts.dip_deg))
+    cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
+    scale_check(cal, u.sa, u.sm)
+    field_units_check(cal["field"], opts.units[1])
+    _record_rejections(u, fine, opts, rec)
+    qual = _assess(u, fine, cal, opts, rec)
+    res = _result(u, amap, fine, cal, qual, opts, rec)
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    outl, summary = outlier_records(d.outliers)
-    n_rows = d.root.N0
-    rows_used = int(len(idx)) if d.rows_of is None else int(sum(len(d.rows_of[j]) for j in idx))
-    cal["solver"] = {"method": d.method, "iterations": int(res.nit), "cost": float(res.cost),
-                     "time_s": float(d.time_s), "status": int(res.status), "message": res.message,
-                     "weights": res.weights, "robust": robust_rec, "outliers": outl, "outlier_summary": summary,
-                     "axis_map": d.P.tolist(),
-                     "notes": res.notes, "rows_used": rows_used, "rows": int(n_rows),
-                     "units": "pose means" if d.rows_of is not None else "rows", "units_used": int(len(idx))}
-    hist, every = history_points(res.cost_history)
-    cal["solver"]["cost_history"] = hist
-    cal["solver"]["cost_history_every"] = every
+    cal["solver"] = _solver_record(u, amap, fine, res, opts)
     return res
 
 
@@ -1369,23 +1434,28 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
         g = np.asarray(groups).astype(int).reshape(-1)
         if g.shape != (len(Ya),):
             raise FitError("groups must have one id per row (%d), not %d" % (len(Ya), g.size))
-    d = FitData(Ya, Ym, method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
-                sd_a=sd_a, sd_m=sd_m, n=n, groups_given=g, where_fn=where, robust=robust, ranges=ranges,
-                expected_field=expected_field, sensor_meta=sensor_meta, progress=progress,
-                noise=noise, weights_given=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s, t_s=t_s,
-                gyro_rad_s=None if gyro_rad_s is None else np.asarray(gyro_rad_s, float))
+    opts = FitOptions(method=method, dip_deg=dip_deg, dip_source=dip_source, sensor=sensor, units=units,
+                      sd_a=sd_a, sd_m=sd_m, n=n, groups=g, where=where, robust=robust, ranges=ranges,
+                      expected_field=expected_field, sensor_meta=sensor_meta, progress=progress, noise=noise,
+                      weights=weights, max_iter=max_iter, tol=tol, max_time_s=max_time_s, t_s=t_s,
+                      gyro_rad_s=None if gyro_rad_s is None else np.asarray(gyro_rad_s, float))
+    rec = Record()
     t0 = time.perf_counter()
+    rows = None
     try:
-        prepare(d)
-        if d.stream:
-            stream_fit(d)
+        rows = prepare(Ya, Ym, opts, rec)
+        if rows.stream:
+            u = rows
+            amap, fine = stream_fit(u, opts, rec)
         else:
-            d = to_pose_means(d)
-            for stage in (initial_fit, axes, weights_stage, robust_fine_fit):
-                stage(d)
-        res = calibration(d)
+            u = to_pose_means(rows, rec)
+            start, U, W = initial_fit(u, opts, rec)
+            amap = axes(U, W, opts, rec)
+            del U, W                  # (N, 3) each: not needed after the axis map
+            fine = robust_fine_fit(u, start, amap, weights_stage(u, start, amap, opts, rec), opts, rec)
+        res = calibration(u, amap, fine, opts, rec)
     except FitError as e:
-        hint = motion_hint(d, str(e))
+        hint = motion_hint(rows, str(e))
         if not hint:
             raise
         raise FitError(str(e) + hint) from None
