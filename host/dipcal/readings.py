@@ -43,11 +43,17 @@ def zero_majority(what, k, n):
             "address and the logger's sensor setup)" % (what, k, n))
 
 
+def absurd_size(what, size):
+    """The message for readings whose typical size no sensor gives in any unit."""
+    return ("the %s readings are of size %.3g: no sensor reads that in g, m/s2, gauss, uT or counts; check the "
+            "log's columns and units" % (what, size))
+
+
 def failed_reads(Ya, Ym, keep=None):
     """Rows that are no sensor reading: [(mask, reason), ...] in the order they are judged
     (zeros, a tiny magnitude against the log's median, beyond MAX_READING), each mask (N,)
-    over the rows ``keep`` (default all).  Raises ValueError (``zero_majority``'s text, or
-    'reads 0, 0, 0 in every row') when most rows of a sensor read zero."""
+    over the rows ``keep`` (default all).  Raises ValueError (``zero_majority``'s or
+    ``absurd_size``'s text) when most rows of a sensor read zero, or beyond MAX_READING."""
     n = len(Ya)
     keep = np.ones(n, bool) if keep is None else np.asarray(keep, bool)
     out = []
@@ -56,16 +62,20 @@ def failed_reads(Ya, Ym, keep=None):
             mx = np.where(keep, np.abs(np.asarray(Y, float)).max(axis=1), np.nan)
         pos = mx[keep & (mx > 0)]
         if not len(pos):
-            raise ValueError("the %s reads 0, 0, 0 in every row: it is not answering (check its wiring and I2C "
-                             "address), so there is nothing to calibrate" % what)
+            raise ValueError(zero_majority(what, int(keep.sum()), int(keep.sum())))
         tiny = keep & (mx > 0) & (mx < ZERO_REL[what] * float(np.median(pos)))
         zero = keep & (mx == 0)
         k = int(np.sum(zero | tiny))
         if k > 0.5 * int(keep.sum()):
             raise ValueError(zero_majority(what, k, int(keep.sum())))
+        huge = keep & (mx > MAX_READING)
+        if huge.sum() > 0.5 * int(keep.sum()):
+            Yk = np.asarray(Y, float)[keep]
+            m = mx[keep][:, None]
+            raise ValueError(absurd_size(what, float(np.median(m[:, 0] * np.sqrt(np.sum((Yk / m) ** 2, 1))))))
         out.append((zero, "%s reads 0, 0, 0 (a failed sensor read?)" % what))
         out.append((tiny, "%s magnitude is under %.0e of the others' (a failed read?)" % (what, ZERO_REL[what])))
-        out.append((keep & (mx > MAX_READING), "%s value beyond %.0e is not a sensor reading" % (what, MAX_READING)))
+        out.append((huge, "%s value beyond %.0e is not a sensor reading" % (what, MAX_READING)))
     return out
 
 

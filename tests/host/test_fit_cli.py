@@ -299,8 +299,10 @@ def test_refusal_of_hand_held_raw_poses_names_the_motion(tmp_path, capsys, seed)
     rc = cli.main(["fit", log, "-o", str(tmp_path / "c.json"), "--dip", dip])
     if rc:
         err = _err_line(capsys)
-        assert rc == 1 and re.search(r"; \d+ of 12 poses were moving(: hold the board still at each pose)?$",
-                                     err.strip()) and "hold the board still" in err, err
+        # refused (the moving poses named last), or written for inspection as poor (named first)
+        assert rc == 1 and (re.search(r"; \d+ of 12 poses were moving(: hold the board still at each pose)?$",
+                                      err.strip()) or re.search(r"the fit is poor \(\d+ of 12 poses were moving",
+                                                                err)) and "hold the board still" in err, err
     else:
         assert "verdict: " in capsys.readouterr().out and os.path.exists(str(tmp_path / "c.json"))
 

@@ -82,7 +82,7 @@ def test_all_zero_magnetometer_is_one_clear_error(tmp_path):
     rows = "".join("%d,%d,50,0,0,1,0,0,0,0.001,0.001,0.001,0.002,0.002,0.002\n" % (i, i) for i in range(12))
     with pytest.raises(DipcalError) as e:
         poses.load([_write(tmp_path, "m.csv", HEAD + COLS + rows)])
-    assert "magnetometer reads 0, 0, 0 in every row" in str(e.value)
+    assert "the magnetometer reads zero in" in str(e.value) and "is it connected and enabled?" in str(e.value)
 
 
 @pytest.mark.parametrize("value", ["abc", "", "0x10", "2 g", "nan", "inf", "0", "-4", "1_6"])

@@ -310,9 +310,11 @@ def test_failed_reads_are_dropped_and_listed_not_a_crash():
         Ym = sim["Ym"].copy()
         Ym[7] = 0.0
         res = _fit(Ya, Ym)
+        # dipcal.readings' rule, the one the log reader applies too
+        why = ("accelerometer reads 0, 0, 0 (a failed sensor read?)" if bad == 0.0 else
+               "accelerometer magnitude is under 1e-03 of the others' (a failed read?)")
         assert [(o["row"], o["reason"]) for o in res.outliers] == [
-            (3, "accelerometer reads zero (a failed sensor read?)"),
-            (7, "magnetometer reads zero (a failed sensor read?)")]
+            (3, why), (7, "magnetometer reads 0, 0, 0 (a failed sensor read?)")]
         assert S.evaluate(res.calibration, truth)["heading_rms_deg"] < 0.2
 
 

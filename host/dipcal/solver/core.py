@@ -121,6 +121,7 @@ class Record:
     def __init__(self):
         self.notes = []
         self.outliers = []
+        self.sigma = {}              # row -> how far out the fine fit judged it (the file lists the worst)
         self.time_s = 0.0
         self.nit = 0
 
@@ -328,9 +329,10 @@ def _noise_from_sd(sd, n, scale, N):
 
 
 # --------------------------------------------------------------------------- stage 1
-def prepare(Ya, Ym, opts, rec):
-    """Checks, dropped rows, groups, distinct orientations, scaling, per-row noise: the Rows."""
-    r = Rows(Ya, Ym)
+def prepare(r, opts, rec):
+    """Checks, dropped rows, groups, distinct orientations, scaling, per-row noise: fills the
+    Rows r (made by the caller, so that a refusal can still say which poses moved)."""
+    Ya, Ym = r.Ya, r.Ym
     bad = ~(np.all(np.isfinite(Ya), 1) & np.all(np.isfinite(Ym), 1))
     _drop(r, opts, rec, bad, lambda i: "not a finite number")
     if r.keep.any():
@@ -348,8 +350,7 @@ def prepare(Ya, Ym, opts, rec):
         if r.keep.any():
             med = float(np.median(nn[r.keep]))
             if not (readings.MIN_READING <= med <= readings.MAX_READING):
-                raise FitError("the %s readings are of size %.3g: no sensor reads that in g, m/s2, gauss, uT "
-                               "or counts; check the log's columns and units" % (what, med))
+                raise FitError(readings.absurd_size(what, med))
     ranges = opts.ranges or (None, None)
     for j, (Y, what, fs) in enumerate(((Ya, "accelerometer", ranges[0]), (Ym, "magnetometer", ranges[1]))):
         sat = _saturated(np.where(r.keep[:, None], Y, 0.0), fs) & r.keep
@@ -1251,9 +1252,8 @@ def _record_rejections(u, fine, opts, rec):
             if u.rows_of is not None and len(u.rows_of[i]) > 1:
                 why = "pose's mean: " + why
             for r in u.rows(i):
-                o = _where_record(opts, r, why)
-                o["sigma"] = float(t[j])
-                rec.outliers.append(o)
+                rec.outliers.append(_where_record(opts, r, why))
+                rec.sigma[r] = float(t[j])
     rec.outliers.sort(key=lambda o: o["row"])
 
 
@@ -1294,10 +1294,11 @@ def _assess(u, fine, cal, opts, rec):
         _stream_verdict(fine, qual, cal)
     elif scatter > MOTION_SCATTER:
         # the motion is scored: it lowers the verdict to usable while the predicted heading
-        # error, from the actual scatter, is within 2 deg
+        # error, from the actual scatter, is within 2 deg -- of a converged fit (away from
+        # the optimum the scatter may be the fit's, and the prediction says nothing)
         motion = ("the gravity magnitude scatters by %.1f %% between rows (still readings scatter by well under "
                   "1 %%): the board was moving" % (100.0 * scatter))
-        if qual["heading_error_deg"] <= 2.0 and qual["verdict"] != "poor":
+        if qual["heading_error_deg"] <= 2.0 and qual["verdict"] != "poor" and int(result.status) > 0:
             qual["verdict"] = "usable"
             qual["reason"] = motion + " (predicted heading error %.2f deg); " % qual["heading_error_deg"] \
                 + qual["reason"]
@@ -1305,6 +1306,10 @@ def _assess(u, fine, cal, opts, rec):
             qual["verdict"] = "poor"
             qual["reason"] = (motion + "; hold it still at each orientation, or turn it slowly and smoothly; "
                               + qual["reason"])
+    hint = motion_hint(u, qual["reason"])
+    if qual["verdict"] == "poor" and hint:
+        # poses that moved are the likely cause: said first (``dipcal fit`` quotes that part)
+        qual["reason"] = hint[2:] + "; " + qual["reason"]
     if int(result.status) <= 0:
         # stopped by a limit (iterations, time, the caller): the numbers are not the optimum
         qual["converged"] = False
@@ -1358,11 +1363,11 @@ def _result(u, amap, fine, cal, qual, opts, rec):
     return res
 
 
-def _solver_record(u, amap, fine, res, opts):
+def _solver_record(u, amap, fine, res, opts, rec):
     """The calibration file's ``solver`` entry: method, status, weights, IRLS summary, the
     rows left out (listed and counted), notes, the convergence curve."""
     idx = fine.idx
-    outl, summary = outlier_records(res.outliers)
+    outl, summary = outlier_records(res.outliers, rec.sigma)
     rows_used = int(len(idx)) if u.rows_of is None else int(sum(len(u.rows_of[j]) for j in idx))
     hist, every = history_points(res.cost_history)
     return {"method": opts.method, "iterations": int(res.nit), "cost": float(res.cost),
@@ -1378,18 +1383,18 @@ def calibration(u, amap, fine, opts, rec):
     checks), the rejected rows' records, quality and verdict, the FitResult with the
     solver record in the file."""
     st = fine.st
+    cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
+    scale_check(cal, u.sa, u.sm)
     if opts.sensor and opts.dip_deg is not None and abs(opts.dip_deg) >= 5.0 \
             and st.d * -math.sin(math.radians(opts.dip_deg)) < 0:
         raise FitError(_conflict(opts.sensor, st.d, opts.dip_source, opts.dip_deg))
-    cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
-    scale_check(cal, u.sa, u.sm)
     field_units_check(cal["field"], opts.units[1])
     _record_rejections(u, fine, opts, rec)
     qual = _assess(u, fine, cal, opts, rec)
     res = _result(u, amap, fine, cal, qual, opts, rec)
     cal["quality"] = {k: v for k, v in qual.items() if k != "std_errors"}
     cal["quality"]["std_errors"] = qual.get("std_errors")
-    cal["solver"] = _solver_record(u, amap, fine, res, opts)
+    cal["solver"] = _solver_record(u, amap, fine, res, opts, rec)
     return res
 
 
@@ -1441,9 +1446,9 @@ def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, unit
                       gyro_rad_s=None if gyro_rad_s is None else np.asarray(gyro_rad_s, float))
     rec = Record()
     t0 = time.perf_counter()
-    rows = None
+    rows = Rows(Ya, Ym)
     try:
-        rows = prepare(Ya, Ym, opts, rec)
+        prepare(rows, opts, rec)
         if rows.stream:
             u = rows
             amap, fine = stream_fit(u, opts, rec)
@@ -1478,13 +1483,14 @@ def _reason_kind(reason):
     return "".join(out).replace("+#", "#").replace("-#", "#")
 
 
-def outlier_records(outliers, listed=OUTLIERS_LISTED):
+def outlier_records(outliers, sigma=None, listed=OUTLIERS_LISTED):
     """The calibration file's record of the rows left out: at most ``listed`` of them (the
-    worst by sigma, those without a score first: dropped before the fit), in row order,
-    and a summary -- the count, the count per reason (numbers left out), how many are
-    listed.  Never one entry per row of a long log."""
+    worst by ``sigma`` (row -> how far out), those without a score first: dropped before
+    the fit), in row order, and a summary -- the count, the count per reason (numbers left
+    out), how many are listed.  Never one entry per row of a long log."""
     keys = ("file", "line", "pose", "reason", "row")
-    order = sorted(range(len(outliers)), key=lambda i: -outliers[i].get("sigma", float("inf")))
+    sigma = sigma or {}
+    order = sorted(range(len(outliers)), key=lambda i: -sigma.get(outliers[i]["row"], float("inf")))
     pick = sorted(order[:listed], key=lambda i: outliers[i]["row"])
     by_reason = {}
     for o in outliers:
