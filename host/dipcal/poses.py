@@ -29,6 +29,7 @@ import math
 import os
 import stat
 import warnings
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -57,11 +58,31 @@ _HEAD_CHUNK = 65536
 class Poses:
     """Rows of all logs: ``accel``, ``mag`` (N,3); ``sd_a``, ``sd_m`` (N,3) and ``n`` (N,) or None;
     ``groups`` (N,) int; ``file_index``, ``line``, ``pose`` (N,) int (pose -1 = none);
+    ``t_s`` (N,) s and ``gyro_rad_s`` (N,3) when every file has them, else None;
     ``paths``, ``names`` (basenames), ``formats`` per file; ``accel_unit``, ``mag_unit``;
     ``meta`` (typed, merged) and ``metas`` (per file); ``problems`` and ``dropped``:
     lists of (file index, line, reason)."""
 
-    def __init__(self):
+    accel: np.ndarray
+    mag: np.ndarray
+    sd_a: Optional[np.ndarray]
+    sd_m: Optional[np.ndarray]
+    n: Optional[np.ndarray]
+    groups: np.ndarray
+    file_index: np.ndarray
+    line: np.ndarray
+    pose: np.ndarray
+    t_s: Optional[np.ndarray]
+    gyro_rad_s: Optional[np.ndarray]
+    paths: List[str]
+    names: List[str]
+    formats: List[str]
+    meta: Dict[str, Any]
+    metas: List[Dict[str, Any]]
+    problems: List[Tuple[int, int, str]]
+    dropped: List[Tuple[int, int, str]]
+
+    def __init__(self) -> None:
         self.paths, self.names, self.formats, self.metas = [], [], [], []
         self.problems, self.dropped = [], []
         self.meta = {}
@@ -70,28 +91,28 @@ class Poses:
         self.t_s = None                  # (N,) sample times in s when every file has t_ms
         self.gyro_rad_s = None           # (N, 3) when every file has gyro columns and their unit
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.accel)
 
     @property
-    def units(self):
+    def units(self) -> Tuple[Optional[str], Optional[str]]:
         return (self.accel_unit, self.mag_unit)
 
     @property
-    def has_poses(self):
+    def has_poses(self) -> bool:
         return bool(len(self.groups)) and bool(np.all(self.groups >= 0))
 
-    def where(self, i):
+    def where(self, i: int) -> Dict[str, Any]:
         """Source of row ``i``: {"file": basename, "line": int, "pose": int or None}."""
         p = int(self.pose[i])
         return {"file": self.names[int(self.file_index[i])], "line": int(self.line[i]),
                 "pose": p if p >= 0 else None}
 
-    def label(self, i):
+    def label(self, i: int) -> str:
         """'a.csv:12 (pose 3)' or 'a.csv:12'."""
         return readings.location(self.where(i))
 
-    def warnings(self, limit=20):
+    def warnings(self, limit: int = 20) -> List[str]:
         """'file:line: reason' for each problem and dropped row, at most ``limit`` lines."""
         items = sorted(self.problems + self.dropped)
         out = ["%s:%d: %s" % (self.paths[f], ln, why) for f, ln, why in items[:limit]]
@@ -482,7 +503,8 @@ def _check_values(part, source):
 
 # ---------------------------------------------------------------------------- all files
 
-def load(paths, fmt=None, units=None):
+def load(paths: Union[str, Sequence[str]], fmt: Optional[str] = None,
+         units: Optional[Tuple[str, str]] = None) -> Poses:
     """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable.
     ``units``: (accel, mag) for every file, instead of what they state or their size suggests."""
     if isinstance(paths, str):
@@ -496,7 +518,8 @@ def load(paths, fmt=None, units=None):
     return combine(parts, paths, units)
 
 
-def load_bytes(data, source, fmt=None, units=None):
+def load_bytes(data: bytes, source: str, fmt: Optional[str] = None,
+               units: Optional[Tuple[str, str]] = None) -> Poses:
     """``load`` of one file's bytes already in memory (``pull`` checks the board's log)."""
     return combine([parse_bytes(data, source, fmt)], [source], units)
 

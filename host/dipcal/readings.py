@@ -15,7 +15,7 @@ import os
 
 import numpy as np
 
-G0 = 9.80665                     # standard gravity, m/s2
+from dipcal_model.settings import G0
 MIN_READING, MAX_READING = 1e-9, 1e9
 ZERO_REL = {"accelerometer": 1e-3, "magnetometer": 1e-6}
 ACCEL_MAG = {"g": 1.0, "m/s2": G0}

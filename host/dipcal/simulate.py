@@ -48,11 +48,12 @@ import math
 
 import numpy as np
 
+from dipcal import readings
 from dipcal.rotations import euler_zyx, random_rotations, tilted_rotations  # noqa: F401 (re-exported)
 from dipcal.solver import gauge
 from dipcal_model import axes, logfile
 
-G0 = 9.80665
+G0 = readings.G0
 # LSM9DS1 sensitivities (datasheet table 3): accel mg/LSB, mag mgauss/LSB by full scale.
 LSB_G = {2: 0.061e-3, 4: 0.122e-3, 8: 0.244e-3, 16: 0.732e-3}
 LSB_GAUSS = {4: 0.14e-3, 8: 0.29e-3, 12: 0.43e-3, 16: 0.58e-3}

@@ -9,6 +9,8 @@ Example::
 
 import math
 
+G0 = 9.80665  # standard gravity: m/s2 per g (the one definition; the host's dipcal.readings takes it)
+
 
 def _finite(x):
     return not (math.isnan(x) or math.isinf(x))

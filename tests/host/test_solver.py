@@ -9,7 +9,7 @@ import pytest
 from dipcal import simulate as S
 from dipcal import solver
 from dipcal.errors import DipcalError
-from dipcal.solver import exact, gauge, paper
+from dipcal.solver import exact, gauge, init, paper
 
 DIP = S.DEFAULT_DIP
 
@@ -32,8 +32,8 @@ def run_fit(sim, **kw):
 
 # ------------------------------------------------------------------ derivatives
 def _random_state(rng, N):
-    F = exact.unit_rows(rng.standard_normal((N, 3)))
-    M = exact.unit_rows(rng.standard_normal((N, 3)))
+    F = init.unit_rows(rng.standard_normal((N, 3)))
+    M = init.unit_rows(rng.standard_normal((N, 3)))
     A = rng.normal(0, 0.1, (3, 3))
     B = rng.normal(0, 0.1, (3, 3))
     return exact.State(np.eye(3) + A + A.T, rng.normal(0, 0.1, 3), np.eye(3) + B + B.T, np.diag([-1.0, 1, 1]),

@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from dipcal import files, poses, wmm
+from dipcal import files, poses, readings, wmm
 from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
 from dipcal.export.disturbance import thresholds
@@ -68,7 +68,7 @@ def _ranges(meta, units):
     ra = rm = None
     if "accel_range_g" in meta:
         r = float(meta["accel_range_g"])
-        ra = {"g": r, "m/s2": r * 9.80665, "counts": 32767.0}[units[0]]
+        ra = {"g": r, "m/s2": r * readings.G0, "counts": 32767.0}[units[0]]
     elif units[0] == "counts":
         ra = 32767.0
     if "mag_range_gauss" in meta:

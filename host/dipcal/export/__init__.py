@@ -19,6 +19,7 @@ Example::
 
 import importlib
 
+from dipcal import readings
 from dipcal_model import model
 
 # target -> (module, default file name, one-line description)
@@ -65,7 +66,7 @@ class LinearForm:
         from dipcal_device import lsm9ds1reg as sensors
         out = []
         for unit, key, table, scale in (
-                (self.units["accel"], "accel_range_g", sensors.ACCEL_FS, {"g": 1e-3, "m/s2": 9.80665e-3}),
+                (self.units["accel"], "accel_range_g", sensors.ACCEL_FS, {"g": 1e-3, "m/s2": readings.G0 * 1e-3}),
                 (self.units["mag"], "mag_range_gauss", sensors.MAG_FS, {"gauss": 1e-3, "uT": 0.1})):
             if unit == "counts":
                 out.append(1.0)

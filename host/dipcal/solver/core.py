@@ -62,6 +62,7 @@ to record instead; the list is in docs/robust.md with the test that builds each 
 import datetime
 import math
 import time
+from typing import TYPE_CHECKING, Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -71,6 +72,9 @@ from dipcal.solver import exact, gauge, init, paper, quality, segments, stream
 from dipcal.solver.errors import FitError
 from dipcal.solver.result import FitResult
 from dipcal_model import axes as axis_maps
+
+if TYPE_CHECKING:                         # annotations only
+    from numpy.typing import ArrayLike
 
 MAX_PASSES = 12
 HISTORY_POINTS = 500
@@ -1399,10 +1403,16 @@ def calibration(u, amap, fine, opts, rec):
 
 
 # --------------------------------------------------------------------------- the pipeline
-def fit(Ya, Ym, method="exact", dip_deg=None, dip_source=None, sensor=None, units=("counts", "counts"),
-        sd_a=None, sd_m=None, n=None, groups=None, where=None, robust=True, ranges=(None, None),
-        expected_field=None, sensor_meta=None, progress=None, noise=None, weights=None,
-        max_iter=None, tol=None, max_time_s=None, verbose=False, t_s=None, gyro_rad_s=None):
+def fit(Ya: "ArrayLike", Ym: "ArrayLike", method: str = "exact", dip_deg: Optional[float] = None,
+        dip_source: Optional[str] = None, sensor: Optional[str] = None, units: Tuple[str, str] = ("counts", "counts"),
+        sd_a: Optional["ArrayLike"] = None, sd_m: Optional["ArrayLike"] = None, n: Optional["ArrayLike"] = None,
+        groups: Optional["ArrayLike"] = None, where: Optional[Callable[[int], dict]] = None, robust: bool = True,
+        ranges: Tuple[Optional[float], Optional[float]] = (None, None), expected_field: Optional[float] = None,
+        sensor_meta: Optional[dict] = None, progress: Optional[Callable[[int, float], Any]] = None,
+        noise: Optional[Tuple["ArrayLike", "ArrayLike"]] = None, weights: Optional[Dict[str, float]] = None,
+        max_iter: Optional[int] = None, tol: Optional[float] = None, max_time_s: Optional[float] = None,
+        verbose: bool = False, t_s: Optional["ArrayLike"] = None,
+        gyro_rad_s: Optional["ArrayLike"] = None) -> FitResult:
     """Fit a calibration.  ``Ya``, ``Ym`` (N,3) raw readings in ``units``.
 
     dip_deg: expected dip (WMM sign) for the sign decision, the paper's initialisation and

@@ -33,7 +33,7 @@ in the tests); ``solve`` (= ``fast_solve``) takes the same steps in tangent-spac
 
 import numpy as np
 
-from dipcal.solver import gauge, lm
+from dipcal.solver import gauge, init, lm
 from dipcal.solver.result import FitResult
 
 NG = 22          # global unknowns
@@ -83,10 +83,6 @@ def tangent_basis(F):
     t2[:, 1] = F[:, 2] * t1[:, 0] - F[:, 0] * t1[:, 2]
     t2[:, 2] = F[:, 0] * t1[:, 1] - F[:, 1] * t1[:, 0]
     return t1, t2
-
-
-def unit_rows(X):
-    return X / np.linalg.norm(X, axis=1)[:, None]
 
 
 def mul3(Y, A):
@@ -207,8 +203,8 @@ def apply_step(st, dloc, dglob, bases=None):
         s1, s2 = tangent_basis(st.M)
     else:
         t1, t2, s1, s2 = bases
-    new.F = unit_rows(st.F + t1 * dloc[:, 0:1] + t2 * dloc[:, 1:2])
-    new.M = unit_rows(st.M + s1 * dloc[:, 2:3] + s2 * dloc[:, 3:4])
+    new.F = init.unit_rows(st.F + t1 * dloc[:, 0:1] + t2 * dloc[:, 1:2])
+    new.M = init.unit_rows(st.M + s1 * dloc[:, 2:3] + s2 * dloc[:, 3:4])
     new.Ha = st.Ha + sym_from(dglob[0:6])
     new.va = st.va + dglob[6:9]
     new.G = st.G + sym_from(dglob[9:15])

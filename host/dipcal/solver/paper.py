@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from dipcal.solver import exact, lm
+from dipcal.solver import exact, init, lm
 from dipcal.solver.result import FitResult
 
 DEFAULT_WEIGHTS = {"a": 1.0, "m": 1.0, "al": 1.0, "an": 1.0, "mn": 1.0, "R": 1.0}
@@ -118,8 +118,8 @@ def constrained_cost(Ha, va, F, Hm, vm, M, R, d, Ya, Ym, w):
     """Eq. 12 (the constrained cost of Eq. 13) at the feasible point obtained by normalising
     f_k, m_k and projecting R onto SO(3); lambdas a, m, al from ``w`` (scalars or rows)."""
     from dipcal.solver import gauge
-    F = exact.unit_rows(F)
-    M = exact.unit_rows(M)
+    F = init.unit_rows(F)
+    M = init.unit_rows(M)
     R = gauge.project_so3(R)
     ea = F - Ya @ Ha.T + va
     em = M - Ym @ Hm.T + vm

@@ -136,7 +136,7 @@ def noise_from_residuals(st, ya, ym, base_a, base_m):
     """Per-row noise (normalised y units) of each sensor: the given per-row levels times one
     factor per sensor fitted to the magnitude residuals (|H y - v| - 1 has variance
     sigma^2 |H^T u|^2, 9 parameters per sensor), and the variance of the dip residual that
-    sensor noise does not explain (0 when the dip is constant).  Returns (sa, sm, extra)."""
+    sensor noise does not explain (0 when the dip is constant).  Returns (sig_a, sig_m, extra)."""
     N = len(ya)
     out = []
     for y, H, v, base in ((ya, st.Ha, st.va, base_a), (ym, st.Hm, st.vm, base_m)):
@@ -147,21 +147,21 @@ def noise_from_residuals(st, ya, ym, base_a, base_m):
         rho = nz - 1.0
         kappa = np.sum(rho * rho / (base * base * h2)) / max(1, N - 9)
         out.append(base * math.sqrt(kappa))
-    sa, sm = out
-    U = exact.unit_rows(ya @ st.Ha.T - st.va)
-    Wm = exact.unit_rows(ym @ st.Hm.T - st.vm)
+    sig_a, sig_m = out
+    U = init.unit_rows(ya @ st.Ha.T - st.va)
+    Wm = init.unit_rows(ym @ st.Hm.T - st.vm)
     RW = Wm @ st.R.T
     RtU = U @ st.R
     s = st.d - np.sum(U * RW, 1)
     pa = RW - U * np.sum(U * RW, 1)[:, None]
     pm = RtU - Wm * np.sum(Wm * RtU, 1)[:, None]
-    prop = sa ** 2 * np.sum((pa @ st.Ha) ** 2, 1) + sm ** 2 * np.sum((pm @ st.Hm) ** 2, 1)
+    prop = sig_a ** 2 * np.sum((pa @ st.Ha) ** 2, 1) + sig_m ** 2 * np.sum((pm @ st.Hm) ** 2, 1)
     # excess over what the noise explains, counted only when significant (the estimate of a
     # zero excess is positive half the time; its sd is about sqrt(2 / N) mean(prop))
     extra = float(np.sum(s * s) / max(1, N - 1) - np.mean(prop))
     if extra < 2.0 * math.sqrt(2.0 / max(1, N - 1)) * float(np.mean(prop)):
         extra = 0.0
-    return sa, sm, extra
+    return sig_a, sig_m, extra
 
 
 def sandwich(st, Ya, Ym, wa, wm, wl, sig_a, sig_m, sig_e, chunk=4096):
@@ -245,8 +245,8 @@ def covariance(st, ya, ym, idx, lam, ml=True, noise=None, prior=None):
         else:
             base_a = np.ones(len(idx)) if noise is None else np.asarray(noise[0], float)[idx]
             base_m = np.ones(len(idx)) if noise is None else np.asarray(noise[1], float)[idx]
-            sa, sm, extra = noise_from_residuals(st, Ya, Ym, base_a, base_m)
-            cov, _ = sandwich(st, Ya, Ym, wa, wm, wl, sa, sm, math.sqrt(extra))
+            sig_a, sig_m, extra = noise_from_residuals(st, Ya, Ym, base_a, base_m)
+            cov, _ = sandwich(st, Ya, Ym, wa, wm, wl, sig_a, sig_m, math.sqrt(extra))
     except np.linalg.LinAlgError:
         cov = np.full((exact.NG, exact.NG), np.inf)
         cond = float("inf")

@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from dipcal import readings
 from dipcal.solver import init
 
 HALF_WINDOW_S = 0.5       # the local motion level: rows within +-0.5 s
@@ -154,7 +155,7 @@ def stream_weights(ya, ym, st, t, half, sig_a, sig_m, out, spikes, gyro_rad_s=No
         # a board turned at w about a point LEVER_M away accelerates by w^2 r (in g): a
         # fast turn is motion even when the magnitude happens to stay near g
         w2 = np.einsum("ij,ij->i", gyro_rad_s, gyro_rad_s)
-        rho2 = rho2 + (w2 * LEVER_M / 9.80665) ** 2
+        rho2 = rho2 + (w2 * LEVER_M / readings.G0) ** 2
     s_m = max(1.4826 * float(np.median(np.abs(rm[~out]))), sig_m)
     wmag = 1.0 / (1.0 + (rm / (MAG_CAUCHY * s_m)) ** 2)
     moving = rho2 > RHO_MAX ** 2
