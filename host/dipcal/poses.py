@@ -25,15 +25,17 @@ Example::
 """
 
 import io
+import math
 import os
 import stat
 import warnings
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dipcal import files
+from dipcal import files, readings
 from dipcal.errors import DipcalError
-from dipcal.solver import core as solver_core
+from dipcal.readings import COUNTS_MIN, unit_of_size
 from dipcal_model import logfile
 
 FORMATS = ("dipcal", "motioncal", "plain")
@@ -41,16 +43,14 @@ MAX_LOG_BYTES = 512 * 1024 * 1024   # a log larger than this is refused (10^6 ra
 MAX_LINE_BYTES = 4096               # so is a line longer than this
 SD_MAX = 1e9                        # per-axis sd beyond this is refused
 N_MAX = 1e9                         # samples per pose beyond this is refused
-# |reading| beyond READING_MAX in any unit is not a sensor value; a row whose largest |y_i| is
-# under ZERO_REL[sensor] of the median one is a failed read (one definition, the solver's)
-READING_MAX = solver_core.MAX_READING
-ZERO_REL = solver_core.ZERO_REL
+READING_MAX = readings.MAX_READING   # (dipcal.readings holds the rules of a reading)
 
 # MotionCal "Raw:" integer scalings (Adafruit_AHRS examples/calibration, PJRC MotionCal).
 MOTIONCAL_LSB_PER_G = 8192.0
 MOTIONCAL_LSB_PER_DPS = 16.0
 MOTIONCAL_LSB_PER_UT = 10.0
 PLAIN9 = ("ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz")
+GYRO_TO_RAD_S = {"dps": math.pi / 180.0, "rad/s": 1.0}
 _SD = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")
 _HEAD_CHUNK = 65536
 
@@ -58,42 +58,61 @@ _HEAD_CHUNK = 65536
 class Poses:
     """Rows of all logs: ``accel``, ``mag`` (N,3); ``sd_a``, ``sd_m`` (N,3) and ``n`` (N,) or None;
     ``groups`` (N,) int; ``file_index``, ``line``, ``pose`` (N,) int (pose -1 = none);
+    ``t_s`` (N,) s and ``gyro_rad_s`` (N,3) when every file has them, else None;
     ``paths``, ``names`` (basenames), ``formats`` per file; ``accel_unit``, ``mag_unit``;
     ``meta`` (typed, merged) and ``metas`` (per file); ``problems`` and ``dropped``:
     lists of (file index, line, reason)."""
 
-    def __init__(self):
+    accel: np.ndarray
+    mag: np.ndarray
+    sd_a: Optional[np.ndarray]
+    sd_m: Optional[np.ndarray]
+    n: Optional[np.ndarray]
+    groups: np.ndarray
+    file_index: np.ndarray
+    line: np.ndarray
+    pose: np.ndarray
+    t_s: Optional[np.ndarray]
+    gyro_rad_s: Optional[np.ndarray]
+    paths: List[str]
+    names: List[str]
+    formats: List[str]
+    meta: Dict[str, Any]
+    metas: List[Dict[str, Any]]
+    problems: List[Tuple[int, int, str]]
+    dropped: List[Tuple[int, int, str]]
+
+    def __init__(self) -> None:
         self.paths, self.names, self.formats, self.metas = [], [], [], []
         self.problems, self.dropped = [], []
         self.meta = {}
         self.accel_unit = self.mag_unit = None
         self.sd_a = self.sd_m = self.n = None
+        self.t_s = None                  # (N,) sample times in s when every file has t_ms
+        self.gyro_rad_s = None           # (N, 3) when every file has gyro columns and their unit
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.accel)
 
     @property
-    def units(self):
+    def units(self) -> Tuple[Optional[str], Optional[str]]:
         return (self.accel_unit, self.mag_unit)
 
     @property
-    def has_poses(self):
+    def has_poses(self) -> bool:
         return bool(len(self.groups)) and bool(np.all(self.groups >= 0))
 
-    def where(self, i):
+    def where(self, i: int) -> Dict[str, Any]:
         """Source of row ``i``: {"file": basename, "line": int, "pose": int or None}."""
         p = int(self.pose[i])
         return {"file": self.names[int(self.file_index[i])], "line": int(self.line[i]),
                 "pose": p if p >= 0 else None}
 
-    def label(self, i):
+    def label(self, i: int) -> str:
         """'a.csv:12 (pose 3)' or 'a.csv:12'."""
-        w = self.where(i)
-        if w["pose"] is None:
-            return "%s:%d" % (w["file"], w["line"])
-        return "%s:%d (pose %d)" % (w["file"], w["line"], w["pose"])
+        return readings.location(self.where(i))
 
-    def warnings(self, limit=20):
+    def warnings(self, limit: int = 20) -> List[str]:
         """'file:line: reason' for each problem and dropped row, at most ``limit`` lines."""
         items = sorted(self.problems + self.dropped)
         out = ["%s:%d: %s" % (self.paths[f], ln, why) for f, ln, why in items[:limit]]
@@ -484,7 +503,8 @@ def _check_values(part, source):
 
 # ---------------------------------------------------------------------------- all files
 
-def load(paths, fmt=None, units=None):
+def load(paths: Union[str, Sequence[str]], fmt: Optional[str] = None,
+         units: Optional[Tuple[str, str]] = None) -> Poses:
     """Read and stack the logs; DipcalError (one line, naming the file) for anything unusable.
     ``units``: (accel, mag) for every file, instead of what they state or their size suggests."""
     if isinstance(paths, str):
@@ -498,18 +518,10 @@ def load(paths, fmt=None, units=None):
     return combine(parts, paths, units)
 
 
-def load_bytes(data, source, fmt=None, units=None):
+def load_bytes(data: bytes, source: str, fmt: Optional[str] = None,
+               units: Optional[Tuple[str, str]] = None) -> Poses:
     """``load`` of one file's bytes already in memory (``pull`` checks the board's log)."""
     return combine([parse_bytes(data, source, fmt)], [source], units)
-
-
-# The unit of a sensor whose file states none, from the median size |y| of its readings
-# (the earth's field is 0.22-0.67 gauss; hard-iron offsets add up to about as much again);
-# anything else is raw counts (LSM9DS1: ~1400 counts per g, ~850+ for the earth's field).
-ACCEL_SIZES = (("g", 0.75, 1.33), ("m/s2", 7.0, 13.0))
-MAG_SIZES = (("gauss", 0.1, 2.0), ("uT", 10.0, 200.0))
-COUNTS_MIN = (16.0, 200.0)       # accel, mag: a median |y| below this is not raw counts
-_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
 
 
 def reading_size(cols, names):
@@ -520,12 +532,7 @@ def reading_size(cols, names):
     return float(np.median(n)) if len(n) else float("nan")
 
 
-def unit_of_size(size, sensor):
-    """'g' / 'm/s2' / 'counts' (sensor 0) or 'gauss' / 'uT' / 'counts' (sensor 1)."""
-    for u, lo, hi in (ACCEL_SIZES, MAG_SIZES)[sensor]:
-        if lo <= size <= hi:
-            return u
-    return "counts"
+_AXES = (("ax", "ay", "az"), ("mx", "my", "mz"))
 
 
 def _resolve_units(part, path, forced):
@@ -589,7 +596,8 @@ def combine(parts, paths, forced=None):
     P.accel_unit, P.mag_unit = units
     have_sd = all(all(c in p.cols for c in _SD) and "n" in p.cols for p in parts)
     have_pose = [("pose" in p.cols) for p in parts]
-    A, M, SA, SM, NN, G, F, L, PO = [], [], [], [], [], [], [], [], []
+    A, M, SA, SM, NN, G, F, L, PO, TS, GY = [], [], [], [], [], [], [], [], [], [], []
+    t_end = 0.0
     offset = 0
     for k, part in enumerate(parts):
         c = part.cols
@@ -609,6 +617,19 @@ def combine(parts, paths, forced=None):
         else:
             G.append(np.full(m, -1, np.int64))
             PO.append(np.full(m, -1, np.int64))
+        if "t_ms" in c and TS is not None and m:
+            # sample times (s), each file after the previous one's last: a stream's motion window
+            t = (c["t_ms"] - c["t_ms"][0]) / 1000.0
+            TS.append(t + t_end)
+            t_end = float(np.max(t) + t_end) + 3600.0 if np.all(np.isfinite(t)) else t_end
+        elif m:
+            TS = None
+        # the gyroscope in rad/s, when the file has its columns and says their unit
+        gu = GYRO_TO_RAD_S.get(part.meta.get("gyro_unit")) if isinstance(part.meta.get("gyro_unit"), str) else None
+        if GY is not None and all(x in c for x in ("gx", "gy", "gz")) and gu is not None:
+            GY.append(np.column_stack((c["gx"], c["gy"], c["gz"])) * gu)
+        elif m:
+            GY = None
         F.append(np.full(m, k, np.int32))
         L.append(part.lines.astype(np.int64))
         if have_sd:
@@ -626,43 +647,31 @@ def combine(parts, paths, forced=None):
     P.file_index = cat(F)
     P.line = cat(L)
     P.pose = cat(PO)
+    P.t_s = cat(TS) if TS else None
+    P.gyro_rad_s = cat(GY) if GY else None
     _drop_failed_reads(P)
     return P
 
 
 def _drop_failed_reads(P):
-    """Drop rows of zeros (a failed I2C read), of a tiny magnitude (1e-300) and of absurd size."""
-    with np.errstate(all="ignore"):
-        amax = np.abs(P.accel).max(axis=1)
-        mmax = np.abs(P.mag).max(axis=1)
-    reasons = []
-    for Y, mx, what in ((P.accel, amax, "accelerometer"), (P.mag, mmax, "magnetometer")):
-        pos = mx[mx > 0]
-        if not len(pos):
-            raise DipcalError("%s: the %s reads 0, 0, 0 in every row: it is not answering (check its "
-                              "wiring and I2C address), so there is nothing to calibrate"
-                              % (", ".join(P.names), what))
-        med = float(np.median(pos))
-        tiny = (mx > 0) & (mx < ZERO_REL[what] * med)
-        nzero = int(np.sum((mx == 0) | tiny))
-        if nzero > 0.5 * len(mx):
-            raise DipcalError("%s: %s" % (", ".join(P.names), solver_core.zero_majority(what, nzero, len(mx))))
-        reasons.append((mx == 0, "%s reads 0, 0, 0 (a failed sensor read?); row dropped" % what))
-        reasons.append((tiny, "%s magnitude is under %.0e of the others' (a failed read?); row dropped"
-                        % (what, ZERO_REL[what])))
-        reasons.append((mx > READING_MAX, "%s value beyond %.0e is not a sensor reading; row dropped"
-                        % (what, READING_MAX)))
+    """Drop rows of zeros (a failed I2C read), of a tiny magnitude (1e-300) and of absurd size
+    (``readings.failed_reads``, the rule the solver applies to library callers' arrays)."""
+    try:
+        reasons = readings.failed_reads(P.accel, P.mag)
+    except ValueError as e:
+        raise DipcalError("%s: %s" % (", ".join(P.names), e))
     bad = np.zeros(len(P.accel), bool)
     for mask, why in reasons:
         new = mask & ~bad
         for i in np.flatnonzero(new)[:1000]:
-            P.dropped.append((int(P.file_index[i]), int(P.line[i]), why))
+            P.dropped.append((int(P.file_index[i]), int(P.line[i]), why + "; row dropped"))
         bad |= mask
     if bad.all():
         raise DipcalError("%s: every row reads zero or nonsense; nothing to calibrate" % ", ".join(P.names))
     if bad.any():
         keep = ~bad
-        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose"):
+        for name in ("accel", "mag", "sd_a", "sd_m", "n", "groups", "file_index", "line", "pose", "t_s",
+                     "gyro_rad_s"):
             v = getattr(P, name)
             if v is not None:
                 setattr(P, name, v[keep])

@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from dipcal import files, poses, wmm
+from dipcal import files, poses, readings, wmm
 from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
 from dipcal.export.disturbance import thresholds
@@ -68,7 +68,7 @@ def _ranges(meta, units):
     ra = rm = None
     if "accel_range_g" in meta:
         r = float(meta["accel_range_g"])
-        ra = {"g": r, "m/s2": r * 9.80665, "counts": 32767.0}[units[0]]
+        ra = {"g": r, "m/s2": r * readings.G0, "counts": 32767.0}[units[0]]
     elif units[0] == "counts":
         ra = 32767.0
     if "mag_range_gauss" in meta:
@@ -167,7 +167,8 @@ def run(args):
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
                            sensor=sensor, units=units, sd_a=P.sd_a, sd_m=P.sd_m, n=P.n,
                            robust=not args.no_robust, ranges=_ranges(meta, units), expected_field=exp_field,
-                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, **kw)
+                           sensor_meta=sensor_meta, groups=P.groups, where=P.where, t_s=P.t_s,
+                           gyro_rad_s=P.gyro_rad_s, **kw)
         finally:
             if kw.get("progress") is not None:
                 sys.stderr.write("\r%78s\r" % "")
