@@ -10,6 +10,8 @@ Example::
     f, b = cal.apply(imu.accel(), imu.magnet())      # calibrated, accel axes
     cal.heading_deg(), cal.pitch_roll_deg(), cal.dip_deg(), cal.magnitudes()
     F, B = cal.apply_batch(accel_rows, mag_rows)      # N x 3 each (ulab only)
+    w = cal.rate(imu_gyro)        # calibrated angular rate, accel axes, cal.gyro_unit
+    W = cal.rate_batch(gyro_rows)                     # N x 3 (ulab only)
 """
 
 try:
@@ -47,10 +49,14 @@ else:
         def apply_batch(self, accel_rows, mag_rows):
             raise ValueError("apply_batch needs ulab; this firmware has none: call apply() per sample")
 
+        def rate_batch(self, gyro_rows):
+            raise ValueError("rate_batch needs ulab; this firmware has none: call rate() per sample")
+
 
 class Calibrator(_Batch, model.Model):
-    """A calibration loaded once, applied per sample (pure Python) or per batch (ulab:
-    ``apply_batch``, ``dips_deg``, see dipcal_device.batch)."""
+    """A calibration loaded once, applied per sample (pure Python: ``apply``, and ``rate``
+    with a gyro entry) or per batch (ulab: ``apply_batch``, ``rate_batch``, ``dips_deg``,
+    see dipcal_device.batch)."""
 
     def __init__(self, cal, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
         model.Model.__init__(self, cal, axis, declination_deg)

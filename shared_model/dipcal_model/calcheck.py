@@ -23,13 +23,15 @@ FORMAT = "dipcal-calibration"
 VERSION = 1
 ACCEL_UNITS = ("g", "m/s2", "counts")
 MAG_UNITS = ("gauss", "uT", "counts")
+GYRO_UNITS = ("dps", "rad/s")  # the calibrated rate comes out in the same unit
 R_TOL = 1e-4  # |R R^T - I|: files carry ~1e-9; allows single-precision round trips
 SINGULAR_TOL = 1e-7  # |det T| / |T|_F^3 below this is a singular model
 MAX_DEPTH = 16  # a calibration nests 4 deep; host solver records a few more
 BOARD_MAX_BYTES = 16384
 # What a board keeps of a calibration (solver records can be tens of KB).
-BOARD_KEYS = ("format", "version", "created", "units", "sensor", "accel", "mag", "R",
+BOARD_KEYS = ("format", "version", "created", "units", "sensor", "accel", "mag", "gyro", "R",
               "inclination_deg", "gravity", "field", "disturbance")
+MODEL_SECTIONS = ("accel", "mag", "gyro")  # {"T": 3x3, "h": 3} each; gyro optional
 BOARD_QUALITY = ("verdict", "heading_error_deg", "dip_expected_deg")
 DISTURBANCE_KEYS = ("accel_norm", "mag_norm", "dip_deg")
 
@@ -94,6 +96,7 @@ def _section(source, cal, key):
         _fail(source, "%s.T has entries so large that its inverse is not representable%s" % (key, _FIX))
     if f == 0.0 or abs(d) < SINGULAR_TOL * f3:
         _fail(source, "%s.T is singular (det %.3g): the sensor model cannot be inverted%s" % (key, d, _FIX))
+    # gyro: det < 0 is allowed (a gyro die with a reflected axis against the accelerometer's)
     if key == "accel" and d < 0:
         _fail(source, "accel.T has det %.3g < 0: no accelerometer is reflected (the axis flip "
                       "of a sensor belongs in mag.T)%s" % (d, _FIX))
@@ -105,6 +108,42 @@ def _section(source, cal, key):
     out["T"] = T
     out["h"] = h
     return out
+
+
+def _gyro(source, cal, out):
+    """The optional ``gyro`` entry (y_g = T w + h, w in accel axes, in units.gyro) and its
+    standard errors (quality.std_errors gyro_T, gyro_h); fills ``out``."""
+    units = out["units"]
+    ug = units.get("gyro")
+    if "gyro" in cal:
+        g = _section(source, cal, "gyro")
+        gu = g.get("unit")  # outside tools write the unit inside the entry
+        if ug is None:
+            ug = gu
+        elif gu is not None and gu != ug:
+            _fail(source, "gyro.unit %s disagrees with units.gyro %s; keep one of them%s"
+                  % (_describe(gu), _describe(ug), _FIX))
+        if ug is None:
+            _fail(source, "gyro has no unit: add units.gyro, one of %s" % ", ".join(GYRO_UNITS))
+        out["gyro"] = g
+        units["gyro"] = ug
+    if ug is not None and ug not in GYRO_UNITS:
+        _fail(source, "units.gyro is %s; must be one of %s" % (_describe(ug), ", ".join(GYRO_UNITS)))
+    q = cal.get("quality")
+    se = q.get("std_errors") if isinstance(q, dict) else None
+    if not isinstance(se, dict):
+        return
+    for key in ("gyro_T", "gyro_h"):
+        if key not in se:
+            continue
+        name = "quality.std_errors." + key
+        if "gyro" not in cal:
+            _fail(source, "%s without a gyro entry%s" % (name, _FIX))
+        rows = _matrix3(source, name, se[key]) if key == "gyro_T" else [_vector3(source, name, se[key])]
+        for row in rows:
+            for x in row:
+                if x < 0:
+                    _fail(source, "%s has a negative standard error %r%s" % (name, x, _FIX))
 
 
 def _bounded(v, depth):
@@ -159,6 +198,7 @@ def validate(cal, source="calibration"):
     out["units"] = dict(units)
     out["accel"] = _section(source, cal, "accel")
     out["mag"] = _section(source, cal, "mag")
+    _gyro(source, cal, out)
     R = _matrix3(source, "R", cal.get("R"))
     err = orthonormality_error(R)
     if err > R_TOL:
@@ -364,7 +404,7 @@ def board_copy(cal):
     for k in BOARD_KEYS:
         if k in cal:
             v = cal[k]
-            if k in ("accel", "mag"):
+            if k in MODEL_SECTIONS:
                 v = {"T": v["T"], "h": v["h"]}
             out[k] = v
     q = cal.get("quality")

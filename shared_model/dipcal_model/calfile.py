@@ -6,6 +6,7 @@ Paper convention (Papafotis & Sotiriadis 2020, Eqs. 2 and 4)::
     y_m = mag.T   m + mag.h       |m| = 1, m in magnetometer axes (det mag.T may be < 0)
     R m                           field direction in accelerometer axes, R in SO(3)
     f . (R m) = -sin(inclination_deg)   (WMM sign: dip > 0 when the field points down)
+    y_g = gyro.T w + gyro.h       optional; w = angular rate in accel axes, in units.gyro
 
 Example::
 
@@ -19,8 +20,8 @@ import math
 
 # The reading rule (JSON, validation, board copy) is shared with the board: calcheck.
 from dipcal_model.calcheck import (  # noqa: F401  (this module's API)
-    ACCEL_UNITS, BOARD_KEYS, BOARD_MAX_BYTES, BOARD_QUALITY, DISTURBANCE_KEYS, FORMAT, MAG_UNITS,
-    MAX_DEPTH, R_TOL, SINGULAR_TOL, VERSION, board_copy, loads, validate)
+    ACCEL_UNITS, BOARD_KEYS, BOARD_MAX_BYTES, BOARD_QUALITY, DISTURBANCE_KEYS, FORMAT, GYRO_UNITS,
+    MAG_UNITS, MAX_DEPTH, R_TOL, SINGULAR_TOL, VERSION, board_copy, loads, validate)
 
 # Sensor settings: shared with the board's self-check, which needs nothing else.
 from dipcal_model.settings import (  # noqa: F401  (this module's API)
@@ -28,7 +29,8 @@ from dipcal_model.settings import (  # noqa: F401  (this module's API)
 
 # Key order used by dumps(); keys not listed follow in sorted order.
 _KEY_ORDER = ("format", "version", "created", "units", "sensor", "accel", "mag", "R",
-              "inclination_deg", "gravity", "field", "disturbance", "T", "h", "quality", "solver")
+              "inclination_deg", "gravity", "field", "gyro", "disturbance", "T", "h", "unit",
+              "quality", "solver")
 
 
 def _key_rank(k):

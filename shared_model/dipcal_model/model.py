@@ -5,7 +5,8 @@ Inverts the paper's model once (Eqs. 2, 4)::
     f = T_a^-1 (y_a - h_a)          specific force, accel axes, |f| ~ 1 (points up at rest)
     b = R T_m^-1 (y_m - h_m)        field direction in accel axes, |b| ~ 1
 
-so each sample costs two 3x3 products.  Everything works on plain lists or
+so each sample costs two 3x3 products.  A calibration with a ``gyro`` entry also gives the
+angular rate in the same axes, ``w = T_g^-1 (y_g - h_g)`` in ``units.gyro`` (``rate``).  Everything works on plain lists or
 ``array('f')`` and is written for single-precision floats (angles via atan2, never
 acos of a ratio near 1).  The body frame is the accelerometer frame.
 
@@ -15,6 +16,7 @@ Example::
     m = model.Model(cal)                # cal: a validated calibration dict
     m.apply(accel_raw, mag_raw)         # fills m.f and m.b
     m.heading_deg(), m.pitch_roll_deg(), m.dip_deg(), m.magnitudes()
+    m.rate(gyro_raw)                    # calibrated angular rate (only with a gyro entry)
 """
 
 import math
@@ -31,14 +33,25 @@ def coefficients(cal):
     ``f = A y_a - a0`` and ``b = B y_m - b0``, packed as
     ``[A00 A01 A02 a0x  A10 ... a0z  B00 ... b0z]`` (24 values).
     """
-    A = inv3(cal["accel"]["T"])
     B = matmul3(cal["R"], inv3(cal["mag"]["T"]))
-    a0 = mat_vec(A, cal["accel"]["h"])
-    b0 = mat_vec(B, cal["mag"]["h"])
-    out = []
-    for M, o in ((A, a0), (B, b0)):
-        for r in range(3):
-            out.extend([M[r][0], M[r][1], M[r][2], o[r]])
+    out = _pack(inv3(cal["accel"]["T"]), cal["accel"]["h"], [])
+    return _pack(B, cal["mag"]["h"], out)
+
+
+def gyro_coefficients(cal):
+    """12 floats, the rows of T_g^-1 and its offset (``w = G y_g - g0``, packed as in
+    ``coefficients``); None when the calibration has no ``gyro`` entry."""
+    g = cal.get("gyro")
+    if g is None:
+        return None
+    return _pack(inv3(g["T"]), g["h"], [])
+
+
+def _pack(M, h, out):
+    """Append the rows of M and of its offset M h to ``out`` (12 floats)."""
+    o = mat_vec(M, h)
+    for r in range(3):
+        out.extend([M[r][0], M[r][1], M[r][2], o[r]])
     return out
 
 
@@ -108,7 +121,8 @@ class Model:
     """A calibration ready to apply: precomputes the inverse model once.
 
     ``apply(y_a, y_m)`` fills the preallocated ``f`` and ``b`` (``array('f')``) and
-    allocates nothing else but the float intermediates (18 per sensor).
+    allocates nothing else but the float intermediates (18 per sensor); ``rate(y_g)``
+    likewise fills ``w`` (18 floats).
     """
 
     def __init__(self, cal, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
@@ -121,12 +135,26 @@ class Model:
         self.axis = axis
         self.declination_deg = declination_deg
         self.inclination_deg = cal["inclination_deg"]
+        g = gyro_coefficients(cal)
+        self.cg = None if g is None else tuple(g)
+        self.gyro_unit = cal["units"].get("gyro") if g is not None else None
+        self.w = array("f", [0.0, 0.0, 0.0])
 
     def apply(self, accel, mag):
         """Calibrate one sample; returns (f, b), the model's own buffers."""
         affine3(self.c, 0, accel, self.f)
         affine3(self.c, 12, mag, self.b)
         return self._fb
+
+    def has_gyro(self):
+        return self.cg is not None
+
+    def rate(self, gyro):
+        """Calibrated angular rate, accel axes, in ``gyro_unit``: the model's own buffer ``w``."""
+        if self.cg is None:
+            raise ValueError("this calibration has no gyro entry: rate() needs a calibration "
+                             "fitted with gyro data")
+        return affine3(self.cg, 0, gyro, self.w)
 
     def heading_deg(self):
         return heading_deg(self.f, self.b, self.axis, self.declination_deg)

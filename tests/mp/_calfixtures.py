@@ -48,3 +48,16 @@ def copy_cal(cal):
             v = [list(r) if isinstance(r, list) else r for r in v]
         out[k] = v
     return out
+
+
+# A gyro of the size the broad-dev boards show: ~2 % scale, ~0.5 % cross-axis, dps bias.
+GYRO_T = [[1.0185, 0.0077, 0.0023], [0.0021, 1.0281, 0.0003], [-0.0088, 0.0039, 0.9955]]
+GYRO_H = [1.2, -2.3, 0.7]
+
+
+def gyro_cal(unit="dps"):
+    """example_cal() with a ``gyro`` entry (y_g = T w + h) in ``unit``."""
+    cal = example_cal()
+    cal["units"]["gyro"] = unit
+    cal["gyro"] = {"T": [list(r) for r in GYRO_T], "h": list(GYRO_H)}
+    return cal

@@ -3,7 +3,7 @@
 import gc
 
 from _mptest import assert_close, raises, tmpdir
-from _calfixtures import example_cal
+from _calfixtures import GYRO_H, GYRO_T, example_cal, gyro_cal
 from dipcal_device import store
 from dipcal_device.apply import Calibrator
 from dipcal_model import model, calfile
@@ -75,3 +75,67 @@ def test_batch_without_ulab_says_so():
     e = raises(ValueError, c.apply_batch, [SAMPLES[0][0]], [SAMPLES[0][1]])
     if "needs ulab" not in str(e):
         raise AssertionError(str(e))
+
+
+# --- issue 15: the calibrated angular rate ---------------------------------------------
+
+def check(cond, msg):
+    if not cond:
+        raise AssertionError(msg)
+
+
+RATES_DPS = ((0.0, 0.0, 0.0), (30.0, -12.5, 4.0), (-180.0, 95.0, 200.0), (0.5, 0.25, -0.125))
+
+
+def _forward(w):
+    """Raw gyro reading of the rate w (accel axes): y_g = T_g w + h_g, the model run forwards."""
+    return [GYRO_T[r][0] * w[0] + GYRO_T[r][1] * w[1] + GYRO_T[r][2] * w[2] + GYRO_H[r] for r in range(3)]
+
+
+def test_rate_inverts_the_gyro_model():
+    d = tmpdir()
+    p = d + "/calibration.json"
+    store.save(p, gyro_cal())                 # through the board copy, as dipcal push leaves it
+    c = Calibrator.load(p)
+    check(c.has_gyro() and c.gyro_unit == "dps", "gyro entry lost on the board: %r" % c.gyro_unit)
+    for w in RATES_DPS:
+        got = c.rate(_forward(w))
+        # float32 buffer: 1e-6 relative of the largest raw value (~200 dps)
+        assert_close(list(got), list(w), 2e-4, "rate of %r" % (w,))
+    check(c.rate(GYRO_H) is c.w, "rate must fill the preallocated buffer")
+    assert_close(list(c.w), [0.0, 0.0, 0.0], 1e-6, "the bias reads as zero rate")
+
+
+def test_rate_without_gyro_says_so():
+    c = Calibrator(calfile.validate(example_cal()))
+    check(not c.has_gyro(), "no gyro in the fixture")
+    e = raises(ValueError, c.rate, (0.0, 0.0, 0.0))
+    check("no gyro entry" in str(e), str(e))
+
+
+def test_rate_heap_per_sample_is_only_float_results():
+    # 3 rows x (3 products + 3 sums) = 18 float results, nothing else
+    c = Calibrator(calfile.validate(gyro_cal()))
+    yg = _forward(RATES_DPS[1])
+    c.rate(yg)
+    if not hasattr(gc, "mem_alloc"):
+        return  # CPython has no heap counter; the MicroPython run checks this
+    per_float = _float_bytes()
+    gc.collect()
+    gc.disable()
+    a0 = gc.mem_alloc()
+    for _ in range(20):
+        c.rate(yg)
+    per = (gc.mem_alloc() - a0) / 20
+    gc.enable()
+    check(per <= 18 * per_float, "rate allocates %d bytes per sample, more than 18 floats of %d bytes"
+          % (per, per_float))
+    check(per_float == 0 or per > 0, "the heap counter saw nothing: the check measured nothing")
+
+
+def test_rate_batch_without_ulab_says_so():
+    c = Calibrator(calfile.validate(gyro_cal()))
+    if c.has_ulab():
+        return  # the ulab tests cover this firmware
+    e = raises(ValueError, c.rate_batch, [[0.0, 0.0, 0.0]])
+    check("needs ulab" in str(e), str(e))

@@ -3,7 +3,7 @@
 import json
 
 from _mptest import raises
-from _calfixtures import example_cal, copy_cal
+from _calfixtures import GYRO_H, GYRO_T, copy_cal, example_cal, gyro_cal
 from dipcal_model import calcheck, calfile
 
 
@@ -308,3 +308,108 @@ def test_dumps_refuses_deep_nesting_with_the_documented_error():
     cal["sensor"] = {"deep": v}
     raises(ValueError, calfile.dumps, cal)
     raises(ValueError, calfile.validate, cal)
+
+
+# --- issue 15: the optional gyro entry -------------------------------------------------
+
+def check(cond, msg):
+    if not cond:
+        raise AssertionError(msg)
+
+
+def test_a_file_without_gyro_loads_as_before():
+    out = calfile.validate(example_cal())
+    check("gyro" not in out and "gyro" not in out["units"], "a gyro appeared: %r" % out.get("units"))
+    check("gyro" not in calfile.board_copy(out), "board copy grew a gyro")
+
+
+def test_gyro_round_trips_and_the_board_copy_keeps_it():
+    cal = gyro_cal()
+    cal["gyro"]["model"] = "y_g = T w + h"          # extra keys are kept on the host
+    out = calfile.validate(cal)
+    check(out["units"]["gyro"] == "dps", repr(out["units"]))
+    check(out["gyro"]["T"] == GYRO_T and out["gyro"]["h"] == GYRO_H, repr(out["gyro"]))
+    back = calfile.loads(calfile.dumps(out), "g.json")
+    check(back == out, "round trip changed the gyro entry")
+    b = calfile.board_copy(out)
+    check(b["gyro"] == {"T": GYRO_T, "h": GYRO_H}, "board copy: %r" % b.get("gyro"))
+    check(b["units"]["gyro"] == "dps", "board copy lost units.gyro")
+    calfile.validate(b, "board")  # the board copy is itself a valid calibration
+    check(calfile.validate(gyro_cal("rad/s"))["units"]["gyro"] == "rad/s", "rad/s refused")
+
+
+def test_gyro_unit_inside_the_entry_as_outside_tools_write_it():
+    cal = gyro_cal()
+    del cal["units"]["gyro"]
+    cal["gyro"]["unit"] = "dps"
+    out = calfile.validate(cal)
+    check(out["units"]["gyro"] == "dps", "gyro.unit not taken: %r" % out["units"])
+    cal["units"]["gyro"] = "dps"
+    calfile.validate(cal)  # both, agreeing
+    cal["units"]["gyro"] = "rad/s"
+    _rejects(cal, "gyro.unit 'dps' disagrees with units.gyro 'rad/s'")
+
+
+_DEL = object()
+
+
+def _set(cal, path, value):
+    """cal[path[0]][path[1]]... = value (or delete it when value is _DEL)."""
+    for k in path[:-1]:
+        cal = cal[k]
+    if value is _DEL:
+        del cal[path[-1]]
+    else:
+        cal[path[-1]] = value
+
+
+def test_rejects_malformed_gyro_entries():
+    cases = (
+        (("gyro",), [1, 2, 3], "missing object 'gyro'"),
+        (("gyro", "T"), GYRO_T[:2], "gyro.T must be a 3x3"),
+        (("gyro", "T", 1), [1.0, 0.0], "gyro.T row 1 must have 3 numbers"),
+        (("gyro", "h"), _DEL, "gyro.h must be a list of 3"),
+        (("gyro", "h", 2), float("nan"), "gyro.h[2] is not finite"),
+        (("gyro", "T", 0, 0), "1.0", "gyro.T[0][0] must be a number"),
+        (("gyro", "T"), [[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 1.0]], "gyro.T is singular"),
+        (("units", "gyro"), _DEL, "gyro has no unit"),
+        (("units", "gyro"), "deg/s", "units.gyro is 'deg/s'; must be one of dps, rad/s"),
+    )
+    for path, value, words in cases:
+        cal = gyro_cal()
+        _set(cal, path, value)
+        _rejects(cal, words)
+    cal = example_cal()
+    cal["units"]["gyro"] = "counts"   # a unit is checked even without an entry
+    _rejects(cal, "units.gyro is 'counts'")
+
+
+def test_a_reflected_gyro_axis_is_allowed():
+    # T_g maps into the accelerometer's axes, so it has no gauge freedom: a die whose gyro
+    # axis reads reversed against its accelerometer is det < 0 and a valid calibration
+    cal = gyro_cal()
+    cal["gyro"]["T"][2] = [-x for x in cal["gyro"]["T"][2]]
+    from dipcal_model.linalg3 import det3
+    check(det3(calfile.validate(cal)["gyro"]["T"]) < 0, "fixture should be reflected")
+
+
+def test_gyro_standard_errors_are_checked():
+    se = {"gyro_T": [[1e-4] * 3] * 3, "gyro_h": [0.01, 0.01, 0.02]}
+    cal = gyro_cal()
+    cal["quality"] = {"verdict": "good", "std_errors": dict(se)}
+    out = calfile.loads(calfile.dumps(calfile.validate(cal)))
+    check(out["quality"]["std_errors"]["gyro_h"] == [0.01, 0.01, 0.02], "std errors lost")
+    check("quality" not in calfile.board_copy(out) or "std_errors" not in calfile.board_copy(out)["quality"],
+          "std errors are host-only")
+    for key, bad, words in (("gyro_h", [0.01, -0.01, 0.0], "quality.std_errors.gyro_h has a negative"),
+                            ("gyro_T", [0.1, 0.1, 0.1], "quality.std_errors.gyro_T row 0 must have 3"),
+                            ("gyro_h", [0.1, 0.1], "quality.std_errors.gyro_h must be a list of 3")):
+        cal = gyro_cal()
+        cal["quality"] = {"std_errors": dict(se)}
+        cal["quality"]["std_errors"][key] = bad
+        _rejects(cal, words)
+    cal = example_cal()
+    cal["quality"] = {"std_errors": {"gyro_h": [0.01, 0.01, 0.01]}}
+    _rejects(cal, "quality.std_errors.gyro_h without a gyro entry")
+    cal["quality"] = {"std_errors": None}   # a fit without a covariance
+    calfile.validate(cal)

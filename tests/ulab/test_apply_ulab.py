@@ -1,7 +1,7 @@
 """ulab batch apply: same numbers as the per-sample pure path (runs under real ulab)."""
 
 from _mptest import SkipTest, assert_close, raises
-from _calfixtures import example_cal
+from _calfixtures import example_cal, gyro_cal
 from dipcal_model import calfile
 
 try:
@@ -44,4 +44,26 @@ def test_batch_accepts_ndarrays_and_checks_shapes():
         raise AssertionError(F.shape)
     e = raises(ValueError, c.apply_batch, ACC, MAG[:3])
     if "N x 3" not in str(e):
+        raise AssertionError(str(e))
+
+
+GYRO = [[1.2, -2.3, 0.7], [31.5, -15.0, 4.6], [-180.0, 95.0, 200.0], [0.0, 0.0, 0.0]]
+
+
+def test_rate_batch_matches_pure_rate():
+    _need_ulab()
+    from dipcal_device.apply import Calibrator
+    c = Calibrator(calfile.validate(gyro_cal()))
+    W = c.rate_batch(GYRO)
+    if W.shape != (4, 3):
+        raise AssertionError("shape %r" % (W.shape,))
+    for k in range(len(GYRO)):
+        w = c.rate(GYRO[k])
+        assert_close([W[k, i] for i in range(3)], list(w), 1e-4, "W row %d" % k)
+    assert_close([W[0, i] for i in range(3)], [0.0, 0.0, 0.0], 1e-5, "the bias reads as zero rate")
+    e = raises(ValueError, c.rate_batch, [[1.0, 2.0]])
+    if "N x 3" not in str(e):
+        raise AssertionError(str(e))
+    e = raises(ValueError, Calibrator(calfile.validate(example_cal())).rate_batch, GYRO)
+    if "no gyro entry" not in str(e):
         raise AssertionError(str(e))
