@@ -6,6 +6,8 @@
 // is a 3.3 V part: use a level shifter on a 5 V board).  Addresses 0x6B and 0x1E.
 // The heading is of the board's +x axis (the accelerometer's), clockwise from magnetic
 // north; #define DIPCAL_DECLINATION_DEG before the include for true north.
+// With a gyro calibration it also prints the calibrated angular rate w (accelerometer
+// axes, DIPCAL_GYRO_UNIT): the numbers an orientation filter (Madgwick, Mahony) takes.
 
 #include <Wire.h>
 #include "dipcal_calibration.h"
@@ -64,6 +66,20 @@ void loop()
     Serial.print(" f=");
     Serial.print(r.f_norm, 3);
     Serial.print(" b=");
-    Serial.println(r.b_norm, 3);
+    Serial.print(r.b_norm, 3);
+#if DIPCAL_HAS_GYRO
+    float gyro[3], w[3];
+    if (dipcal_lsm9ds1_read_gyro(wire_read, gyro) == 0) {
+        dipcal_apply_gyro(gyro, w);
+        Serial.print(" w=");
+        for (int i = 0; i < 3; i++) {
+            Serial.print(w[i], 2);
+            Serial.print(i < 2 ? "," : "");
+        }
+        Serial.print(" gyro_unit=");
+        Serial.print(DIPCAL_GYRO_UNIT);
+    }
+#endif
+    Serial.println();
     delay(100);  // about 10 Hz
 }

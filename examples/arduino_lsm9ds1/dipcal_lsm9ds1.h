@@ -9,6 +9,9 @@
  * The accelerometer runs at the calibration's data rate (DIPCAL_ACCEL_ODR_HZ) when it
  * records one, else 119 Hz.  All functions are static inline: any number of C files may
  * include it.  Include "dipcal_calibration.h" (from `dipcal export CALIB.json --to c`) first.
+ * With a gyro calibration (DIPCAL_HAS_GYRO) the gyroscope runs too, at the accelerometer's
+ * rate and the calibration's range (the chip then clocks both from the gyro's ODR, as dipcal's
+ * logger recorded them), and dipcal_lsm9ds1_read_gyro reads it in DIPCAL_GYRO_UNIT.
  */
 #ifndef DIPCAL_LSM9DS1_H
 #define DIPCAL_LSM9DS1_H
@@ -22,10 +25,18 @@
 #if !defined(DIPCAL_ACCEL_RANGE_G) || !defined(DIPCAL_MAG_RANGE_GAUSS)
 #error "this calibration does not record the LSM9DS1 ranges (DIPCAL_ACCEL_RANGE_G, DIPCAL_MAG_RANGE_GAUSS); re-fit a log recorded by dipcal"
 #endif
+#if defined(DIPCAL_HAS_GYRO) && DIPCAL_HAS_GYRO && (!defined(DIPCAL_GYRO_RANGE_DPS) || !defined(DIPCAL_GYRO_UNITS_PER_LSB))
+#error "this gyro calibration does not record the LSM9DS1 gyro range (DIPCAL_GYRO_RANGE_DPS); re-fit a log recorded by dipcal"
+#endif
+#ifndef DIPCAL_HAS_GYRO
+#define DIPCAL_HAS_GYRO 0   /* a header exported before the gyro existed */
+#endif
 
 #define DIPCAL_XG_ADDR 0x6B     /* 0x6A with SDO_AG low */
 #define DIPCAL_MAG_ADDR 0x1E    /* 0x1C with SDO_M low */
 #define DIPCAL_WHO_AM_I 0x0F
+#define DIPCAL_CTRL_REG1_G 0x10
+#define DIPCAL_OUT_X_L_G 0x18
 #define DIPCAL_CTRL_REG6_XL 0x20
 #define DIPCAL_CTRL_REG8 0x22
 #define DIPCAL_OUT_X_L_XL 0x28
@@ -61,6 +72,18 @@ static inline unsigned char dipcal_mag_fs_bits(void)
     }
 }
 
+#if DIPCAL_HAS_GYRO
+/* FS_G bits (CTRL_REG1_G bits 4:3) for the calibration's gyro range. */
+static inline unsigned char dipcal_gyro_fs_bits(void)
+{
+    switch (DIPCAL_GYRO_RANGE_DPS) {
+    case 500: return 1;
+    case 2000: return 3;
+    default: return 0;   /* 245 dps */
+    }
+}
+#endif
+
 /* ODR_XL bits (CTRL_REG6_XL bits 7:5): the calibration's accel data rate, else 119 Hz. */
 static inline unsigned char dipcal_accel_odr_bits(void)
 {
@@ -77,8 +100,8 @@ static inline unsigned char dipcal_accel_odr_bits(void)
 #endif
 }
 
-/* Check both WHO_AM_I and configure: accel at dipcal_accel_odr_bits(), mag 80 Hz ultra-high-performance,
- * continuous.  Returns 0, or -1 (no answer) / -2 (not an LSM9DS1). */
+/* Check both WHO_AM_I and configure: accel (and gyro, DIPCAL_HAS_GYRO) at dipcal_accel_odr_bits(),
+ * mag 80 Hz ultra-high-performance, continuous.  Returns 0, or -1 (no answer) / -2 (not an LSM9DS1). */
 static inline int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_fn rd)
 {
     unsigned char id = 0;
@@ -89,6 +112,11 @@ static inline int dipcal_lsm9ds1_begin(dipcal_i2c_write_fn wr, dipcal_i2c_read_f
     if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG8, 0x44) != 0) return -1;          /* BDU, IF_ADD_INC */
     if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG6_XL,
            (unsigned char)(((unsigned)dipcal_accel_odr_bits() << 5) | ((unsigned)dipcal_accel_fs_bits() << 3))) != 0) return -1;
+#if DIPCAL_HAS_GYRO
+    /* the 10 and 50 Hz accel codes are 14.9 and 59.5 Hz for the pair: the same code */
+    if (wr(DIPCAL_XG_ADDR, DIPCAL_CTRL_REG1_G,
+           (unsigned char)(((unsigned)dipcal_accel_odr_bits() << 5) | ((unsigned)dipcal_gyro_fs_bits() << 3))) != 0) return -1;
+#endif
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG1_M, (3u << 5) | (7u << 2)) != 0) return -1;  /* UHP, 80 Hz */
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG2_M, (unsigned char)(dipcal_mag_fs_bits() << 5)) != 0) return -1;
     if (wr(DIPCAL_MAG_ADDR, DIPCAL_CTRL_REG3_M, 0x00) != 0) return -1;      /* continuous */
@@ -114,6 +142,18 @@ static inline int dipcal_lsm9ds1_read(dipcal_i2c_read_fn rd, float accel[3], flo
     for (i = 0; i < 3; i++) mag[i] = dipcal_s16(buf + 2 * i) * DIPCAL_MAG_UNITS_PER_LSB;
     return 0;
 }
+
+#if DIPCAL_HAS_GYRO
+/* One gyro reading in DIPCAL_GYRO_UNIT (raw: calibrate it with dipcal_apply_gyro); 0 or -1. */
+static inline int dipcal_lsm9ds1_read_gyro(dipcal_i2c_read_fn rd, float gyro[3])
+{
+    unsigned char buf[6];
+    int i;
+    if (rd(DIPCAL_XG_ADDR, DIPCAL_OUT_X_L_G, buf, 6) != 0) return -1;
+    for (i = 0; i < 3; i++) gyro[i] = dipcal_s16(buf + 2 * i) * DIPCAL_GYRO_UNITS_PER_LSB;
+    return 0;
+}
+#endif
 
 /* The line the sketch prints, same fields as `dipcal live --json`. */
 typedef struct {

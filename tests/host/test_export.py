@@ -452,3 +452,213 @@ def test_fit_stores_disturbance_thresholds_from_the_residual_spread(fitted):
     from dipcal import export
     assert "#define DIPCAL_DISTURB_MAG_NORM 0.05f" in export.render(cal, "c").text
     assert "DISTURB_DIP_DEG = 3.0" in export.render(cal, "micropython").text
+
+
+# ------------------------------------------------------------------------------ gyro (issue 15)
+GYRO_T = [[1.0185, 0.0077, 0.0023], [0.0021, 1.0281, 0.0003], [-0.0088, 0.0039, 0.9955]]
+GYRO_H = [1.2, -2.3, 0.7]
+
+
+def with_gyro(d, cal, unit="dps", rng=500):
+    """The fitted calibration with a gyro entry (the fit does not make one yet), as cal_gyro.json."""
+    g = dict(cal, gyro={"T": GYRO_T, "h": GYRO_H}, units=dict(cal["units"], gyro=unit))
+    g["sensor"] = dict(cal["sensor"], gyro_range_dps=rng)
+    (d / "cal_gyro.json").write_text(calfile.dumps(calfile.validate(g)))
+    return calfile.loads((d / "cal_gyro.json").read_text(), "cal_gyro.json")
+
+
+def gyro_samples(n=N, seed=4, scale=250.0):
+    """Raw gyro readings anywhere in +-scale (dps), a few exactly the bias (zero rate)."""
+    rng = np.random.default_rng(seed)
+    yg = rng.uniform(-scale, scale, size=(n, 3))
+    yg[::50] = GYRO_H
+    return yg
+
+
+def gyro_reference(cal, yg):
+    """Calibrator.rate (the board's code) and the model solved independently: T w = y - h."""
+    c = Calibrator(cal)
+    W = np.array([list(c.rate(list(y))) for y in yg])
+    direct = np.linalg.solve(np.array(GYRO_T), (np.asarray(yg) - GYRO_H).T).T
+    assert np.abs(W - direct).max() < 1e-3 * max(1.0, np.abs(direct).max())
+    return W
+
+
+C_GYRO_DRIVER = r"""
+#include <stdio.h>
+#include "dipcal_calibration.h"
+int main(void)
+{
+#if DIPCAL_HAS_GYRO
+    float yg[3], w[3];
+    while (scanf("%f %f %f", &yg[0], &yg[1], &yg[2]) == 3) {
+        dipcal_apply_gyro(yg, w);
+        printf("%.9g %.9g %.9g\n", w[0], w[1], w[2]);
+    }
+    return 0;
+#else
+    printf("no gyro\n");
+    return 0;
+#endif
+}
+"""
+
+
+def _build_and_run(tmp_path, src, inp, extra=()):
+    (tmp_path / "main.c").write_text(src)
+    exe = tmp_path / "main"
+    r = subprocess.run(CC + list(extra) + ["-o", str(exe), "main.c", "-lm"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([str(exe)], input=inp, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    return r.stdout
+
+
+def test_c_header_apply_gyro_matches_the_calibrator(fitted, tmp_path):
+    _need_cc()
+    d, cal = fitted
+    gcal = with_gyro(d, cal)
+    out = export(d, "cal_gyro.json", "c", tmp_path / "dipcal_calibration.h")
+    assert "drops: quality record" in out and not [ln for ln in out.splitlines() if "drops" in ln and "gyro" in ln]
+    text = (tmp_path / "dipcal_calibration.h").read_text()
+    assert "void dipcal_apply_gyro(const float y_g[3], float w[3])" in text
+    assert '#define DIPCAL_HAS_GYRO 1' in text and '#define DIPCAL_GYRO_UNIT "dps"' in text
+    assert "#define DIPCAL_GYRO_RANGE_DPS 500" in text and "#define DIPCAL_GYRO_UNITS_PER_LSB 0.0175f" in text
+    yg = gyro_samples()
+    inp = "\n".join(" ".join("%.9g" % v for v in row) for row in yg) + "\n"
+    got = np.array([[float(v) for v in ln.split()] for ln in _build_and_run(tmp_path, C_GYRO_DRIVER, inp).split("\n")
+                    if ln.strip()])
+    assert got.shape == (N, 3)
+    W = gyro_reference(gcal, yg.astype(np.float32).astype(float))
+    assert np.abs(got - W).max() < 2e-4 * np.abs(W).max()
+    assert np.abs(got[::50]).max() < 1e-4        # the bias reads as zero rate
+    # a calibration without gyro: DIPCAL_HAS_GYRO 0 and no function to call by mistake
+    export(d, "cal.json", "c", tmp_path / "dipcal_calibration.h")
+    text = (tmp_path / "dipcal_calibration.h").read_text()
+    assert "#define DIPCAL_HAS_GYRO 0" in text and "#define DIPCAL_GYRO_UNIT" not in text
+    assert _build_and_run(tmp_path, C_GYRO_DRIVER, "").strip() == "no gyro"
+
+
+def test_c_header_in_rad_per_s(fitted, tmp_path):
+    _need_cc()
+    d, cal = fitted
+    with_gyro(d, cal, unit="rad/s", rng=2000)
+    export(d, "cal_gyro.json", "c", tmp_path / "dipcal_calibration.h")
+    text = (tmp_path / "dipcal_calibration.h").read_text()
+    assert '#define DIPCAL_GYRO_UNIT "rad/s"' in text
+    lsb = float(re.search(r"#define DIPCAL_GYRO_UNITS_PER_LSB (\S+)f", text).group(1))
+    assert lsb == pytest.approx(0.070 * np.pi / 180.0, rel=1e-9)
+
+
+GYRO_SHIM = SHIM.replace("int v[6], i;", "int v[9], i;\n    float g[3], w[3];").replace(
+    'printf("cfg %d %d %d\\n", xg[DIPCAL_CTRL_REG6_XL], mg[DIPCAL_CTRL_REG1_M], mg[DIPCAL_CTRL_REG2_M]);',
+    'printf("cfg %d %d %d %d\\n", xg[DIPCAL_CTRL_REG6_XL], mg[DIPCAL_CTRL_REG1_M], mg[DIPCAL_CTRL_REG2_M], '
+    'xg[DIPCAL_CTRL_REG1_G]);').replace(
+    'while (scanf("%d %d %d %d %d %d", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5]) == 6) {',
+    'while (scanf("%d %d %d %d %d %d %d %d %d", &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &v[6], &v[7], &v[8])'
+    ' == 9) {\n        for (i = 0; i < 3; i++) {\n            xg[0x18 + 2 * i] = (unsigned char)(v[6 + i] & 0xFF);\n'
+    '            xg[0x19 + 2 * i] = (unsigned char)((v[6 + i] >> 8) & 0xFF);\n        }').replace(
+    "        dipcal_compute(a, m, &r);\n",
+    "        dipcal_compute(a, m, &r);\n        if (dipcal_lsm9ds1_read_gyro(rd, g) != 0) return 4;\n"
+    "        dipcal_apply_gyro(g, w);\n        printf(\"%.9g %.9g %.9g \", w[0], w[1], w[2]);\n")
+
+
+def test_arduino_example_reads_and_calibrates_the_gyro(fitted, tmp_path):
+    """The sketch's LSM9DS1 code with a gyro calibration: the gyro is configured at the accel's rate and
+    the calibration's range, its counts are converted as dipcal's logger does and calibrated."""
+    _need_cc()
+    d, cal = fitted
+    gcal = with_gyro(d, cal)
+    export(d, "cal_gyro.json", "c", tmp_path / "dipcal_calibration.h")
+    ex = os.path.join(ROOT, "examples", "arduino_lsm9ds1")
+    sketch = open(os.path.join(ex, "arduino_lsm9ds1.ino")).read()
+    assert "dipcal_apply_gyro(gyro, w)" in sketch and "dipcal_lsm9ds1_read_gyro" in sketch
+    assert GYRO_SHIM.count("dipcal_apply_gyro") == 1 and "xg[0x18" in GYRO_SHIM
+    (tmp_path / "shim.c").write_text(GYRO_SHIM)
+    exe = tmp_path / "shim"
+    r = subprocess.run(CC + ["-I", ex, "-o", str(exe), "shim.c", "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    from dipcal_device import lsm9ds1reg as sensors
+    a_lsb, m_lsb, g_lsb = dict(sensors.ACCEL_FS)[4] * 1e-3, dict(sensors.MAG_FS)[8] * 1e-3, 17.5e-3
+    ya, ym = samples(cal, 500, seed=5)
+    yg = gyro_samples(500, seed=6, scale=480.0)
+    counts = [np.clip(np.round(y / lsb), -32768, 32767).astype(int) for y, lsb in ((ya, a_lsb), (ym, m_lsb),
+                                                                                    (yg, g_lsb))]
+    inp = "\n".join(" ".join(str(v) for v in row) for row in np.hstack(counts)) + "\n"
+    r = subprocess.run([str(exe)], input=inp, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    lines = r.stdout.strip().split("\n")
+    cfg = [int(v) for v in lines[0].split()[1:]]
+    assert cfg[3] >> 5 == cfg[0] >> 5 == 4      # gyro and accel at the calibration's 238 Hz
+    assert (cfg[3] >> 3) & 3 == 1                # CTRL_REG1_G FS = 500 dps
+    got = np.array([[float(v) for v in ln.split()] for ln in lines[1:]])
+    W = gyro_reference(gcal, counts[2] * g_lsb)
+    assert np.abs(got[:, 0:3] - W).max() < 2e-4 * np.abs(W).max()
+    F, _, _, _, _ = reference(gcal, counts[0] * a_lsb, counts[1] * m_lsb)
+    assert _rel_err(got[:, 3:6], F).max() < 1e-4   # and the rest still as before
+
+
+MP_GYRO_DRIVER = """
+import sys
+sys.path.insert(0, %(dir)r)
+import json
+import dipcal_cal as cal
+with open(%(inp)r) as fh:
+    rows = json.loads(fh.read())
+print(json.dumps([cal.HAS_GYRO, cal.GYRO_UNIT, cal.GYRO_UNITS_PER_LSB]))
+mine = [0.0, 0.0, 0.0]
+for r in rows:
+    w = cal.apply_gyro(r)
+    if cal.apply_gyro(r, mine) is not mine:
+        raise SystemExit("apply_gyro did not fill the list given")
+    print(json.dumps(list(w)))
+"""
+
+
+@pytest.mark.parametrize("form", ["py", "mpy"])
+def test_micropython_module_apply_gyro_matches_the_calibrator(fitted, tmp_path, form):
+    mp = _micropython()
+    d, cal = fitted
+    gcal = with_gyro(d, cal)
+    mod = tmp_path / "mod"
+    mod.mkdir()
+    export(d, "cal_gyro.json", "micropython", mod / "dipcal_cal.py")
+    assert "def apply_gyro(y_g, w=None):" in (mod / "dipcal_cal.py").read_text()
+    if form == "mpy":
+        r = subprocess.run([os.path.join(VBIN, "mpy-cross"), "dipcal_cal.py"], cwd=mod,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        os.remove(mod / "dipcal_cal.py")
+    yg = gyro_samples(seed=7)
+    (tmp_path / "in.json").write_text(json.dumps(yg.tolist()))
+    (tmp_path / "drv.py").write_text(MP_GYRO_DRIVER % {"dir": str(mod), "inp": str(tmp_path / "in.json")})
+    r = subprocess.run([mp, "-X", "heapsize=4M", str(tmp_path / "drv.py")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = [json.loads(ln) for ln in r.stdout.split("\n") if ln.strip()]
+    assert lines[0] == [True, "dps", pytest.approx(0.0175)]
+    got = np.array(lines[1:], float)
+    assert got.shape == (N, 3)
+    W = gyro_reference(gcal, yg)
+    assert np.abs(got - W).max() < 1e-6 * np.abs(W).max() + 2e-5   # W is float32 (array('f'))
+    # without a gyro entry the module has none, and says so
+    export(d, "cal.json", "micropython", mod / "dipcal_cal.py")
+    src = (mod / "dipcal_cal.py").read_text()
+    assert "HAS_GYRO = False" in src and "apply_gyro" not in src
+
+
+def test_mag_cal_export_says_it_drops_the_gyro(fitted, tmp_path):
+    d, cal = fitted
+    with_gyro(d, cal)
+    out = export(d, "cal_gyro.json", "mag_cal", tmp_path / "mag_cal.json")
+    drops = [ln for ln in out.splitlines() if "drops" in ln or "gyro" in ln]
+    assert any("gyro calibration" in ln and "mag_cal has no gyroscope" in ln for ln in drops), out
+    assert "gyro" not in (tmp_path / "mag_cal.json").read_text()
+    out = export(d, "cal.json", "mag_cal", tmp_path / "mag_cal.json")
+    assert "gyro" not in out
+    from dipcal import export as ex
+    for target in ("c", "micropython"):
+        e = ex.render(calfile.loads((d / "cal_gyro.json").read_text()), target)
+        assert not [x for x in e.dropped if "gyro" in x] and any("gyro T and h" in k for k in e.kept), e.dropped

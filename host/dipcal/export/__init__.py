@@ -4,9 +4,10 @@ Every target is generated from the same precomputed inverse model (``LinearForm`
 
     f = A (y_a - h_a)      specific force, accel axes, |f| = 1 at rest (points up)
     b = B (y_m - h_m)      field direction in accel axes, |b| = 1; B = R T_m^-1 (alignment folded in)
+    w = G (y_g - h_g)      angular rate in accel axes, in units.gyro; G = T_g^-1 (with a gyro entry)
 
-``A`` and ``B`` come from ``dipcal_model.model.coefficients``, the very numbers
-``dipcal_device.apply.Calibrator`` applies on the board.
+``A``, ``B`` and ``G`` come from ``dipcal_model.model.coefficients`` and
+``gyro_coefficients``, the very numbers ``dipcal_device.apply.Calibrator`` applies on the board.
 
 Example::
 
@@ -18,15 +19,17 @@ Example::
 """
 
 import importlib
+import math
 
 from dipcal_model import model
 
 # target -> (module, default file name, one-line description)
 TARGETS = {
     "c": ("dipcal.export.c_header", "dipcal_calibration.h",
-          "one C99 header: dipcal_apply, dipcal_heading_deg, dipcal_dip_deg, dipcal_pitch_roll_deg"),
+          "one C99 header: dipcal_apply, dipcal_heading_deg, dipcal_dip_deg, dipcal_pitch_roll_deg"
+          " (and dipcal_apply_gyro with a gyro entry)"),
     "micropython": ("dipcal.export.micropython", "dipcal_cal.py",
-                    "one self-contained MicroPython module (apply, heading_deg, dip_deg, pitch_roll_deg)"),
+                    "one self-contained MicroPython module (apply, heading_deg, dip_deg, pitch_roll_deg; apply_gyro)"),
     "mag_cal": ("dipcal.export.mag_cal", "mag_cal.json",
                 "the JSON that circuitpython-mag-cal's Calibration.from_dict loads"),
 }
@@ -47,7 +50,13 @@ class LinearForm:
         self.coefficients = c                                      # model's packed 24 floats
         self.h_a = [float(x) for x in cal["accel"]["h"]]
         self.h_m = [float(x) for x in cal["mag"]["h"]]
+        g = model.gyro_coefficients(cal)
+        # w = G y_g - g0 (None without a gyro entry)
+        self.gyro_coefficients = g
+        self.G = None if g is None else [[g[4 * r], g[4 * r + 1], g[4 * r + 2]] for r in range(3)]
+        self.h_g = None if g is None else [float(x) for x in cal["gyro"]["h"]]
         self.units = dict(cal["units"])
+        self.gyro_unit = self.units.get("gyro") if g is not None else None
         self.sensor = dict(cal.get("sensor") or {})
         self.inclination_deg = float(cal["inclination_deg"])
         self.gravity = cal.get("gravity")
@@ -60,13 +69,18 @@ class LinearForm:
         self.source = source
 
     def per_lsb(self):
-        """(accel units per count, mag units per count) from the LSM9DS1 datasheet table for
-        the recorded ranges, as ``dipcal_device.lsm9ds1reg`` converts them; None where unknown."""
+        """(accel, mag, gyro units per count) from the LSM9DS1 datasheet table for the
+        recorded ranges, as ``dipcal_device.lsm9ds1reg`` converts them; None where unknown
+        (gyro: also without a gyro entry)."""
         from dipcal_device import lsm9ds1reg as sensors
         out = []
         for unit, key, table, scale in (
                 (self.units["accel"], "accel_range_g", sensors.ACCEL_FS, {"g": 1e-3, "m/s2": 9.80665e-3}),
-                (self.units["mag"], "mag_range_gauss", sensors.MAG_FS, {"gauss": 1e-3, "uT": 0.1})):
+                (self.units["mag"], "mag_range_gauss", sensors.MAG_FS, {"gauss": 1e-3, "uT": 0.1}),
+                (self.gyro_unit, "gyro_range_dps", sensors.GYRO_FS, {"dps": 1e-3, "rad/s": math.pi / 180e3})):
+            if unit is None:
+                out.append(None)
+                continue
             if unit == "counts":
                 out.append(1.0)
                 continue
@@ -90,6 +104,9 @@ class LinearForm:
                  "f = A (y_a - h_a): specific force in accel axes, |f| = 1 at rest, points up",
                  "b = B (y_m - h_m): field direction in accel axes, |b| = 1 (alignment folded into B)",
                  "fitted dip %.3f deg (WMM sign: + when the field points down)" % self.inclination_deg]
+        if self.G is not None:
+            lines.insert(5, "w = G (y_g - h_g): angular rate in accel axes, in %s (G = T_g^-1; "
+                            "input in the same unit)" % self.gyro_unit)
         if self.verdict:
             lines.append("fit verdict: %s; predicted heading error %s deg" % (
                 self.verdict, "%.2f" % self.heading_error_deg if self.heading_error_deg is not None else "?"))
@@ -109,7 +126,8 @@ class Export:
 # What each top-level key of a calibration is, for the "drops" line.
 _KEY_TEXT = {"format": "format name", "version": "format version", "created": "created (when it was fitted)",
              "units": "units", "sensor": "sensor settings", "disturbance": "disturbance thresholds",
-             "gravity": "gravity magnitude", "field": "field magnitude", "inclination_deg": "fitted dip"}
+             "gravity": "gravity magnitude", "field": "field magnitude", "inclination_deg": "fitted dip",
+             "gyro": "gyro calibration (T, h)"}
 # The keys every target carries, as numbers: the model itself.
 MODEL_KEYS = ("accel", "mag", "R", "inclination_deg")
 
@@ -134,6 +152,13 @@ def dropped(cal, keys, sensor_keys=None):
         if extra:
             out.append("sensor settings %s" % ", ".join(extra))
     return out
+
+
+def kept(base, form):
+    """What a text target (C, MicroPython) carries: ``base`` and the optional parts it has."""
+    return base + [k for k, v in (("gravity magnitude", form.gravity), ("field magnitude", form.field),
+                                  ("disturbance thresholds", form.disturbance),
+                                  ("gyro T and h (as G = T_g^-1 and h_g), units.gyro", form.G)) if v]
 
 
 def render(cal, target, source="calibration", **options):

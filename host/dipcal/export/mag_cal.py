@@ -10,6 +10,8 @@ the mean of that diagonal (``field_avg`` then is the fitted field, ``field_std``
 mag_cal's gravity vector points down where dipcal's f points up: the accelerometer is done
 the same way with ``-A`` (normally ``axes = "-X-Y-Z"``).
 mag_cal reads azimuth of the device's +Y axis (dipcal: heading of +x, or any axis given).
+mag_cal has no gyroscope model: a calibration's ``gyro`` entry is dropped, and the drops
+line says so (use the C or MicroPython export for it).
 """
 
 from dipcal.export import Export, dropped
@@ -63,6 +65,9 @@ def render(form, cal):
            "format name and version: mag_cal files have none"]
     if form.disturbance:
         out.append("disturbance thresholds (mag_cal's check_field_strengths takes its own strictness)")
-    out += dropped(cal, ("format", "version", "units", "sensor", "disturbance", "gravity", "field"))
+    if "gyro" in cal:
+        out.append("gyro calibration (T, h, units.gyro): mag_cal has no gyroscope; use --to c or "
+                   "--to micropython for it")
+    out += dropped(cal, ("format", "version", "units", "sensor", "disturbance", "gravity", "field", "gyro"))
     out = [x + "; only its residual RMS goes into field_std" if x.startswith("quality record") else x for x in out]
     return Export("mag_cal", json.dumps(d, indent=1) + "\n", _KEPT, out)

@@ -1,14 +1,36 @@
 """``--to micropython``: one self-contained module for boards too small for dipcal_device.
 
 No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the same
-arithmetic as ``dipcal_model.model`` (so the numbers are the board package's).
+arithmetic as ``dipcal_model.model`` (so the numbers are the board package's); with a gyro
+entry also its 12 (``_G``) and ``apply_gyro``, the C header's ``dipcal_apply_gyro``.
 """
 
-from dipcal.export import Export, dropped, fmt
+from dipcal.export import Export, dropped, fmt, kept
 
 _KEPT = ["accel T and h, mag T and h, R (as A, A h_a, B, B h_m)", "fitted dip", "units", "sensor settings"]
-_KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance")
-_SENSOR = ("name", "accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
+_KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance", "gyro")
+_SENSOR = ("name", "accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz", "gyro_range_dps",
+           "gyro_odr_hz")
+_RANGES = ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz", "gyro_range_dps", "gyro_odr_hz")
+
+_GYRO = r'''
+_w = [0.0, 0.0, 0.0]
+
+
+def apply_gyro(y_g, w=None):
+    """Calibrated angular rate in accel axes, GYRO_UNIT in and out: w = G (y_g - h_g).
+    Fills and returns w (the module's own list unless you give yours)."""
+    c = _G
+    if w is None:
+        w = _w
+    x0 = y_g[0]
+    x1 = y_g[1]
+    x2 = y_g[2]
+    w[0] = c[0] * x0 + c[1] * x1 + c[2] * x2 - c[3]
+    w[1] = c[4] * x0 + c[5] * x1 + c[6] * x2 - c[7]
+    w[2] = c[8] * x0 + c[9] * x1 + c[10] * x2 - c[11]
+    return w
+'''
 
 _BODY = r'''
 import math
@@ -79,31 +101,44 @@ def norms(f, b):
 '''
 
 
+def _tuple(name, comment, c):
+    """``name = (...)``: the packed coefficients, one row of four per line."""
+    rows = "".join("    %s,\n" % ", ".join(fmt(x) for x in c[k:k + 4]) for k in range(0, len(c), 4))
+    return "# %s\n%s = (\n%s)\n" % (comment, name, rows)
+
+
 def _s(x):
     return repr(str(x))
 
 
 def render(form, cal, module="dipcal_cal"):
     s = form.sensor
-    acc_lsb, mag_lsb = form.per_lsb()
+    acc_lsb, mag_lsb, gyro_lsb = form.per_lsb()
     doc = ['"""dipcal calibration as a MicroPython module (`dipcal export --to micropython`); do not edit.', ""]
     doc += form.describe()
     doc += ["", "Example::", "",
             "    import %s as cal" % module,
             "    f, b = cal.apply(accel, mag)         # in ACCEL_UNIT, MAG_UNIT",
-            "    cal.heading_deg(f, b), cal.dip_deg(f, b), cal.pitch_roll_deg(f), cal.norms(f, b)",
-            '"""']
+            "    cal.heading_deg(f, b), cal.dip_deg(f, b), cal.pitch_roll_deg(f), cal.norms(f, b)"]
+    if form.G is not None:
+        doc.append("    w = cal.apply_gyro(gyro)             # in GYRO_UNIT (HAS_GYRO)")
+    doc.append('"""')
     out = ["\n".join(doc).replace("\\", "/") + "\n"]
     out.append("\nFORMAT = 'dipcal-calibration'\nVERSION = 1\n")
     out.append("SENSOR = %s\nACCEL_UNIT = %s\nMAG_UNIT = %s\n" % (
         _s(s.get("name", "unknown")), _s(form.units["accel"]), _s(form.units["mag"])))
-    for key in ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz"):
+    out.append("HAS_GYRO = %s\n" % (form.G is not None))
+    if form.G is not None:
+        out.append("GYRO_UNIT = %s\n" % _s(form.gyro_unit))
+    for key in _RANGES:
         if isinstance(s.get(key), (int, float)) and not isinstance(s.get(key), bool):
             out.append("%s = %r\n" % (key.upper(), s[key]))
     if acc_lsb is not None:
         out.append("ACCEL_UNITS_PER_LSB = %s  # raw count -> ACCEL_UNIT (datasheet)\n" % fmt(acc_lsb))
     if mag_lsb is not None:
         out.append("MAG_UNITS_PER_LSB = %s  # raw count -> MAG_UNIT\n" % fmt(mag_lsb))
+    if gyro_lsb is not None:
+        out.append("GYRO_UNITS_PER_LSB = %s  # raw count -> GYRO_UNIT\n" % fmt(gyro_lsb))
     out.append("INCLINATION_DEG = %s\n" % fmt(form.inclination_deg))
     if isinstance(form.gravity, (int, float)):
         out.append("GRAVITY = %s  # |f| = 1 is this much ACCEL_UNIT (fitted)\n" % fmt(form.gravity))
@@ -114,12 +149,11 @@ def render(form, cal, module="dipcal_cal"):
         out.append("# disturbance thresholds on | |f|-1 |, | |b|-1 |, |dip - INCLINATION_DEG|\n")
         out.append("DISTURB_ACCEL_NORM = %s\nDISTURB_MAG_NORM = %s\nDISTURB_DIP_DEG = %s\n" % (
             fmt(d["accel_norm"]), fmt(d["mag_norm"]), fmt(d["dip_deg"])))
-    c = form.coefficients
-    out.append("# rows of A | A h_a, then of B | B h_m (f = A y_a - A h_a, b = B y_m - B h_m)\n_C = (\n")
-    for k in range(0, 24, 4):
-        out.append("    %s,\n" % ", ".join(fmt(x) for x in c[k:k + 4]))
-    out.append(")\n")
+    out.append(_tuple("_C", "rows of A | A h_a, then of B | B h_m (f = A y_a - A h_a, b = B y_m - B h_m)",
+                      form.coefficients))
+    if form.G is not None:
+        out.append(_tuple("_G", "rows of G | G h_g (w = G y_g - G h_g, G = T_g^-1)", form.gyro_coefficients))
     out.append(_BODY)
-    kept = _KEPT + [k for k, v in (("gravity magnitude", form.gravity), ("field magnitude", form.field),
-                                    ("disturbance thresholds", form.disturbance)) if v]
-    return Export("micropython", "".join(out), kept, dropped(cal, _KEYS, _SENSOR))
+    if form.G is not None:
+        out.append(_GYRO)
+    return Export("micropython", "".join(out), kept(_KEPT, form), dropped(cal, _KEYS, _SENSOR))
