@@ -3,13 +3,17 @@
 Same line protocol as the logger (first word the tag)::
 
     INFO live hz=15 avg=4 inclination_deg=54.600 accel_norm=0.03 mag_norm=0.05 dip_deg=3.0 units=g,gauss
+         [gyro_raw_unit=dps] [gyro_unit=dps]
     LIVE t_ms=1234 heading_deg=123.45 pitch_deg=1.23 roll_deg=-0.45 dip_deg=54.61 fn=1.0002 bn=0.9987
-         flags=0 f=0.0215,-0.0079,0.9998 b=... ya=<raw accel> ym=<raw mag>      (one line)
+         flags=0 f=0.0215,-0.0079,0.9998 b=... ya=<raw accel> ym=<raw mag>
+         [yg=<raw gyro>] [w=<calibrated rate>]                                    (one line)
     ERROR <text>
     DONE reason=seconds|stopped|interrupted|error n=150
 
 ``heading_deg=-`` when the heading is undefined (+x vertical).  ``flags`` are
-``dipcal_device.disturb``'s (1 motion, 2 magnetic).  Each update is the mean of ``avg``
+``dipcal_device.disturb``'s (1 motion, 2 magnetic).  ``yg`` (and ``gyro_raw_unit``)
+when the sensor has a gyro; ``w``, the calibrated angular rate in accel axes (and
+``gyro_unit``, the calibration's ``units.gyro``) when the calibration has a gyro entry.  Each update is the mean of ``avg``
 raw samples spread over the period.  ``q`` + Enter on the console, or Ctrl-C, stops it.
 
 Example::
@@ -55,8 +59,16 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
         ds = cal.disturbance()
         lim = ds.limits
         u = cal.cal["units"]
-        print("INFO live hz=%d avg=%d inclination_deg=%.3f accel_norm=%s mag_norm=%s dip_deg=%s units=%s,%s"
-              % (hz, avg, cal.inclination_deg, lim[0], lim[1], lim[2], u["accel"], u["mag"]))
+        has_g = getattr(sensor, "has_gyro", True)
+        cal_g = cal.has_gyro() and has_g
+        extra = ""
+        if has_g:
+            meta = getattr(sensor, "meta", None) or {}
+            extra += " gyro_raw_unit=%s" % meta.get("gyro_unit", "dps")
+        if cal_g:
+            extra += " gyro_unit=%s" % cal.gyro_unit
+        print("INFO live hz=%d avg=%d inclination_deg=%.3f accel_norm=%s mag_norm=%s dip_deg=%s units=%s,%s%s"
+              % (hz, avg, cal.inclination_deg, lim[0], lim[1], lim[2], u["accel"], u["mag"], extra))
         con = None
         if console:
             from dipcal_device.shims import StdinCommands  # the logger's non-blocking console
@@ -66,6 +78,7 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
         buf = [0.0] * 9
         ya = [0.0, 0.0, 0.0]
         ym = [0.0, 0.0, 0.0]
+        yg = [0.0, 0.0, 0.0]
         from dipcal_device.shims import Clock  # the logger's clock (MicroPython, CircuitPython, CPython)
         clock = Clock()
         ticks = clock.ticks_ms
@@ -78,17 +91,20 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
             for i in range(3):
                 ya[i] = 0.0
                 ym[i] = 0.0
+                yg[i] = 0.0
             t_mid = diff(ticks(), t0) + (avg - 1) * step // 2
             for k in range(avg):
                 sensor.read(buf)
                 for i in range(3):
                     ya[i] += buf[i]
                     ym[i] += buf[3 + i]
+                    yg[i] += buf[6 + i]
                 if k < avg - 1:
                     sleep_ms(step)
             for i in range(3):
                 ya[i] /= avg
                 ym[i] /= avg
+                yg[i] /= avg
             f, b = cal.apply(ya, ym)
             try:
                 h = heading_text(cal.heading_deg())
@@ -96,10 +112,15 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
                 h = "-"
             p, r = cal.pitch_roll_deg()
             ds.check(f, b)
+            g = ""
+            if has_g:
+                g = " yg=" + _v(yg)
+                if cal_g:
+                    g += " w=" + _v(cal.rate(yg))
             print("LIVE t_ms=%d heading_deg=%s pitch_deg=%.2f roll_deg=%.2f dip_deg=%.2f fn=%.4f bn=%.4f "
-                  "flags=%d f=%s b=%s ya=%s ym=%s"
+                  "flags=%d f=%s b=%s ya=%s ym=%s%s"
                   % (t_mid, h, p, r, cal.dip_deg(), ds.accel_err + 1.0, ds.mag_err + 1.0, ds.flags,
-                     _v(f), _v(b), _v(ya), _v(ym)))
+                     _v(f), _v(b), _v(ya), _v(ym), g))
             n += 1
             if con is not None and con.read_char() in ("q", "Q"):
                 reason = "stopped"

@@ -4,7 +4,8 @@ The board runs ``dipcal_device.live.run`` (LIVE lines on its console, see that m
 ``stream`` reads them over mpremote's serial transport, as ``dipcal record`` reads the
 logger, and hands each update (a dict) to the views: ``TerminalView`` (in place),
 ``JsonView`` (one JSON object per line) and ``web.LiveServer`` (Server-Sent Events to the
-page in ``page/``).
+page in ``page/``).  With a gyro on the board each update also carries the heading
+integrated from the gyro alone, calibrated and raw (``dipcal.live.gyro``).
 
 Example::
 
@@ -39,7 +40,12 @@ def parse_line(line):
                     "pitch_deg": float(kv["pitch_deg"]), "roll_deg": float(kv["roll_deg"]),
                     "dip_deg": float(kv["dip_deg"]), "f_norm": float(kv["fn"]), "b_norm": float(kv["bn"]),
                     "f": _vec(kv["f"]), "b": _vec(kv["b"]), "accel_raw": _vec(kv["ya"]), "mag_raw": _vec(kv["ym"]),
-                    "disturbed": flags != 0, "disturbance": FLAG_NAMES[flags & 3], "flags": flags}
+                    "disturbed": flags != 0, "disturbance": FLAG_NAMES[flags & 3], "flags": flags,
+                    # the gyro: raw when the sensor has one, calibrated with a gyro calibration
+                    "gyro_raw": _vec(kv["yg"]) if "yg" in kv else None,
+                    "w": _vec(kv["w"]) if "w" in kv else None,
+                    # filled by the stream from the rates (dipcal.live.gyro)
+                    "gyro_heading_deg": None, "gyro_raw_heading_deg": None}
         except (KeyError, ValueError, IndexError):
             return None
     if tag in ("INFO", "DONE"):
@@ -68,8 +74,13 @@ class TerminalView:
         exp = self.info.get("inclination_deg")
         dip = "dip %5.1f" % u["dip_deg"] + (" (fit %.1f)" % float(exp) if exp else "")
         flag = u["disturbance"].upper() if u["disturbed"] else "ok"
-        return ("heading %s deg  pitch %+5.1f  roll %+6.1f  %s  |f| %.3f  |b| %.3f  %s"
-                % (h, u["pitch_deg"], u["roll_deg"], dip, u["f_norm"], u["b_norm"], flag))
+        gyro = ""
+        if u.get("gyro_heading_deg") is not None:
+            gyro += "  gyro %5.1f" % (round(u["gyro_heading_deg"], 1) % 360.0)
+        if u.get("gyro_raw_heading_deg") is not None:
+            gyro += "  raw gyro %5.1f" % (round(u["gyro_raw_heading_deg"], 1) % 360.0)
+        return ("heading %s deg%s  pitch %+5.1f  roll %+6.1f  %s  |f| %.3f  |b| %.3f  %s"
+                % (h, gyro, u["pitch_deg"], u["roll_deg"], dip, u["f_norm"], u["b_norm"], flag))
 
     def update(self, u):
         text = self.format(u)
@@ -125,6 +136,7 @@ class _Feed:
         self.done = None
         self.errors = []
         self.info = {}
+        self.gyro = []   # (update key, GyroHeading) for the rates the INFO line announces
 
     def __call__(self, data):
         self.partial += data
@@ -141,12 +153,18 @@ class _Feed:
             return
         if isinstance(p, dict):
             self.n += 1
+            for key, g in self.gyro:
+                p[key] = g.step(p)
             for v in self.views:
                 v.update(p)
             return
         tag, fields, text = p
         if tag == "INFO" and text.startswith("live "):
             self.info = fields
+            from dipcal.live.gyro import RAD_PER, GyroHeading
+            self.gyro = [(key, GyroHeading(rate, fields[unit])) for key, rate, unit in (
+                ("gyro_heading_deg", "w", "gyro_unit"), ("gyro_raw_heading_deg", "gyro_raw", "gyro_raw_unit"))
+                if fields.get(unit) in RAD_PER]
             for v in self.views:
                 v.on_info(fields)
         elif tag == "DONE":

@@ -34,6 +34,11 @@
     $("t_ms").textContent = u.t_ms;
     $("heading").textContent = u.heading_deg === null ? "---" : headingText(u.heading_deg);
     if (u.heading_deg !== null) $("rose").setAttribute("transform", "rotate(" + (-u.heading_deg) + ")");
+    if (u.gyro_heading_deg != null || u.gyro_raw_heading_deg != null) {
+      $("gyrobox").hidden = false;
+      $("gyro_heading").textContent = u.gyro_heading_deg == null ? "-" : headingText(u.gyro_heading_deg);
+      $("gyro_raw_heading").textContent = u.gyro_raw_heading_deg == null ? "-" : headingText(u.gyro_raw_heading_deg);
+    }
     $("pitch").textContent = fix(u.pitch_deg, 1);
     $("roll").textContent = fix(u.roll_deg, 1);
     // horizon: the ground line moves down when the nose goes up, and turns against the roll
