@@ -107,6 +107,9 @@ class _Keep:
     def message(self, text):
         pass
 
+    def end(self):
+        pass
+
 
 def test_feed_adds_the_gyro_headings_the_info_line_announces():
     u = parse_line(_line(100, 10.0, " yg=1.2000,-2.3000,0.7000 w=0.0000,0.0000,-10.0000"))
@@ -243,3 +246,46 @@ def test_board_copy_of_a_gyro_calibration_fits_the_board_limit():
     b = calfile.board_copy(calfile.validate(gyro_cal()))
     text = calfile.dumps(calfile.validate(b))
     assert '"gyro"' in text and len(text) < calfile.BOARD_MAX_BYTES
+
+
+# ------------------------------------------------------------------------------ on the simulated board
+def _gyro_truth(truth):
+    """The simulated chip's gyro as a calibration entry: the truth file's when it has one, else the
+    simulator's model today (rate + bias, in the accelerometer's axes)."""
+    if truth.get("gyro"):
+        return {"T": truth["gyro"]["T"], "h": truth["gyro"]["h"]}
+    from dipcal.simboard.sensor import sim_lsm9ds1
+    return {"T": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "h": list(sim_lsm9ds1.EXAMPLE["gyro"]["bias"])}
+
+
+def test_live_on_the_simulated_board_gyro_heading_stays_raw_drifts(tmp_path):
+    """The demo's board, calibrated as `dipcal live --sim` does it, with the gyro's truth added to
+    its calibration; the scripted hand tours its poses: the calibrated gyro heading stays with
+    the truth at every hold, the raw one drifts away with the bias."""
+    from dipcal.live import sim, simhand, stream
+    truth, cal_path = sim.calibrate(str(tmp_path), seed=2026, say=lambda *a: None)
+    cal = calfile.loads(open(cal_path).read(), cal_path)
+    cal["gyro"] = _gyro_truth(truth)
+    cal["units"]["gyro"] = "dps"
+    flash = os.path.join(str(tmp_path), "board-flash", "calibration.json")
+    assert os.path.exists(flash)
+    with open(flash, "w") as fh:          # what `dipcal push` would leave there
+        fh.write(calfile.dumps(calfile.board_copy(calfile.validate(cal))))
+    keep = _Keep()
+    with sim.LiveBoard(str(tmp_path), truth, seed=2026) as board:
+        stream(board.port, [keep], seconds=40)
+    assert keep.info.get("gyro_unit") == "dps" and keep.info.get("gyro_raw_unit") == "dps", keep.info
+    ups = keep.updates
+    assert len(ups) > 300 and all(u["w"] is not None for u in ups)
+    errs, raw_errs = [], []
+    for u in ups:
+        t = simhand.truth_at(u["t_ms"], **board.live)
+        if t is None or t[3] is not None:
+            continue
+        errs.append(_ang(u["gyro_heading_deg"], t[0]))
+        raw_errs.append(_ang(u["gyro_raw_heading_deg"], t[0]))
+    print("gyro heading error at holds: calibrated max %.2f deg, raw max %.2f deg (%d updates)"
+          % (max(errs), max(raw_errs), len(errs)))
+    assert len(errs) > 150
+    assert max(errs) < 3.0
+    assert max(raw_errs) > max(5.0, 5 * max(errs))   # the bias about the vertical, unremoved
