@@ -289,3 +289,21 @@ def test_live_on_the_simulated_board_gyro_heading_stays_raw_drifts(tmp_path):
     assert len(errs) > 150
     assert max(errs) < 3.0
     assert max(raw_errs) > max(5.0, 5 * max(errs))   # the bias about the vertical, unremoved
+
+
+def test_the_formats_page_gyro_example_loads_and_applies():
+    """docs/formats.md's gyro fragment, merged into its calibration example, is a valid file whose
+    board gives the rate T_g^-1 (y_g - h_g)."""
+    import re
+    text = open(os.path.join(ROOT, "docs", "formats.md"), encoding="utf-8").read()
+    blocks = re.findall(r"```json\n(.*?)```", text, re.S)
+    base = json.loads([b for b in blocks if '"dipcal-calibration"' in b][0])
+    frag = json.loads([b for b in blocks if '"gyro"' in b and '"dipcal-calibration"' not in b][0])
+    cal = dict(base, units=frag["units"], gyro=frag["gyro"])
+    cal["quality"] = dict(base["quality"], **frag["quality"])
+    cal = calfile.loads(calfile.dumps(cal), "formats.md")
+    assert cal["gyro"]["T"] == GYRO_T and cal["gyro"]["h"] == GYRO_H
+    from dipcal_device.apply import Calibrator
+    c = Calibrator(calfile.board_copy(cal))
+    y = [10.0, 20.0, -30.0]
+    assert np.allclose(list(c.rate(y)), np.linalg.solve(np.array(GYRO_T), np.subtract(y, GYRO_H)), atol=1e-4)
