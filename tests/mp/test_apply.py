@@ -47,22 +47,31 @@ def _float_bytes():
     return (gc.mem_alloc() - a0) / 4
 
 
-def test_apply_heap_per_sample_is_only_float_results():
-    # Pure path: 3 rows x (3 products + 3 sums) floats per sensor = 36 float results,
-    # nothing else (no lists, tuples or bound methods).
-    c = Calibrator(calfile.validate(example_cal()))
-    ya, ym = SAMPLES[0]
-    c.apply(ya, ym)
+def _heap_per_call(fn, *args):
+    """(heap bytes one fn(*args) allocates, bytes of one float), averaged over 20 calls after a
+    first; None under CPython (no heap counter: the MicroPython run checks this)."""
+    fn(*args)
     if not hasattr(gc, "mem_alloc"):
-        return  # CPython has no heap counter; the MicroPython run checks this
+        return None
     per_float = _float_bytes()
     gc.collect()
     gc.disable()
     a0 = gc.mem_alloc()
     for _ in range(20):
-        c.apply(ya, ym)
+        fn(*args)
     per = (gc.mem_alloc() - a0) / 20
     gc.enable()
+    return per, per_float
+
+
+def test_apply_heap_per_sample_is_only_float_results():
+    # Pure path: 3 rows x (3 products + 3 sums) floats per sensor = 36 float results,
+    # nothing else (no lists, tuples or bound methods).
+    c = Calibrator(calfile.validate(example_cal()))
+    m = _heap_per_call(c.apply, *SAMPLES[0])
+    if m is None:
+        return
+    per, per_float = m
     if per > 36 * per_float:
         raise AssertionError("apply allocates %d bytes per sample, more than 36 floats of %d bytes"
                              % (per, per_float))
@@ -116,18 +125,10 @@ def test_rate_without_gyro_says_so():
 def test_rate_heap_per_sample_is_only_float_results():
     # 3 rows x (3 products + 3 sums) = 18 float results, nothing else
     c = Calibrator(calfile.validate(gyro_cal()))
-    yg = _forward(RATES_DPS[1])
-    c.rate(yg)
-    if not hasattr(gc, "mem_alloc"):
-        return  # CPython has no heap counter; the MicroPython run checks this
-    per_float = _float_bytes()
-    gc.collect()
-    gc.disable()
-    a0 = gc.mem_alloc()
-    for _ in range(20):
-        c.rate(yg)
-    per = (gc.mem_alloc() - a0) / 20
-    gc.enable()
+    m = _heap_per_call(c.rate, _forward(RATES_DPS[1]))
+    if m is None:
+        return
+    per, per_float = m
     check(per <= 18 * per_float, "rate allocates %d bytes per sample, more than 18 floats of %d bytes"
           % (per, per_float))
     check(per_float == 0 or per > 0, "the heap counter saw nothing: the check measured nothing")

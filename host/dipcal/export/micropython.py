@@ -1,11 +1,15 @@
 """``--to micropython``: one self-contained module for boards too small for dipcal_device.
 
 No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the same
-arithmetic as ``dipcal_model.model`` (so the numbers are the board package's); with a gyro
+arithmetic as ``dipcal_model.model`` (its ``affine3`` is written into the module, so the
+numbers are the board package's); with a gyro
 entry also its 12 (``_G``) and ``apply_gyro``, the C header's ``dipcal_apply_gyro``.
 """
 
+import inspect
+
 from dipcal.export import Export, dropped, fmt, kept
+from dipcal_model import model
 
 _KEPT = ["accel T and h, mag T and h, R (as A, A h_a, B, B h_m)", "fitted dip", "units", "sensor settings"]
 _KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance", "gyro")
@@ -20,16 +24,7 @@ _w = [0.0, 0.0, 0.0]
 def apply_gyro(y_g, w=None):
     """Calibrated angular rate in accel axes, GYRO_UNIT in and out: w = G (y_g - h_g).
     Fills and returns w (the module's own list unless you give yours)."""
-    c = _G
-    if w is None:
-        w = _w
-    x0 = y_g[0]
-    x1 = y_g[1]
-    x2 = y_g[2]
-    w[0] = c[0] * x0 + c[1] * x1 + c[2] * x2 - c[3]
-    w[1] = c[4] * x0 + c[5] * x1 + c[6] * x2 - c[7]
-    w[2] = c[8] * x0 + c[9] * x1 + c[10] * x2 - c[11]
-    return w
+    return affine3(_G, 0, y_g, _w if w is None else w)
 '''
 
 _BODY = r'''
@@ -40,27 +35,13 @@ _f = [0.0, 0.0, 1.0]
 _b = [1.0, 0.0, 0.0]
 
 
+%(affine3)s
+
+
 def apply(y_a, y_m, f=None, b=None):
     """Calibrate one sample: f = A (y_a - h_a), b = B (y_m - h_m). Fills and returns (f, b)
     (the module's own two lists unless you give yours)."""
-    c = _C
-    if f is None:
-        f = _f
-    if b is None:
-        b = _b
-    x0 = y_a[0]
-    x1 = y_a[1]
-    x2 = y_a[2]
-    f[0] = c[0] * x0 + c[1] * x1 + c[2] * x2 - c[3]
-    f[1] = c[4] * x0 + c[5] * x1 + c[6] * x2 - c[7]
-    f[2] = c[8] * x0 + c[9] * x1 + c[10] * x2 - c[11]
-    x0 = y_m[0]
-    x1 = y_m[1]
-    x2 = y_m[2]
-    b[0] = c[12] * x0 + c[13] * x1 + c[14] * x2 - c[15]
-    b[1] = c[16] * x0 + c[17] * x1 + c[18] * x2 - c[19]
-    b[2] = c[20] * x0 + c[21] * x1 + c[22] * x2 - c[23]
-    return f, b
+    return affine3(_C, 0, y_a, _f if f is None else f), affine3(_C, 12, y_m, _b if b is None else b)
 
 
 def heading_deg(f, b, declination_deg=0.0):
@@ -153,7 +134,8 @@ def render(form, cal, module="dipcal_cal"):
                       form.coefficients))
     if form.G is not None:
         out.append(_tuple("_G", "rows of G | G h_g (w = G y_g - G h_g, G = T_g^-1)", form.gyro_coefficients))
-    out.append(_BODY)
+    # the board's own affine product (dipcal_model.model.affine3), written into the module
+    out.append(_BODY.replace("%(affine3)s", inspect.getsource(model.affine3).rstrip("\n")))
     if form.G is not None:
         out.append(_GYRO)
     return Export("micropython", "".join(out), kept(_KEPT, form), dropped(cal, _KEYS, _SENSOR))
