@@ -259,20 +259,23 @@ def _gyro_truth(truth):
 
 
 def test_live_on_the_simulated_board_gyro_heading_stays_raw_drifts(tmp_path):
-    """The demo's board, calibrated as `dipcal live --sim` does it, with the gyro's truth added to
-    its calibration; the scripted hand tours its poses: the calibrated gyro heading stays with
+    """The demo's board, calibrated as `dipcal live --sim` does it, then `dipcal push` of its
+    calibration with the gyro's truth added; the scripted hand tours its poses: the calibrated gyro heading stays with
     the truth at every hold, the raw one drifts away with the bias."""
     from dipcal.live import sim, simhand, stream
     truth, cal_path = sim.calibrate(str(tmp_path), seed=2026, say=lambda *a: None)
     cal = calfile.loads(open(cal_path).read(), cal_path)
     cal["gyro"] = _gyro_truth(truth)
     cal["units"]["gyro"] = "dps"
-    flash = os.path.join(str(tmp_path), "board-flash", "calibration.json")
-    assert os.path.exists(flash)
-    with open(flash, "w") as fh:          # what `dipcal push` would leave there
-        fh.write(calfile.dumps(calfile.board_copy(calfile.validate(cal))))
+    (tmp_path / "cal_gyro.json").write_text(calfile.dumps(calfile.validate(cal)))
+    from conftest import run_dipcal
     keep = _Keep()
     with sim.LiveBoard(str(tmp_path), truth, seed=2026) as board:
+        r = run_dipcal("push", tmp_path / "cal_gyro.json", "--port", board.port, "--no-check", timeout=120)
+        assert r.returncode == 0, r.stdout + r.stderr
+        with open(os.path.join(str(tmp_path), "board-flash", "calibration.json")) as fh:
+            stored = json.load(fh)               # the board copy keeps the gyro
+        assert stored["gyro"] == cal["gyro"] and stored["units"]["gyro"] == "dps"
         stream(board.port, [keep], seconds=40)
     assert keep.info.get("gyro_unit") == "dps" and keep.info.get("gyro_raw_unit") == "dps", keep.info
     ups = keep.updates
@@ -307,3 +310,19 @@ def test_the_formats_page_gyro_example_loads_and_applies():
     c = Calibrator(calfile.board_copy(cal))
     y = [10.0, 20.0, -30.0]
     assert np.allclose(list(c.rate(y)), np.linalg.solve(np.array(GYRO_T), np.subtract(y, GYRO_H)), atol=1e-4)
+
+
+def test_check_file_shows_the_gyro(tmp_path):
+    from conftest import run_dipcal
+    (tmp_path / "g.json").write_text(calfile.dumps(calfile.validate(gyro_cal())))
+    (tmp_path / "n.json").write_text(calfile.dumps(calfile.validate(example_cal())))
+    r = run_dipcal("check-file", tmp_path / "g.json", tmp_path / "n.json")
+    assert r.returncode == 0, r.stderr
+    det = float(np.linalg.det(GYRO_T))
+    assert "  gyro:  det T %.4g, bias |h| %.4g dps" % (det, np.linalg.norm(GYRO_H)) in r.stdout, r.stdout
+    assert r.stdout.count("gyro:") == 1
+    bad = gyro_cal()
+    bad["units"]["gyro"] = "deg/s"
+    (tmp_path / "b.json").write_text(json.dumps(bad))
+    r = run_dipcal("check-file", tmp_path / "b.json")
+    assert r.returncode != 0 and "units.gyro is 'deg/s'" in r.stderr and len(r.stderr.strip().splitlines()) == 1

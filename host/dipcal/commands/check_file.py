@@ -31,6 +31,12 @@ def _summary_calibration(path, cal):
                                                      math.sqrt(sum(x * x for x in cal["mag"]["h"]))))
     lines.append("  R: %.2f deg from identity; inclination %.3f deg"
                  % (rotation_angle_deg(cal["R"]), cal["inclination_deg"]))
+    g = cal.get("gyro")
+    if g:
+        dg = det3(g["T"])
+        lines.append("  gyro:  det T %.4g%s, bias |h| %.4g %s" % (dg, " (reflected axes)" if dg < 0 else "",
+                                                                math.sqrt(sum(x * x for x in g["h"])),
+                                                                cal["units"]["gyro"]))
     sensor = cal.get("sensor")
     if sensor:
         lines.append("  sensor: " + ", ".join("%s=%s" % (k, sensor[k]) for k in sorted(sensor)))
