@@ -13,8 +13,8 @@ Same line protocol as the logger (first word the tag)::
 ``heading_deg=-`` when the heading is undefined (+x vertical).  ``flags`` are
 ``dipcal_device.disturb``'s (1 motion, 2 magnetic).  ``yg`` (and ``gyro_raw_unit``)
 when the sensor has a gyro; ``w``, the calibrated angular rate in accel axes (and
-``gyro_unit``, the calibration's ``units.gyro``) when the calibration has a gyro entry.  Each update is the mean of ``avg``
-raw samples spread over the period.  ``q`` + Enter on the console, or Ctrl-C, stops it.
+``gyro_unit``, the calibration's ``units.gyro``) when the calibration has a gyro entry.
+Each update is the mean of ``avg`` raw samples spread over the period.  ``q`` + Enter on the console, or Ctrl-C, stops it.
 
 Example::
 

@@ -335,6 +335,12 @@ def test_gyro_round_trips_and_the_board_copy_keeps_it():
     check(b["gyro"] == {"T": GYRO_T, "h": GYRO_H}, "board copy: %r" % b.get("gyro"))
     check(b["units"]["gyro"] == "dps", "board copy lost units.gyro")
     calfile.validate(b, "board")  # the board copy is itself a valid calibration
+    cal = gyro_cal()
+    del cal["units"]["gyro"]
+    cal["gyro"]["unit"] = "dps"
+    before = calfile.dumps(copy_cal(cal))
+    calfile.validate(cal)
+    check(calfile.dumps(cal) == before, "validate changed its input")
     check(calfile.validate(gyro_cal("rad/s"))["units"]["gyro"] == "rad/s", "rad/s refused")
 
 
