@@ -258,40 +258,117 @@ def _gyro_truth(truth):
     return {"T": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "h": list(sim_lsm9ds1.EXAMPLE["gyro"]["bias"])}
 
 
-def test_live_on_the_simulated_board_gyro_heading_stays_raw_drifts(tmp_path):
-    """The demo's board, calibrated as `dipcal live --sim` does it, then `dipcal push` of its
-    calibration with the gyro's truth added; the scripted hand tours its poses: the calibrated gyro heading stays with
-    the truth at every hold, the raw one drifts away with the bias."""
-    from dipcal.live import sim, simhand, stream
-    truth, cal_path = sim.calibrate(str(tmp_path), seed=2026, say=lambda *a: None)
+@pytest.fixture(scope="module")
+def gyro_board(tmp_path_factory):
+    """The demo's simulated board, calibrated as `dipcal live --sim` does it, and that calibration
+    with the gyro's truth added (cal_gyro.json, for `dipcal push`)."""
+    from dipcal.live import sim
+    folder = tmp_path_factory.mktemp("gyro_board")
+    truth, cal_path = sim.calibrate(str(folder), seed=2026, say=lambda *a: None)
     cal = calfile.loads(open(cal_path).read(), cal_path)
     cal["gyro"] = _gyro_truth(truth)
     cal["units"]["gyro"] = "dps"
-    (tmp_path / "cal_gyro.json").write_text(calfile.dumps(calfile.validate(cal)))
+    (folder / "cal_gyro.json").write_text(calfile.dumps(calfile.validate(cal)))
+    return folder, truth, cal
+
+
+def _push_gyro(folder, board, cal):
     from conftest import run_dipcal
+    r = run_dipcal("push", folder / "cal_gyro.json", "--port", board.port, "--no-check", timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with open(os.path.join(str(folder), "board-flash", "calibration.json")) as fh:
+        stored = json.load(fh)               # the board copy keeps the gyro
+    assert stored["gyro"] == cal["gyro"] and stored["units"]["gyro"] == "dps"
+
+
+def _hold_errors(pairs, live):
+    """|heading - truth| at the (t_ms, heading) pairs inside the clean holds of the tour."""
+    from dipcal.live import simhand
+    out = []
+    for t_ms, h in pairs:
+        t = simhand.truth_at(t_ms, **live)
+        if t is not None and t[3] is None and h is not None:
+            out.append(_ang(h, t[0]))
+    return out
+
+
+def test_live_on_the_simulated_board_gyro_heading_stays_raw_drifts(gyro_board):
+    """`dipcal push` of the calibration with the gyro's truth, then the scripted hand tours its
+    poses: the calibrated gyro heading stays with the truth at every hold, the raw one drifts
+    away with the bias."""
+    from dipcal.live import sim, stream
+    folder, truth, cal = gyro_board
     keep = _Keep()
-    with sim.LiveBoard(str(tmp_path), truth, seed=2026) as board:
-        r = run_dipcal("push", tmp_path / "cal_gyro.json", "--port", board.port, "--no-check", timeout=120)
-        assert r.returncode == 0, r.stdout + r.stderr
-        with open(os.path.join(str(tmp_path), "board-flash", "calibration.json")) as fh:
-            stored = json.load(fh)               # the board copy keeps the gyro
-        assert stored["gyro"] == cal["gyro"] and stored["units"]["gyro"] == "dps"
+    with sim.LiveBoard(str(folder), truth, seed=2026) as board:
+        _push_gyro(folder, board, cal)
         stream(board.port, [keep], seconds=40)
     assert keep.info.get("gyro_unit") == "dps" and keep.info.get("gyro_raw_unit") == "dps", keep.info
     ups = keep.updates
     assert len(ups) > 300 and all(u["w"] is not None for u in ups)
-    errs, raw_errs = [], []
-    for u in ups:
-        t = simhand.truth_at(u["t_ms"], **board.live)
-        if t is None or t[3] is not None:
-            continue
-        errs.append(_ang(u["gyro_heading_deg"], t[0]))
-        raw_errs.append(_ang(u["gyro_raw_heading_deg"], t[0]))
+    errs = _hold_errors([(u["t_ms"], u["gyro_heading_deg"]) for u in ups], board.live)
+    raw_errs = _hold_errors([(u["t_ms"], u["gyro_raw_heading_deg"]) for u in ups], board.live)
     print("gyro heading error at holds: calibrated max %.2f deg, raw max %.2f deg (%d updates)"
           % (max(errs), max(raw_errs), len(errs)))
-    assert len(errs) > 150
+    assert len(errs) > 150 and len(raw_errs) == len(errs)
     assert max(errs) < 3.0
     assert max(raw_errs) > max(5.0, 5 * max(errs))   # the bias about the vertical, unremoved
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path):
+    """The page (served by LiveServer, read by Debian's chromium through playwright) shows the
+    gyro box and a calibrated gyro heading that matches the truth at the board time it shows."""
+    if not os.path.exists(CHROMIUM):
+        pytest.skip("Debian's chromium is not installed (%s): apt-get install -y chromium "
+                    "(tools/dev.py test does it when root)" % CHROMIUM)
+    import threading
+    import time
+    from playwright.sync_api import sync_playwright
+    from dipcal.live import sim, stream
+    from dipcal.live.web import LiveServer
+    folder, truth, cal = gyro_board
+    samples, errors = [], []
+    with sim.LiveBoard(str(folder), truth, seed=2026) as board:
+        _push_gyro(folder, board, cal)
+        with LiveServer() as server:
+            def run():
+                try:
+                    stream(board.port, [server], seconds=35)
+                except Exception as e:  # reported below, in the test's thread
+                    errors.append(e)
+            t = threading.Thread(target=run, daemon=True)
+            t.start()
+            with sync_playwright() as pw:
+                browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                page.goto(server.url)
+                page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=60000)
+                deadline = time.monotonic() + 25
+                while time.monotonic() < deadline and t.is_alive():
+                    samples.append(page.evaluate(
+                        "['gyrobox', 'gyro_heading', 'gyro_raw_heading', 't_ms'].map(function (k) {"
+                        " var e = document.getElementById(k); return k === 'gyrobox' ? e.hidden : e.textContent; })"))
+                    time.sleep(0.25)
+                page.screenshot(path=str(tmp_path / "live_page_gyro.png"), full_page=True)
+                if os.environ.get("DIPCAL_TEST_ARTIFACTS"):
+                    import shutil
+                    os.makedirs(os.environ["DIPCAL_TEST_ARTIFACTS"], exist_ok=True)
+                    shutil.copyfile(tmp_path / "live_page_gyro.png",
+                                    os.path.join(os.environ["DIPCAL_TEST_ARTIFACTS"], "live_page_gyro.png"))
+                browser.close()
+            t.join(timeout=120)
+    assert not errors, errors
+    assert len(samples) > 40 and all(s[0] is False for s in samples), samples[:3]
+    errs = _hold_errors([(int(s[3]), float(s[1])) for s in samples if s[3] != "-" and s[1] != "-"], board.live)
+    raw = _hold_errors([(int(s[3]), float(s[2])) for s in samples if s[3] != "-" and s[2] != "-"], board.live)
+    print("page: gyro heading error at holds: calibrated max %.2f deg, raw max %.2f deg (%d samples)"
+          % (max(errs), max(raw), len(errs)))
+    assert len(errs) >= 20 and max(errs) < 3.0
+    assert (tmp_path / "live_page_gyro.png").stat().st_size > 20000
 
 
 def test_the_formats_page_gyro_example_loads_and_applies():
