@@ -213,17 +213,18 @@ def test_page_shows_the_gyro_headings():
         pytest.fail("node is needed to run the page's script (tools/dev.py setup)")
     from dipcal.live.web import PAGE_DIR
     html = open(os.path.join(PAGE_DIR, "index.html")).read()
-    for el in ('id="gyrobox" hidden', 'id="gyro_heading"', 'id="gyro_raw_heading"'):
+    for el in ('id="gyrobox" hidden', 'id="gyro_heading"', 'id="gyro_raw_heading"', 'id="gyromark"',
+               'id="gyromark_raw"'):
         assert el in html
     js = open(os.path.join(PAGE_DIR, "live.js")).read()
-    start = js.index("  function show(u) {")
-    body = js[start:js.index("\n  }\n", start) + 4]
+    start = js.index("  // a gyro heading as text")         # gyroMark, then show
+    body = js[start:js.index("\n  }\n", js.index("  function show(u) {")) + 4]
     assert "gyro_heading_deg" in body
     fn = js[js.index("  function headingText"):js.index("\n", js.index("  function headingText"))]
     harness = """
 var els = {};
-function $(id) { if (!els[id]) els[id] = {textContent: "", hidden: true, setAttribute: function () {},
-  className: ""}; return els[id]; }
+function $(id) { if (!els[id]) els[id] = {textContent: "", hidden: true, attrs: {},
+  setAttribute: function (k, v) { this.attrs[k] = v; }, className: ""}; return els[id]; }
 var n = 0, raw = [], cal = [], MAX = 10;
 function fix(x, k) { return x === null || x === undefined ? "-" : x.toFixed(k); }
 function drawProjections() {}
@@ -231,7 +232,8 @@ function drawProjections() {}
 %s
 var u = %s;
 show(u);
-console.log(JSON.stringify([els.gyrobox.hidden, els.gyro_heading.textContent, els.gyro_raw_heading.textContent]));
+console.log(JSON.stringify([els.gyrobox.hidden, els.gyro_heading.textContent, els.gyro_raw_heading.textContent,
+  els.gyromark.attrs.transform, els.gyromark.attrs.visibility, els.gyromark_raw.attrs.transform]));
 u.gyro_heading_deg = null; u.gyro_raw_heading_deg = null; els.gyrobox.hidden = true;
 show(u);
 console.log(JSON.stringify([els.gyrobox.hidden]));
@@ -239,7 +241,8 @@ console.log(JSON.stringify([els.gyrobox.hidden]));
     r = subprocess.run([node, "-e", harness], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     out = [json.loads(ln) for ln in r.stdout.split("\n") if ln.strip()]
-    assert out == [[False, "0.0", "12.3"], [True]], out
+    # the marks sit where the gyro headings lie, against the magnetometer's 10.0 at the lubber line
+    assert out == [[False, "0.0", "12.3", "rotate(349.96)", "visible", "rotate(2.34)"], [True]], out
 
 
 def test_board_copy_of_a_gyro_calibration_fits_the_board_limit():
@@ -350,8 +353,9 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
                 deadline = time.monotonic() + 25
                 while time.monotonic() < deadline and t.is_alive():
                     samples.append(page.evaluate(
-                        "['gyrobox', 'gyro_heading', 'gyro_raw_heading', 't_ms'].map(function (k) {"
-                        " var e = document.getElementById(k); return k === 'gyrobox' ? e.hidden : e.textContent; })"))
+                        "['gyrobox', 'gyro_heading', 'gyro_raw_heading', 't_ms', 'gyromark'].map(function (k) {"
+                        " var e = document.getElementById(k); return k === 'gyrobox' ? e.hidden :"
+                        " k === 'gyromark' ? e.getAttribute('visibility') : e.textContent; })"))
                     time.sleep(0.25)
                 page.screenshot(path=str(tmp_path / "live_page_gyro.png"), full_page=True)
                 if os.environ.get("DIPCAL_TEST_ARTIFACTS"):
@@ -362,7 +366,7 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
                 browser.close()
             t.join(timeout=120)
     assert not errors, errors
-    assert len(samples) > 40 and all(s[0] is False for s in samples), samples[:3]
+    assert len(samples) > 40 and all(s[0] is False and s[4] == "visible" for s in samples), samples[:3]
     errs = _hold_errors([(int(s[3]), float(s[1])) for s in samples if s[3] != "-" and s[1] != "-"], board.live)
     raw = _hold_errors([(int(s[3]), float(s[2])) for s in samples if s[3] != "-" and s[2] != "-"], board.live)
     print("page: gyro heading error at holds: calibrated max %.2f deg, raw max %.2f deg (%d samples)"

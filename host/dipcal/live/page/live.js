@@ -28,6 +28,15 @@
   function headingText(h) { return ((Math.round(h * 10) / 10) % 360).toFixed(1); }
   function fix(x, k) { return x === null || x === undefined ? "-" : x.toFixed(k); }
 
+  // a gyro heading as text, and as a mark on the card where that heading lies (the lubber
+  // line is the magnetometer's heading: the mark sits on it while the two agree)
+  function gyroMark(textId, markId, g, h) {
+    $(textId).textContent = g == null ? "-" : headingText(g);
+    var show = g != null && h !== null;
+    $(markId).setAttribute("visibility", show ? "visible" : "hidden");
+    if (show) $(markId).setAttribute("transform", "rotate(" + (g - h) + ")");
+  }
+
   function show(u) {
     n += 1;
     $("updates").textContent = n;
@@ -36,8 +45,8 @@
     if (u.heading_deg !== null) $("rose").setAttribute("transform", "rotate(" + (-u.heading_deg) + ")");
     if (u.gyro_heading_deg != null || u.gyro_raw_heading_deg != null) {
       $("gyrobox").hidden = false;
-      $("gyro_heading").textContent = u.gyro_heading_deg == null ? "-" : headingText(u.gyro_heading_deg);
-      $("gyro_raw_heading").textContent = u.gyro_raw_heading_deg == null ? "-" : headingText(u.gyro_raw_heading_deg);
+      gyroMark("gyro_heading", "gyromark", u.gyro_heading_deg, u.heading_deg);
+      gyroMark("gyro_raw_heading", "gyromark_raw", u.gyro_raw_heading_deg, u.heading_deg);
     }
     $("pitch").textContent = fix(u.pitch_deg, 1);
     $("roll").textContent = fix(u.roll_deg, 1);
