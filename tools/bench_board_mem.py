@@ -9,7 +9,8 @@ whether a whole logging session runs in a small heap.
    ulab): ``gc.mem_alloc()`` after minus before ``import dipcal_device.apply``,
    ``import dipcal_device.main_log`` and ``import dipcal_device.selfcheck`` (the
    post-push check), each after gc.collect() and in a fresh interpreter, from .py
-   sources and from mpy-cross bytecode; and the heap one ``apply()`` call allocates.
+   sources and from mpy-cross bytecode; and the heap one ``apply()`` call allocates, and
+   one ``rate()`` call with a gyro calibration.
    Apply after ``Calibrator.load`` is measured on the unix port (see below).
 2. On the MicroPython unix port (.venv/bin/micropython, 64-bit: about twice a 32-bit
    board's heap per object) with ``-X heapsize``: ``main_log.run`` logs a guided
@@ -60,6 +61,21 @@ c.apply(ya, ym)
 f = gc.mem_alloc()
 gc.enable()
 print("RESULT", b - a, d - a, f - e)
+"""
+
+_PROBE_RATE = """
+import gc
+from dipcal_device.apply import Calibrator
+c = Calibrator({cal})
+yg = (1.5, -2.0, 30.0)
+c.rate(yg)
+gc.collect()
+gc.disable()
+a = gc.mem_alloc()
+c.rate(yg)
+b = gc.mem_alloc()
+gc.enable()
+print("RESULT", b - a)
 """
 
 _SESSION = """
@@ -134,12 +150,17 @@ print("RESULT", r["reason"], r["poses"], imported, total - r["heap_free_min"] - 
 """
 
 
-def _example_cal():
+def _example_cal(gyro=False):
     sys.path.insert(0, os.path.join(ROOT, "tests", "mp"))
     sys.path.insert(0, os.path.join(ROOT, "shared_model"))
-    from _calfixtures import example_cal
+    from _calfixtures import example_cal, gyro_cal
     from dipcal_model import calfile
-    return calfile.board_copy(calfile.validate(example_cal()))
+    return calfile.board_copy(calfile.validate(gyro_cal() if gyro else example_cal()))
+
+
+def _has_rate(root):
+    with open(os.path.join(root, "shared_model", "dipcal_model", "model.py")) as fh:
+        return "def rate(" in fh.read()
 
 
 def _compile(dest, root):
@@ -211,6 +232,10 @@ def main(argv=None):
                 imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp, root)]
                 print("  %-4s one apply() call allocates %d bytes (its float results and "
                       "intermediates, no other object)" % (form, per))
+                if _has_rate(root):  # an older tree (--root) may predate the gyro
+                    n = int(_wasm(_PROBE_RATE.format(cal=repr(_example_cal(gyro=True))), d, tmp, root)[0])
+                    print("  %-4s one rate() call allocates %d bytes (a gyro calibration: its float "
+                          "results)" % (form, n))
             # After a load, on the unix port: the wasm build's conservative collector keeps
             # what the C stack once pointed to, so a live figure after work there is no measure.
             mp = os.path.join(VBIN, "micropython")

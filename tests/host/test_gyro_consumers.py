@@ -407,3 +407,17 @@ def test_check_file_shows_the_gyro(tmp_path):
     (tmp_path / "b.json").write_text(json.dumps(bad))
     r = run_dipcal("check-file", tmp_path / "b.json")
     assert r.returncode != 0 and "units.gyro is 'deg/s'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bench_board_mem_measures_rate_and_apply_stays_in_budget():
+    """tools/bench_board_mem.py on the 32-bit wasm MicroPython: one rate() allocates its 18 float
+    results (16 B each there) and nothing else; `import dipcal_device.apply` as .mpy <= 12 KB."""
+    import re
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "bench_board_mem.py"), "--no-session",
+                        "--form", "mpy"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rate = re.search(r"mpy  one rate\(\) call allocates (\d+) bytes", r.stdout)
+    imp = re.search(r"mpy  import dipcal_device\.apply\s+(\d+) bytes", r.stdout)
+    assert rate and imp, r.stdout
+    assert 0 < int(rate.group(1)) <= 18 * 16, r.stdout
+    assert int(imp.group(1)) <= 12 * 1024, r.stdout
