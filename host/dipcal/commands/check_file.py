@@ -8,6 +8,7 @@ Example::
     $ dipcal check-file calibration.json poses.csv
 """
 
+import argparse
 import math
 
 from dipcal import files, poses
@@ -15,7 +16,7 @@ from dipcal.errors import DipcalError
 from dipcal_model.linalg3 import det3, rotation_angle_deg
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="calibration .json or log .csv")
     p.add_argument("--format", choices=poses.FORMATS, default=None,
                    help="force the log format (default: detected)")
@@ -63,7 +64,7 @@ def _summary_log(path, P):
     return lines
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     bad = 0
     for path in args.files:
         try:

@@ -7,6 +7,7 @@ report, push, on-board check.  The summary compares the fit with the truth and e
 with ``heading error after calibration: X.XX deg RMS``.
 """
 
+import argparse
 import datetime
 import json
 import os
@@ -18,7 +19,7 @@ from dipcal.errors import DipcalError
 from dipcal.simboard.steps import LAT, LON, run_cli as _cli
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dir", help="folder for the demo's files (default: ./dipcal-demo-DATE-TIME)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the simulated sensor's errors")
     p.add_argument("--plan", default="12", choices=("12", "24"), help="pose plan (default 12)")
@@ -60,7 +61,7 @@ def parameter_table(fitted, truth):
     return "\n".join(rows)
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     from dipcal import files, simulate
     from dipcal.simboard import SimBoard, steps
 

@@ -9,13 +9,14 @@ Example::
     $ dipcal export calibration.json --to c -o dipcal_calibration.h
 """
 
+import argparse
 import os
 
 from dipcal import export, files
 from dipcal.errors import DipcalError
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("calibration", metavar="CALIB.json", help="calibration written by `dipcal fit`")
     p.add_argument("--to", required=True, choices=tuple(export.TARGETS), metavar="TARGET",
                    help="; ".join("%s: %s" % (k, v[2]) for k, v in export.TARGETS.items()))
@@ -24,7 +25,7 @@ def add_arguments(p):
     p.add_argument("--force", action="store_true", help="replace an existing FILE")
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     out = args.output or export.TARGETS[args.to][1]
     # the project's one output rule (a folder, a missing folder, the input itself even through
     # a link, an existing file without --force), before anything is read

@@ -28,7 +28,7 @@ from dipcal.solver import core, paper
 _META_NUM = ("accel_range_g", "mag_range_gauss", "accel_odr_hz", "mag_odr_hz")
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("logs", nargs="+", metavar="LOG", help="log(s): dipcal-log, MotionCal Raw: lines or plain CSV")
     p.add_argument("-o", "--output", required=True, metavar="CALIB.json", help="calibration to write")
     p.add_argument("--format", choices=poses.FORMATS, default=None,
@@ -115,7 +115,7 @@ def _progress(method, limit_s, stream=None):
     return show
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     if (args.lat is None) != (args.lon is None):
         raise DipcalError("give both --lat and --lon (or --dip DEG)", EXIT_USAGE)
     if args.lat is not None and args.dip is not None:

@@ -13,6 +13,7 @@ CircuitPython (whose .mpy files start with ``C``, MicroPython's with ``M``) the 
 ``boot_out.txt`` gives the format, and a probe compile shows what the compiler writes.
 """
 
+import argparse
 import os
 import re
 import shutil
@@ -36,7 +37,7 @@ REGISTRY_NOTE = ("no package registry has CircuitPython's mpy-cross (PyPI's mpy-
                  "mpy-cross-multi both compile for MicroPython only)")
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--port", default="auto", help="serial port of a MicroPython board (default: auto)")
     where.add_argument("--circuitpy", metavar="PATH", help="the CIRCUITPY drive of a CircuitPython board")
@@ -283,7 +284,7 @@ def install_board(b, say=print, mpy=False, mpy_cross=None):
     return True
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     if args.mpy_cross and not args.mpy:
         raise DipcalError("--mpy-cross is used with --mpy; add --mpy or leave it out")
     if args.circuitpy:

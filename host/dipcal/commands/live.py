@@ -8,19 +8,21 @@ disturbance flag in the terminal (in place), as JSON lines, or in a browser.
     dipcal live --seconds 30               end after 30 s (else Ctrl-C)
 """
 
+import argparse
 import contextlib
 import os
 import signal
 import sys
 import tempfile
 import threading
+from typing import Optional
 
 from dipcal.errors import DipcalError
 
 EXIT_USAGE = 2
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", default="auto", help="serial port of the board (default: auto)")
     p.add_argument("--sim", action="store_true", help="the simulated board (no hardware): calibrated first, "
                    "as `dipcal demo` does, then turned slowly by the scripted hand")
@@ -72,7 +74,7 @@ def _sigterm_unwinds():
         signal.signal(signal.SIGTERM, old)
 
 
-def run(args, folder=None, truth=None):
+def run(args: argparse.Namespace, folder: Optional[str] = None, truth: Optional[str] = None) -> None:
     """``folder``/``truth``: an already calibrated simulated board (dipcal demo --live)."""
     with _sigterm_unwinds():
         try:

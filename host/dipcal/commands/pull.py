@@ -10,6 +10,7 @@ Example::
     $ dipcal pull -o session1.csv
 """
 
+import argparse
 import os
 
 from dipcal import files, poses
@@ -18,7 +19,7 @@ from dipcal.errors import DipcalError
 DEFAULT_REMOTE = "dipcal_log.csv"
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--port", default="auto", help="serial port of the board (default: auto)")
     where.add_argument("--circuitpy", metavar="PATH", help="a CIRCUITPY drive to read from")
@@ -65,7 +66,7 @@ def save_log(data, path, source, say=print):
     return P
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     out = args.output or os.path.basename(args.remote)
     check_output(out, args.force)
     if args.circuitpy:

@@ -9,6 +9,7 @@
 4. The board loads it with the device package and prints |f|, |m|, dip and heading.
 """
 
+import argparse
 import json
 import os
 
@@ -20,7 +21,7 @@ from dipcal_model.console import CHECK_PREFIX
 DEFAULT_REMOTE = "calibration.json"
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("calibration", metavar="CALIB.json")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--port", default="auto", help="serial port of the board (default: auto)")
@@ -180,7 +181,7 @@ def board_text(cal, source):
     return text
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     cal = files.read_calibration(args.calibration)      # refuses before anything is written
     if not args.remote.endswith(".json") or "/" in args.remote.strip("./"):
         raise DipcalError("--remote %s: give a file name ending in .json in the board's top folder "

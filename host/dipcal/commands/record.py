@@ -6,6 +6,7 @@ lines into LOG.csv (flushed at each pose).  Ctrl-C stops the board's session and
 every pose taken.  The board also keeps its own copy in ``dipcal_log.csv``.
 """
 
+import argparse
 import os
 import sys
 
@@ -17,7 +18,7 @@ from dipcal_model import console, logfile
 QUIET_S = 60.0
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, help="log file to write (CSV, dipcal-log 1)")
     p.add_argument("--port", default="auto", help="serial port of the board (default: auto)")
     p.add_argument("--plan", default="12", choices=("12", "24", "free"), help="pose plan (default 12)")
@@ -144,7 +145,7 @@ def _count_poses(path):
         return 0
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     files.check_output(args.output, force=args.force, what="log")
     code = _session_code(args)
     from dipcal.board import Board

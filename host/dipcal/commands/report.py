@@ -12,6 +12,7 @@ What it draws (after the paper's figures):
 Everything is recomputed from the calibration file and the logs with the shared model.
 """
 
+import argparse
 import html
 import os
 import re
@@ -27,7 +28,7 @@ _LEGACY_WHERE = re.compile(r"^(?P<file>.*):(?P<line>\d+)(?: \(pose (?P<pose>\d+)
 TABLE_ROWS = 2000      # the per-pose table of index.html lists at most this many rows
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("calibration", metavar="CALIB.json")
     p.add_argument("logs", nargs="+", metavar="LOG", help="the log(s) the calibration was fitted to")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for the PNGs and index.html")
@@ -344,7 +345,7 @@ def write_html(path, cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs):
     files.write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     cal = files.read_calibration(args.calibration)
     made = make_report(cal, args.logs, args.output, args.calibration, args.format)
     print("report in %s: %s" % (args.output, ", ".join(made)))

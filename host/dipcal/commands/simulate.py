@@ -13,6 +13,7 @@ Example::
     $ dipcal simulate -o poses.csv --truth truth.json --poses 12 --raw --per-pose 60
 """
 
+import argparse
 import os
 
 import numpy as np
@@ -27,7 +28,7 @@ UNITS = {"g,gauss": ("g", "gauss"), "g,uT": ("g", "uT"), "m/s2,uT": ("m/s2", "uT
          "counts": ("counts", "counts")}
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, metavar="LOG.csv", help="log file to write")
     p.add_argument("--truth", required=True, metavar="TRUTH.json", help="true calibration to write")
     p.add_argument("--seed", type=number("--seed", 0, 2 ** 63 - 1, integer=True), default=1,
@@ -98,7 +99,7 @@ def _replaceable(path, what):
     return (cal.get("solver") or {}).get("method") == "truth"
 
 
-def run(args):
+def run(args: argparse.Namespace) -> None:
     for path, what in ((args.output, "log"), (args.truth, "truth")):
         files.check_output(path, force=True, what=what)
         if os.path.exists(path) and not args.force and not _replaceable(path, what):
