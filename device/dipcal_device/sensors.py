@@ -8,11 +8,14 @@ Every sensor has the same small interface used by ``dipcal_device.logger``::
     sensor.noise          # dict accel/mag/gyro: per-axis RMS noise in the logged units
     sensor.mag_per_gauss  # logged mag units per gauss (1 for gauss, 100 for uT, 1/LSB for counts)
 
-* ``make_sensor()``: the LSM9DS1 through ``dipcal_device.lsm9ds1reg`` (no driver package
-  needed) on machine.I2C or, on CircuitPython, board.I2C() (or the internal SCL1/SDA1 bus
-  of boards such as the Arduino Nano 33 BLE Sense, see ``dipcal_device.cpbus``);
-  ``make_sensor(driver="lsm9ds1")`` / ``driver="adafruit_lsm9ds1"`` uses that driver through
-  its adapter in ``dipcal_device.drivers`` (imported only then).
+* ``make_sensor()``: the chip found on the bus.  A BMI270 answering at 0x68/0x69 (the Nano
+  33 BLE Sense Rev2: BMI270 + BMM150) is read through micropython-lib's ``bmi270`` and
+  ``bmm150`` drivers (``dipcal_device.bosch``); otherwise the LSM9DS1 through
+  ``dipcal_device.lsm9ds1reg`` (no driver package needed) on machine.I2C or, on
+  CircuitPython, board.I2C() (or the internal SCL1/SDA1 bus of boards such as the Arduino
+  Nano 33 BLE Sense, see ``dipcal_device.cpbus``).  ``driver=`` forces one:
+  "dipcal" (own LSM9DS1 reader), "bmi270" (BMI270 + BMM150), "lsm9ds1" /
+  "adafruit_lsm9ds1" (that driver through its adapter in ``dipcal_device.drivers``).
 * ``FunctionSensor``: any other IMU.
 
 Examples::
@@ -32,7 +35,7 @@ NOISE_ACCEL_G = 0.003
 NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
-DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1")
+DRIVERS = ("dipcal", "bmi270", "lsm9ds1", "adafruit_lsm9ds1")
 # make_sensor's keywords, pairs of dipcal's name and micropython-lib's ("-": none).  Either is
 # taken for every driver and handed on under the name that driver's adapter uses (the
 # micropython-lib one for driver="lsm9ds1", dipcal's for the others).  One string: split
@@ -45,7 +48,8 @@ _KEYWORDS = ("accel_range_g accel_scale gyro_range_dps gyro_scale mag_range_gaus
 def _sensor_kw(driver, kw):
     names = _KEYWORDS.split()
     extra = ("imu driver_class" if driver == "lsm9ds1" else
-             "lsm" if driver == "adafruit_lsm9ds1" else "").split()
+             "lsm" if driver == "adafruit_lsm9ds1" else
+             "imu mag sensor" if driver == "bmi270" else "").split()
     out = {}
     for k in kw:
         if k in extra:
@@ -131,6 +135,20 @@ class FunctionSensor:
             out[8] = g[2]
 
 
+def find_bmi270(i2c, addrs=(0x68, 0x69)):
+    """The address where a BMI270 (CHIP_ID register 0x00 reads 0x24) answers, or None.
+    machine.I2C only: micropython-lib's drivers need readfrom_mem."""
+    if not hasattr(i2c, "readfrom_mem"):
+        return None
+    for a in addrs:
+        try:
+            if i2c.readfrom_mem(a, 0x00, 1)[0] == 0x24:
+                return a
+        except OSError:
+            pass
+    return None
+
+
 def _circuitpython():
     # the platform test, one place (tests run the CircuitPython branch under CPython with it)
     import sys
@@ -138,12 +156,15 @@ def _circuitpython():
 
 
 def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
-    """The LSM9DS1 on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
+    """The IMU on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
 
-    ``driver`` None or "dipcal": dipcal's own reader; "lsm9ds1" / "adafruit_lsm9ds1": that
-    driver through its adapter in ``dipcal_device.drivers``.  Keywords: see _KEYWORDS (either
-    name of a pair, for every driver), imu / driver_class ("lsm9ds1"), lsm ("adafruit_lsm9ds1")."""
+    ``driver`` None: the chip found (a BMI270 at 0x68/0x69: "bmi270", else "dipcal");
+    "dipcal": dipcal's own LSM9DS1 reader; "bmi270": BMI270 + BMM150 through micropython-lib's
+    drivers (``dipcal_device.bosch``); "lsm9ds1" / "adafruit_lsm9ds1": that driver through
+    its adapter in ``dipcal_device.drivers``.  Keywords: see _KEYWORDS (either name of a
+    pair, for every driver), imu / driver_class ("lsm9ds1"), lsm ("adafruit_lsm9ds1"),
+    imu / mag / sensor ("bmi270")."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
@@ -159,7 +180,13 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
                 i2c = I2C(i2c_id, scl=Pin(scl), sda=Pin(sda), freq=freq)
             else:
                 i2c = I2C(i2c_id, freq=freq)
-    kw = _sensor_kw(driver, sensor_kw)
+    found = driver
+    if driver is None:
+        found = "bmi270" if find_bmi270(i2c) is not None else "dipcal"
+    kw = _sensor_kw(found, sensor_kw)
+    if found == "bmi270":
+        from dipcal_device.bosch import BMI270BMM150
+        return BMI270BMM150(i2c, **kw)
     if driver == "lsm9ds1":
         from dipcal_device.drivers import MipLSM9DS1
         return MipLSM9DS1(i2c=i2c, **kw)
@@ -167,7 +194,13 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
         from dipcal_device.drivers import AdafruitLSM9DS1
         return AdafruitLSM9DS1(i2c, **kw)
     from dipcal_device.lsm9ds1reg import LSM9DS1
-    return LSM9DS1(i2c, **kw)
+    try:
+        return LSM9DS1(i2c, **kw)
+    except OSError as e:
+        if driver is None:   # detected: say that the Rev2's chips were looked for too
+            raise OSError("%s; no BMI270 either (chip id 0x24 at 0x68/0x69: the Nano 33 BLE Sense "
+                          "Rev2)" % e)
+        raise
 
 
 def __getattr__(name):

@@ -39,8 +39,9 @@ def hand_error(n, max_deg, seed):
 
 
 def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, first_hold_ms=None,
-                   hand_error_deg=8.0, noise=None, gyro_bias=None):
-    """Lay out a firmware folder (machine.py, sim_lsm9ds1.py, scenario.json)."""
+                   hand_error_deg=8.0, noise=None, gyro_bias=None, board=None):
+    """Lay out a firmware folder (machine.py, sim_*.py, scenario.json); ``board``
+    "nano33-rev2": the Rev2's BMI270 + BMM150 instead of the LSM9DS1."""
     os.makedirs(dest, exist_ok=True)
     for folder in (FIRMWARE_DIR, SENSOR_DIR):
         for name in os.listdir(folder):
@@ -54,6 +55,8 @@ def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, fi
         scenario["noise"] = noise
     if gyro_bias:
         scenario["gyro_bias"] = gyro_bias
+    if board:
+        scenario["board"] = board
     with open(os.path.join(dest, "scenario.json"), "w") as fh:
         json.dump(scenario, fh, indent=1)
     return dest
