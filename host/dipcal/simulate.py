@@ -404,3 +404,80 @@ def dip_spread(cal, Ya, Ym):
     F, B = model_np.apply(cal, Ya, Ym)
     dd = model_np.dip_deg(F, B)
     return float(np.std(dd)), float(1.4826 * np.median(np.abs(dd - np.median(dd))))
+
+
+# ---------------------------------------------------------------------------------------
+def _sym(v):
+    return np.array([[v[0], v[1], v[2]], [v[1], v[3], v[4]], [v[2], v[4], v[5]]])
+
+
+_IU = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
+
+
+def heading_crb_deg(truth, Ya, Ym, n, sd_a, sd_m, k=200, seed=7, max_tilt_deg=60.0):
+    """Cramér–Rao expectation of ``evaluate``'s heading RMS error (deg) for a calibration
+    fitted from still poses whose readings (means) are ``Ya``, ``Ym`` (K,3, the log's), each
+    the mean of ``n`` (K,) samples with per-axis RMS noise ``sd_a``, ``sd_m`` (truth units).
+
+    The model's 22 parameters in dipcal's gauge (T_a and T_m P symmetric, h_a, h_m, the
+    rotation R, the dip) and the unknown orientation of every pose (3 each, started from the
+    truth's reading of the pose) give the Fisher information of the pose means; the
+    parameter block of its inverse, carried through the heading of ``evaluate``'s test
+    orientations by finite differences, gives the expected mean squared heading error."""
+    from dipcal import model_np
+    P = np.asarray(gauge.axis_map_from_T(np.asarray(truth["mag"]["T"], float)), float)
+    Ta0 = np.asarray(truth["accel"]["T"], float)
+    S0 = np.asarray(truth["mag"]["T"], float) @ P          # symmetric in the gauge
+    R0 = np.asarray(truth["R"], float)
+    th0 = np.concatenate([Ta0[_IU], truth["accel"]["h"], S0[_IU], truth["mag"]["h"], np.zeros(3),
+                          [truth["inclination_deg"]]])
+    # each pose's true orientation from its readings through the truth (triad: up, field)
+    F, B = model_np.apply(truth, Ya, Ym)
+    C0 = []
+    for f, b in zip(F, B):
+        u = f / np.linalg.norm(f)
+        e = np.cross(b, u)
+        e /= np.linalg.norm(e)
+        C0.append(np.stack([e, np.cross(u, e), u], axis=1).T)   # body -> world
+    C0 = np.array(C0)
+    K = len(C0)
+
+    def cal_of(th):
+        return {"accel": {"T": _sym(th[0:6]), "h": th[6:9]}, "mag": {"T": _sym(th[9:15]) @ P.T, "h": th[15:18]},
+                "R": R0 @ gauge.expm_so3(th[18:21]), "inclination_deg": th[21]}
+
+    def means(x):
+        c = cal_of(x[:22])
+        C = np.array([C0[i] @ gauge.expm_so3(x[22 + 3 * i:25 + 3 * i]) for i in range(K)])
+        a, m = sensor_reading(c, C)
+        return np.concatenate([a.ravel(), m.ravel()])
+
+    x0 = np.concatenate([th0, np.zeros(3 * K)])
+    w = np.concatenate([np.repeat(np.sqrt(n) / sd_a, 3), np.repeat(np.sqrt(n) / sd_m, 3)])
+    J = np.empty((6 * K, len(x0)))
+    for j in range(len(x0)):
+        h = 1e-6 * max(1.0, abs(x0[j]))
+        d = np.zeros_like(x0)
+        d[j] = h
+        J[:, j] = (means(x0 + d) - means(x0 - d)) / (2 * h)
+    Jw = J * w[:, None]
+    crb = np.linalg.inv(Jw.T @ Jw)[:22, :22]
+    # heading of evaluate()'s test orientations under a parameter change
+    Ct = tilted_rotations(np.random.default_rng(seed), k, max_tilt_deg)
+    Yat, Ymt = sensor_reading(truth, Ct)
+    Ft, Bt = true_directions(Ct, truth["inclination_deg"])
+    ht = model_np.heading_deg(Ft, Bt)
+
+    def headings(th):
+        c = cal_of(th)
+        Q = gauge.gauge_rotation(c, truth)
+        Fe, Be = model_np.apply(c, Yat, Ymt)
+        return (model_np.heading_deg(Fe @ Q, Be @ Q) - ht + 180.0) % 360.0 - 180.0
+
+    Jh = np.empty((k, 22))
+    for j in range(22):
+        h = 1e-6 * max(1.0, abs(th0[j]))
+        d = np.zeros(22)
+        d[j] = h
+        Jh[:, j] = (headings(th0 + d) - headings(th0 - d)) / (2 * h)
+    return float(np.sqrt(np.mean(np.einsum("ij,jk,ik->i", Jh, crb, Jh))))

@@ -22,6 +22,10 @@ def add_arguments(p):
     p.add_argument("--dir", help="folder for the demo's files (default: ./dipcal-demo-DATE-TIME)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the simulated sensor's errors")
     p.add_argument("--plan", default="12", choices=("12", "24"), help="pose plan (default 12)")
+    p.add_argument("--board", default="nano33", choices=("nano33", "nano33-rev2"),
+                   help="the simulated board: nano33 (LSM9DS1, the default) or nano33-rev2 (BMI270 + BMM150)")
+    p.add_argument("--drivers", metavar="DIR", help="nano33-rev2: folder with micropython-lib's bmi270.py "
+                   "and bmm150.py, built into the simulated firmware (default: mpremote mip install)")
     p.add_argument("--live", action="store_true", help="end in the live view (terminal and web page) "
                    "while the scripted hand keeps turning the board; Ctrl-C ends it")
 
@@ -62,7 +66,7 @@ def parameter_table(fitted, truth):
 
 def run(args):
     from dipcal import files, simulate
-    from dipcal.simboard import SimBoard, steps
+    from dipcal.simboard import SimBoard, boards, steps
 
     t_start = time.monotonic()
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -71,18 +75,27 @@ def run(args):
         raise DipcalError("%s exists and is not empty; give another --dir" % folder)
     os.makedirs(folder, exist_ok=True)
     today = datetime.date.today()
-    truth, exp = steps.make_truth(folder, args.seed, today)
+    board_name = getattr(args, "board", "nano33")
+    drivers = getattr(args, "drivers", None)
+    if drivers:
+        boards.find_drivers(drivers)       # a wrong folder fails before anything starts
+    truth, exp = steps.make_truth(folder, args.seed, today, board_name)
     truth_path = os.path.join(folder, "truth.json")
     print("dipcal demo: every file goes to %s" % folder)
-    print("simulated LSM9DS1 at %.2f N %.2f E (WMM2025 dip %.2f deg, %.3f gauss), true errors in %s"
-          % (LAT, LON, exp.dip_deg, exp.field_gauss, truth_path))
+    print("simulated %s at %.2f N %.2f E (WMM2025 dip %.2f deg, %.3f gauss), true errors in %s"
+          % (boards.describe(board_name), LAT, LON, exp.dip_deg, exp.field_gauss, truth_path))
 
     log = os.path.join(folder, "poses.csv")
     cal = os.path.join(folder, "calibration.json")
     report = os.path.join(folder, "report")
-    with SimBoard(folder, truth, plan=args.plan, seed=args.seed, hold_ms=1500, move_ms=400,
-                  first_hold_ms=2000) as board:
+    board = SimBoard(folder, truth, plan=args.plan, seed=args.seed, hold_ms=1500, move_ms=400,
+                     **boards.scenario(board_name))
+    note = boards.add_drivers(board, board_name, drivers)
+    with board:
         print("board: MicroPython unix port on %s (flash in %s)" % (board.port, board.flash))
+        note = boards.mip_install(board.port, board_name, drivers) or note
+        if note:
+            print(note)
         _step(1, "dipcal install: the device package onto the board")
         _cli("install", "--port", board.port)
         _step(2, "dipcal record: the guided session (a scripted hand turns the board)")
@@ -110,20 +123,49 @@ def run(args):
     print("  demo took %.0f s" % (time.monotonic() - t_start))
     summary = {"heading_rms_before_deg": before["heading_rms_deg"], "heading_rms_after_deg": after["heading_rms_deg"],
                "dip_error_deg": after["dip_error_deg"], "folder": folder}
+    crb = crb_heading(log, truth)
+    summary["heading_crb_deg"] = crb["heading_deg"]
     with open(os.path.join(folder, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     print("heading error before calibration: %.2f deg RMS" % before["heading_rms_deg"])
+    print("heading error expected from %s's noise (Cramer-Rao, %.1f mgauss, %.1f mg per sample): %.2f deg RMS"
+          % (crb["mag_chip"], 1000 * crb["sd_m"], 1000 * crb["sd_a"], crb["heading_deg"]))
     print("heading error after calibration: %.2f deg RMS" % after["heading_rms_deg"])
     if getattr(args, "live", False):
-        return demo_live(folder, truth, args.seed)
+        return demo_live(folder, truth, args.seed, board=board_name)
     return 0
 
 
-def demo_live(folder, truth, seed=2026, seconds=None):
+def crb_heading(log_path, truth):
+    """The Cramer-Rao expectation of the heading error (simulate.heading_crb_deg) for the
+    recorded poses, with the noise the sensor declares in the log header (noise_accel,
+    noise_mag) and each pose's samples: ``n``, fewer for the magnetometer when its data
+    rate is below the logger's sample rate (a held value is no new sample)."""
+    from dipcal import simulate
+    from dipcal_model import logfile
+    with open(log_path, encoding="utf-8") as fh:
+        log = logfile.parse(fh, log_path)
+    meta = log.meta
+    Ya = np.array([log.column(c) for c in ("ax", "ay", "az")], float).T
+    Ym = np.array([log.column(c) for c in ("mx", "my", "mz")], float).T
+    n = np.array(log.column("n"), float)
+    sd_a = float(meta["noise_accel"])
+    sd_m = float(meta["noise_mag"])
+    per_s = 1000.0 / float(meta.get("sample_ms", 20))
+    n_m = n * min(1.0, float(meta.get("mag_odr_hz", per_s)) / per_s)
+    n_a = n * min(1.0, float(meta.get("accel_odr_hz", per_s)) / per_s)
+    # one n per pose in heading_crb_deg: the accelerometer's and the magnetometer's enter
+    # through their noise, so scale the noise instead
+    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * np.sqrt(n / n_a).mean(), sd_m * np.sqrt(n / n_m).mean())
+    chip = "the BMM150" if str(meta.get("sensor", "")).upper() == "NANO33-REV2" else "the %s" % meta.get("sensor", "sensor")
+    return {"heading_deg": h, "sd_a": sd_a, "sd_m": sd_m, "mag_chip": chip}
+
+
+def demo_live(folder, truth, seed=2026, seconds=None, board="nano33"):
     """The end of ``dipcal demo --live``: the live view (terminal and page) on the demo's board."""
     import argparse
     from dipcal.commands import live
     args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
-                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed)
+                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed, board=board, drivers=None)
     print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
     return live.run(args, folder=folder, truth=truth)

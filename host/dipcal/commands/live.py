@@ -3,6 +3,7 @@ disturbance flag in the terminal (in place), as JSON lines, or in a browser.
 
     dipcal live [--port P]                 the board with a pushed calibration
     dipcal live --sim                      the simulated board: calibrated first, then turned slowly
+    dipcal live --sim --board nano33-rev2  the same on a simulated Rev2 (BMI270 + BMM150)
     dipcal live --web                      also a page at http://127.0.0.1:PORT/ (first line printed)
     dipcal live --json                     one JSON object per update (heading_deg, dip_deg, f, b, disturbed, ...)
     dipcal live --seconds 30               end after 30 s (else Ctrl-C)
@@ -35,6 +36,10 @@ def add_arguments(p):
                    "loopback (the page has no password: anyone on the network sees the board)")
     p.add_argument("--dir", help="--sim: folder for the simulated board's files (default: a temporary one)")
     p.add_argument("--seed", type=int, default=2026, help="--sim: seed of the simulated sensor's errors")
+    p.add_argument("--board", default="nano33", choices=("nano33", "nano33-rev2"),
+                   help="--sim: nano33 (LSM9DS1, the default) or nano33-rev2 (BMI270 + BMM150)")
+    p.add_argument("--drivers", metavar="DIR", help="--sim --board nano33-rev2: folder with micropython-lib's "
+                   "bmi270.py and bmm150.py (default: mpremote mip install)")
 
 
 def check_args(args):
@@ -113,8 +118,9 @@ def _run(args, folder, truth):
                     server.status("calibrating the simulated board (about a minute)...")
                 # the steps' output must not mix with the JSON lines
                 with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-                    truth, _ = sim.calibrate(folder, args.seed)
-            with sim.LiveBoard(folder, truth, seed=args.seed) as board:
+                    truth, _ = sim.calibrate(folder, args.seed, board=getattr(args, "board", "nano33"),
+                                             drivers=getattr(args, "drivers", None))
+            with sim.LiveBoard(folder, truth, seed=args.seed, board=getattr(args, "board", "nano33")) as board:
                 if server is not None:
                     server.status("simulated board, turned slowly by the scripted hand")
                 msg = "simulated board on %s: the scripted hand turns it slowly; %s" % (

@@ -25,9 +25,11 @@ def add_arguments(p):
     p.add_argument("--sda", type=int, help="I2C SDA pin")
     p.add_argument("--i2c-id", type=int, default=0, help="I2C bus number (default 0)")
     p.add_argument("--still-ms", type=int, default=1000, help="how long a pose must be still (ms)")
-    p.add_argument("--driver", choices=("dipcal", "lsm9ds1", "adafruit_lsm9ds1"), default=None,
-                   help="read the LSM9DS1 with dipcal's own reader (default) or with this driver, "
-                        "if it is on the board (remembered for push's self-check)")
+    p.add_argument("--driver", choices=("dipcal", "bmi270", "lsm9ds1", "adafruit_lsm9ds1"), default=None,
+                   help="default: the chip found (a BMI270 at 0x68: the Nano 33 BLE Sense Rev2, read with "
+                        "micropython-lib's bmi270 + bmm150; else the LSM9DS1 with dipcal's own reader); "
+                        "this forces one: dipcal (own LSM9DS1 reader), bmi270 (BMI270 + BMM150), or an "
+                        "LSM9DS1 driver on the board (remembered for push's self-check)")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
 
 

@@ -27,13 +27,14 @@ def run_cli(*argv):
         raise DipcalError("demo step `dipcal %s` failed (exit %d)" % (" ".join(map(str, argv)), code))
 
 
-def make_truth(folder, seed, today=None):
+def make_truth(folder, seed, today=None, board="nano33"):
     """The simulated sensor's true errors at the demo's place, written to FOLDER/truth.json;
-    returns (truth, WMM expectation)."""
+    returns (truth, WMM expectation).  ``board``: dipcal.simboard.boards.BOARDS."""
     from dipcal import files, simulate, wmm
+    from dipcal.simboard import boards
     exp = wmm.expected(LAT, LON, ALT_KM, today or datetime.date.today())
-    truth = simulate.make_truth(seed, accel_range_g=4, mag_range_gauss=4, dip_deg=exp.dip_deg,
-                                field_gauss=exp.field_gauss)
+    kw = dict({"accel_range_g": 4, "mag_range_gauss": 4}, **boards.truth_kwargs(board))
+    truth = simulate.make_truth(seed, dip_deg=exp.dip_deg, field_gauss=exp.field_gauss, **kw)
     files.write_calibration(os.path.join(folder, "truth.json"), truth)
     return truth, exp
 

@@ -81,7 +81,7 @@ def _make_bus():
                                              gyro_bias=sc.get("gyro_bias"), seed=sc.get("seed", 1))
     if sc.get("board") == "nano33-rev2":  # BMI270 0x68 + BMM150 0x10 (sim_bmi270, sim_bmm150)
         import sim_bmi270
-        return _sim.SimBus(sim_bmi270.SimRev2(_motion(sc), model, clock, hall=sc.get("hall")), clock)
+        return sim_bmi270.Rev2Bus(sim_bmi270.SimRev2(_motion(sc), model, clock, hall=sc.get("hall")), clock)
     chip = _sim.SimLSM9DS1(_motion(sc), model, clock)
     return _sim.SimBus(chip, clock)
 

@@ -165,6 +165,21 @@ class SimRev2:
         return self._chip(addr).read(addr, reg, n)
 
 
+class Rev2Bus(SimBus):
+    """``SimBus`` that records every write but the configuration upload's (INIT_ADDR_0/1,
+    INIT_DATA: about 1500 transfers, kept in the chip's ``config`` instead), so that a
+    board's heap does not hold them."""
+
+    def writeto_mem(self, addr, reg, buf, addrsize=8):
+        if addr == self.chip.xg_address and reg in (0x5B, 0x5C, 0x5E):
+            self._dev(addr)
+            data = bytes(buf)
+            self._cost(len(data) + 2)
+            self.chip.write(addr, reg, data)
+            return
+        SimBus.writeto_mem(self, addr, reg, buf, addrsize)
+
+
 def rev2_model(params=None, seed=1):
     """An ErrorModel for the Rev2 chips: the LSM9DS1 example's errors with the Rev2's noise and
     its identity die map (NANO33-REV2 in dipcal_model.axes: the same axes on both chips)."""
@@ -179,4 +194,4 @@ def make_board(motion, params=None, seed=1, hall=None):
     """(clock, chips, bus) of a simulated Rev2 on a fake clock."""
     clock = SimClock()
     chips = SimRev2(motion, rev2_model(params, seed), clock, hall=hall)
-    return clock, chips, SimBus(chips, clock)
+    return clock, chips, Rev2Bus(chips, clock)
