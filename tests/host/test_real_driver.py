@@ -283,3 +283,236 @@ def test_whole_session_with_the_real_driver_as_accurate_as_the_default_path(tmp_
     # same accuracy: the real driver's path is within a factor 2 (+0.05 deg) of the default's
     a, b = results["real driver"], results["own reader"]
     assert a["heading_rms_deg"] < 2 * b["heading_rms_deg"] + 0.05, results
+
+
+# ---------------------------------------------------------------- Rev2: bmi270 + bmm150
+# micropython-lib's bmi270 and bmm150 drivers, unmodified, from the same shared folder (on a
+# board they are frozen, or `mpremote mip install bmi270 bmm150`), on the simulated Rev2
+# (host/dipcal/simboard/sensor/sim_bmi270.py, sim_bmm150.py).
+LIB_DIR = os.path.dirname(DRIVER_DIR)
+BMI270_DIR = os.path.join(LIB_DIR, "bmi270")
+BMM150_DIR = os.path.join(LIB_DIR, "bmm150")
+_HAVE_REV2 = all(os.path.isfile(os.path.join(d, n + ".py")) for d, n in ((BMI270_DIR, "bmi270"), (BMM150_DIR, "bmm150")))
+rev2 = pytest.mark.skipif(not _HAVE_REV2, reason="micropython-lib's bmi270/bmm150 drivers not found in %s" % LIB_DIR)
+
+
+def config_blob():
+    """The BMI270 driver's configuration bytes, read from its own file (no copy in the project)."""
+    import ast
+    with open(os.path.join(BMI270_DIR, "bmi270.py"), encoding="utf-8") as fh:
+        tree = ast.parse(fh.read())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "_CONFIG_DATA":
+            return ast.literal_eval(node.value.args[0])
+    raise AssertionError("no _CONFIG_DATA in the bmi270 driver")
+
+
+_PRELUDE_REV2 = """
+import sys
+for p in %r:
+    sys.path.insert(0, p)
+import time
+import sim_lsm9ds1 as sim
+import sim_bmi270 as s2
+import sim_bmm150
+import bmi270, bmm150
+from dipcal_device import sensors
+from dipcal_device.bosch import BMI270BMM150
+
+UP = (0.3, -0.5, 0.81)
+
+def board(ms=20000, up=UP, hall=None, trims=None):
+    return s2.make_board(sim.Motion(sim.orientation(up)).still(ms), hall=hall, trims=trims)
+
+def c16(regs, at):
+    v = regs[at] | (regs[at + 1] << 8)
+    return v - 65536 if v & 0x8000 else v
+""" % ([BMI270_DIR, BMM150_DIR, os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
+        os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")],)
+
+CHECKS_REV2 = {
+    "bmi270_config_upload_and_status": """
+        assert bmi270.__file__.startswith(%r), bmi270.__file__
+        clock, chips, bus = board()
+        chip = chips.imu
+        assert bus.readfrom_mem(0x68, 0x00, 1)[0] == 0x24 and chip.r[0x21] == 0x00   # not_init
+        imu = bmi270.BMI270(bus)
+        assert chip.r[0x21] == 0x01 and chip.resets == 1        # init_ok after the soft reset
+        assert chip.r[0x7D] == 0x0E and chip.r[0x7C] == 0x02    # acc, gyr, temp on; no power save
+        # the driver's ACC_CONF for its 100 Hz default: 0xA | 8 = 0x0A (400 Hz, power-optimised)
+        assert chip.r[0x40] == 0x0A and s2.odr_hz(chip.r[0x40] & 15) == 400.0
+        print("CONFIG", chip.config.hex())
+        # an upload that stops short is refused: init_err
+        clock2, chips2, bus2 = board()
+        bus2.writeto_mem(0x68, 0x7C, b"\\x00")
+        bus2.writeto_mem(0x68, 0x59, b"\\x00")
+        bus2.writeto_mem(0x68, 0x5B, b"\\x00")
+        bus2.writeto_mem(0x68, 0x5C, b"\\x00")
+        bus2.writeto_mem(0x68, 0x5E, bytes(16))
+        bus2.writeto_mem(0x68, 0x59, b"\\x01")
+        assert chips2.imu.r[0x21] == 0x02
+        # with power save still on, the same driver cannot load it: its own error
+        clock3, chips3, bus3 = board()
+        chips3.imu.write = (lambda w: lambda a, r, d: None if r == 0x7C else w(a, r, d))(chips3.imu.write)
+        try:
+            bmi270.BMI270(bus3)
+        except OSError as e:
+            assert "Init sequence failed" in str(e), e
+        else:
+            raise AssertionError("upload with adv_power_save accepted")
+    """ % BMI270_DIR,
+    "bmi270_bmm150_units_and_settings": """
+        for ar, gr in ((4, 500), (8, 2000), (2, 125)):
+            clock, chips, bus = board()
+            s = BMI270BMM150(bus, accel_range_g=ar, gyro_range_dps=gr, xg_odr_hz=50)
+            m = s.meta
+            assert m["sensor"] == "NANO33-REV2" and m["driver"] == "micropython-lib bmi270 + bmm150", m
+            assert m["accel_range_g"] == ar and m["gyro_range_dps"] == gr and m["mag_range_gauss"] == 13
+            assert abs(m["accel_sensitivity_mg_lsb"] - 1000.0 * ar / 32768) < 1e-5
+            assert abs(m["gyro_sensitivity_mdps_lsb"] - 1000.0 * gr / 32768) < 1e-3
+            # ACC_CONF / GYR_CONF rewritten 0xA0 | odr: 50 Hz, performance mode, normal bandwidth
+            assert chips.imu.r[0x40] == 0xA7 and chips.imu.r[0x42] == 0xA7, (chips.imu.r[0x40], chips.imu.r[0x42])
+            assert m["accel_odr_hz"] == 50.0 and m["gyro_odr_hz"] == 50.0 and m["mag_odr_hz"] == 30
+            # BMM150 regular preset: 9 and 15 repetitions
+            assert chips.mag.repetitions() == (9, 15) and "regular preset" in m["mag_mode"]
+            assert 3.0 < m["mag_sensitivity_mgauss_lsb"] < 4.0, m        # ~0.36 uT per count
+            assert m["mag_hall_at_open"] == sim_bmm150.HALL
+            clock.sleep_ms(200)
+            out = [0.0] * 9
+            s.read(out)
+            for i in range(3):
+                assert out[i] == c16(chips.imu.r, 0x0C + 2 * i) * ar / 32768.0
+                assert out[6 + i] == c16(chips.imu.r, 0x12 + 2 * i) * gr / 32768.0
+                # the driver's compensation returns the simulated field to half a count
+                assert abs(out[3 + i] * 100.0 - chips.mag.last_field_ut[i]) < 0.2, (i, out, chips.mag.last_field_ut)
+            acc, mag = chips.model.expected(sim.orientation(UP))
+            for i in range(3):
+                assert abs(out[i] - acc[i]) < 0.006 and abs(out[3 + i] - mag[i]) < 0.03, (out, acc, mag)
+                assert abs(out[6 + i] - chips.model.gbias[i]) < 0.3
+            assert 0.0010 < s.noise["accel"] < 0.0015 and 0.0060 < s.noise["mag"] < 0.0065, s.noise
+        # settings the chip cannot take, each a one-line error
+        for kw, want in (({"accel_range_g": 3}, "accel range"), ({"xg_odr_hz": 70}, "data rate"),
+                         ({"counts": True}, "counts"), ({"mag_range_gauss": 4}, "one range")):
+            try:
+                BMI270BMM150(board()[2], **kw)
+            except ValueError as e:
+                assert want in str(e), e
+            else:
+                raise AssertionError(kw)
+        print("units ok")
+    """,
+    "bmm150_compensation_hall_and_trims": """
+        # a part with negative trims: the driver reads them unsigned
+        clock, chips, bus = board(trims={"dig_x1": -2, "dig_z4": -70})
+        mag = bmm150.BMM150(bus)
+        assert chips.mag.powered() and chips.mag.normal()
+        assert (mag.trim_x1, mag.trim_z4, mag.trim_xy2) == (254, 65466, 253)
+        clock.sleep_ms(100)
+        v = mag.magnet()
+        want = chips.mag.last_field_ut
+        assert abs(v[0] - want[0]) > 100 and abs(v[2] - want[2]) > 100, (v, want)
+        s = BMI270BMM150(imu=bmi270.BMI270(bus), mag=mag)
+        assert (mag.trim_x1, mag.trim_z4, mag.trim_xy2) == (-2, -70, -3)
+        clock.sleep_ms(100)
+        v = mag.magnet()
+        want = chips.mag.last_field_ut
+        for i in range(3):
+            assert abs(v[i] - want[i]) < 0.2, (v, want)
+        # the default part
+        clock, chips, bus = board()
+        mag = bmm150.BMM150(bus)
+        s = BMI270BMM150(imu=bmi270.BMI270(bus), mag=mag)
+        # at other hall values (temperature), the same field gives other counts, and the
+        # compensation still returns it
+        for hall in (6100, 6700, 7300):
+            chips.mag.hall = hall
+            clock.sleep_ms(50)
+            v = mag.magnet()
+            b = chips.mag.last_field_ut
+            for i in range(3):
+                assert abs(v[i] - b[i]) < 0.2, (hall, v, b)
+            clock.sleep_ms(50)
+            print("hall", hall, "raw", mag.magnet_raw()[:3])
+        # suspend: chip id reads 0, and the driver says what it found
+        clock, chips, bus = board()
+        chips.mag.write = (lambda w: lambda a, r, d: None if r == 0x4B else w(a, r, d))(chips.mag.write)
+        try:
+            BMI270BMM150(bus)
+        except OSError as e:
+            assert "no BMM150 (chip id 0x32)" in str(e) and "0x10: No BMM150 device was found" in str(e), e
+        else:
+            raise AssertionError("a suspended BMM150 accepted")
+    """,
+    "bmm150_data_ready_without_sleeping": """
+        clock, chips, bus = board()
+        s = BMI270BMM150(bus)
+        out = [0.0] * 9
+        n0 = chips.mag.samples
+        t0 = time.ticks_ms()
+        seen = []
+        for i in range(50):            # 1 s at the logger's 20 ms: the BMM150 gives 30 samples
+            clock.sleep_ms(20)
+            s.read(out)
+            # always the newest sample (the chip's field, to half a count), new or held
+            seen.append(max([abs(out[3 + k] * 100.0 - chips.mag.last_field_ut[k]) for k in range(3)]))
+        took = time.ticks_diff(time.ticks_ms(), t0)
+        assert took < 500, took        # no 30 ms sleeps for data ready
+        new = chips.mag.samples - n0
+        assert 28 <= new <= 32, new
+        assert max(seen) < 0.2, seen
+    """,
+    "make_sensor_finds_bmi270_and_bmm150": """
+        clock, chips, bus = board()
+        s = sensors.make_sensor(i2c=bus)
+        assert isinstance(s, BMI270BMM150) and s.meta["i2c_addresses"] == "imu=0x68 mag=0x10"
+        s = sensors.make_sensor(i2c=board()[2], driver="bmi270", accel_range_g=8)
+        assert s.meta["accel_range_g"] == 8
+        # an LSM9DS1 board: the own reader, as before
+        clock, chip, lbus = sim.make_board(sim.Motion(sim.orientation(UP)).still(2000))
+        s = sensors.make_sensor(i2c=lbus)
+        assert s.meta["driver"] == "dipcal lsm9ds1reg"
+        try:
+            sensors.make_sensor(i2c=lbus, driver="bmi270")
+        except OSError as e:
+            assert "no BMI270 (chip id 0x24) at 0x68 or 0x69" in str(e), e
+        else:
+            raise AssertionError("bmi270 on an LSM9DS1 board")
+        # nothing on the bus: one line naming both revisions' chips
+        class Empty:
+            def readfrom_mem(self, a, r, n):
+                raise OSError(19)
+            def readfrom_mem_into(self, a, r, b):
+                raise OSError(19)
+            def writeto_mem(self, a, r, b):
+                raise OSError(19)
+        try:
+            sensors.make_sensor(i2c=Empty())
+        except OSError as e:
+            assert "no LSM9DS1" in str(e) and "no BMI270 either" in str(e), e
+            print("empty bus:", e)
+        else:
+            raise AssertionError("empty bus")
+        # and through main_log, as `dipcal record` runs it
+        from dipcal_device import main_log
+        clock, chips, bus = board(8000)
+        r = main_log.run(plan="12", i2c=bus, clock=clock, console=False, max_ms=300)
+        assert r is not None and chips.imu.r[0x40] == 0xA8, r
+    """,
+}
+
+
+@rev2
+@pytest.mark.parametrize("name", sorted(CHECKS_REV2))
+def test_rev2_adapter_with_the_real_drivers_under_micropython(name, tmp_path):
+    src = tmp_path / "check.py"
+    src.write_text(_PRELUDE_REV2 + textwrap.dedent(CHECKS_REV2[name]) + "\nprint('CHECK OK')\n")
+    r = subprocess.run([MICROPYTHON, "-X", "heapsize=1M", str(src)], capture_output=True, text=True,
+                       timeout=180, cwd=str(tmp_path))
+    assert r.returncode == 0 and "CHECK OK" in r.stdout, r.stdout[-3000:] + r.stderr
+    if name == "bmi270_config_upload_and_status":
+        line = [ln for ln in r.stdout.splitlines() if ln.startswith("CONFIG ")][0]
+        # the chip holds exactly the driver's blob, uploaded at the addresses it gave
+        assert bytes.fromhex(line[7:]) == config_blob() and len(config_blob()) == 8192
+    if name == "bmm150_compensation_hall_and_trims":
+        raws = [ln for ln in r.stdout.splitlines() if ln.startswith("hall ")]
+        assert len(raws) == 3 and len(set(ln.split("raw")[1] for ln in raws)) == 3, raws

@@ -145,12 +145,12 @@ class SimRev2:
 
     mag_write_autoinc = True
 
-    def __init__(self, motion, model, clock, imu_address=0x68, mag_address=0x10, hall=None):
+    def __init__(self, motion, model, clock, imu_address=0x68, mag_address=0x10, hall=None, trims=None):
         self.motion = motion
         self.model = model
         self.clock = clock
         self.imu = SimBMI270(motion, model, clock, imu_address)
-        self.mag = sim_bmm150.SimBMM150(motion, model, clock, mag_address,
+        self.mag = sim_bmm150.SimBMM150(motion, model, clock, mag_address, trims,
                                          hall=sim_bmm150.HALL if hall is None else hall)
         self.xg_address = imu_address
         self.mag_address = mag_address
@@ -190,8 +190,8 @@ def rev2_model(params=None, seed=1):
     return ErrorModel(p, seed)
 
 
-def make_board(motion, params=None, seed=1, hall=None):
-    """(clock, chips, bus) of a simulated Rev2 on a fake clock."""
+def make_board(motion, params=None, seed=1, hall=None, trims=None):
+    """(clock, chips, bus) of a simulated Rev2 on a fake clock (``trims``: sim_bmm150.TRIMS changes)."""
     clock = SimClock()
-    chips = SimRev2(motion, rev2_model(params, seed), clock, hall=hall)
+    chips = SimRev2(motion, rev2_model(params, seed), clock, hall=hall, trims=trims)
     return clock, chips, Rev2Bus(chips, clock)
