@@ -12,7 +12,7 @@ is the BMM150's trim compensation.  The adapter then, through the same bus:
   whose noise the datasheet gives; the driver leaves the reset value (1 repetition each);
 * reads the BMM150's signed trim values as signed: the driver takes dig_x1, dig_y1,
   dig_x2, dig_y2, dig_xy2 (int8) and dig_z2, dig_z3, dig_z4 (int16) as unsigned, so a
-  part with a negative one would be compensated wrongly (a dig_x1 of -2 reads 254: +127 uT);
+  part with a negative one would be compensated wrongly (a dig_x1 of -2 reads 254: 128 uT off);
 * reads every value back and records the values *read back* in ``meta``;
 * reads accel and gyro counts in one 12-byte transfer into a preallocated buffer
   (datasheet sensitivities: 32768 / full scale per g and per dps), and the BMM150's

@@ -516,3 +516,63 @@ def test_rev2_adapter_with_the_real_drivers_under_micropython(name, tmp_path):
     if name == "bmm150_compensation_hall_and_trims":
         raws = [ln for ln in r.stdout.splitlines() if ln.startswith("hall ")]
         assert len(raws) == 3 and len(set(ln.split("raw")[1] for ln in raws)) == 3, raws
+
+
+@rev2
+def test_rev2_demo_with_the_real_bmi270_and_bmm150_drivers(tmp_path):
+    """`dipcal demo --board nano33-rev2`: install, record, fit, report, push with the on-board
+    check on the simulated Rev2, the drivers built into its firmware as .mpy; then export."""
+    folder = tmp_path / "demo"
+    r = run_dipcal("demo", "--board", "nano33-rev2", "--drivers", LIB_DIR, "--dir", folder, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    lines = r.stdout.strip().splitlines()
+    m = re.fullmatch(r"heading error after calibration: (\d+\.\d\d) deg RMS", lines[-1])
+    assert m, lines[-1]
+    after = float(m.group(1))
+    assert after <= 0.3, r.stdout[-3000:]
+    crb = re.fullmatch(r"heading error expected from the BMM150's noise \(Cramer-Rao, 6\.\d mgauss, "
+                       r"1\.\d mg per sample\): (\d+\.\d\d) deg RMS", lines[-2])
+    assert crb, lines[-2]
+    # an efficient fit is near the bound: within a factor 2 either way on one seed
+    assert 0.5 * float(crb.group(1)) < after < 2.0 * float(crb.group(1)) + 0.02, (after, crb.group(1))
+    summary = json.loads((folder / "summary.json").read_text())
+    assert abs(summary["heading_crb_deg"] - float(crb.group(1))) < 0.006
+    before = float(re.search(r"heading error before calibration: (\d+\.\d\d) deg RMS", r.stdout).group(1))
+    assert before > 10 * after
+    assert "as .mpy" in r.stdout and "12/12 poses" in r.stdout
+    assert sorted(os.listdir(folder / "board-firmware")) >= ["bmi270.mpy", "bmm150.mpy"]
+    assert not any(n.startswith("bmi270") or n.startswith("bmm150") for n in os.listdir(folder / "board-flash" / "lib"))
+    from dipcal_model import logfile
+    with open(folder / "poses.csv") as fh:
+        text = fh.read()
+    assert "# driver: micropython-lib bmi270 + bmm150\n" in text
+    log = logfile.parse(text.splitlines(True), "poses.csv")
+    assert len(log.rows) == 12 and log.meta["sensor"] == "NANO33-REV2" and not log.problems
+    assert log.meta["mag_mode"].startswith("regular preset") and log.meta["accel_odr_hz"] == "100.0"
+    # the fit held the board's axis map against the data, and they agree
+    assert "axis map: accel (x,y,z) = mag (+x,+y,+z) (NANO33-REV2, det +1); the data agree" in r.stdout
+    check = re.search(r"\|f\| = ([\d.]+)\s+\|m\| = ([\d.]+)", r.stdout)
+    assert check and abs(float(check.group(1)) - 1) < 0.01 and abs(float(check.group(2)) - 1) < 0.01
+    cal = json.loads((folder / "calibration.json").read_text())
+    assert cal["sensor"]["name"] == "NANO33-REV2" and cal["sensor"]["mag_range_gauss"] == 13
+    for target, name in (("c", "rev2_cal.h"), ("micropython", "rev2_cal.py"), ("mag_cal", "rev2_mag_cal.json")):
+        out = tmp_path / name
+        e = run_dipcal("export", folder / "calibration.json", "--to", target, "-o", out)
+        assert e.returncode == 0 and out.stat().st_size > 0, e.stdout + e.stderr
+
+
+@rev2
+def test_rev2_live_sim_with_the_real_bmi270_and_bmm150_drivers(tmp_path):
+    r = run_dipcal("live", "--sim", "--board", "nano33-rev2", "--drivers", LIB_DIR, "--json", "--seconds", "6",
+                   "--dir", tmp_path / "live", timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    ups = [json.loads(ln) for ln in r.stdout.splitlines() if ln.startswith("{")]
+    assert len(ups) >= 30, r.stdout[-2000:]
+    for u in ups:
+        assert abs(sum(x * x for x in u["f"]) ** 0.5 - 1) < 0.02 and abs(sum(x * x for x in u["b"]) ** 0.5 - 1) < 0.03, u
+    assert sum(1 for u in ups if u["heading_deg"] is not None) >= 30
+
+
+def test_rev2_demo_names_a_wrong_drivers_folder(tmp_path):
+    r = run_dipcal("demo", "--board", "nano33-rev2", "--drivers", tmp_path, "--dir", tmp_path / "d")
+    assert r.returncode == 1 and "no bmi270.py there" in r.stderr, r.stderr
