@@ -18,6 +18,16 @@ whether a whole logging session runs in a small heap.
    build: its conservative collector keeps what the C stack once pointed to, so a
    live-heap figure after work there is no measurement.)
 
+3. With ``--rev2-drivers DIR`` (a folder holding micropython-lib's ``bmi270.py`` and
+   ``bmm150.py``, or their ``bmi270/`` and ``bmm150/`` folders): the Nano 33 BLE Sense Rev2.
+   The drivers are compiled to .mpy, standing in for the frozen modules of the board's
+   firmware.  On the wasm build, the heap retained by ``import bmi270``, ``import bmm150``
+   and dipcal's adapter ``import dipcal_device.bosch``; on the unix port, a 12-pose
+   session through ``main_log.run`` on the simulated Rev2 (sim_bmi270 + sim_bmm150, fake
+   clock), the heap counted above the interpreter with the simulator already built.
+   (An imported .mpy keeps its bytecode and the BMI270's 8 KB blob in RAM, which a frozen
+   module keeps in flash: the driver figures are what a board without them frozen pays.)
+
 Needs: python3 tools/dev.py setup (the venv's micropython and mpy-cross, tools/node).
 """
 
@@ -134,6 +144,55 @@ print("RESULT", r["reason"], r["poses"], imported, total - r["heap_free_min"] - 
 """
 
 
+_SESSION_REV2 = """
+import sys
+sys.path.insert(0, {mpy!r})
+import gc
+import sim_lsm9ds1 as sim
+import sim_bmi270
+from dipcal_device import plans
+motion = sim.guided_motion(plans.get("12").targets, hold_ms=2500, move_ms=1500)
+clock, chips, bus = sim_bmi270.make_board(motion)
+gc.collect()
+base = gc.mem_alloc()
+from dipcal_device import main_log
+gc.collect()
+imported = gc.mem_alloc() - base
+peak = [0]
+
+
+def printer(line):
+    if line.startswith("STATS") or line.startswith("PROMPT"):
+        gc.collect()
+        a = gc.mem_alloc() - base
+        if a > peak[0]:
+            peak[0] = a
+
+
+r = main_log.run(plan="12", i2c=bus, console=False, max_ms=60000, path={path!r}, clock=clock,
+                 printer=printer, heap_probe=True)
+gc.collect()
+total = gc.mem_free() + gc.mem_alloc()
+opened = sys.modules.get("dipcal_device.bosch") is not None and "bmi270" in sys.modules
+print("RESULT", r["reason"], r["poses"], imported, total - r["heap_free_min"] - base, peak[0], opened)
+"""
+
+
+def _rev2_drivers(folder, dest):
+    """bmi270.py and bmm150.py of ``folder`` compiled into ``dest`` (.mpy, as frozen)."""
+    sys.path[0:0] = [os.path.join(ROOT, "host"), os.path.join(ROOT, "shared_model")]
+    from dipcal.errors import DipcalError
+    from dipcal.simboard import boards
+    try:
+        found = boards.find_drivers(folder)
+    except DipcalError as e:
+        raise SystemExit("bench_board_mem: %s" % e)
+    exe = os.path.join(VBIN, "mpy-cross")
+    for name, path in found.items():
+        subprocess.run([exe if os.path.exists(exe) else "mpy-cross", "-o",
+                        os.path.join(dest, name[:-3] + ".mpy"), path], check=True)
+
+
 def _example_cal():
     sys.path.insert(0, os.path.join(ROOT, "tests", "mp"))
     sys.path.insert(0, os.path.join(ROOT, "shared_model"))
@@ -190,6 +249,10 @@ def main(argv=None):
                    "you built with MICROPY_FORCE_32BIT=1 gives a 32-bit board's figure)")
     p.add_argument("--no-wasm", action="store_true", help="skip the 32-bit import figures")
     p.add_argument("--no-session", action="store_true", help="skip the unix-port session")
+    p.add_argument("--rev2-drivers", metavar="DIR", help="also the Nano 33 BLE Sense Rev2: DIR holds "
+                   "micropython-lib's bmi270.py and bmm150.py (compiled to .mpy, as frozen)")
+    p.add_argument("--rev2-heap", default="512K", help="unix-port heap for the Rev2 session, which also holds "
+                   "the simulator (default 512K)")
     p.add_argument("--root", default=ROOT, help="the tree whose shared_model/ and device/ are "
                    "measured, e.g. an older commit's `git archive` (default: this one)")
     args = p.parse_args(argv)
@@ -198,6 +261,8 @@ def main(argv=None):
         mpy = os.path.join(tmp, "mpy")
         root = os.path.abspath(args.root)
         _compile(mpy, root)
+        if args.rev2_drivers:
+            _rev2_drivers(args.rev2_drivers, mpy)
         print("sources: %s" % root)
         if not args.no_wasm:
             print("32-bit MicroPython (micropython.wasm, no ulab), gc.mem_alloc() retained:")
@@ -211,6 +276,15 @@ def main(argv=None):
                 imp, loaded, per = [int(x) for x in _wasm(_PROBE_APPLY.format(cal=cal), d, tmp, root)]
                 print("  %-4s one apply() call allocates %d bytes (its float results and "
                       "intermediates, no other object)" % (form, per))
+            if args.rev2_drivers:
+                print("Rev2 (drivers as .mpy, standing in for frozen), 32-bit wasm, retained:")
+                for mod in ("bmi270", "bmm150", "dipcal_device.bosch"):
+                    # the adapter after dipcal_device.sensors, which main_log has imported already
+                    code = ("import dipcal_device.sensors\n" if mod == "dipcal_device.bosch" else "") + \
+                        _PROBE_IMPORT.format(mod=mod)
+                    n = int(_wasm(code, mpy, tmp, root)[0])
+                    print("  mpy  import %-24s %7d bytes (%.1f KB)%s" % (
+                        mod, n, n / 1024.0, " (beyond main_log's imports)" if mod.startswith("dipcal") else ""))
             # After a load, on the unix port: the wasm build's conservative collector keeps
             # what the C stack once pointed to, so a live figure after work there is no measure.
             mp = os.path.join(VBIN, "micropython")
@@ -241,6 +315,21 @@ def main(argv=None):
             else:
                 err = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["?"])[-1]
                 print("  did not run to the end: %s" % err)
+            if args.rev2_drivers:
+                r = subprocess.run([mp, "-X", "heapsize=" + args.rev2_heap, "-c",
+                                    _SESSION_REV2.format(mpy=mpy, path="log12r2.csv")],
+                                   capture_output=True, text=True, timeout=900, cwd=tmp)
+                res = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+                print("Rev2: main_log.run, a guided 12-pose session on the simulated BMI270 + BMM150 (fake "
+                      "clock, drivers as .mpy), %s-bit unix port, -X heapsize=%s:" % (bits, args.rev2_heap))
+                if res:
+                    f = res[0].split()[1:]
+                    print("  %s, %s poses, read through bmi270 + bmm150: %s; heap above the interpreter and "
+                          "the simulator: %s bytes after import, peak live %s (every 50 samples), %s (at "
+                          "prompts)" % (f[0], f[1], f[5], f[2], f[3], f[4]))
+                else:
+                    err = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["?"])[-1]
+                    print("  did not run to the end: %s" % err)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
