@@ -72,6 +72,20 @@ gc.enable()
 print("RESULT", b - a, d - a, f - e)
 """
 
+# the session scripts' heap peak, sampled at each STATS and PROMPT line
+_PEAK = """peak = [0]
+
+
+def printer(line):
+    if line.startswith("STATS") or line.startswith("PROMPT"):
+        gc.collect()
+        a = gc.mem_alloc() - base
+        if a > peak[0]:
+            peak[0] = a
+
+
+"""
+
 _SESSION = """
 import sys
 sys.path.insert(0, {mpy!r})
@@ -123,18 +137,7 @@ def board():
     return a, m
 
 
-peak = [0]
-
-
-def printer(line):
-    if line.startswith("STATS") or line.startswith("PROMPT"):
-        gc.collect()
-        a = gc.mem_alloc() - base
-        if a > peak[0]:
-            peak[0] = a
-
-
-from dipcal_device.sensors import FunctionSensor
+""" + _PEAK + """from dipcal_device.sensors import FunctionSensor
 fs = FunctionSensor(board)
 r = main_log.run(plan="12", sensor=fs, console=False, max_ms=60000, path={path!r}, clock=clock,
                  printer=printer, heap_probe=True)
@@ -158,18 +161,7 @@ base = gc.mem_alloc()
 from dipcal_device import main_log
 gc.collect()
 imported = gc.mem_alloc() - base
-peak = [0]
-
-
-def printer(line):
-    if line.startswith("STATS") or line.startswith("PROMPT"):
-        gc.collect()
-        a = gc.mem_alloc() - base
-        if a > peak[0]:
-            peak[0] = a
-
-
-r = main_log.run(plan="12", i2c=bus, console=False, max_ms=60000, path={path!r}, clock=clock,
+""" + _PEAK + """r = main_log.run(plan="12", i2c=bus, console=False, max_ms=60000, path={path!r}, clock=clock,
                  printer=printer, heap_probe=True)
 gc.collect()
 total = gc.mem_free() + gc.mem_alloc()

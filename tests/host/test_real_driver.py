@@ -36,6 +36,13 @@ if not os.path.isfile(DRIVER):
 MICROPYTHON = os.path.join(os.path.dirname(sys.executable), "micropython")
 
 # Run under MicroPython with the driver's folder, the device code and the simulator on sys.path.
+_OWN_PATHS = [os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
+              os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")]
+_C16 = """
+def c16(regs, at):
+    v = regs[at] | (regs[at + 1] << 8)
+    return v - 65536 if v & 0x8000 else v
+"""
 _PRELUDE = """
 import sys
 for p in %r:
@@ -46,12 +53,7 @@ from dipcal_device import drivers, sensors
 
 def board(ms=2000, up=(0.2, -0.3, 0.93)):
     return sim.make_board(sim.Motion(sim.orientation(up)).still(ms))
-
-def c16(regs, at):
-    v = regs[at] | (regs[at + 1] << 8)
-    return v - 65536 if v & 0x8000 else v
-""" % ([DRIVER_DIR, os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
-        os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")],)
+""" % ([DRIVER_DIR] + _OWN_PATHS,) + _C16
 
 CHECKS = {
     "driver_is_the_real_one": """
@@ -323,12 +325,7 @@ UP = (0.3, -0.5, 0.81)
 
 def board(ms=20000, up=UP, hall=None, trims=None):
     return s2.make_board(sim.Motion(sim.orientation(up)).still(ms), hall=hall, trims=trims)
-
-def c16(regs, at):
-    v = regs[at] | (regs[at + 1] << 8)
-    return v - 65536 if v & 0x8000 else v
-""" % ([BMI270_DIR, BMM150_DIR, os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
-        os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")],)
+""" % ([BMI270_DIR, BMM150_DIR] + _OWN_PATHS,) + _C16
 
 CHECKS_REV2 = {
     "bmi270_config_upload_and_status": """
@@ -540,6 +537,7 @@ def test_rev2_demo_with_the_real_bmi270_and_bmm150_drivers(tmp_path):
     before = float(re.search(r"heading error before calibration: (\d+\.\d\d) deg RMS", r.stdout).group(1))
     assert before > 10 * after
     assert "as .mpy" in r.stdout and "12/12 poses" in r.stdout
+    assert "drivers bmi270, bmm150 are present: a Rev2 board (BMI270 + BMM150) is read through them" in r.stdout
     assert sorted(os.listdir(folder / "board-firmware")) >= ["bmi270.mpy", "bmm150.mpy"]
     assert not any(n.startswith("bmi270") or n.startswith("bmm150") for n in os.listdir(folder / "board-flash" / "lib"))
     from dipcal_model import logfile

@@ -280,6 +280,12 @@ def install_board(b, say=print, mpy=False, mpy_cross=None):
                   what="looking for a driver").strip() == "1"
     if have:
         say("driver %s is also present (dipcal record %s uses it instead)" % (name, how))
+    if kind == "micropython":
+        # the Nano 33 BLE Sense Rev2's chips are read through these (frozen in its firmware)
+        rev2 = b.exec("try:\n import bmi270, bmm150\n print(1)\nexcept Exception:\n print(0)\n",
+                      what="looking for the Rev2 drivers").strip() == "1"
+        if rev2:
+            say("drivers bmi270, bmm150 are present: a Rev2 board (BMI270 + BMM150) is read through them")
     return True
 
 
