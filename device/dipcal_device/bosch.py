@@ -223,8 +223,10 @@ class BMI270BMM150:
         self._read_raw()
         h = self._hall if self._hall else 6000
         m = self.mag
-        lsb_xy = abs(m._compensate_x(1000, h) - m._compensate_x(0, h)) / 1000.0 if hasattr(m, "_compensate_x") else 0.3
-        lsb_z = abs(m._compensate_z(1000, h) - m._compensate_z(0, h)) / 1000.0 if hasattr(m, "_compensate_z") else 0.3
+        lsb_xy = lsb_z = 0.3           # datasheet resolution, for a driver without these
+        if hasattr(m, "_compensate_x"):
+            lsb_xy = abs(m._compensate_x(1000, h) - m._compensate_x(0, h)) / 1000.0
+            lsb_z = abs(m._compensate_z(1000, h) - m._compensate_z(0, h)) / 1000.0
         return {
             "accel_range_g": ar, "accel_sensitivity_mg_lsb": round(1000.0 * ar / 32768.0, 6),
             "accel_odr_hz": odr_hz(acc & 15), "gyro_odr_hz": odr_hz(gyr & 15),
@@ -238,9 +240,12 @@ class BMI270BMM150:
 
     def _read_raw(self):
         # DATAX/Y: 13 bits << 3, DATAZ: 15 bits << 1, RHALL: 14 bits << 2 | data ready
+        # (small ints, no allocation: the loop reads this every sample)
         b = self._mbuf
         self.i2c.readfrom_mem_into(self.addr_mag, _BMM_DATA, b)
-        self._raw = (_s16(b, 0) >> 3, _s16(b, 2) >> 3, _s16(b, 4) >> 1)
+        self._rx = _s16(b, 0) >> 3
+        self._ry = _s16(b, 2) >> 3
+        self._rz = _s16(b, 4) >> 1
         self._hall = _s16(b, 6) >> 2
         return b[6] & 1
 
@@ -252,12 +257,11 @@ class BMI270BMM150:
             return
         for _ in range(20 if wait else 1):
             if self._read_raw() and self._hall:
-                x, y, z = self._raw
                 h = self._hall
                 m = self.mag
-                self._m[0] = m._compensate_x(x, h) * 0.01     # uT -> gauss
-                self._m[1] = m._compensate_y(y, h) * 0.01
-                self._m[2] = m._compensate_z(z, h) * 0.01
+                self._m[0] = m._compensate_x(self._rx, h) * 0.01     # uT -> gauss
+                self._m[1] = m._compensate_y(self._ry, h) * 0.01
+                self._m[2] = m._compensate_z(self._rz, h) * 0.01
                 return
             if wait:
                 import time

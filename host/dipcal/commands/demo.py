@@ -3,8 +3,11 @@
 A simulated LSM9DS1 board (the real device code in the MicroPython unix port, behind a
 pty, reading a register-level sensor with known calibration errors that a scripted hand
 turns through the 12 poses) is driven exactly as a real one: install, record, fit,
-report, push, on-board check.  The summary compares the fit with the truth and ends
-with ``heading error after calibration: X.XX deg RMS``.
+report, push, on-board check.  The summary compares the fit with the truth, prints the
+heading error the Cramer-Rao bound expects from the sensor's declared noise, and ends with
+``heading error after calibration: X.XX deg RMS``.  ``--board nano33-rev2``: the Nano 33
+BLE Sense Rev2 instead (BMI270 + BMM150 through micropython-lib's drivers, from
+``--drivers DIR`` or ``mpremote mip``; dipcal.simboard.boards).
 """
 
 import datetime
@@ -156,8 +159,10 @@ def crb_heading(log_path, truth):
     n_a = n * min(1.0, float(meta.get("accel_odr_hz", per_s)) / per_s)
     # one n per pose in heading_crb_deg: the accelerometer's and the magnetometer's enter
     # through their noise, so scale the noise instead
-    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * np.sqrt(n / n_a).mean(), sd_m * np.sqrt(n / n_m).mean())
-    chip = "the BMM150" if str(meta.get("sensor", "")).upper() == "NANO33-REV2" else "the %s" % meta.get("sensor", "sensor")
+    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * np.sqrt(n / n_a).mean(),
+                                 sd_m * np.sqrt(n / n_m).mean())
+    name = str(meta.get("sensor", "sensor"))
+    chip = "the BMM150" if name.upper() == "NANO33-REV2" else "the " + name
     return {"heading_deg": h, "sd_a": sd_a, "sd_m": sd_m, "mag_chip": chip}
 
 
