@@ -530,8 +530,9 @@ def test_rev2_demo_with_the_real_bmi270_and_bmm150_drivers(tmp_path):
     crb = re.fullmatch(r"heading error expected from the BMM150's noise \(Cramer-Rao, 6\.\d mgauss, "
                        r"1\.\d mg per sample\): (\d+\.\d\d) deg RMS", lines[-2])
     assert crb, lines[-2]
-    # an efficient fit is near the bound: within a factor 2 either way on one seed
-    assert 0.5 * float(crb.group(1)) < after < 2.0 * float(crb.group(1)) + 0.02, (after, crb.group(1))
+    # one session's error scatters about the bound (tests/host/test_rev2_crb.py holds the
+    # bound against the solver over 40 sessions); it is not far above it
+    assert after < 2.0 * float(crb.group(1)) + 0.02, (after, crb.group(1))
     summary = json.loads((folder / "summary.json").read_text())
     assert abs(summary["heading_crb_deg"] - float(crb.group(1))) < 0.006
     before = float(re.search(r"heading error before calibration: (\d+\.\d\d) deg RMS", r.stdout).group(1))
