@@ -29,6 +29,8 @@ import os
 import stat
 import warnings
 
+import math
+
 import numpy as np
 
 from dipcal import files
@@ -51,6 +53,18 @@ MOTIONCAL_LSB_PER_G = 8192.0
 MOTIONCAL_LSB_PER_DPS = 16.0
 MOTIONCAL_LSB_PER_UT = 10.0
 PLAIN9 = ("ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz")
+def held_factor(meta, odr_key):
+    """sqrt(logger samples per new value) of the sensor whose data rate is ``meta[odr_key]``
+    when it is below the logger's rate (1000 / sample_ms), else 1: the factor on a pose's
+    sd that makes sd / sqrt(n) the scatter of its mean when values are held."""
+    try:
+        odr = float(meta[odr_key])
+        per_s = 1000.0 / float(meta["sample_ms"])
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return 1.0
+    return math.sqrt(per_s / odr) if 0.0 < odr < per_s else 1.0
+
+
 _SD = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")
 _HEAD_CHUNK = 65536
 
@@ -597,8 +611,10 @@ def combine(parts, paths, forced=None):
         M.append(np.column_stack((c["mx"], c["my"], c["mz"])))
         m = len(part.lines)
         if have_sd:
-            SA.append(np.column_stack([c[x] for x in _SD[:3]]))
-            SM.append(np.column_stack([c[x] for x in _SD[3:]]))
+            # a sensor slower than the logger's sampling repeats values: its pose means
+            # scatter as sd / sqrt(new samples), not sd / sqrt(n) (the Rev2's BMM150, 30 Hz)
+            SA.append(np.column_stack([c[x] for x in _SD[:3]]) * held_factor(part.meta, "accel_odr_hz"))
+            SM.append(np.column_stack([c[x] for x in _SD[3:]]) * held_factor(part.meta, "mag_odr_hz"))
             NN.append(c["n"])
         if have_pose[k]:
             pose = c["pose"].astype(np.int64)

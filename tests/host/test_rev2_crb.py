@@ -70,3 +70,23 @@ def test_board_options(tmp_path):
     found = boards.find_drivers(str(tmp_path))
     assert found == {"bmi270.py": str(tmp_path / "bmi270" / "bmi270.py"), "bmm150.py": str(tmp_path / "bmm150.py")}
     assert boards.add_drivers(None, "nano33", None) is None and boards.mip_install("x", "nano33") is None
+
+
+def test_held_samples_widen_the_pose_sd_the_fit_uses(tmp_path):
+    """The BMM150 at 30 Hz read every 20 ms: 30 of a pose's 50 samples are new, so the loader
+    scales its sd by sqrt(50/30); a sensor at or above the logger's rate is left alone."""
+    from dipcal import poses
+    assert abs(poses.held_factor({"mag_odr_hz": "30", "sample_ms": "20"}, "mag_odr_hz") - (50 / 30) ** 0.5) < 1e-12
+    assert poses.held_factor({"mag_odr_hz": "80.0", "sample_ms": "20"}, "mag_odr_hz") == 1.0
+    assert poses.held_factor({"sample_ms": "20"}, "mag_odr_hz") == 1.0
+    head = ("# dipcal-log 1\n# accel_unit: g\n# mag_unit: gauss\n# sample_ms: 20\n# mag_odr_hz: %s\n"
+            "t_ms,pose,n,ax,ay,az,mx,my,mz,ax_sd,ay_sd,az_sd,mx_sd,my_sd,mz_sd\n"
+            "100,1,50,0,0,1,0.2,0,-0.4,0.001,0.001,0.001,0.006,0.006,0.006\n")
+    got = {}
+    for odr in ("30", "80"):
+        p = tmp_path / ("log%s.csv" % odr)
+        p.write_text(head % odr)
+        P = poses.load([str(p)])
+        got[odr] = (float(P.sd_m[0, 0]), float(P.sd_a[0, 0]))
+    assert abs(got["30"][0] - 0.006 * (50 / 30) ** 0.5) < 1e-9 and abs(got["80"][0] - 0.006) < 1e-9
+    assert got["30"][1] == got["80"][1] == 0.001

@@ -144,7 +144,7 @@ def crb_heading(log_path, truth):
     recorded poses, with the noise the sensor declares in the log header (noise_accel,
     noise_mag) and each pose's samples: ``n``, fewer for the magnetometer when its data
     rate is below the logger's sample rate (a held value is no new sample)."""
-    from dipcal import simulate
+    from dipcal import poses, simulate
     from dipcal_model import logfile
     with open(log_path, encoding="utf-8") as fh:
         log = logfile.parse(fh, log_path)
@@ -154,13 +154,9 @@ def crb_heading(log_path, truth):
     n = np.array(log.column("n"), float)
     sd_a = float(meta["noise_accel"])
     sd_m = float(meta["noise_mag"])
-    per_s = 1000.0 / float(meta.get("sample_ms", 20))
-    n_m = n * min(1.0, float(meta.get("mag_odr_hz", per_s)) / per_s)
-    n_a = n * min(1.0, float(meta.get("accel_odr_hz", per_s)) / per_s)
-    # one n per pose in heading_crb_deg: the accelerometer's and the magnetometer's enter
-    # through their noise, so scale the noise instead
-    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * np.sqrt(n / n_a).mean(),
-                                 sd_m * np.sqrt(n / n_m).mean())
+    # held values are no new samples: the noise of a pose mean, as the fit takes it
+    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * poses.held_factor(meta, "accel_odr_hz"),
+                                 sd_m * poses.held_factor(meta, "mag_odr_hz"))
     name = str(meta.get("sensor", "sensor"))
     chip = "the BMM150" if name.upper() == "NANO33-REV2" else "the " + name
     return {"heading_deg": h, "sd_a": sd_a, "sd_m": sd_m, "mag_chip": chip}
