@@ -181,7 +181,9 @@ class BMI270BMM150:
         for k in s:
             meta[k] = s[k]
         self.meta = meta
-        # a first field, so that read() has one before the BMM150's first data-ready
+        # a first field, so that read() has one before the BMM150's first data-ready: the
+        # second sample, the first one made with the regular preset's repetitions
+        self._read_mag(True)
         self._read_mag(True)
 
     @staticmethod

@@ -35,7 +35,7 @@ NOISE_ACCEL_G = 0.003
 NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
 _G0 = 9.80665
-DRIVERS = ("dipcal", "bmi270", "lsm9ds1", "adafruit_lsm9ds1")
+DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1", "bmi270")
 # make_sensor's keywords, pairs of dipcal's name and micropython-lib's ("-": none).  Either is
 # taken for every driver and handed on under the name that driver's adapter uses (the
 # micropython-lib one for driver="lsm9ds1", dipcal's for the others).  One string: split

@@ -551,7 +551,9 @@ def test_rev2_demo_with_the_real_bmi270_and_bmm150_drivers(tmp_path):
     # the fit held the board's axis map against the data, and they agree
     assert "axis map: accel (x,y,z) = mag (+x,+y,+z) (NANO33-REV2, det +1); the data agree" in r.stdout
     check = re.search(r"\|f\| = ([\d.]+)\s+\|m\| = ([\d.]+)", r.stdout)
-    assert check and abs(float(check.group(1)) - 1) < 0.01 and abs(float(check.group(2)) - 1) < 0.01
+    # the self-check averages 16 reads over 320 ms: about 10 BMM150 samples of 6 mgauss noise
+    # per axis, 0.4 % of the field; 0.02 is 5 of those, the LSM9DS1 tests' 0.01 is 2.5
+    assert check and abs(float(check.group(1)) - 1) < 0.01 and abs(float(check.group(2)) - 1) < 0.02
     cal = json.loads((folder / "calibration.json").read_text())
     assert cal["sensor"]["name"] == "NANO33-REV2" and cal["sensor"]["mag_range_gauss"] == 13
     for target, name in (("c", "rev2_cal.h"), ("micropython", "rev2_cal.py"), ("mag_cal", "rev2_mag_cal.json")):
