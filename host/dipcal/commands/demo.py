@@ -3,8 +3,11 @@
 A simulated LSM9DS1 board (the real device code in the MicroPython unix port, behind a
 pty, reading a register-level sensor with known calibration errors that a scripted hand
 turns through the 12 poses) is driven exactly as a real one: install, record, fit,
-report, push, on-board check.  The summary compares the fit with the truth and ends
-with ``heading error after calibration: X.XX deg RMS``.
+report, push, on-board check.  The summary compares the fit with the truth, prints the
+heading error the Cramer-Rao bound expects from the sensor's declared noise, and ends with
+``heading error after calibration: X.XX deg RMS``.  ``--board nano33-rev2``: the Nano 33
+BLE Sense Rev2 instead (BMI270 + BMM150 through micropython-lib's drivers, from
+``--drivers DIR`` or ``mpremote mip``; dipcal.simboard.boards).
 """
 
 import argparse
@@ -23,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dir", help="folder for the demo's files (default: ./dipcal-demo-DATE-TIME)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the simulated sensor's errors")
     p.add_argument("--plan", default="12", choices=("12", "24"), help="pose plan (default 12)")
+    p.add_argument("--board", default="nano33", choices=("nano33", "nano33-rev2"),
+                   help="the simulated board: nano33 (LSM9DS1, the default) or nano33-rev2 (BMI270 + BMM150)")
+    p.add_argument("--drivers", metavar="DIR", help="nano33-rev2: folder with micropython-lib's bmi270.py "
+                   "and bmm150.py, built into the simulated firmware (default: mpremote mip install)")
     p.add_argument("--live", action="store_true", help="end in the live view (terminal and web page) "
                    "while the scripted hand keeps turning the board; Ctrl-C ends it")
 
@@ -63,7 +70,7 @@ def parameter_table(fitted, truth):
 
 def run(args: argparse.Namespace) -> None:
     from dipcal import files, simulate
-    from dipcal.simboard import SimBoard, steps
+    from dipcal.simboard import SimBoard, boards, steps
 
     t_start = time.monotonic()
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -72,18 +79,27 @@ def run(args: argparse.Namespace) -> None:
         raise DipcalError("%s exists and is not empty; give another --dir" % folder)
     os.makedirs(folder, exist_ok=True)
     today = datetime.date.today()
-    truth, exp = steps.make_truth(folder, args.seed, today)
+    board_name = getattr(args, "board", "nano33")
+    drivers = getattr(args, "drivers", None)
+    if drivers:
+        boards.find_drivers(drivers)       # a wrong folder fails before anything starts
+    truth, exp = steps.make_truth(folder, args.seed, today, board_name)
     truth_path = os.path.join(folder, "truth.json")
     print("dipcal demo: every file goes to %s" % folder)
-    print("simulated LSM9DS1 at %.2f N %.2f E (WMM2025 dip %.2f deg, %.3f gauss), true errors in %s"
-          % (LAT, LON, exp.dip_deg, exp.field_gauss, truth_path))
+    print("simulated %s at %.2f N %.2f E (WMM2025 dip %.2f deg, %.3f gauss), true errors in %s"
+          % (boards.describe(board_name), LAT, LON, exp.dip_deg, exp.field_gauss, truth_path))
 
     log = os.path.join(folder, "poses.csv")
     cal = os.path.join(folder, "calibration.json")
     report = os.path.join(folder, "report")
-    with SimBoard(folder, truth, plan=args.plan, seed=args.seed, hold_ms=1500, move_ms=400,
-                  first_hold_ms=2000) as board:
+    board = SimBoard(folder, truth, plan=args.plan, seed=args.seed, hold_ms=1500, move_ms=400,
+                     **boards.scenario(board_name))
+    note = boards.add_drivers(board, board_name, drivers)
+    with board:
         print("board: MicroPython unix port on %s (flash in %s)" % (board.port, board.flash))
+        note = boards.mip_install(board.port, board_name, drivers) or note
+        if note:
+            print(note)
         _step(1, "dipcal install: the device package onto the board")
         _cli("install", "--port", board.port)
         _step(2, "dipcal record: the guided session (a scripted hand turns the board)")
@@ -111,20 +127,47 @@ def run(args: argparse.Namespace) -> None:
     print("  demo took %.0f s" % (time.monotonic() - t_start))
     summary = {"heading_rms_before_deg": before["heading_rms_deg"], "heading_rms_after_deg": after["heading_rms_deg"],
                "dip_error_deg": after["dip_error_deg"], "folder": folder}
+    crb = crb_heading(log, truth)
+    summary["heading_crb_deg"] = crb["heading_deg"]
     with open(os.path.join(folder, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     print("heading error before calibration: %.2f deg RMS" % before["heading_rms_deg"])
+    print("heading error expected from %s's noise (Cramer-Rao, %.1f mgauss, %.1f mg per sample): %.2f deg RMS"
+          % (crb["mag_chip"], 1000 * crb["sd_m"], 1000 * crb["sd_a"], crb["heading_deg"]))
     print("heading error after calibration: %.2f deg RMS" % after["heading_rms_deg"])
     if getattr(args, "live", False):
-        return demo_live(folder, truth, args.seed)
+        return demo_live(folder, truth, args.seed, board=board_name)
     return 0
 
 
-def demo_live(folder, truth, seed=2026, seconds=None):
+def crb_heading(log_path, truth):
+    """The Cramer-Rao expectation of the heading error (simulate.heading_crb_deg) for the
+    recorded poses, with the noise the sensor declares in the log header (noise_accel,
+    noise_mag) and each pose's samples: ``n``, fewer for the magnetometer when its data
+    rate is below the logger's sample rate (a held value is no new sample)."""
+    from dipcal import poses, simulate
+    from dipcal_model import logfile
+    with open(log_path, encoding="utf-8") as fh:
+        log = logfile.parse(fh, log_path)
+    meta = log.meta
+    Ya = np.array([log.column(c) for c in ("ax", "ay", "az")], float).T
+    Ym = np.array([log.column(c) for c in ("mx", "my", "mz")], float).T
+    n = np.array(log.column("n"), float)
+    sd_a = float(meta["noise_accel"])
+    sd_m = float(meta["noise_mag"])
+    # held values are no new samples: the noise of a pose mean, as the fit takes it
+    h = simulate.heading_crb_deg(truth, Ya, Ym, n, sd_a * poses.held_factor(meta, "accel_odr_hz"),
+                                 sd_m * poses.held_factor(meta, "mag_odr_hz"))
+    name = str(meta.get("sensor", "sensor"))
+    chip = "the BMM150" if name.upper() == "NANO33-REV2" else "the " + name
+    return {"heading_deg": h, "sd_a": sd_a, "sd_m": sd_m, "mag_chip": chip}
+
+
+def demo_live(folder, truth, seed=2026, seconds=None, board="nano33"):
     """The end of ``dipcal demo --live``: the live view (terminal and page) on the demo's board."""
     import argparse
     from dipcal.commands import live
     args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
-                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed)
+                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed, board=board, drivers=None)
     print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
     return live.run(args, folder=folder, truth=truth)
