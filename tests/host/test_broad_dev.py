@@ -1,0 +1,119 @@
+"""Real hand-held streams (issue 14): the BROAD development trials, fitted through the real CLI.
+
+The trials are read from ``../shared/realdata/broad-dev/`` beside the repository (nine trials
+of the BROAD dataset, distorted like an uncalibrated LSM9DS1 board, with the optical truth and
+their own scorer ``score.py``; nothing of them is in this project).  Without that folder every
+test here is skipped with that reason, as tests/host/test_real_driver.py is.
+
+* trials 24 and 30, raw form (20 Hz), and 24 in the full form (285.7 Hz): exit 0, verdict usable
+  or good, and the heading of the held-back 40 % within 1.5x the floor (the truth's own score)
+  in both of score.py's columns (``slow``: tilt from the calibrated accelerometer;
+  ``mocap-tilt``: tilt from the optical truth, the magnetometer and R alone);
+* trial 10 (translation only) and trial 32 (a magnet on the board, never upside down) are
+  refused with one line naming the sides gravity was seen along and those it never was;
+* no traceback in any case; ``tools/bench_broad.py`` runs on one trial.
+"""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from conftest import run_dipcal
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "realdata", "broad-dev"))
+SCORE = os.path.join(DATA, "score.py")
+DIP = "68.1"              # the room's dip, as score.py --fit gives it
+BOUND = 1.5               # issue 14: heading within 1.5x the floor in both columns
+
+if not os.path.isfile(SCORE):
+    pytest.skip("the BROAD development trials were not found at %s (../shared/realdata/broad-dev/ beside "
+                "the repository)" % DATA, allow_module_level=True)
+
+pytest.importorskip("scipy", reason="broad-dev's score.py needs scipy (the test extra has it)")
+
+
+def _fit(tmp_path, name, *extra):
+    out = tmp_path / (name.replace(".", "_") + ".json")
+    r = run_dipcal("fit", os.path.join(DATA, name), "-o", out, "--dip", DIP, *extra, timeout=300)
+    assert "Traceback" not in r.stderr and "Traceback" not in r.stdout, r.stderr
+    return r, out
+
+
+def _score(calib, trial):
+    r = subprocess.run([sys.executable, SCORE, str(calib), trial], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("name", ["24.raw.csv", "30.raw.csv", "24.full.csv"])
+def test_whole_sphere_trials_fit_within_the_issue_bounds(tmp_path, name):
+    r, out = _fit(tmp_path, name)
+    assert r.returncode == 0, r.stderr
+    cal = json.loads(out.read_text())
+    q = cal["quality"]
+    assert q["verdict"] in ("usable", "good"), q["reason"]
+    # the verdict names the motion (a stream, not still poses)
+    assert q["reason"].startswith("hand-held stream: "), q["reason"]
+    assert "verdict: %s" % q["verdict"] in r.stdout
+    s = _score(out, name[:2])
+    for col in ("slow", "slow_mocap_tilt"):
+        got, floor = s["calib"][col], s["floor"][col]
+        assert got is not None and floor is not None, s
+        assert got <= BOUND * floor, (name, col, got, floor)
+    # the file reads back under the one rule and stays small (outliers summarised)
+    from dipcal_model import calcheck, calfile
+    calfile.loads(out.read_bytes(), str(out))
+    assert out.stat().st_size < calcheck.MAX_FILE_BYTES / 4
+    summ = cal["solver"]["outlier_summary"]
+    assert summ["count"] >= len(cal["solver"]["outliers"]) and len(cal["solver"]["outliers"]) <= 50
+
+
+_SIDES = re.compile(r"gravity was seen along ([+-][xyz](?:, [+-][xyz])*); never along (.+)$")
+
+
+def _sides(msg):
+    """(seen, never) face names of a refusal's sides text ('never along -x (on its +x edge (x
+    down)), -z (upside down)')."""
+    m = _SIDES.search(msg)
+    assert m, msg
+    return m.group(1).split(", "), re.findall(r"([+-][xyz]) \((?:on its|upside|flat)", m.group(2))
+
+
+def test_translation_only_is_refused_naming_the_coverage(tmp_path):
+    r, out = _fit(tmp_path, "10.raw.csv")
+    assert r.returncode == 1 and not out.exists()
+    line = r.stderr.strip()
+    assert len(line.splitlines()) == 1, line
+    assert "10.raw.csv: all orientations are rotations about one axis (gravity stays on one circle; " in line
+    seen, never = _sides(line)
+    assert seen == ["+z"] and sorted(never) == ["+x", "+y", "-x", "-y", "-z"], line
+    assert "-z (upside down)" in line and line.endswith("also tilt the board onto its other faces")
+
+
+def test_never_upside_down_is_refused_naming_the_missing_sides(tmp_path):
+    r, out = _fit(tmp_path, "32.raw.csv")
+    assert r.returncode == 1 and not out.exists()
+    line = r.stderr.strip()
+    assert len(line.splitlines()) == 1, line
+    assert "32.raw.csv: this hand-held stream does not show every side of the board (" in line
+    seen, never = _sides(line)
+    assert "-z" in never and "-x" in never and "-z" not in seen, line
+    assert set(seen) | set(never) == {"+x", "-x", "+y", "-y", "+z", "-z"} and not set(seen) & set(never)
+    assert "-z (upside down)" in line and "turning the board slowly through all sides (upside down too)" in line
+
+
+def test_bench_broad_runs_on_one_trial():
+    r = subprocess.run([sys.executable, "tools/bench_broad.py", "--trials", "24", "--forms", "raw", "--no-speed"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr
+    row = re.search(r"\| 24 \S* \| 0 \| (usable|good) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
+                    r"([\d.]+) \| ([\d.]+) \| ([\d.]+) s \| (\d+) MB \|", r.stdout)
+    assert row, r.stdout
+    slow, mt, fs, fmt, rs, rmt = (float(row.group(i)) for i in range(2, 8))
+    assert abs(rs - slow / fs) < 0.01 and abs(rmt - mt / fmt) < 0.01 and rs <= BOUND and rmt <= BOUND, r.stdout
