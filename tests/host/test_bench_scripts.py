@@ -42,3 +42,18 @@ def test_bench_logger_runs_a_whole_session():
     r = _run([os.path.join(BIN, "micropython"), "-X", "heapsize=512K", "tools/bench_logger.py"])
     assert r.returncode == 0, r.stdout + r.stderr
     assert "guided 12-pose session (dipcal lsm9ds1reg reader): complete, 12 poses" in r.stdout
+
+
+def test_bench_broad_help_and_bad_options_run_nothing(tmp_path):
+    # (its run on a real trial is in test_broad_dev.py, beside the data it needs)
+    r = _run([sys.executable, "tools/bench_broad.py", "--help"])
+    assert r.returncode == 0 and "--data DATA" in r.stdout and "| trial |" not in r.stdout, r.stdout
+    r = _run([sys.executable, "tools/bench_broad.py", "--data", str(tmp_path)])
+    assert r.returncode == 2 and "no broad-dev data at %s (no score.py there): give --data DIR" % tmp_path in r.stderr
+    assert not r.stdout
+    (tmp_path / "score.py").write_text("")
+    (tmp_path / "24.raw.csv").write_text("")
+    r = _run([sys.executable, "tools/bench_broad.py", "--data", str(tmp_path), "--forms", "raw,half"])
+    assert r.returncode == 2 and "--forms 'raw,half': use raw, full or raw,full" in r.stderr and not r.stdout
+    r = _run([sys.executable, "tools/bench_broad.py", "--data", str(tmp_path), "--trials", "24,99"])
+    assert r.returncode == 2 and "--trials: no trial 99 in %s (there: 24)" % tmp_path in r.stderr and not r.stdout

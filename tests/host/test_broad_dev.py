@@ -108,6 +108,8 @@ def test_never_upside_down_is_refused_naming_the_missing_sides(tmp_path):
 
 
 def test_bench_broad_runs_on_one_trial():
+    if not os.access("/usr/bin/time", os.X_OK):
+        pytest.skip("tools/bench_broad.py measures peak memory with /usr/bin/time, which is not installed")
     r = subprocess.run([sys.executable, "tools/bench_broad.py", "--trials", "24", "--forms", "raw", "--no-speed"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
