@@ -9,7 +9,8 @@ scores each calibration with the data's own ``score.py`` (heading RMS of the hel
 against the optical truth; ``slow``: tilt from the calibrated accelerometer, ``mocap-tilt``:
 tilt from the optical truth, so the magnetometer and R alone).  One table per form: exit
 code, verdict, the two headings, the floor (the same score of the truth file), the ratio to
-the floor, wall time and peak memory of the fit; a refusal's message on the line below.
+the floor, wall time (CPU time) and peak memory of the fit; a refusal's message on the line
+below.
 
 Then the speed target: a 55,000-row stream (``NN.full.csv`` followed by its own first rows
 again, the time running on, cut at 55,000 rows), fitted and timed the same way; target
@@ -59,25 +60,26 @@ def last_error(out):
 
 
 def timed(cmd):
-    """(wall s, peak MB, exit code, stdout and stderr) of one child process.  The peak is
-    /usr/bin/time's %M: the child's own.  (``os.wait4`` of a child forked from this process
+    """(wall s, CPU s (user + system), peak MB, exit code, stdout and stderr) of one child
+    process.  The CPU time and the peak are /usr/bin/time's: the child's own (the CPU time
+    says less than the wall time about other jobs on the machine).  (``os.wait4`` of a child forked from this process
     reports at least this process's peak, which a child inherits at exec on Linux.)"""
     with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
         t0 = time.perf_counter()
-        p = subprocess.run([TIME, "-f", "%M", "-o", tf.name] + cmd, capture_output=True, text=True)
+        p = subprocess.run([TIME, "-f", "%U %S %M", "-o", tf.name] + cmd, capture_output=True, text=True)
         wall = time.perf_counter() - t0
-        kb = tf.read().strip().splitlines()
-    return wall, float(kb[-1]) / 1024.0, p.returncode, p.stdout + p.stderr
+        user, system, kb = (float(v) for v in tf.read().strip().splitlines()[-1].split())
+    return wall, user + system, kb / 1024.0, p.returncode, p.stdout + p.stderr
 
 
 def fit_one(log, out):
-    """(wall s, peak MB, exit code, output, verdict) of ``dipcal fit`` on one log."""
-    wall, mb, rc, text = timed([DIPCAL, "fit", log, "-o", out, "--dip", DIP])
+    """(wall s, CPU s, peak MB, exit code, output, verdict) of ``dipcal fit`` on one log."""
+    wall, cpu, mb, rc, text = timed([DIPCAL, "fit", log, "-o", out, "--dip", DIP])
     verdict = ""
     if os.path.exists(out):
         with open(out, encoding="utf-8") as fh:
             verdict = json.load(fh).get("quality", {}).get("verdict", "")
-    return wall, mb, rc, text, verdict
+    return wall, cpu, mb, rc, text, verdict
 
 
 def f2(v):
@@ -88,13 +90,13 @@ def table(form, trials, data, scorer, work):
     print("## %s form (`NN.%s.csv`)" % (form, form))
     print()
     print("| trial | exit | verdict | heading slow | mocap-tilt | floor slow | floor mocap-tilt | ratio slow | "
-          "ratio mocap-tilt | fit wall | fit peak |")
+          "ratio mocap-tilt | fit wall (CPU) | fit peak |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for tid in trials:
         log = os.path.join(data, "%s.%s.csv" % (tid, form))
         out = os.path.join(work, "%s.%s.json" % (tid, form))
-        wall, mb, rc, text, verdict = fit_one(log, out)
+        wall, cpu, mb, rc, text, verdict = fit_one(log, out)
         with open(os.path.join(data, tid + ".truth.json"), encoding="utf-8") as fh:
             name = json.load(fh).get("broad_trial", tid)[3:]
         s = scorer.one(out, tid) if os.path.exists(out) else None
@@ -102,9 +104,9 @@ def table(form, trials, data, scorer, work):
         c = s["calib"] if s else {}
         ratio = [c[k] / fl[k] if isinstance(c.get(k), float) and fl.get(k) else None
                  for k in ("slow", "slow_mocap_tilt")]
-        print("| %s %s | %d | %s | %s | %s | %s | %s | %s | %s | %.2f s | %.0f MB |"
+        print("| %s %s | %d | %s | %s | %s | %s | %s | %s | %s | %.2f s (%.2f s) | %.0f MB |"
               % (tid, name, rc, verdict or "-", f2(c.get("slow")), f2(c.get("slow_mocap_tilt")), f2(fl["slow"]),
-                 f2(fl["slow_mocap_tilt"]), f2(ratio[0]), f2(ratio[1]), wall, mb))
+                 f2(fl["slow_mocap_tilt"]), f2(ratio[0]), f2(ratio[1]), wall, cpu, mb))
         if rc and not s:
             print("|  | %s |||||||||" % last_error(text).replace("|", "/"))
         if "Traceback" in text:
@@ -146,10 +148,10 @@ def speed(data, trial, work):
     src = os.path.join(data, "%s.full.csv" % trial)
     log = os.path.join(work, "speed_%d.csv" % SPEED_ROWS)
     n_src = long_stream(src, SPEED_ROWS, log)
-    wall, mb, rc, text, verdict = fit_one(log, os.path.join(work, "speed.json"))
+    wall, cpu, mb, rc, text, verdict = fit_one(log, os.path.join(work, "speed.json"))
     print("speed: a %d-row stream (%s.full.csv, %d rows, then its first %d again): exit %d, verdict %s, fit %.2f s "
-          "wall, %.0f MB peak; target <= %.0f s: %s"
-          % (SPEED_ROWS, trial, n_src, SPEED_ROWS - n_src, rc, verdict or "-", wall, mb, SPEED_TARGET_S,
+          "wall (CPU %.2f s), %.0f MB peak; target <= %.0f s wall: %s"
+          % (SPEED_ROWS, trial, n_src, SPEED_ROWS - n_src, rc, verdict or "-", wall, cpu, mb, SPEED_TARGET_S,
              "met" if rc == 0 and wall <= SPEED_TARGET_S else "NOT met"))
     if rc:
         print("  " + last_error(text))

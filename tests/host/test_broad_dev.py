@@ -115,7 +115,7 @@ def test_bench_broad_runs_on_one_trial():
     assert r.returncode == 0, r.stdout + r.stderr
     assert "Traceback" not in r.stderr
     row = re.search(r"\| 24 \S* \| 0 \| (usable|good) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
-                    r"([\d.]+) \| ([\d.]+) \| ([\d.]+) s \| (\d+) MB \|", r.stdout)
+                    r"([\d.]+) \| ([\d.]+) \| ([\d.]+) s \(([\d.]+) s\) \| (\d+) MB \|", r.stdout)
     assert row, r.stdout
     slow, mt, fs, fmt, rs, rmt = (float(row.group(i)) for i in range(2, 8))
     assert abs(rs - slow / fs) < 0.01 and abs(rmt - mt / fmt) < 0.01 and rs <= BOUND and rmt <= BOUND, r.stdout

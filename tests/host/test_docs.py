@@ -26,7 +26,7 @@ from dipcal.commands import live as live_cmd
 from dipcal.errors import DipcalError
 from dipcal.export import disturbance
 from dipcal.live import stream as live_stream
-from dipcal.solver import core, exact, init, lm, paper, quality, segments
+from dipcal.solver import core, exact, init, lm, paper, quality, segments, stream
 from dipcal_device import config, disturb, logfiles, logger, logsetup, lsm9ds1reg, plans, sensors, still
 from dipcal_device import live as device_live
 from dipcal_model import axes, calcheck, calfile, console, logfile
@@ -292,6 +292,38 @@ QUOTES = [
      and "line search" in lm.TERMINATION_MESSAGES[6] else "other statuses", num),
     (RB, r"time limit reached before convergence \((\d+) s", lambda: paper.MAX_TIME_S, num),
     (RB, r"`progress\(iteration, cost\)` is called every ([\d.]+) s", lambda: paper.PROGRESS_EVERY_S, num),
+    # the stream path (docs/robust.md, Hand-held streams)
+    (RB, r"has at least (\d+) rows \(`stream\.MIN_STREAM_ROWS`\)", lambda: stream.MIN_STREAM_ROWS, num),
+    (RB, r"the segments that last ([\d.]+) s \(`stream\.MIN_POSE_S`; (\d+) rows without a time column\)",
+     lambda: (stream.MIN_POSE_S, stream.MIN_POSE_ROWS), num),
+    (RB, r"show fewer than (\d+) distinct gravity directions", lambda: core.MIN_DISTINCT, num),
+    (RB, r"1/\(1 \+ \(r/\((\d+) s\)\)²\)", lambda: stream.MAG_CAUCHY, num),
+    (RB, r"1/\(σ_a² \+ (\d+)·ρ_k²·n_c\)", lambda: stream.KAPPA, num),
+    (RB, r"\(s_dip² \+ (\d+)·ρ_k²·n_c\)", lambda: stream.KAPPA, num),
+    (RB, r"rows within ±([\d.]+) s \(±(\d+) rows without a time column\), plus \(ω²·([\d.]+) m/g\)²",
+     lambda: (stream.HALF_WINDOW_S, stream.HALF_WINDOW_ROWS, stream.LEVER_M), num),
+    (RB, r"n_c is the rows per (\d+) ms \(`MOTION_CORR_S`\)", lambda: 1000 * stream.MOTION_CORR_S, num),
+    (RB, r"kept within ([\d.]+) rad and (\d+)°", lambda: (stream.DIP_FLOOR, math.degrees(stream.DIP_CEIL)), num),
+    (RB, r"exceeds (\d+) % of g \(`RHO_MAX`\)", lambda: 100 * stream.RHO_MAX, num),
+    (RB, r"beyond (\d+)× the median or under half of it \(`SPIKE_FACTOR`\)", lambda: stream.SPIKE_FACTOR, num),
+    (RB, r"at least (\d+) mg\. The weights follow the fit over (\d+) passes \(`PASSES`\)",
+     lambda: (1000 * literal(core._stream_passes, r"sig_a = ([\d.e-]+)\n"), stream.PASSES), num),
+    (RB, r"scale and cross-axis terms within (\d+) %, offsets within (\d+) mg",
+     lambda: (100 * stream.PRIOR_SCALE_SD, 1000 * stream.PRIOR_OFFSET_SD), num),
+    (RB, r"R = I within (\d+)° \(both dies in one package\), the dip within (\d+)° of the expected one",
+     lambda: (stream.PRIOR_R_SD_DEG, stream.PRIOR_DIP_SD_DEG), num),
+    (RB, r"rows within (\d+) % of the median size", lambda: 100 * stream.INIT_BAND, num),
+    (RB, r"\(scales ([\d.]+)–([\d.]+), offsets under ([\d.]+) g\)",
+     lambda: tuple(stream.PLAUSIBLE_SCALE) + (stream.PLAUSIBLE_OFFSET,), num),
+    (RB, r"gravity pointed within (\d+)° of it in at least (\d+) rows and ([\d.]+) % of them",
+     lambda: (math.degrees(math.acos(default(stream.faces_seen, "cos_lim"))), stream.MIN_FACE_ROWS,
+              100 * literal(stream.faces_seen, r"int\(([\d.]+) \* len\(U\)\)")), num),
+    (RB, r"usable when the predicted heading error is ≤ (\d+)°", lambda: literal(core._stream_verdict, r"if h <= ([\d.]+):"),
+     num),
+    (RB, r"\(`heading_error_mag_deg`, [^)]*\) is ≤ (\d+)°",
+     lambda: literal(core._stream_verdict, r"elif hm <= ([\d.]+):"), num),
+    (RB, r"lists at most (\d+) of the rows left out \(`core\.OUTLIERS_LISTED`", lambda: core.OUTLIERS_LISTED, num),
+    (RB, r"`calcheck\.MAX_FILE_BYTES` \((\d+) bytes\)", lambda: calcheck.MAX_FILE_BYTES, num),
     (RB, r"wall-clock limit \(default (\d+) s\)",
      lambda: paper.MAX_TIME_S if default(core.fit, "max_time_s") is None else default(core.fit, "max_time_s"), num),
     # reading logs (docs/io.md)

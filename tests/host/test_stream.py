@@ -187,7 +187,7 @@ def test_a_60000_row_stream_with_30_percent_outliers_writes_a_small_file(tmp_pat
     path = tmp_path / "cal.json"
     files.write_calibration(str(path), res.calibration)
     size = path.stat().st_size
-    assert size < calcheck.MAX_FILE_BYTES / 4, size
+    assert size < calcheck.MAX_FILE_BYTES / 8, size          # (13 KB on this machine)
     back = calfile.loads(path.read_bytes(), str(path))
     assert back["solver"]["outlier_summary"]["count"] == 18000
     assert back["accel"] == json.loads(json.dumps(res.calibration["accel"]))
