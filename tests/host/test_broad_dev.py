@@ -84,27 +84,30 @@ def _sides(msg):
     return m.group(1).split(", "), re.findall(r"([+-][xyz]) \((?:on its|upside|flat)", m.group(2))
 
 
-def test_translation_only_is_refused_naming_the_coverage(tmp_path):
-    r, out = _fit(tmp_path, "10.raw.csv")
+def _refusal(tmp_path, name, start):
+    """The one-line refusal of a trial (exit 1, no file written) and its (seen, never) sides."""
+    r, out = _fit(tmp_path, name)
     assert r.returncode == 1 and not out.exists()
     line = r.stderr.strip()
     assert len(line.splitlines()) == 1, line
-    assert "10.raw.csv: all orientations are rotations about one axis (gravity stays on one circle; " in line
+    assert "%s: %s" % (name, start) in line, line
     seen, never = _sides(line)
-    assert seen == ["+z"] and sorted(never) == ["+x", "+y", "-x", "-y", "-z"], line
-    assert "-z (upside down)" in line and line.endswith("also tilt the board onto its other faces")
+    assert set(seen) | set(never) == {"+x", "-x", "+y", "-y", "+z", "-z"} and not set(seen) & set(never), line
+    assert "-z (upside down)" in line
+    return line, seen, never
+
+
+def test_translation_only_is_refused_naming_the_coverage(tmp_path):
+    line, seen, never = _refusal(tmp_path, "10.raw.csv", "all orientations are rotations about one axis (gravity "
+                                                         "stays on one circle; ")
+    assert seen == ["+z"] and line.endswith("also tilt the board onto its other faces"), line
 
 
 def test_never_upside_down_is_refused_naming_the_missing_sides(tmp_path):
-    r, out = _fit(tmp_path, "32.raw.csv")
-    assert r.returncode == 1 and not out.exists()
-    line = r.stderr.strip()
-    assert len(line.splitlines()) == 1, line
-    assert "32.raw.csv: this hand-held stream does not show every side of the board (" in line
-    seen, never = _sides(line)
-    assert "-z" in never and "-x" in never and "-z" not in seen, line
-    assert set(seen) | set(never) == {"+x", "-x", "+y", "-y", "+z", "-z"} and not set(seen) & set(never)
-    assert "-z (upside down)" in line and "turning the board slowly through all sides (upside down too)" in line
+    line, seen, never = _refusal(tmp_path, "32.raw.csv", "this hand-held stream does not show every side of the "
+                                                         "board (")
+    assert "-z" in never and "-x" in never, line
+    assert "turning the board slowly through all sides (upside down too)" in line
 
 
 def test_bench_broad_runs_on_one_trial():
