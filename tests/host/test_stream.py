@@ -14,7 +14,7 @@ import pytest
 
 from dipcal import files, rotations, simulate as S, solver
 from dipcal.errors import DipcalError
-from dipcal.solver import core, exact, gauge
+from dipcal.solver import core, exact, gauge, init
 from dipcal.solver.errors import FitError
 from dipcal_model import calcheck, calfile
 
@@ -178,8 +178,10 @@ def test_a_60000_row_stream_with_30_percent_outliers_writes_a_small_file(tmp_pat
     assert is_stream(res)
     summary = res.calibration["solver"]["outlier_summary"]
     assert summary["count"] == len(res.outliers) == 18000, summary
-    assert summary["by_reason"] == {"not a finite number": 6000, "magnetometer reads zero": 6000,
-                                    "accelerometer saturated": 6000}, summary["by_reason"]
+    by = summary["by_reason"]          # per reason, its numbers left out
+    assert sorted(by.values()) == [6000, 6000, 6000], by
+    for what in ("not a finite number", "magnetometer reads", "accelerometer saturated"):
+        assert sum(v for k, v in by.items() if k.startswith(what)) == 6000, (what, by)
     listed = res.calibration["solver"]["outliers"]
     assert summary["listed"] == len(listed) == core.OUTLIERS_LISTED
     assert all(set(o) == {"file", "line", "pose", "reason", "row"} for o in listed)
@@ -239,8 +241,8 @@ def test_a_file_nothing_can_trim_is_refused_and_the_old_one_kept(tmp_path):
 # ------------------------------------------------------------------ the prior in exact.Problem
 def _problem(seed, N=7, R_identity=True, with_R_prior=True):
     rng = np.random.default_rng(seed)
-    F = exact.unit_rows(rng.standard_normal((N, 3)))
-    M = exact.unit_rows(rng.standard_normal((N, 3)))
+    F = init.unit_rows(rng.standard_normal((N, 3)))
+    M = init.unit_rows(rng.standard_normal((N, 3)))
     A, B = rng.normal(0, 0.1, (3, 3)), rng.normal(0, 0.1, (3, 3))
     R = np.eye(3) if R_identity else gauge.expm_so3(rng.normal(0, 0.3, 3))
     st = exact.State(np.eye(3) + A + A.T, rng.normal(0, 0.1, 3), np.eye(3) + B + B.T, np.diag([-1.0, 1, 1]),
