@@ -147,9 +147,6 @@ def test_a_wrong_dip_sign_is_refused_on_still_poses(seed):
         fit(sim["Ya"], sim["Ym"], dip_deg=-dip, sd_a=sim["sd_a"], sd_m=sim["sd_m"], n=sim["n"])
 
 
-@pytest.mark.xfail(strict=True, reason="bug in core.stream_fit: with a known map and a --dip of the wrong sign the "
-                                       "only start is R = I and the expected dip, and the dip prior (1 deg) keeps the "
-                                       "fitted dip on the wrong side, so calibration() never refuses")
 @pytest.mark.parametrize("seed", [1, 2])
 def test_a_wrong_dip_sign_is_refused_on_a_stream(seed):
     # the data's dip is +54.9 deg; --dip -54.9 is genuinely wrong (a southern latitude given

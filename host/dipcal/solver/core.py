@@ -93,6 +93,8 @@ LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) t
 MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
 MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
                           # the gap is small, which no clean session shows: gap >= 15)
+STREAM_USABLE_MAX_DEG = 6.0   # a stream whose magnetometer is calibrated but the rest near the prior is
+                              # usable while its whole predicted heading error stays within this
 MAX_SCALE_RATIO = 2.0     # fitted gravity (field) against the readings' size: beyond, a wrong fit
 
 
@@ -1095,6 +1097,10 @@ def _stream_passes(u, opts, rec, st, t, half, spikes, sig_m, prior):
                              ya=ya_fit, prior=prior)
         if not (np.linalg.det(st.Ha) > 0 and np.linalg.det(st.G) > 0):
             raise FitError("a matrix came out reflected")
+        # a start that has gone to an absurd gravity or field does not come back: stop it now
+        scale_check({"units": {"accel": opts.units[0], "mag": opts.units[1]},
+                     "gravity": u.sa / float(np.cbrt(np.linalg.det(st.Ha))),
+                     "field": u.sm / float(np.cbrt(abs(np.linalg.det(st.Hm))))}, u.sa, u.sm)
     cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
     scale_check(cal, u.sa, u.sm)
     return st, res, lam, rho2, sig_a
@@ -1143,8 +1149,11 @@ def stream_fit(u, opts, rec):
         if want is not None:
             # a stream's quiet rows (often all flat) determine the relation poorly; the
             # known map is right, so R = I (a few degrees off) and the expected dip come
-            # first, and a relation whose dip disagrees with the expected one is no start
+            # first, and a poorly determined relation whose dip disagrees with the expected
+            # one is no start -- a well determined one is the data's word: refused
             if cand["d"] * want < 0:
+                if P is not None and det["info"]["determined"]:
+                    raise FitError(_conflict(opts.sensor, cand["d"], opts.dip_source, opts.dip_deg))
                 r_starts = []
             r_starts.insert(0, ("R = I and the expected dip", np.eye(3), want))
         for rname, R0, d0 in r_starts:
@@ -1210,7 +1219,8 @@ def _cal_from_state(st, sa, sm, units, sensor_meta):
 def _stream_verdict(fine, qual, cal):
     """The verdict of a hand-held stream: at best usable (its motion named), while the
     predicted heading error is within 2 deg -- or its magnetometer part is, the rest held
-    by the prior (then the reason says what the stream did not determine); else poor."""
+    by the prior, and the whole within STREAM_USABLE_MAX_DEG (then the reason says what the
+    stream did not determine); else poor."""
     m = fine.motion
     qual["motion"] = dict(m, weighted=True)
     motion = ("hand-held stream: %d of %d rows moving (%.1f %% of g RMS), their accelerometer weighted by the "
@@ -1221,7 +1231,7 @@ def _stream_verdict(fine, qual, cal):
     if h <= 2.0:
         qual["verdict"] = "usable"
         qual["reason"] = "%s; predicted heading error %.2f deg" % (motion, h)
-    elif hm <= 2.0:
+    elif hm <= 2.0 and h <= STREAM_USABLE_MAX_DEG:
         se = qual.get("std_errors") or {}
         off_mg = 1000.0 * max(se.get("accel_h") or [0.0]) / cal["gravity"]
         r_deg = math.sqrt(sum(x * x for x in (se.get("R_deg") or [0.0])))
