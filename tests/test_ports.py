@@ -157,14 +157,15 @@ def test_default_sensor_path_imports_no_driver_adapter(tmp_path):
         pytest.fail("micropython not found next to %s (pip install -e .[test])" % sys.executable)
     code = ("import sys\n"
             "for p in %r:\n    sys.path.insert(0, p)\n"
-            "import sim_lsm9ds1 as sim\n"
+            "import _simkit as sim\n"
             "from dipcal_device import main_log\n"
             "clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0, 0, 1))).still(500))\n"
             "s = main_log.make_sensor(i2c=bus)\n"
             "print(type(s).__name__, s.meta['driver'])\n"
             "print(sorted(m for m in sys.modules if m.startswith('dipcal_device')))\n"
             "print('lsm9ds1' in sys.modules)\n"
-            % [str(ROOT / "device"), str(ROOT / "shared_model"), str(ROOT / "host/dipcal/simboard/sensor")])
+            % [str(ROOT / "device"), str(ROOT / "shared_model"), str(ROOT / "host/dipcal/simboard/sensor"),
+               str(ROOT / "tests/mp")])
     r = _run([mp, "-X", "heapsize=256K", "-c", code], )
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()

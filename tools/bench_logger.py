@@ -84,8 +84,8 @@ def _dus(a, b):
 def _fresh_dir():
     """A new folder for this run's logs (the logger keeps old logs, so never reuse one)."""
     if not MP:
-        import sim_lsm9ds1
-        return sim_lsm9ds1.tmp_dir("bench")
+        import _simkit
+        return _simkit.tmp_dir("bench")
     import os
     base = "/tmp/dipcal-bench-%d" % (time.ticks_us() & 0x3FFFFFFF)
     os.mkdir(base)
@@ -104,7 +104,7 @@ def main():
     from dipcal_device import logger, sensors, still, plans  # noqa: F401
     from dipcal_model import logfile  # noqa: F401
     a1 = _alloc()
-    import sim_lsm9ds1 as sim
+    import _simkit as sim
     a2 = _alloc()
     print("platform: %s %s" % (sys.implementation.name, ".".join([str(x) for x in sys.implementation.version[:3]])))
     if a0 is not None:

@@ -56,12 +56,12 @@ def unix_import(exe, root, mod, extra=()):
 
 
 def unix_reader_object(exe, root):
-    code = ("import sys, gc\nsys.path[:0] = [%r, %r, %r]\n"
-            "import sim_lsm9ds1 as sim\nfrom dipcal_device.lsm9ds1reg import LSM9DS1\n"
+    code = ("import sys, gc\nsys.path[:0] = [%r, %r, %r, %r]\n"
+            "import _simkit as sim\nfrom dipcal_device.lsm9ds1reg import LSM9DS1\n"
             "clock, chip, bus = sim.make_board(sim.Motion(sim.orientation((0, 0, 1))).still(500))\n"
-            "chip.read(0x6B, 0x0F, 1)\ngc.collect()\na = gc.mem_alloc()\ns = LSM9DS1(bus)\n"
+            "bus.readfrom_mem(0x6B, 0x0F, 1)\ngc.collect()\na = gc.mem_alloc()\ns = LSM9DS1(bus)\n"
             "gc.collect()\nprint(gc.mem_alloc() - a, len(bus.writes))\n"
-            % (root + "/device", root + "/shared_model", root + "/host/dipcal/simboard/sensor"))
+            % (root + "/device", root + "/shared_model", root + "/host/dipcal/simboard/sensor", root + "/tests/mp"))
     r = subprocess.run([exe, "-X", "heapsize=1M", "-c", code], capture_output=True, text=True, timeout=120)
     if r.returncode != 0:
         return None

@@ -14,7 +14,8 @@ for p in ("shared_model", "device", os.path.join("host", "dipcal", "simboard", "
 
 adafruit_lsm9ds1 = pytest.importorskip("adafruit_lsm9ds1", reason="pip install -e .[test]")
 
-import sim_lsm9ds1 as sim  # noqa: E402
+import _simkit as sim  # noqa: E402
+import sim_lsm9ds1  # noqa: E402
 from dipcal_device import drivers, sensors  # noqa: E402
 
 
@@ -77,6 +78,6 @@ def test_sensitivities_and_range_codes_agree_with_adafruits_constants():
         checked += 1
     assert checked == 11
     # and the simulator converts with the same numbers (a third copy, so check it too)
-    assert sim._ACC_SENS == tuple(s for _, s in lsm9ds1reg.ACCEL_FS)
-    assert sim._MAG_SENS == tuple(s for _, s in lsm9ds1reg.MAG_FS)
-    assert (sim._GYR_SENS[0], sim._GYR_SENS[1], sim._GYR_SENS[3]) == (8.75, 17.5, 70.0)
+    assert sim_lsm9ds1._ACC_SENS == tuple(s for _, s in lsm9ds1reg.ACCEL_FS)
+    assert sim_lsm9ds1._MAG_SENS == tuple(s for _, s in lsm9ds1reg.MAG_FS)
+    assert (sim_lsm9ds1._GYR_SENS[0], sim_lsm9ds1._GYR_SENS[1], sim_lsm9ds1._GYR_SENS[3]) == (8.75, 17.5, 70.0)

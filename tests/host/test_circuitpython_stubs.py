@@ -451,7 +451,7 @@ class _PinState:
 
 def circuitpython_nano(chip_bus):
     """(board, busio, digitalio) of an Arduino Nano 33 BLE Sense from the stubs, the LSM9DS1
-    (``chip_bus``, a sim_lsm9ds1.SimBus) on SCL1/SDA1, answering once VDD_ENV is high."""
+    (``chip_bus``, a sim_bus.SimBus) on SCL1/SDA1, answering once VDD_ENV is high."""
     pins = {n: _Pin(n) for n in ("SCL", "SDA", "SCL1", "SDA1", "VDD_ENV", "R_PULLUP")}
     powered = set()
     opened = []
@@ -481,8 +481,8 @@ def cp_device(monkeypatch):
         monkeypatch.syspath_prepend(p)
     from dipcal_device import cpbus
     monkeypatch.setattr(cpbus, "_cp", {})
-    import sim_lsm9ds1
-    return sim_lsm9ds1
+    import _simkit
+    return _simkit
 
 
 def _nano(sim, ms=4000, motion=None):

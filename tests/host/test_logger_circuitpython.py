@@ -1,7 +1,7 @@
 """The logger with the real ``adafruit-circuitpython-lsm9ds1`` on the simulated bus (CPython),
 and dipcal's own reader through the same busio.I2C methods (CircuitPython's default path).
 
-``sim_lsm9ds1.SimBus`` speaks the busio.I2C methods adafruit_bus_device's I2CDevice uses
+``sim_bus.SimBus`` speaks the busio.I2C methods adafruit_bus_device's I2CDevice uses
 (try_lock, unlock, writeto, readfrom_into, writeto_then_readfrom); the library itself is
 unmodified and runs its own reset, WHO_AM_I check, range setup and raw reads through it.
 """
@@ -19,7 +19,7 @@ for p in ("shared_model", "device", "tests/mp"):
 
 adafruit_lsm9ds1 = pytest.importorskip("adafruit_lsm9ds1")
 
-import sim_lsm9ds1 as sim  # noqa: E402
+import _simkit as sim  # noqa: E402
 from dipcal_device import drivers, logger, plans, sensors  # noqa: E402
 from dipcal_device.lsm9ds1reg import LSM9DS1  # noqa: E402
 from dipcal_model import logfile  # noqa: E402

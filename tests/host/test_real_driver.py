@@ -40,7 +40,7 @@ _PRELUDE = """
 import sys
 for p in %r:
     sys.path.insert(0, p)
-import sim_lsm9ds1 as sim
+import _simkit as sim
 import lsm9ds1
 from dipcal_device import drivers, sensors
 
@@ -51,7 +51,7 @@ def c16(regs, at):
     v = regs[at] | (regs[at + 1] << 8)
     return v - 65536 if v & 0x8000 else v
 """ % ([DRIVER_DIR, os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
-        os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")],)
+        os.path.join(ROOT, "host", "dipcal", "simboard", "sensor"), os.path.join(ROOT, "tests", "mp")],)
 
 CHECKS = {
     "driver_is_the_real_one": """

@@ -32,24 +32,11 @@ def test_plans_are_the_boards_plans():
 
 def test_target_orientation_matches_the_board_simulator():
     # the logger tests' register-level simulator turns a Target into the same rotation
-    import importlib
-    import os
-    import sys
-    mod = None
-    for name in ("dipcal.simboard.sensor.sim_lsm9ds1", "sim_lsm9ds1"):
-        try:
-            if name == "sim_lsm9ds1":
-                sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "mp"))
-            mod = importlib.import_module(name)
-            break
-        except ImportError:
-            continue
-    if mod is None:
-        pytest.skip("board simulator not importable")
+    import sim_motion  # host/dipcal/simboard/sensor, on pytest's pythonpath
     from dipcal_device import plans
     for name in ("12", "24"):
         for t in plans.get(name).targets:
-            np.testing.assert_allclose(S.target_orientation(t), np.asarray(mod.target_orientation(t)), atol=1e-12)
+            np.testing.assert_allclose(S.target_orientation(t), np.asarray(sim_motion.target_orientation(t)), atol=1e-12)
 
 
 def test_plan_geometry():

@@ -9,7 +9,7 @@ import math
 import os
 import sys
 
-import sim_lsm9ds1 as sim
+import _simkit as sim
 from dipcal_device import logger, plans
 from dipcal_device.lsm9ds1reg import LSM9DS1
 from dipcal_model import logfile

@@ -8,7 +8,8 @@ from _calfixtures import copy_cal, example_cal
 from dipcal_device import disturb
 from dipcal_device.apply import Calibrator
 from dipcal_model import calfile
-import sim_lsm9ds1 as sim
+import _simkit as sim
+from dipcal_model.linalg3 import norm
 
 LIMITS = {"accel_norm": 0.03, "mag_norm": 0.05, "dip_deg": 3.0}
 
@@ -25,7 +26,7 @@ def _poses(n, seed):
     rng = sim.Rng(seed)
     for _ in range(n):  # a generator: 200 matrices at once would not fit a small board's heap
         v = [rng.gauss(), rng.gauss(), rng.gauss()]
-        s = sim.norm(v)
+        s = norm(v)
         yield sim.rot_axis([x / s for x in v], 2.0 * math.pi * rng.uniform())
 
 
@@ -60,7 +61,7 @@ def test_motion_is_flagged_as_motion_only():
         acc, _ = m.accel_gyro(R, (30.0, 0.0, 0.0), extra)
         c.apply(acc, m.mag(R, None))
         s = c.disturbance()
-        true_err = sim.norm([f_true[i] + extra[i] for i in range(3)]) - 1.0
+        true_err = norm([f_true[i] + extra[i] for i in range(3)]) - 1.0
         n += 1
         if abs(true_err) > 0.04 and s.flags != disturb.MOTION:
             raise AssertionError("shake (|f| - 1 = %.3f) not flagged motion only: %r" % (true_err, s.as_dict()))

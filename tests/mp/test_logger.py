@@ -9,9 +9,10 @@ import math
 import os
 import sys
 
-import sim_lsm9ds1 as sim
+import _simkit as sim
 from dipcal_device import logger, plans, sensors
 from dipcal_model import console, logfile
+from dipcal_model.linalg3 import matmul3
 from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401
 
 
@@ -82,9 +83,9 @@ def test_min_angle_and_repeat():
     R0 = up((0, 0, 1), "X", 0)
     m = sim.Motion(R0)
     m.still(6000)                                            # one pose, not six
-    m.rotate_to(sim.mat_mul(R0, sim.rot_axis((1, 0, 0), math.radians(10))), 800)
+    m.rotate_to(matmul3(R0, sim.rot_axis((1, 0, 0), math.radians(10))), 800)
     m.still(2500)                                            # 10 deg: too close
-    m.rotate_to(sim.mat_mul(R0, sim.rot_axis((1, 0, 0), math.radians(35))), 800)
+    m.rotate_to(matmul3(R0, sim.rot_axis((1, 0, 0), math.radians(35))), 800)
     m.still(2500)                                            # 35 deg: new
     m.still(2500)                                            # repeat requested here
     clock, chip, bus = _board(m)
@@ -168,7 +169,7 @@ def test_injected_truth_from_calibration():
     motion = sim.guided_motion(targets[:4])
     clock = sim.SimClock()
     chip = sim.SimLSM9DS1(motion, model, clock)
-    bus = sim.SimBus(chip, clock)
+    bus = sim.SimBus(chip.devices(), clock)
     cap = sim.Capture()
     sess = logger.Session(_reader(bus), plan="12", path=sim.tmp_dir("cal") + "/log.csv", clock=clock,
                           printer=cap)
@@ -185,7 +186,7 @@ def test_slow_turn_first_is_not_a_pose_and_does_not_lock_the_session():
     T = p.targets
     R0 = sim.target_orientation(T[0])
     motion = sim.Motion(R0)
-    motion.rotate_to(sim.mat_mul(sim.rot_axis((0, 0, 1), math.radians(16)), R0), 4000)
+    motion.rotate_to(matmul3(sim.rot_axis((0, 0, 1), math.radians(16)), R0), 4000)
     motion.still(2500)
     for t in T[1:]:
         motion.rotate_to(sim.target_orientation(t), 1500)

@@ -10,7 +10,7 @@ import math
 import os
 import sys
 
-import sim_lsm9ds1 as sim
+import _simkit as sim
 from dipcal_device import fs, logfiles, logger, logopen, plans, sensors
 from dipcal_model import logfile
 from _loggerkit import MICROPYTHON, _board, _reader, _session, _parse, _col, _check_means  # noqa: F401

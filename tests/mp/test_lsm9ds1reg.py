@@ -1,6 +1,6 @@
 """dipcal's own LSM9DS1 reader on the register-level simulator (pytest and MicroPython unix port)."""
 
-import sim_lsm9ds1 as sim
+import _simkit as sim
 from dipcal_device import lsm9ds1reg, sensors
 from dipcal_device.lsm9ds1reg import LSM9DS1
 from _mptest import raises
@@ -83,13 +83,13 @@ def test_a_reset_that_never_ends_names_the_die():
 
 def test_a_register_that_does_not_read_back_says_what_to_check():
     clock, chip, bus = _board()
-    write = chip.write
+    write = chip.writeto_mem
 
     def stuck(addr, reg, data):       # CTRL_REG1_M keeps what another program wrote
         write(addr, reg, data)
         if addr == 0x1E and reg & 0x7F == 0x20:
             chip.m[0x20] = 0x10
-    chip.write = stuck
+    chip.writeto_mem = stuck
     e = raises(OSError, LSM9DS1, bus)
     assert "register 0x20 at 0x1e reads 0x10 after writing 0x7c" in str(e), e
     assert "power and wiring" in str(e) and "no other program uses the bus" in str(e), e

@@ -2,8 +2,9 @@
 
 from _mptest import assert_close
 from _calfixtures import example_cal, rot_zyx
-import sim_lsm9ds1 as sim
+import _simkit as sim
 from dipcal_model import calfile, model
+from dipcal_model.linalg3 import mat_vec, transpose3
 
 
 def test_truth_from_a_calibration_file_inverts_with_the_shared_model():
@@ -14,6 +15,6 @@ def test_truth_from_a_calibration_file_inverts_with_the_shared_model():
         C = rot_zyx(yaw, pitch, roll)          # body -> world (x east, y north, z up)
         ya, ym = truth.expected(C)
         f, b = m.apply(ya, ym)
-        assert_close(list(f), sim.mat_t_vec(C, sim.G_WORLD), 2e-6, "f")
+        assert_close(list(f), mat_vec(transpose3(C), sim.G_WORLD), 2e-6, "f")
         assert_close(m.magnitudes(), [1.0, 1.0], 2e-6, "|f|, |b|")
         assert_close(m.dip_deg(), cal["inclination_deg"], 1e-3, "dip")

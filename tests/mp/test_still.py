@@ -5,7 +5,7 @@ import math
 
 from dipcal_device import still
 from dipcal_model.buf import zeros
-from sim_lsm9ds1 import Rng
+from sim_errors import Rng
 
 NOISE = {"accel": 0.003, "mag": 0.003, "gyro": 0.2}
 

@@ -7,7 +7,8 @@ from _mptest import SkipTest
 from _calfixtures import example_cal
 from dipcal_device import disturb
 from dipcal_model import calfile
-import sim_lsm9ds1 as sim
+import _simkit as sim
+from dipcal_model.linalg3 import norm
 
 try:
     from ulab import numpy as np
@@ -28,7 +29,7 @@ def test_batch_flags_match_per_sample_flags():
     acc, mag, want = [], [], []
     for i in range(48):
         v = [rng.gauss(), rng.gauss(), rng.gauss()]
-        s = sim.norm(v)
+        s = norm(v)
         R = sim.rot_axis([x / s for x in v], 2.0 * math.pi * rng.uniform())
         kind = i % 4           # 0 clean, 1 shaken, 2 magnet, 3 both
         f_true, _ = m.true_f_m(R)

@@ -3,8 +3,11 @@
 The MicroPython unix port plays the board (``boardpty.BoardPty``: served on a pty, so the
 real ``mpremote`` and every ``dipcal`` board command talk to it as to a USB board).  Its
 "firmware" adds a simulated ``machine`` module whose I2C bus 0 carries a register-level
-LSM9DS1 (``sensor/sim_lsm9ds1.py``) with known calibration errors, turned through the
-12- or 24-pose plan by a scripted hand in real time.  The device code reads it with
+LSM9DS1 with known calibration errors, turned through the 12- or 24-pose plan by a
+scripted hand in real time.  The simulator is in ``sensor/`` (MicroPython code, copied into
+the firmware folder): ``sim_clock`` (time), ``sim_motion`` (the hand), ``sim_errors`` (the
+true errors and noise), ``sim_bus`` (the I2C bus: {address: chip}) and the chips
+(``sim_lsm9ds1``).  The device code reads it with
 dipcal's own register-level reader (``dipcal_device.lsm9ds1reg``), as on a real board
 where no driver is installed.
 
@@ -40,7 +43,7 @@ def hand_error(n, max_deg, seed):
 
 def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, first_hold_ms=None,
                    hand_error_deg=8.0, noise=None, gyro_bias=None):
-    """Lay out a firmware folder (machine.py, sim_lsm9ds1.py, scenario.json)."""
+    """Lay out a firmware folder (machine.py, the sensor/ simulator modules, scenario.json)."""
     os.makedirs(dest, exist_ok=True)
     for folder in (FIRMWARE_DIR, SENSOR_DIR):
         for name in os.listdir(folder):

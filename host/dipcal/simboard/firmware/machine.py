@@ -2,15 +2,22 @@
 
 The board's "hardware" is an LSM9DS1 on I2C bus 0 (``sim_lsm9ds1``: register-level, with
 the true calibration errors, noise, quantisation and saturation), turned by a scripted
-hand: the motion in ``scenario.json`` beside this file, in real time from the moment
-the I2C bus is first opened in this boot.  Nothing here is used on a real board.
+hand: the motion in ``scenario.json`` beside this file, on the board's clock from the moment
+the I2C bus is first opened in this boot.  That clock is real time, or the simulated time of
+``time.py`` when the simboard put one beside this file (``SimBoard(..., speed=...)``).
+Nothing here is used on a real board.
 """
 
 import json
 import time
 
-import sim_lsm9ds1 as _sim
+import sim_errors
+import sim_motion
 from dipcal_device import plans as _plans
+from dipcal_model.linalg3 import matmul3
+from sim_bus import SimBus
+from sim_clock import BoardClock
+from sim_lsm9ds1 import SimLSM9DS1
 
 _here = __file__.rsplit("/", 1)[0] if "/" in __file__ else "."
 with open(_here + "/scenario.json") as _fh:
@@ -20,43 +27,16 @@ del _fh
 _bus = None
 
 
-class _RealClock:
-    """Milliseconds since the bus was opened; transfers cost real time already."""
-
-    def __init__(self):
-        self.t0 = time.ticks_ms()
-        self.t0_us = time.ticks_us()
-
-    @property
-    def t_us(self):
-        return time.ticks_diff(time.ticks_us(), self.t0_us)
-
-    def ticks_ms(self):
-        return time.ticks_diff(time.ticks_ms(), self.t0)
-
-    def ticks_diff(self, a, b):
-        return a - b
-
-    def ticks_add(self, a, d):
-        return a + d
-
-    def sleep_ms(self, ms):
-        time.sleep_ms(ms)
-
-    def advance_us(self, us):
-        pass
-
-
 def _motion(sc):
     if "live" in sc:  # dipcal live --sim: slow turns through known poses (dipcal/live/simhand.py)
         import simhand
-        return simhand.motion(sc["live"], _sim)
+        return simhand.motion(sc["live"], sim_motion)
     plan = _plans.get(sc.get("plan", "12"))
     hold = sc.get("hold_ms", 1600)
     move = sc.get("move_ms", 500)
     tilt = sc.get("hand_error", [])
     R0 = _orient(plan.targets[0], tilt, 0)
-    m = _sim.Motion(R0)
+    m = sim_motion.Motion(R0)
     m.still(sc.get("first_hold_ms", hold + 1000))
     for i in range(1, len(plan.targets)):
         m.rotate_to(_orient(plan.targets[i], tilt, i), move)
@@ -66,21 +46,21 @@ def _motion(sc):
 
 
 def _orient(target, tilt, i):
-    R = _sim.target_orientation(target)
+    R = sim_motion.target_orientation(target)
     if i < len(tilt):
         # A hand never places the board exactly: a small rotation about a body axis.
         axis, deg = tilt[i]
-        R = _sim.mat_mul(R, _sim.rot_axis(axis, deg * 3.141592653589793 / 180.0))
+        R = matmul3(R, sim_motion.rot_axis(axis, deg * 3.141592653589793 / 180.0))
     return R
 
 
 def _make_bus():
     sc = SCENARIO
-    clock = _RealClock()
-    model = _sim.ErrorModel.from_calibration(sc["truth"], noise=sc.get("noise"),
-                                             gyro_bias=sc.get("gyro_bias"), seed=sc.get("seed", 1))
-    chip = _sim.SimLSM9DS1(_motion(sc), model, clock)
-    return _sim.SimBus(chip, clock)
+    clock = BoardClock(time)   # the board's time module: real, or simulated (time.py beside)
+    model = sim_errors.ErrorModel.from_calibration(sc["truth"], noise=sc.get("noise"),
+                                                   gyro_bias=sc.get("gyro_bias"), seed=sc.get("seed", 1))
+    chip = SimLSM9DS1(_motion(sc), model, clock)
+    return SimBus(chip.devices(), clock)
 
 
 class I2C:

@@ -1,0 +1,67 @@
+"""The simulated board for the tests (portable): the simulator's parts under one name, and
+the helpers only tests need (a printer that keeps lines, a scripted console, still windows,
+a fresh folder).
+
+The simulator itself (host/dipcal/simboard/sensor, on sys.path) is ``sim_clock``,
+``sim_motion``, ``sim_errors``, ``sim_bus`` and the chips (``sim_lsm9ds1``); tests write
+``import _simkit as sim`` and use ``sim.make_board``, ``sim.Motion``, ``sim.Capture``, ...
+"""
+
+from sim_bus import SimBus  # noqa: F401
+from sim_clock import SimClock  # noqa: F401
+from sim_errors import EXAMPLE, FIGURE1_AXES, ErrorModel, Rng, die_map  # noqa: F401
+from sim_lsm9ds1 import SimLSM9DS1, make_board  # noqa: F401
+from sim_motion import G_WORLD, Motion, guided_motion, orientation, rot_axis, target_orientation  # noqa: F401
+
+
+class ScriptedConsole:
+    """Console commands at given times: [(t_ms, 'r'), ...]."""
+
+    def __init__(self, clock, events):
+        self.clock = clock
+        self.events = list(events)
+
+    def read_char(self):
+        if self.events and self.clock.ticks_ms() >= self.events[0][0]:
+            return self.events.pop(0)[1]
+        return None
+
+
+class Capture:
+    """A printer that keeps the logger's lines (bounded by the test's length)."""
+
+    def __init__(self, echo=False):
+        self.lines = []
+        self.echo = echo
+
+    def __call__(self, line):
+        self.lines.append(line)
+        if self.echo:
+            print(line)
+
+    def tagged(self, tag):
+        p = tag + " "
+        return [ln[len(p):] for ln in self.lines if ln.startswith(p)]
+
+
+def tmp_dir(prefix="dipcal"):
+    """A fresh writable folder: tempfile under CPython, _mptest.tmpdir (runner's cwd) elsewhere."""
+    import sys
+    if sys.implementation.name == "cpython":
+        import tempfile
+        return tempfile.mkdtemp(prefix=prefix + "_")
+    from _mptest import tmpdir
+    return tmpdir(prefix)
+
+
+def window_inside_still(motion, t_end_abs_ms, window_ms, allow_disturbed=False):
+    """The still segment (t0, t1, R, disturbed) that wholly contains [t_end - window, t_end],
+    or None when the window touches a rotation or a bump."""
+    t_start = t_end_abs_ms - window_ms
+    for seg in motion.stills:
+        t0, t1, R, disturbed = seg
+        if (t0 <= t_start or t0 == 0) and t_end_abs_ms <= t1 + 1:
+            if disturbed and not allow_disturbed:
+                return None
+            return seg
+    return None
