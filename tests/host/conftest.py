@@ -1,4 +1,9 @@
-"""Fixtures for host tests that need a board: the MicroPython unix port behind a pty."""
+"""Fixtures for host tests that need a board: the MicroPython unix port behind a pty.
+
+Simulated boards (``dipcal.simboard``: the demo's, ``live --sim``'s and the tests' own) run
+on simulated time here, as fast as the board computes: ``DIPCAL_SIM_SPEED=max`` unless the
+environment says otherwise (``DIPCAL_SIM_SPEED=1`` runs the same tests in real time).
+"""
 
 import os
 import subprocess
@@ -12,6 +17,9 @@ sys.path.insert(0, os.path.join(ROOT, "tools"))
 from board_pty import BoardPty  # noqa: E402
 
 DIPCAL = os.path.join(os.path.dirname(sys.executable), "dipcal")
+MPREMOTE = os.path.join(os.path.dirname(sys.executable), "mpremote")
+
+os.environ.setdefault("DIPCAL_SIM_SPEED", "max")   # dipcal.simboard.SPEED_ENV, for every subprocess too
 
 
 @pytest.fixture

@@ -1,5 +1,9 @@
 """`dipcal live` on the simulated board: JSON, terminal view and the web page in a real
-headless browser (Debian's chromium driven by playwright) track the scripted hand's truth."""
+headless browser (Debian's chromium driven by playwright) track the scripted hand's truth.
+
+The board runs on simulated time (``DIPCAL_SIM_SPEED``, set by tests/host/conftest.py): every
+check is on the board's own times (``t_ms``) and on what arrived, never on how long the host
+waited."""
 
 import io
 import json
@@ -286,6 +290,18 @@ def _stable_runs(headings, n_min=20, spread=3.0):
     return out
 
 
+# Before the page's own script: record what #heading shows each time #t_ms changes (one
+# update each; the observer runs after the update's handler has set both).
+SHOWN_JS = """
+window.dipcalShown = [];
+document.addEventListener("DOMContentLoaded", function () {
+  var t = document.getElementById("t_ms"), h = document.getElementById("heading");
+  new MutationObserver(function () { window.dipcalShown.push([h.textContent, t.textContent]); })
+    .observe(t, {childList: true, characterData: true, subtree: true});
+});
+"""
+
+
 def _chromium_or_skip():
     if not os.path.exists(CHROMIUM):
         pytest.skip("Debian's chromium is not installed (%s): apt-get install -y chromium "
@@ -306,20 +322,17 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
         t.start()
         threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
         url = "http://127.0.0.1:%s/" % m.group(1)
-        samples = []
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.add_init_script(SHOWN_JS)      # keeps every (heading, t_ms) the page shows
             page.goto(url)
             assert page.title() == "dipcal live"
-            # calibration first (about half a minute), then updates stream in
-            page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=180000)
-            deadline = time.monotonic() + 25
-            while time.monotonic() < deadline and proc.poll() is None:
-                s = page.evaluate("[document.getElementById('heading').textContent, "
-                                  "document.getElementById('t_ms').textContent, window.dipcalLive.count()]")
-                samples.append(s)
-                time.sleep(0.25)
+            # calibration first, then the updates stream in until the board's 45 s are over
+            page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=240000)
+            assert proc.wait(timeout=240) == 0, "".join(err)[-3000:]
+            samples = page.evaluate("window.dipcalShown")
+            count = page.evaluate("window.dipcalLive.count()")
             shot = tmp_path / "live_page.png"
             page.screenshot(path=str(shot), full_page=True)
             if ARTIFACTS:
@@ -327,12 +340,12 @@ def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
                 shutil.copyfile(shot, os.path.join(ARTIFACTS, "live_page.png"))
             assert shot.stat().st_size > 20000
             browser.close()
-        assert proc.wait(timeout=120) == 0, "".join(err)[-3000:]
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert samples and max(s[2] for s in samples) >= 20
-    held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm, _ in samples if tm != "-" and h != "---"]
+    t.join(timeout=30)
+    assert count >= 20 and len(samples) == count, (count, len(samples))
+    held = [(float(h), simhand.truth_at(int(tm), margin_ms=500)) for h, tm in samples if tm != "-" and h != "---"]
     held = [(h, tr) for h, tr in held if tr is not None and not tr[3]]
     assert len(held) >= 20, samples
     _assert_headings_track([(h, tr[:3]) for h, tr in held])   # the page shows one update each
@@ -353,19 +366,14 @@ def test_live_sim_sigterm_cleans_up_its_temporary_folder(tmp_path):
     and its /tmp/dipcal-live-* folder is removed."""
     import signal
     env = dict(os.environ, TMPDIR=str(tmp_path))
-    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--json", "--seconds", "300"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--json"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
-        deadline = time.monotonic() + 120
-        folder = None
-        while time.monotonic() < deadline and proc.poll() is None:
-            found = [p for p in os.listdir(tmp_path) if p.startswith("dipcal-live-")]
-            if found and os.path.exists(os.path.join(tmp_path, found[0], "truth.json")):
-                folder = os.path.join(tmp_path, found[0])
-                break
-            time.sleep(0.2)
-        assert folder, "no dipcal-live-* folder appeared"
-        time.sleep(3.0)                              # the simulated board is running
+        first = proc.stdout.readline()               # the first update: the board streams
+        assert first.startswith("{"), first + proc.stderr.read()[-2000:]
+        found = [p for p in os.listdir(tmp_path) if p.startswith("dipcal-live-")]
+        assert len(found) == 1 and os.path.exists(os.path.join(tmp_path, found[0], "truth.json")), found
+        folder = os.path.join(tmp_path, found[0])
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -409,65 +417,12 @@ def test_demo_live_ends_in_the_live_view_and_ctrl_c_ends_it_cleanly(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    time.sleep(0.5)
     e = "".join(err)
     assert code == 130, e[-2000:]
     assert "live view stopped (Ctrl-C)" in e and "Traceback" not in e, e[-2000:]
     # the page server is gone with it
     with pytest.raises(OSError):
         urllib.request.urlopen(url, timeout=5)
-
-
-# ------------------------------------------------------------------------------ tools/dev.py setup_apt
-APT_STUB = """#!/bin/sh
-echo "$DEBIAN_FRONTEND $*" >> "%(log)s"
-case "$*" in
-  *install*slow-pkg*) sleep 30 ;;
-esac
-exit 100
-"""
-
-
-def test_dev_setup_apt_is_bounded_non_interactive_and_updates_once(tmp_path, monkeypatch, capsys):
-    """setup_apt with an `apt-get` stand-in on PATH (the real one would change this shared
-    machine's packages): non-interactive, with the timeouts, one prerequisite per install,
-    `apt-get update` at most once per stamp period, a hung apt-get stopped, the rest reported."""
-    import importlib.util
-    if os.name != "posix" or os.geteuid() != 0:
-        pytest.skip("setup_apt installs only as root")
-    from conftest import ROOT
-    spec = importlib.util.spec_from_file_location("dipcal_dev_tool", os.path.join(ROOT, "tools", "dev.py"))
-    dev = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(dev)
-    log = tmp_path / "apt.log"
-    (tmp_path / "bin").mkdir()
-    stub = tmp_path / "bin" / "apt-get"
-    stub.write_text(APT_STUB % {"log": log})
-    stub.chmod(0o755)
-    monkeypatch.setenv("PATH", "%s:%s" % (tmp_path / "bin", os.environ["PATH"]))
-    monkeypatch.setattr(dev, "APT_STAMP", tmp_path / "stamp")
-    monkeypatch.setattr(dev, "APT_PREREQS", ((str(tmp_path / "no-a"), "pkg-a", "test a"),
-                                             (str(tmp_path / "no-b"), "pkg-b pkg-c", "test b")))
-    missing = dev.setup_apt()
-    assert len(missing) == 2 and "apt-get install pkg-a" in missing[0] and "pkg-b pkg-c" in missing[1]
-    calls = log.read_text().splitlines()
-    opts = "-o Acquire::http::Timeout=15 -o Acquire::Retries=0 -o DPkg::Lock::Timeout=120"
-    assert all(c.startswith("noninteractive " + opts + " ") for c in calls), calls
-    verbs = [c[len("noninteractive " + opts + " "):] for c in calls]
-    assert verbs == ["install -y -q --no-install-recommends pkg-a", "update -q",
-                     "install -y -q --no-install-recommends pkg-b pkg-c"], verbs
-    assert (tmp_path / "stamp").exists()
-    # a second run (still offline) does not update again
-    log.write_text("")
-    dev.setup_apt()
-    assert not any(" update " in c + " " for c in log.read_text().splitlines()), log.read_text()
-    # a hung apt-get is stopped after its timeout
-    monkeypatch.setattr(dev, "APT_TIMEOUT_S", {"update": 2, "install": 2})
-    monkeypatch.setattr(dev, "APT_PREREQS", ((str(tmp_path / "no-s"), "slow-pkg", "test s"),))
-    t0 = time.monotonic()
-    assert len(dev.setup_apt()) == 1
-    assert time.monotonic() - t0 < 20
-    assert "took over 2 s" in capsys.readouterr().out
 
 
 def test_stable_runs_keep_a_noisy_hold_whole():

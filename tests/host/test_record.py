@@ -1,4 +1,8 @@
-"""`dipcal record` against the simulated board: streaming, Ctrl-C keeps the poses, refusals."""
+"""`dipcal record` against the simulated board: streaming, Ctrl-C keeps the poses, refusals.
+
+The board runs on simulated time (tests/host/conftest.py); a hand that shows only the first
+``poses`` targets and then keeps the board shaking makes "what was recorded when the host
+acted" exact, however fast the board runs."""
 
 import os
 import signal
@@ -14,16 +18,23 @@ from dipcal_model import logfile
 
 
 @pytest.fixture
-def simboard(tmp_path):
+def simboard(tmp_path, request):
+    """A simulated board whose hand shows ``request.param`` poses (all when not parametrized)."""
     b = SimBoard(str(tmp_path / "sim"), simulate.make_truth(3, accel_range_g=4, mag_range_gauss=4),
-                 plan="12", hold_ms=1300, move_ms=300, first_hold_ms=1500)
+                 plan="12", hold_ms=1300, move_ms=300, first_hold_ms=1500, poses=getattr(request, "param", None))
     b.start()
     yield b
     b.stop()
 
 
+def _install(simboard):
+    r = run_dipcal("install", "--port", simboard.port)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr
+
+
+@pytest.mark.parametrize("simboard", [3], indirect=True)
 def test_ctrl_c_stops_the_session_and_keeps_the_poses(simboard, tmp_path):
-    assert run_dipcal("install", "--port", simboard.port).returncode == 0
+    _install(simboard)
     out = tmp_path / "log.csv"
     p = subprocess.Popen([DIPCAL, "record", "--port", simboard.port, "-o", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -45,7 +56,7 @@ def test_ctrl_c_stops_the_session_and_keeps_the_poses(simboard, tmp_path):
     assert "stopping the board's session" in rest and "(stopped)" in rest
     with open(out) as fh:
         log = logfile.parse(fh, str(out))
-    assert 3 <= len(log.rows) <= 4
+    assert len(log.rows) == 3
     assert not os.path.exists(str(out) + ".part")
     # The board kept its own copy, with the same poses.
     with open(os.path.join(simboard.flash, "dipcal_log.csv")) as fh:
@@ -53,8 +64,9 @@ def test_ctrl_c_stops_the_session_and_keeps_the_poses(simboard, tmp_path):
     assert board_log.rows == log.rows
 
 
+@pytest.mark.parametrize("simboard", [2], indirect=True)
 def test_record_keeps_the_poses_when_the_port_goes_away(simboard, tmp_path):
-    assert run_dipcal("install", "--port", simboard.port).returncode == 0
+    _install(simboard)
     out = tmp_path / "log.csv"
     p = subprocess.Popen([DIPCAL, "record", "--port", simboard.port, "-o", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -70,7 +82,7 @@ def test_record_keeps_the_poses_when_the_port_goes_away(simboard, tmp_path):
     assert p.returncode == 1
     assert "lost the board" in err and "poses received are saved in" in err, err
     with open(out) as fh:
-        assert len(logfile.parse(fh, str(out)).rows) >= 2
+        assert len(logfile.parse(fh, str(out)).rows) == 2
     assert not os.path.exists(str(out) + ".part")
 
 
@@ -111,19 +123,21 @@ def _start_then(simboard, out, event, act, force=True):
     return p.returncode, "".join(seen) + rest, err
 
 
+@pytest.mark.parametrize("simboard", [0], indirect=True)
 @pytest.mark.parametrize("how", ["ctrl-c", "cable"])
 def test_record_force_keeps_the_old_log_until_a_pose_arrives(simboard, tmp_path, how):
     """Issue 9 item 3: Ctrl-C or a pulled cable before the first pose leaves EXISTING as it was
     (Ctrl-C exits 130, the cable 1), and no .part file is left."""
-    assert run_dipcal("install", "--port", simboard.port).returncode == 0
+    _install(simboard)
     out = tmp_path / "old.csv"
     out.write_text("# my earlier session\n")
     if how == "ctrl-c":
-        rc, text, err = _start_then(simboard, out, "recording on", lambda p: p.send_signal(signal.SIGINT))
+        # at the first prompt: the board's logger runs (and reads its `q`); its hand shows no pose
+        rc, text, err = _start_then(simboard, out, "pose 1/12", lambda p: p.send_signal(signal.SIGINT))
         assert rc == 130, err
         assert "old.csv is unchanged" in text + err
     else:
-        rc, text, err = _start_then(simboard, out, "recording on", lambda p: simboard.pty.pull_cable())
+        rc, text, err = _start_then(simboard, out, "pose 1/12", lambda p: simboard.pty.pull_cable())
         assert rc == 1, err
         assert len(err.strip().splitlines()) == 1 and "old.csv is unchanged" in err, err
     assert "Traceback" not in err

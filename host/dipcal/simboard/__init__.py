@@ -11,6 +11,12 @@ true errors and noise), ``sim_bus`` (the I2C bus: {address: chip}) and the chips
 dipcal's own register-level reader (``dipcal_device.lsm9ds1reg``), as on a real board
 where no driver is installed.
 
+The board's clock is real time (the demo, ``dipcal live --sim``), or, when asked for with
+``speed`` (or ``DIPCAL_SIM_SPEED`` in the environment, as the tests do), simulated: a
+``time`` module beside ``machine`` (firmware/time.py) skips the board's sleeps, so the scripted
+hand, the chip's samples and the device code all run on a clock that is ``speed`` times
+faster while the board waits ("max": as fast as the board computes).
+
 Example::
 
     from dipcal.simboard import SimBoard
@@ -23,11 +29,33 @@ import os
 import random
 import shutil
 
+from dipcal.errors import DipcalError
 from dipcal.simboard.boardpty import BoardPty
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIRMWARE_DIR = os.path.join(HERE, "firmware")
 SENSOR_DIR = os.path.join(HERE, "sensor")
+SIM_TIME = "time.py"              # in FIRMWARE_DIR: the board's simulated clock, copied when speed != 1
+SPEED_ENV = "DIPCAL_SIM_SPEED"    # the speed when none is given: a number >= 1, or "max"
+
+
+def board_speed(speed=None):
+    """The board clock's speed for scenario.json: 1.0 real time, N > 1 that many times faster
+    while the board sleeps, 0.0 ("max") no sleep waits; None: $DIPCAL_SIM_SPEED, else 1."""
+    where = "speed"
+    if speed is None:
+        speed = os.environ.get(SPEED_ENV, "1")
+        where = SPEED_ENV
+    if str(speed).strip().lower() == "max":
+        return 0.0
+    try:
+        v = float(speed)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or not (v >= 1.0 and v < float("inf")):
+        raise DipcalError("%s=%r: the simulated board's clock speed is a number >= 1 (1 = real time) "
+                          "or max" % (where, speed))
+    return v
 
 
 def hand_error(n, max_deg, seed):
@@ -42,15 +70,20 @@ def hand_error(n, max_deg, seed):
 
 
 def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, first_hold_ms=None,
-                   hand_error_deg=8.0, noise=None, gyro_bias=None):
+                   hand_error_deg=8.0, noise=None, gyro_bias=None, speed=None, poses=None):
     """Lay out a firmware folder (machine.py, the sensor/ simulator modules, scenario.json)."""
+    speed = board_speed(speed)
     os.makedirs(dest, exist_ok=True)
     for folder in (FIRMWARE_DIR, SENSOR_DIR):
         for name in os.listdir(folder):
-            if name.endswith(".py"):
+            if name.endswith(".py") and (speed != 1.0 or folder != FIRMWARE_DIR or name != SIM_TIME):
                 shutil.copyfile(os.path.join(folder, name), os.path.join(dest, name))
+    if speed == 1.0 and os.path.exists(os.path.join(dest, SIM_TIME)):
+        os.remove(os.path.join(dest, SIM_TIME))   # a folder laid out before, at another speed
     scenario = {"truth": truth, "plan": str(plan), "seed": int(seed), "hold_ms": int(hold_ms),
-                "move_ms": int(move_ms), "hand_error": hand_error(24, hand_error_deg, seed)}
+                "move_ms": int(move_ms), "hand_error": hand_error(24, hand_error_deg, seed), "speed": speed}
+    if poses is not None:
+        scenario["poses"] = int(poses)
     if first_hold_ms is not None:
         scenario["first_hold_ms"] = int(first_hold_ms)
     if noise:

@@ -35,13 +35,20 @@ def _motion(sc):
     hold = sc.get("hold_ms", 1600)
     move = sc.get("move_ms", 500)
     tilt = sc.get("hand_error", [])
-    R0 = _orient(plan.targets[0], tilt, 0)
-    m = sim_motion.Motion(R0)
-    m.still(sc.get("first_hold_ms", hold + 1000))
-    for i in range(1, len(plan.targets)):
+    n = min(sc.get("poses", len(plan.targets)), len(plan.targets))  # the hand shows the first n
+    m = sim_motion.Motion(_orient(plan.targets[0], tilt, 0))
+    if n > 0:
+        m.still(sc.get("first_hold_ms", hold + 1000))
+    for i in range(1, n):
         m.rotate_to(_orient(plan.targets[i], tilt, i), move)
         m.still(hold)
-    m.still(sc.get("rest_ms", 600000))  # then the board lies still on the table
+    rest = sc.get("rest_ms", 600000)
+    if n < len(plan.targets):
+        # a hand that stops early waves a magnet by the board: no window is still, so no
+        # further pose, however long the board runs
+        m.still(rest, disturb=(0.2, 700))
+    else:
+        m.still(rest)  # then the board lies still on the table
     return m
 
 
