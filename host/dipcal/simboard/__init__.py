@@ -13,9 +13,10 @@ where no driver is installed.
 
 The board's clock is real time (the demo, ``dipcal live --sim``), or, when asked for with
 ``speed`` (or ``DIPCAL_SIM_SPEED`` in the environment, as the tests do), simulated: a
-``time`` module beside ``machine`` (firmware/time.py) skips the board's sleeps, so the scripted
-hand, the chip's samples and the device code all run on a clock that is ``speed`` times
-faster while the board waits ("max": as fast as the board computes).
+``time`` module beside ``machine`` (firmware/time.py) whose clock moves only by the board's
+sleeps and the bus transfers, so the scripted hand, the chip's samples and the device code
+all see the same times however loaded the host is; a sleep waits 1/``speed`` of its length
+in real time ("max": none, the board runs as fast as it computes).
 
 Example::
 
@@ -40,8 +41,9 @@ SPEED_ENV = "DIPCAL_SIM_SPEED"    # the speed when none is given: a number >= 1,
 
 
 def board_speed(speed=None):
-    """The board clock's speed for scenario.json: 1.0 real time, N > 1 that many times faster
-    while the board sleeps, 0.0 ("max") no sleep waits; None: $DIPCAL_SIM_SPEED, else 1."""
+    """The board clock's speed for scenario.json: 1.0 real time; N > 1 simulated time whose
+    sleeps wait 1/N of their length; 0.0 ("max") sleeps that do not wait; None:
+    $DIPCAL_SIM_SPEED, else 1."""
     where = "speed"
     if speed is None:
         speed = os.environ.get(SPEED_ENV, "1")

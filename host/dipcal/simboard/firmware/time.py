@@ -3,15 +3,16 @@ board (``SimBoard(..., speed=...)`` copies this file beside ``machine.py``; the 
 ``dipcal live --sim`` run without it, in real time).
 
 Every ``import time`` on the board finds this file first (the unix port lets a file on the
-path extend a built-in module); the built-in is ``utime``.  The board's clock is real time
-plus the sleeps it skipped: a sleep of d ms waits d/speed ms of real time and moves the
-clock by d, so the board's time runs ``speed`` times faster while it waits, and at the
-speed of its own computing while it works (``speed`` 0: no sleep waits at all).  The
-simulated chips sample on this clock (``sim_clock.BoardClock(time)``), so their data-ready
-follows it.
+path extend a built-in module); the built-in is ``utime``.  The board's clock moves only
+when the board sleeps and when the simulated bus charges a transfer (``advance_us``), plus
+1 µs per clock read (a loop that polls the clock without sleeping still ends): the time the
+board spends computing, or waiting for a busy machine's CPU, is not on it, so the board sees
+the same times however loaded the host is.  A sleep of d ms moves the clock by d and waits
+d/``speed`` ms of real time (``speed`` 0, "max": no wait at all).  The simulated chips sample
+on this clock (``sim_clock.BoardClock(time)``), so their data-ready follows it.
 """
 
-from utime import *  # noqa: F401,F403  (gmtime, localtime, mktime, ticks_cpu, ticks_diff, ...)
+from utime import *  # noqa: F401,F403  (gmtime, localtime, mktime, ticks_cpu, ticks_diff, ticks_add)
 import utime as _t
 import json as _json
 
@@ -20,42 +21,46 @@ with open(_here + "/scenario.json") as _fh:
     SPEED = float(_json.loads(_fh.read()).get("speed", 1))
 del _fh
 
-_skip_us = 0   # sleep time the board did not wait for
+_now_us = 0                   # board time since boot
+_T0_S = _t.time()             # the wall clock at boot: time() goes on from it on board time
+_T0_NS = _t.time_ns()
 
 
-def _sleep_us(us):
-    global _skip_us
-    if us <= 0:
-        return
-    wait = int(us / SPEED) if SPEED > 0 else 0
-    if wait > 0:
-        _t.sleep_us(wait)
-    _skip_us += int(us) - wait
+def advance_us(us):
+    """Move the clock by ``us`` (the simulated bus: the time a transfer takes)."""
+    global _now_us
+    _now_us += int(us)
 
 
 def sleep_us(us):
-    _sleep_us(us)
+    if us <= 0:
+        return
+    if SPEED > 0:
+        _t.sleep_us(int(us / SPEED))
+    advance_us(us)
 
 
 def sleep_ms(ms):
-    _sleep_us(ms * 1000)
+    sleep_us(ms * 1000)
 
 
 def sleep(s):
-    _sleep_us(s * 1000000)
+    sleep_us(s * 1000000)
 
 
 def ticks_us():
-    return _t.ticks_add(_t.ticks_us(), _skip_us)
+    advance_us(1)
+    return _t.ticks_add(0, _now_us)
 
 
 def ticks_ms():
-    return _t.ticks_add(_t.ticks_ms(), _skip_us // 1000)
+    advance_us(1)
+    return _t.ticks_add(0, _now_us // 1000)
 
 
 def time():
-    return _t.time() + _skip_us // 1000000
+    return _T0_S + _now_us // 1000000
 
 
 def time_ns():
-    return _t.time_ns() + _skip_us * 1000
+    return _T0_NS + _now_us * 1000

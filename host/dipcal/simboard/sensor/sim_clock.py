@@ -3,8 +3,10 @@
 * ``SimClock``: simulated time with the logger's Clock interface (ms ticks, µs inside). It
   moves only when told: ``sleep_ms`` and ``advance_us`` (the bus charges each transfer),
   so a test that sleeps waits for nothing and every run sees the same times.
-* ``BoardClock``: the same interface on the simboard's real clock (the demo, ``live --sim``):
-  milliseconds since the bus was opened; transfers cost real time already.
+* ``BoardClock``: the same interface on the simboard's ``time`` module: milliseconds since
+  the bus was opened, in real time (the demo, ``live --sim``: transfers cost real time
+  already) or on the simulated time of firmware/time.py (the tests), which the transfers
+  move through ``advance_us``.
 
 The chips sample on ``clock.t_us``: their data-ready follows whichever clock they are given.
 """
@@ -37,12 +39,13 @@ class SimClock:
 
 
 class BoardClock:
-    """Real time since construction, through the port's ``time`` module (``tm``)."""
+    """Time since construction, through the board's ``time`` module ``tm``."""
 
     def __init__(self, tm):
         self.tm = tm
         self.t0 = tm.ticks_ms()
         self.t0_us = tm.ticks_us()
+        self._advance = getattr(tm, "advance_us", None)   # simulated time only
 
     @property
     def t_us(self):
@@ -61,4 +64,5 @@ class BoardClock:
         self.tm.sleep_ms(ms)
 
     def advance_us(self, us):
-        pass
+        if self._advance is not None:
+            self._advance(us)
