@@ -8,6 +8,8 @@
 Setup is idempotent: .venv is (re)installed only when pyproject.toml changed
 (stamp file .venv/.dipcal-stamp); tools/node is `npm ci`-ed only when its
 package-lock.json changed.  Without node/npm the ulab tests are skipped.
+`test` runs pytest on one worker per core (pytest-xdist, at most TEST_WORKERS) unless
+the arguments choose (-n N, -p no:xdist).
 """
 
 import hashlib
@@ -147,12 +149,23 @@ def setup_apt():
     return ["%s (apt-get install %s) for %s" % (p, pkg, why) for p, pkg, why in APT_PREREQS if not os.path.exists(p)]
 
 
+TEST_WORKERS = 4   # pytest-xdist workers at most (one per core below that)
+
+
+def _workers(args):
+    """["-n", N] for pytest, or [] when the arguments already choose (-n, --numprocesses, no:xdist)."""
+    for a in args:
+        if a.startswith("-n") or a.startswith("--numprocesses") or a.endswith("no:xdist"):
+            return []
+    return ["-n", str(max(1, min(TEST_WORKERS, os.cpu_count() or 1)))]
+
+
 def cmd_test(args):
     setup_venv()
     setup_node()
     missing = setup_apt()
     say("running pytest")
-    r = run([VPY, "-m", "pytest", "-q", *args], cwd=ROOT)
+    r = run([VPY, "-m", "pytest", "-q", *_workers(args), *args], cwd=ROOT)
     for m in missing:
         say("PREREQUISITE NOT MET: %s is missing; those tests were skipped" % m)
     sys.exit(r.returncode)

@@ -18,13 +18,9 @@ def test_dev_setup_apt_is_bounded_non_interactive_and_updates_once(tmp_path, mon
     """setup_apt with an `apt-get` stand-in on PATH (the real one would change this shared
     machine's packages): non-interactive, with the timeouts, one prerequisite per install,
     `apt-get update` at most once per stamp period, a hung apt-get stopped, the rest reported."""
-    import importlib.util
     if os.name != "posix" or os.geteuid() != 0:
         pytest.skip("setup_apt installs only as root")
-    from conftest import ROOT
-    spec = importlib.util.spec_from_file_location("dipcal_dev_tool", os.path.join(ROOT, "tools", "dev.py"))
-    dev = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(dev)
+    dev = _dev_tool()
     log = tmp_path / "apt.log"
     (tmp_path / "bin").mkdir()
     stub = tmp_path / "bin" / "apt-get"
@@ -54,3 +50,25 @@ def test_dev_setup_apt_is_bounded_non_interactive_and_updates_once(tmp_path, mon
     assert len(dev.setup_apt()) == 1
     assert time.monotonic() - t0 < 20
     assert "took over 2 s" in capsys.readouterr().out
+
+
+def _dev_tool():
+    import importlib.util
+    from conftest import ROOT
+    spec = importlib.util.spec_from_file_location("dipcal_dev_tool", os.path.join(ROOT, "tools", "dev.py"))
+    dev = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dev)
+    return dev
+
+
+def test_dev_test_runs_one_worker_per_core_unless_told(monkeypatch):
+    dev = _dev_tool()
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: 2)
+    assert dev._workers([]) == ["-n", "2"] and dev._workers(["tests/host/test_docs.py", "-q"]) == ["-n", "2"]
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: 64)
+    assert dev._workers([]) == ["-n", str(dev.TEST_WORKERS)]
+    monkeypatch.setattr(dev.os, "cpu_count", lambda: None)
+    assert dev._workers([]) == ["-n", "1"]
+    for given in (["-n", "0"], ["-n4"], ["--numprocesses=3"], ["-p", "no:xdist"], ["-pno:xdist"]):
+        assert dev._workers(given) == [], given
+    import xdist  # noqa: F401  (the test extra installs it: `-n` must mean something to pytest)
