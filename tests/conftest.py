@@ -21,6 +21,25 @@ def _portable_tests_run_in_tmp_path(request, monkeypatch, tmp_path):
     yield
 
 
+# The few tests of a minute or more (on this project's 2-core machine) go first, so that
+# pytest-xdist (tools/dev.py test) runs them beside the many short ones rather than alone at
+# the end; a name that no longer matches only loses its place.
+LONG_FIRST = ("test_ports.py::test_portable_tests_on_micropython_ulab_wasm",
+              "test_board_fuzz.py::test_corpus_in_this_interpreter",
+              "test_ports.py::test_portable_tests_on_micropython_unix")
+
+
+def _long_rank(item):
+    for i, name in enumerate(LONG_FIRST):
+        if item.nodeid.endswith(name):
+            return i
+    return len(LONG_FIRST)
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=_long_rank)   # stable: the rest keep their order
+
+
 # tests/ulab need ulab: they run inside the MicroPython wasm build (tests/test_ports.py),
 # where a skip counts as a failure; collecting them here would only add CPython skips.
 collect_ignore_glob = ["ulab/*"]
