@@ -167,7 +167,7 @@ _SESSION_REV2 = """
 import sys
 sys.path.insert(0, {mpy!r})
 import gc
-import sim_lsm9ds1 as sim
+import sim_motion as sim
 import sim_bmi270
 from dipcal_device import plans
 motion = sim.guided_motion(plans.get("12").targets, hold_ms=2500, move_ms=1500)

@@ -257,8 +257,8 @@ def _gyro_truth(truth):
     simulator's model today (rate + bias, in the accelerometer's axes)."""
     if truth.get("gyro"):
         return {"T": truth["gyro"]["T"], "h": truth["gyro"]["h"]}
-    from dipcal.simboard.sensor import sim_lsm9ds1
-    return {"T": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "h": list(sim_lsm9ds1.EXAMPLE["gyro"]["bias"])}
+    from dipcal.simboard.sensor import sim_errors
+    return {"T": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "h": list(sim_errors.EXAMPLE["gyro"]["bias"])}
 
 
 @pytest.fixture(scope="module")

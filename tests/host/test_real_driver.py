@@ -37,7 +37,7 @@ MICROPYTHON = os.path.join(os.path.dirname(sys.executable), "micropython")
 
 # Run under MicroPython with the driver's folder, the device code and the simulator on sys.path.
 _OWN_PATHS = [os.path.join(ROOT, "device"), os.path.join(ROOT, "shared_model"),
-              os.path.join(ROOT, "host", "dipcal", "simboard", "sensor")]
+              os.path.join(ROOT, "host", "dipcal", "simboard", "sensor"), os.path.join(ROOT, "tests", "mp")]
 _C16 = """
 def c16(regs, at):
     v = regs[at] | (regs[at + 1] << 8)
@@ -47,7 +47,7 @@ _PRELUDE = """
 import sys
 for p in %r:
     sys.path.insert(0, p)
-import sim_lsm9ds1 as sim
+import _simkit as sim
 import lsm9ds1
 from dipcal_device import drivers, sensors
 
@@ -314,7 +314,7 @@ import sys
 for p in %r:
     sys.path.insert(0, p)
 import time
-import sim_lsm9ds1 as sim
+import sim_motion as sim
 import sim_bmi270 as s2
 import sim_bmm150
 import bmi270, bmm150

@@ -3,10 +3,20 @@
 The MicroPython unix port plays the board (``boardpty.BoardPty``: served on a pty, so the
 real ``mpremote`` and every ``dipcal`` board command talk to it as to a USB board).  Its
 "firmware" adds a simulated ``machine`` module whose I2C bus 0 carries a register-level
-LSM9DS1 (``sensor/sim_lsm9ds1.py``) with known calibration errors, turned through the
-12- or 24-pose plan by a scripted hand in real time.  The device code reads it with
+LSM9DS1 with known calibration errors, turned through the 12- or 24-pose plan by a
+scripted hand in real time.  The simulator is in ``sensor/`` (MicroPython code, copied into
+the firmware folder): ``sim_clock`` (time), ``sim_motion`` (the hand), ``sim_errors`` (the
+true errors and noise), ``sim_bus`` (the I2C bus: {address: chip}) and the chips
+(``sim_lsm9ds1``).  The device code reads it with
 dipcal's own register-level reader (``dipcal_device.lsm9ds1reg``), as on a real board
 where no driver is installed.
+
+The board's clock is real time (the demo, ``dipcal live --sim``), or, when asked for with
+``speed`` (or ``DIPCAL_SIM_SPEED`` in the environment, as the tests do), simulated: a
+``time`` module beside ``machine`` (firmware/time.py) whose clock moves only by the board's
+sleeps and the bus transfers, so the scripted hand, the chip's samples and the device code
+all see the same times however loaded the host is; a sleep waits 1/``speed`` of its length
+in real time ("max": none, the board runs as fast as it computes).
 
 Example::
 
@@ -20,11 +30,34 @@ import os
 import random
 import shutil
 
+from dipcal.errors import DipcalError
 from dipcal.simboard.boardpty import BoardPty
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIRMWARE_DIR = os.path.join(HERE, "firmware")
 SENSOR_DIR = os.path.join(HERE, "sensor")
+SIM_TIME = "time.py"              # in FIRMWARE_DIR: the board's simulated clock, copied when speed != 1
+SPEED_ENV = "DIPCAL_SIM_SPEED"    # the speed when none is given: a number >= 1, or "max"
+
+
+def board_speed(speed=None):
+    """The board clock's speed for scenario.json: 1.0 real time; N > 1 simulated time whose
+    sleeps wait 1/N of their length; 0.0 ("max") sleeps that do not wait; None:
+    $DIPCAL_SIM_SPEED, else 1."""
+    where = "speed"
+    if speed is None:
+        speed = os.environ.get(SPEED_ENV, "1")
+        where = SPEED_ENV
+    if str(speed).strip().lower() == "max":
+        return 0.0
+    try:
+        v = float(speed)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or not (v >= 1.0 and v < float("inf")):
+        raise DipcalError("%s=%r: the simulated board's clock speed is a number >= 1 (1 = real time) "
+                          "or max" % (where, speed))
+    return v
 
 
 def hand_error(n, max_deg, seed):
@@ -39,16 +72,21 @@ def hand_error(n, max_deg, seed):
 
 
 def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, first_hold_ms=None,
-                   hand_error_deg=8.0, noise=None, gyro_bias=None, board=None):
-    """Lay out a firmware folder (machine.py, sim_*.py, scenario.json); ``board``
-    "nano33-rev2": the Rev2's BMI270 + BMM150 instead of the LSM9DS1."""
+                   hand_error_deg=8.0, noise=None, gyro_bias=None, speed=None, poses=None, board=None):
+    """Lay out a firmware folder (machine.py, the sensor/ simulator modules, scenario.json);
+    ``board`` "nano33-rev2": the Rev2's BMI270 + BMM150 instead of the LSM9DS1."""
+    speed = board_speed(speed)
     os.makedirs(dest, exist_ok=True)
     for folder in (FIRMWARE_DIR, SENSOR_DIR):
         for name in os.listdir(folder):
-            if name.endswith(".py"):
+            if name.endswith(".py") and (speed != 1.0 or folder != FIRMWARE_DIR or name != SIM_TIME):
                 shutil.copyfile(os.path.join(folder, name), os.path.join(dest, name))
+    if speed == 1.0 and os.path.exists(os.path.join(dest, SIM_TIME)):
+        os.remove(os.path.join(dest, SIM_TIME))   # a folder laid out before, at another speed
     scenario = {"truth": truth, "plan": str(plan), "seed": int(seed), "hold_ms": int(hold_ms),
-                "move_ms": int(move_ms), "hand_error": hand_error(24, hand_error_deg, seed)}
+                "move_ms": int(move_ms), "hand_error": hand_error(24, hand_error_deg, seed), "speed": speed}
+    if poses is not None:
+        scenario["poses"] = int(poses)
     if first_hold_ms is not None:
         scenario["first_hold_ms"] = int(first_hold_ms)
     if noise:

@@ -22,7 +22,9 @@ LSM9DS1's (``sim_lsm9ds1``): scale, cross-axis, offsets, gyro bias, noise.
 """
 
 import sim_bmm150
-from sim_lsm9ds1 import SimBus, SimClock, ErrorModel
+from sim_bus import SimBus
+from sim_clock import SimClock
+from sim_errors import ErrorModel
 
 ACC_RANGE_G = (2, 4, 8, 16)
 GYR_RANGE_DPS = (2000, 1000, 500, 250, 125)
@@ -139,11 +141,25 @@ class SimBMI270:
         return out
 
 
-class SimRev2:
-    """The Rev2's two chips as one device set for ``sim_lsm9ds1.SimBus`` (which routes by
-    ``xg_address`` / ``mag_address``)."""
+class _Port:
+    """One chip of the Rev2 on the bus (``sim_bus.SimBus``'s chip interface: writeto_mem,
+    readfrom_mem_into; the Bosch chips auto-increment every multi-byte write)."""
 
-    mag_write_autoinc = True
+    def __init__(self, chip):
+        self.chip = chip
+
+    def writeto_mem(self, addr, reg, data):
+        self.chip.write(addr, reg, data)
+
+    def readfrom_mem_into(self, addr, reg, buf):
+        data = self.chip.read(addr, reg, len(buf))
+        for i in range(len(buf)):
+            buf[i] = data[i]
+
+
+class SimRev2:
+    """The Rev2's two chips, at ``xg_address`` (BMI270) and ``mag_address`` (BMM150):
+    ``devices()`` is their {address: chip} for ``sim_bus.SimBus``."""
 
     def __init__(self, motion, model, clock, imu_address=0x68, mag_address=0x10, hall=None, trims=None):
         self.motion = motion
@@ -154,6 +170,9 @@ class SimRev2:
                                          hall=sim_bmm150.HALL if hall is None else hall)
         self.xg_address = imu_address
         self.mag_address = mag_address
+
+    def devices(self):
+        return {self.xg_address: _Port(self.imu), self.mag_address: _Port(self.mag)}
 
     def _chip(self, addr):
         return self.imu if addr == self.xg_address else self.mag
@@ -166,9 +185,13 @@ class SimRev2:
 
 
 class Rev2Bus(SimBus):
-    """``SimBus`` that records every write but the configuration upload's (INIT_ADDR_0/1,
-    INIT_DATA: about 1500 transfers, kept in the chip's ``config`` instead), so that a
-    board's heap does not hold them."""
+    """``SimBus`` over the Rev2's chips that records every write but the configuration
+    upload's (INIT_ADDR_0/1, INIT_DATA: about 1500 transfers, kept in the chip's ``config``
+    instead), so that a board's heap does not hold them."""
+
+    def __init__(self, chips, clock):
+        SimBus.__init__(self, chips.devices(), clock)
+        self.chip = chips
 
     def writeto_mem(self, addr, reg, buf, addrsize=8):
         if addr == self.chip.xg_address and reg in (0x5B, 0x5C, 0x5E):
