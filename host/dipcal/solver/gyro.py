@@ -1,0 +1,544 @@
+"""The gyroscope from a stream: ``y_g = T_g w + h_g`` (issue 15; MAG.I.C.AL.-style,
+Papafotis & Sotiriadis 2019).
+
+w is the angular rate in the accelerometer's calibrated axes, the body frame of the
+calibrated gravity ``f`` and field ``b``.  Between two *anchor* rows i < j (quiet rows: the
+accelerometer shows gravity) the board turned by ``D_ij = M_i M_j^T``, ``M = [east, north,
+up]`` of each row (TRIAD: up = f/|f|, east = b x up).  The gyro, calibrated with the current
+(T_g, h_g) and integrated over every row between them (moving or not: the gyro needs no
+stillness), gives ``G_ij = E_i+1 ... E_j``, ``E_k = exp([P z_k dt_k]x)``, ``P = T_g^-1``,
+``z_k`` the mean raw reading of rows k-1 and k minus h_g (trapezoid).  The pair residual is
+``r_ij = Log(D_ij^T G_ij)`` (rad).  Still rows (quiet, the rate near zero) add ``P (mean y_g
+- h_g)`` over blocks of ``STILL_BLOCK_S``: they fix the bias.  A weak prior holds ``P`` near
+the nearest signed axis permutation (what the data leave open: rotations about one axis
+only determine one column of T_g).
+
+Solved by ``lm.levenberg_marquardt`` with analytic derivatives: with ``Q_k = E_1 ... E_k``
+(one prefix product per evaluation), ``dG_ij`` (right perturbation) ``= Q_j^T sum_k Q_k
+J_r(phi_k) dphi_k``, so every pair's Jacobian comes from cumulative sums over the rows.
+Robust: Cauchy weights on the pair residuals (an end whose accelerometer was not really
+still is an outlier), ``PASSES`` reweighting passes.  Standard errors: a sandwich with the
+pairs clustered in time blocks of ``CLUSTER_S`` (pairs that share an anchor share its
+frame's error).
+
+    res = fit_gyro(f, b, y_g, t_s, quiet, unit="dps")
+    res.success, res.reason, res.T, res.h, res.T_se, res.h_se, res.residual_rms_deg
+"""
+
+import math
+
+import numpy as np
+
+from dipcal.solver import gauge, lm
+from dipcal.solver.result import FitResult
+
+UNITS = {"dps": math.pi / 180.0, "rad/s": 1.0}     # unit -> rad/s
+GAP_FACTOR = 3.0          # a step longer than 3x the median step is a gap: no pair crosses it
+STILL_RATE_DPS = 3.0      # the gyro's noise is measured on quiet rows within 3 dps of the bias ...
+STILL_K = 3.0             # ... and a quiet row is still within 3x that noise (norm of the 3 sd)
+STILL_MARGIN_S = 0.05     # ... and 50 ms away from any row that is not (a turn's slow tail)
+STILL_BLOCK_S = 1.0       # still rows averaged per block of 1 s ...
+MIN_BLOCK_ROWS = 10       # ... of at least 10 rows
+ANCHOR_SPACING_S = 0.1    # at most one anchor per 0.1 s (the hand's acceleration is correlated)
+ANCHOR_RATE_DPS = 60.0    # an anchor turns slower than 60 dps
+MAX_SPAN_S = 1.5          # pairs span at most 1.5 s (the gyro's noise and drift stay small) ...
+MIN_TURN_DEG = 25.0       # ... and turn by 25 to 120 deg
+MAX_TURN_DEG = 120.0
+MAX_PARTNERS = 8          # later anchors paired with each anchor, spread over its candidates
+MIN_PAIRS = 20
+CAUCHY_C = 2.385          # Cauchy scale (95 % efficiency), in robust sd of the pair residual
+PASSES = 4                # robust weights <-> fit
+PRIOR_SD = 0.1            # P within 10 % of the nominal signed permutation
+MAX_T_SE = 0.01           # a T_g term with a standard error above 1 % is not determined
+CLUSTER_S = 4.0           # the sandwich's time blocks
+CHI3_MEDIAN = 1.5382     # median of |e|/sd for an isotropic 3-vector
+OUTLIER_WEIGHT = 0.5      # a pair with a robust weight below 0.5 counts as an outlier
+
+
+# ---------------------------------------------------------------- rotations, batched
+
+def _skew(v):
+    """(n, 3) -> (n, 3, 3) cross-product matrices."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1), np.stack([v[:, 2], z, -v[:, 0]], -1),
+                     np.stack([-v[:, 1], v[:, 0], z], -1)], 1)
+
+
+def _coeffs(th):
+    """sin(t)/t, (1-cos t)/t^2, (t - sin t)/t^3 (series below 1e-4 rad)."""
+    small = th < 1e-4
+    t = np.where(small, 1.0, th)
+    t2 = th * th
+    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / (t * t))
+    c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - np.sin(t)) / (t * t * t))
+    return a, b, c
+
+
+def expm(phi):
+    """exp([phi]x) for (n, 3) rotation vectors (Rodrigues)."""
+    a, b, _ = _coeffs(np.linalg.norm(phi, axis=1))
+    K = _skew(phi)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def jac_right(phi):
+    """Right Jacobian of exp: exp(phi + d) = exp(phi) exp(J_r(phi) d) to first order."""
+    _, b, c = _coeffs(np.linalg.norm(phi, axis=1))
+    K = _skew(phi)
+    return np.eye(3) - b[:, None, None] * K + c[:, None, None] * (K @ K)
+
+
+def logm(R):
+    """Rotation vectors of (n, 3, 3) rotations with angles below pi."""
+    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], -1) / 2.0
+    c = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(c)
+    s = np.sin(th)
+    k = np.where(th < 1e-6, 1.0 + th * th / 6.0, th / np.where(th < 1e-6, 1.0, s))
+    return v * k[:, None]
+
+
+def jac_right_inv(r):
+    """Inverse right Jacobian: Log(exp(r) exp(d)) = r + J_r^-1(r) d to first order."""
+    th = np.linalg.norm(r, axis=1)
+    small = th < 1e-4
+    t = np.where(small, 1.0, th)
+    d = np.where(small, 1.0 / 12.0 + th * th / 720.0,
+                 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    K = _skew(r)
+    return np.eye(3) + 0.5 * K + d[:, None, None] * (K @ K)
+
+
+def prefix_products(E):
+    """Q_k = E_0 E_1 ... E_k for (n, 3, 3) E (log-depth scan: n products per level)."""
+    Q = E.copy()
+    s = 1
+    while s < len(Q):
+        Q[s:] = Q[:-s] @ Q[s:]
+        s *= 2
+    return Q
+
+
+def triad(f, b):
+    """(n, 3, 3) frames [east, north, up] (columns, body axes) from gravity f and field b."""
+    u = f / np.linalg.norm(f, axis=1)[:, None]
+    e = np.cross(b, u)
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    return np.stack([e, np.cross(u, e), u], -1)
+
+
+# ---------------------------------------------------------------- the problem
+
+class Problem:
+    """What the fit needs of a stream: rows in rad/s, the pairs and the still blocks.
+
+    ``x`` = vec(P) (row-major, P = T_g^-1) and h (rad/s): 12 numbers."""
+
+    def __init__(self, y, t, pairs, D, still_means, still_sd, P0, pair_w=None, pair_sd=1.0):
+        self.y, self.t = y, t
+        dt = np.diff(t)
+        gap = dt > GAP_FACTOR * np.median(dt)
+        self.dt = np.concatenate([[0.0], np.where(gap, 0.0, dt)])
+        ybar = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2.0])
+        self.ybar = ybar
+        self.i, self.j = pairs[:, 0], pairs[:, 1]
+        self.D = D                           # (n_pairs, 3, 3) frame rotations D_ij
+        self.still_means, self.still_sd = still_means, still_sd
+        self.P0 = P0                         # the prior's centre
+        self.pair_w = np.ones(len(self.i)) if pair_w is None else pair_w
+        self.pair_sd = pair_sd
+
+    # -- the model
+    @staticmethod
+    def unpack(x):
+        return x[:9].reshape(3, 3), x[9:]
+
+    def integrate(self, x):
+        """(Q, phi): the gyro's prefix rotations and each row's increment."""
+        P, h = self.unpack(x)
+        phi = ((self.ybar - h) @ P.T) * self.dt[:, None]
+        return prefix_products(expm(phi)), phi
+
+    def pair_residuals(self, x, Q=None):
+        if Q is None:
+            Q = self.integrate(x)[0]
+        G = np.swapaxes(Q[self.i], 1, 2) @ Q[self.j]
+        return logm(np.swapaxes(self.D, 1, 2) @ G)
+
+    def pair_jacobian(self, x, Q, phi, r):
+        """(n_pairs, 3, 12): d r_ij / d x."""
+        P, h = self.unpack(x)
+        W = Q @ jac_right(phi) * self.dt[:, None, None]              # (N, 3, 3)
+        z = self.ybar - h
+        Z = np.einsum("kca,kb->kcab", W, z).reshape(len(W), 3, 9)   # d/dvec(P)
+        cW = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(W, 0)])
+        cZ = np.concatenate([np.zeros((1, 3, 9)), np.cumsum(Z, 0)])
+        i, j = self.i + 1, self.j + 1                                 # sums over rows i+1..j
+        QjT = np.swapaxes(Q[self.j], 1, 2)
+        A = jac_right_inv(r) @ QjT
+        JP = A @ (cZ[j] - cZ[i])
+        Jh = -A @ ((cW[j] - cW[i]) @ P)
+        return np.concatenate([JP, Jh], 2)
+
+    def residuals(self, x, with_jacobian=False):
+        """The weighted residual vector (pairs, still blocks, prior) and its Jacobian."""
+        P, h = self.unpack(x)
+        Q, phi = self.integrate(x)
+        r = self.pair_residuals(x, Q)
+        sw = np.sqrt(self.pair_w)[:, None] / self.pair_sd
+        rs = ((self.still_means - h) @ P.T) / self.still_sd[:, None]
+        rp = (P - self.P0).ravel() / PRIOR_SD
+        res = np.concatenate([(r * sw).ravel(), rs.ravel(), rp])
+        if not with_jacobian:
+            return res, r
+        Jp = self.pair_jacobian(x, Q, phi, r) * sw[:, :, None]
+        nb = len(self.still_means)
+        Js = np.zeros((nb, 3, 12))
+        zs = self.still_means - h
+        for a in range(3):
+            Js[:, a, 3 * a:3 * a + 3] = zs
+        Js[:, :, 9:] = -P[None]
+        Js /= self.still_sd[:, None, None]
+        Jpr = np.zeros((9, 12))
+        Jpr[:, :9] = np.eye(9) / PRIOR_SD
+        return res, r, np.concatenate([Jp.reshape(-1, 12), Js.reshape(-1, 12), Jpr])
+
+
+class _LMModel:
+    """The interface ``lm.levenberg_marquardt`` drives (see lm.py)."""
+
+    def __init__(self, prob):
+        self.prob = prob
+
+    def evaluate(self, x):
+        res, _ = self.prob.residuals(x)
+        return 0.5 * float(res @ res), res
+
+    def linearize(self, x, r):
+        res, _, J = self.prob.residuals(x, with_jacobian=True)
+        return J.T @ J, J.T @ res
+
+    def gradient_norm(self, sysd):
+        return float(np.max(np.abs(sysd[1])))
+
+    def step(self, sysd, mu):
+        H, g = sysd
+        d = np.maximum(np.diag(H), 1e-12)
+        step = -np.linalg.solve(H + mu * np.diag(d), g)
+        return step, float(-(g @ step) - 0.5 * step @ H @ step)
+
+    def apply(self, x, step):
+        return x + step
+
+    def step_norm(self, step):
+        return float(np.max(np.abs(step)))
+
+
+# ---------------------------------------------------------------- choosing rows
+
+def _check_inputs(f, b, y_g, t_s, quiet, unit):
+    if unit not in UNITS:
+        raise ValueError("fit_gyro: unit %r is not one of %s; give the unit of y_g"
+                         % (unit, ", ".join(sorted(UNITS))))
+    arrs = [np.asarray(a, float) for a in (f, b, y_g)]
+    n = len(arrs[0])
+    for name, a in zip(("f", "b", "y_g"), arrs):
+        if a.ndim != 2 or a.shape[1] != 3 or len(a) != n:
+            raise ValueError("fit_gyro: %s has shape %s, expected (%d, 3) like f" % (name, a.shape, n))
+        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+        if len(bad):
+            raise ValueError("fit_gyro: %s row %d is %s (not finite); drop that row"
+                             % (name, bad[0], a[bad[0]].tolist()))
+    t = np.asarray(t_s, float)
+    q = np.asarray(quiet)
+    if t.shape != (n,) or q.shape != (n,):
+        raise ValueError("fit_gyro: t_s has shape %s and quiet %s, expected (%d,)" % (t.shape, q.shape, n))
+    if q.dtype != bool:
+        raise ValueError("fit_gyro: quiet must be a bool array, got %s" % q.dtype)
+    if n < 2 or not np.all(np.isfinite(t)):
+        raise ValueError("fit_gyro: t_s needs at least 2 finite times")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if len(back):
+        k = back[0] + 1
+        raise ValueError("fit_gyro: t_s row %d (%.6g s) is not after row %d (%.6g s); times must increase"
+                         % (k, t[k], k - 1, t[k - 1]))
+    return arrs[0], arrs[1], arrs[2] * UNITS[unit], t, q
+
+
+def _runs(mask):
+    """(start, end) of each run of True."""
+    e = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return e[::2], e[1::2]
+
+
+def still_rows(y, t, quiet):
+    """(h0, still): the bias's first guess and the rows that do not turn (see STILL_*)."""
+    h0 = np.median(y[quiet], 0) if quiet.any() else np.median(y, 0)
+    near = quiet & (np.linalg.norm(y - h0, axis=1) < math.radians(STILL_RATE_DPS))
+    if near.sum() < MIN_BLOCK_ROWS:
+        return h0, np.zeros(len(y), bool)
+    h0 = np.median(y[near], 0)
+    sd = 1.4826 * np.median(np.abs(y[near] - h0), 0)
+    still = quiet & (np.linalg.norm(y - h0, axis=1) < STILL_K * float(np.linalg.norm(sd)))
+    out = np.zeros(len(y), bool)
+    for s, e in zip(*_runs(still)):
+        lo = int(np.searchsorted(t, t[s] + STILL_MARGIN_S)) if s > 0 else s
+        hi = int(np.searchsorted(t, t[e - 1] - STILL_MARGIN_S, "right")) if e < len(y) else e
+        out[lo:hi] = True
+    if out.sum() >= MIN_BLOCK_ROWS:
+        h0 = np.median(y[out], 0)
+    return h0, out
+
+
+def still_blocks(y, t, still):
+    """Means of y over blocks of still rows (STILL_BLOCK_S, >= MIN_BLOCK_ROWS) and their sd."""
+    means, ns = [], []
+    for s, e in zip(*_runs(still)):
+        k = s
+        while k < e:
+            stop = min(e, int(np.searchsorted(t, t[k] + STILL_BLOCK_S)))
+            if e - stop < MIN_BLOCK_ROWS:
+                stop = e
+            if stop - k >= MIN_BLOCK_ROWS:
+                means.append(y[k:stop].mean(0))
+                ns.append(stop - k)
+            k = stop
+    means, ns = np.array(means).reshape(-1, 3), np.array(ns, float)
+    if not len(means):
+        return means, ns, ns
+    resid = y[still] - np.median(y[still], 0)
+    white = 1.4826 * np.median(np.abs(resid - np.median(resid, 0)))
+    tau = 0.0
+    if len(means) >= 3:           # drift: block means scatter more than the white noise says
+        m = means - np.median(means, 0)
+        between = 1.4826 * np.median(np.abs(m))
+        tau = math.sqrt(max(between ** 2 - white ** 2 / np.median(ns), 0.0))
+    return means, ns, np.sqrt(white ** 2 / ns + tau ** 2) + 1e-12
+
+
+def choose_anchors(t, rate, quiet):
+    """At most one quiet row per ANCHOR_SPACING_S, the slowest, turning below ANCHOR_RATE_DPS."""
+    ok = np.flatnonzero(quiet & (rate < math.radians(ANCHOR_RATE_DPS)))
+    if not len(ok):
+        return ok
+    bucket = np.floor((t[ok] - t[0]) / ANCHOR_SPACING_S).astype(np.int64)
+    order = np.lexsort((rate[ok], bucket))
+    first = np.concatenate([[True], np.diff(bucket[order]) != 0])
+    return np.sort(ok[order[first]])
+
+
+def choose_pairs(t, seg, anchors, M):
+    """Pairs (i, j) of anchors: same segment, within MAX_SPAN_S, turned MIN..MAX_TURN_DEG
+    (by their frames), at most MAX_PARTNERS per i spread over the candidates."""
+    out = []
+    ta = t[anchors]
+    hi = np.searchsorted(ta, ta + MAX_SPAN_S, "right")
+    lo_c, hi_c = math.cos(math.radians(MIN_TURN_DEG)), math.cos(math.radians(MAX_TURN_DEG))
+    for a in range(len(anchors)):
+        cand = np.arange(a + 1, hi[a])
+        cand = cand[seg[anchors[cand]] == seg[anchors[a]]]
+        if not len(cand):
+            continue
+        D = M[a] @ np.swapaxes(M[cand], 1, 2)
+        c = (np.trace(D, axis1=1, axis2=2) - 1.0) / 2.0
+        cand = cand[(c <= lo_c) & (c >= hi_c)]
+        if len(cand) > MAX_PARTNERS:
+            cand = cand[np.linspace(0, len(cand) - 1, MAX_PARTNERS).round().astype(int)]
+        out.extend((a, c_) for c_ in cand)
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _linear_start(prob, h0):
+    """P from rotation vectors: Log(D_ij) ~ P sum_k z_k dt_k (fixed-axis approximation),
+    least squares with Cauchy reweighting, ridge towards I where the data are silent."""
+    cz = np.concatenate([np.zeros((1, 3)), np.cumsum((prob.ybar - h0) * prob.dt[:, None], 0)])
+    S = cz[prob.j + 1] - cz[prob.i + 1]
+    Th = logm(prob.D)
+    w = np.ones(len(S))
+    lam = 1e-6 * max(float(np.sum(S * S)), 1e-12)
+    for _ in range(3):
+        A = (S * w[:, None]).T @ S + lam * np.eye(3)
+        P = np.linalg.solve(A, (S * w[:, None]).T @ Th + lam * np.eye(3)).T
+        e = np.linalg.norm(Th - S @ P.T, axis=1)
+        sc = 1.4826 * np.median(e) + 1e-9
+        w = 1.0 / (1.0 + (e / (CAUCHY_C * sc)) ** 2)
+    return P
+
+
+# ---------------------------------------------------------------- the fit
+
+def _fail(reason, unit, **extra):
+    out = FitResult(method="gyro", success=False, reason=reason, message="gyro not fitted: " + reason,
+                    unit=unit, T=None, h=None, T_se=None, h_se=None)
+    out.update(extra)
+    return out
+
+
+def _covariance(prob, x, J, r):
+    """Sandwich covariance of x: pair scores summed per CLUSTER_S block of the first anchor,
+    still blocks and the prior as independent observations."""
+    res, _, J = prob.residuals(x, with_jacobian=True)
+    n3 = 3 * len(prob.i)
+    H = J.T @ J
+    Hinv = np.linalg.pinv(H)
+    gp = (J[:n3] * res[:n3, None]).reshape(len(prob.i), 3, 12).sum(1)
+    cl = np.floor((prob.t[prob.i] - prob.t[0]) / CLUSTER_S).astype(np.int64)
+    _, inv = np.unique(cl, return_inverse=True)
+    G = np.zeros((inv.max() + 1, 12))
+    np.add.at(G, inv, gp)
+    k = len(G)
+    B = G.T @ G * (k / max(k - 1, 1))
+    Jr = J[n3:]                       # still blocks and prior: their own weights are their sd
+    B += Jr.T @ Jr
+    return Hinv @ B @ Hinv
+
+
+def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
+    """Fit ``y_g = T_g w + h_g`` from a stream (see the module's docstring).
+
+    f, b: (N, 3) calibrated gravity and field per row (accelerometer axes); y_g: (N, 3) raw
+    gyro in ``unit`` (``dps`` or ``rad/s``); t_s: (N,) increasing seconds (gaps allowed);
+    quiet: (N,) bool, rows whose accelerometer can be trusted.  Returns a FitResult with T,
+    h (in unit), T_se, h_se, success and reason, message, n_pairs, n_outliers, n_anchors,
+    n_windows (still blocks), residual_rms_deg, nit, status, time_s."""
+    import time
+    t0 = time.perf_counter()
+    f, b, y, t, quiet = _check_inputs(f, b, y_g, t_s, quiet, unit)
+    s = UNITS[unit]
+    dt = np.diff(t)
+    seg = np.concatenate([[0], np.cumsum(dt > GAP_FACTOR * np.median(dt))])
+    h0, still = still_rows(y, t, quiet)
+    means, ns, sds = still_blocks(y, t, still)
+    rate = np.linalg.norm(y - h0, axis=1)
+    anchors = choose_anchors(t, rate, quiet)
+    M = triad(f[anchors], b[anchors])
+    pa = choose_pairs(t, seg, anchors, M)
+    common = dict(n_anchors=int(len(anchors)), n_pairs=int(len(pa)), n_windows=int(len(means)),
+                  n_still_rows=int(still.sum()))
+    if len(pa) < MIN_PAIRS:
+        return _fail("only %d pairs of quiet rows within %.1f s that turned %g..%g deg (%d anchors); "
+                     "need %d: turn the board between short pauses" % (len(pa), MAX_SPAN_S, MIN_TURN_DEG,
+                                                                       MAX_TURN_DEG, len(anchors), MIN_PAIRS),
+                     unit, **common)
+    D = M[pa[:, 0]] @ np.swapaxes(M[pa[:, 1]], 1, 2)
+    rows = anchors[pa]
+    prob = Problem(y, t, rows, D, means, sds, np.eye(3))
+    P0 = _linear_start(prob, h0)
+    prob.P0, _ = gauge.nearest_signed_permutation(P0)
+    x = np.concatenate([P0.ravel(), h0])
+    info = {"status": 0, "nit": 0}
+    nit = 0
+    for _ in range(PASSES):
+        r = prob.pair_residuals(x)
+        e = np.linalg.norm(r, axis=1)
+        prob.pair_sd = max(float(np.median(e)) / CHI3_MEDIAN, 1e-6)      # per component
+        prob.pair_w = 1.0 / (1.0 + (e / (CAUCHY_C * prob.pair_sd * math.sqrt(3.0))) ** 2)
+        x, info = lm.levenberg_marquardt(_LMModel(prob), x, max_iter=50, ftol=1e-10, xtol=1e-10)
+        nit += info["nit"]
+    r = prob.pair_residuals(x)
+    e = np.linalg.norm(r, axis=1)
+    P, h = prob.unpack(x)
+    T = np.linalg.inv(P)
+    cov = _covariance(prob, x, None, r)
+    # vec(T) = vec(P^-1): dT = -T dP T
+    K = -np.einsum("ia,bj->ijab", T, T).reshape(9, 9)
+    cT = K @ cov[:9, :9] @ K.T
+    T_se = np.sqrt(np.maximum(np.diag(cT), 0.0)).reshape(3, 3)
+    h_se = np.sqrt(np.maximum(np.diag(cov[9:, 9:]), 0.0)) / s
+    inl = prob.pair_w >= OUTLIER_WEIGHT
+    out = FitResult(method="gyro", unit=unit, T=T, h=h / s, T_se=T_se, h_se=h_se,
+                    cov_T_h=np.block([[cT, (K @ cov[:9, 9:]) / s], [(cov[9:, :9] @ K.T) / s, cov[9:, 9:] / s / s]]),
+                    residual_rms_deg=math.degrees(math.sqrt(float(np.mean(e[inl] ** 2)))) if inl.any() else None,
+                    n_outliers=int((~inl).sum()), nit=nit, status=info["status"],
+                    lm_message=info["message"], **common)
+    out.axes = axis_spread(logm(D)[inl])
+    bad = [(a, c) for a in range(3) for c in range(3) if not T_se[a, c] <= MAX_T_SE]
+    if bad:
+        out.success = False
+        out.reason = ("cannot determine T_g%s (standard error above %g %%): %s"
+                      % (", T_g".join("[%d][%d]" % ac for ac in bad), 100 * MAX_T_SE, axes_text(out.axes)))
+    elif info["status"] <= 0:
+        out.success = False
+        out.reason = "the fit did not converge: " + info["message"]
+    else:
+        out.success, out.reason = True, None
+    out.message = ("gyro fitted from %d pairs (%d outliers), %d still blocks; residual %.2f deg RMS"
+                   % (len(pa), out.n_outliers, len(means), out.residual_rms_deg or float("nan"))
+                   if out.success else "gyro not determined: " + out.reason)
+    out.time_s = time.perf_counter() - t0
+    return out
+
+
+def axis_spread(theta):
+    """Eigen-decomposition of the turned axes: (weights summing to 1, axes as columns)."""
+    A = theta.T @ theta if len(theta) else np.eye(3)
+    val, vec = np.linalg.eigh(A)
+    return val[::-1] / max(float(val.sum()), 1e-300), vec[:, ::-1]
+
+
+def axes_text(axes):
+    val, vec = axes
+    if val[1] < 0.02:
+        return ("the pairs turned about one axis only (%.0f %% of the turning about [%.2f, %.2f, %.2f]); "
+                "turn the board about its other axes too" % (100 * val[0], *vec[:, 0]))
+    if val[2] < 0.02:
+        return ("the pairs turned about two axes only (%.1f %% about [%.2f, %.2f, %.2f]); turn the board "
+                "about that axis too" % (100 * val[2], *vec[:, 2]))
+    return "the turning is spread over the axes %.2f/%.2f/%.2f: too few or too noisy pairs" % tuple(val)
+
+
+def calibration_entries(res):
+    """The calibration file's entries of a successful fit: {"gyro": {"T", "h"}, "units_gyro",
+    "std_errors": {"gyro_T", "gyro_h"}}."""
+    if not res.success:
+        raise ValueError("fit_gyro gave no calibration: " + res.reason)
+    return {"gyro": {"T": res.T.tolist(), "h": res.h.tolist()}, "units_gyro": res.unit,
+            "std_errors": {"gyro_T": res.T_se.tolist(), "gyro_h": res.h_se.tolist()}}
+
+
+# ---------------------------------------------------------------- a synthetic stream
+
+def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200.0, axes=None,
+                    noise_dps_rt_hz=0.01, frame_noise=0.002, dip_deg=60.0, unit="dps"):
+    """A hand-held stream with known gyro truth: a rest, then ``moves`` turns (sin^2 rate
+    profile, peak ``peak_dps`` about a random axis -- or the rows of ``axes`` -- for 0.6..1.0 s)
+    each followed by a 0.2..0.4 s pause.  Returns (f, b, y_g, t_s, quiet, C) with C body ->
+    world (ENU) per row; f and b exact plus ``frame_noise`` on quiet rows, plus a hand's
+    acceleration of 0.1..0.3 g on moving ones; y_g = T w + h + white noise of the density
+    ``noise_dps_rt_hz`` (w, h, y_g in ``unit``)."""
+    s = UNITS[unit] / UNITS["dps"]
+    dt = 1.0 / rate_hz
+    prof = [(rest_s, 0.0, np.zeros(3))]
+    for k in range(moves):
+        ax = rng.standard_normal(3) if axes is None else np.asarray(axes[k % len(axes)], float)
+        prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), ax / np.linalg.norm(ax)))
+        prof.append((rng.uniform(0.2, 0.4), 0.0, np.zeros(3)))
+    ends = np.cumsum([p[0] for p in prof])
+    n = int(ends[-1] / dt)
+    t = np.arange(n) * dt
+
+    def rate(tt):                          # true rate, dps, (m, 3)
+        k = np.minimum(np.searchsorted(ends, tt, "right"), len(prof) - 1)
+        start = ends[k] - np.array([p[0] for p in prof])[k]
+        dur = np.array([p[0] for p in prof])[k]
+        mag = np.array([p[1] for p in prof])[k] * np.sin(np.pi * (tt - start) / dur) ** 2
+        return mag[:, None] * np.array([p[2] for p in prof])[k]
+    sub = 16                                # orientation integrated on a 16x finer grid (midpoint)
+    tm = (np.arange(n * sub) + 0.5) * dt / sub
+    E = expm(np.radians(rate(tm)) * dt / sub)
+    C = prefix_products(E)[sub - 1::sub]
+    C = np.concatenate([np.eye(3)[None], C[:-1]])      # C at t_k: rotations up to t_k
+    w = rate(t)
+    y = (w @ np.asarray(T, float).T + np.asarray(h, float) / s
+         + rng.standard_normal((n, 3)) * noise_dps_rt_hz * math.sqrt(rate_hz / 2.0)) * s
+    d = math.radians(dip_deg)
+    Ct = np.swapaxes(C, 1, 2)
+    f = Ct @ np.array([0.0, 0.0, 1.0])
+    b = Ct @ np.array([0.0, math.cos(d), -math.sin(d)])
+    quiet = np.linalg.norm(w, axis=1) < 20.0
+    f = f + rng.standard_normal((n, 3)) * frame_noise
+    b = b + rng.standard_normal((n, 3)) * frame_noise
+    moving = ~quiet
+    f[moving] += rng.standard_normal((int(moving.sum()), 3)) * rng.uniform(0.1, 0.3)
+    return f, b, y, t, quiet, C
