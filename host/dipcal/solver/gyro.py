@@ -26,6 +26,7 @@ frame's error).
 """
 
 import math
+import time
 
 import numpy as np
 
@@ -39,11 +40,10 @@ STILL_K = 3.0             # ... and a quiet row is still within 3x that noise (n
 STILL_MARGIN_S = 0.05     # ... and 50 ms away from any row that is not (a turn's slow tail)
 STILL_BLOCK_S = 1.0       # still rows averaged per block of 1 s ...
 MIN_BLOCK_ROWS = 10       # ... of at least 10 rows
-ANCHOR_SPACING_S = 0.1    # at most one anchor per 0.1 s (the hand's acceleration is correlated)
-ANCHOR_RATE_DPS = 60.0    # an anchor turns slower than 60 dps
-MAX_SPAN_S = 1.5          # pairs span at most 1.5 s (the gyro's noise and drift stay small) ...
-MIN_TURN_DEG = 25.0       # ... and turn by 25 to 120 deg
-MAX_TURN_DEG = 120.0
+ANCHOR_SPACING_S = 0.05   # at most one anchor per 50 ms
+ANCHOR_RATE_DPS = 300.0   # an anchor turns slower than 300 dps (the lags are fitted)
+MAX_SPAN_S = 2.0          # pairs span at most 2 s (the gyro noise and drift stay small) ...
+MIN_TURN_DEG = 25.0       # ... and turn by 25 deg or more
 MAX_PARTNERS = 8          # later anchors paired with each anchor, spread over its candidates
 MIN_PAIRS = 20
 CAUCHY_C = 2.385          # Cauchy scale (95 % efficiency), in robust sd of the pair residual
@@ -51,7 +51,10 @@ PASSES = 4                # robust weights <-> fit
 PRIOR_SD = 0.1            # P within 10 % of the nominal signed permutation
 MAX_T_SE = 0.01           # a T_g term with a standard error above 1 % is not determined
 CLUSTER_S = 4.0           # the sandwich's time blocks
-CHI3_MEDIAN = 1.5382     # median of |e|/sd for an isotropic 3-vector
+MAX_LAG_S = 0.03          # the magnetometer's and the accelerometer's lag against the gyro:
+LAG_STEP_S = 0.002        # ... searched within +-30 ms on a 2 ms grid
+CHI2_MEDIAN = 1.1774     # median of |e|/sd for an isotropic 2-vector (the residual is normal to v_j)
+START_SCALE = math.sin(math.radians(5.0))   # the start's robust cost: Cauchy scale 5 deg
 OUTLIER_WEIGHT = 0.5      # a pair with a robust weight below 0.5 counts as an outlier
 
 
@@ -99,17 +102,6 @@ def logm(R):
     return v * k[:, None]
 
 
-def jac_right_inv(r):
-    """Inverse right Jacobian: Log(exp(r) exp(d)) = r + J_r^-1(r) d to first order."""
-    th = np.linalg.norm(r, axis=1)
-    small = th < 1e-4
-    t = np.where(small, 1.0, th)
-    d = np.where(small, 1.0 / 12.0 + th * th / 720.0,
-                 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
-    K = _skew(r)
-    return np.eye(3) + 0.5 * K + d[:, None, None] * (K @ K)
-
-
 def prefix_products(E):
     """Q_k = E_0 E_1 ... E_k for (n, 3, 3) E (log-depth scan: n products per level)."""
     Q = E.copy()
@@ -120,36 +112,31 @@ def prefix_products(E):
     return Q
 
 
-def triad(f, b):
-    """(n, 3, 3) frames [east, north, up] (columns, body axes) from gravity f and field b."""
-    u = f / np.linalg.norm(f, axis=1)[:, None]
-    e = np.cross(b, u)
-    e /= np.linalg.norm(e, axis=1)[:, None]
-    return np.stack([e, np.cross(u, e), u], -1)
+def unit_rows(v):
+    return v / np.linalg.norm(v, axis=1)[:, None]
 
 
 # ---------------------------------------------------------------- the problem
 
+FIELD, GRAVITY = 0, 1     # the two kinds of pair term
+
+
 class Problem:
-    """What the fit needs of a stream: rows in rad/s, the pairs and the still blocks.
+    """What the fit needs of a stream: rows in rad/s, the pair terms and the still blocks.
 
-    ``x`` = vec(P) (row-major, P = T_g^-1) and h (rad/s): 12 numbers."""
+    A pair term (i, j, v_i, v_j): a direction fixed in the world (the field, or gravity),
+    seen in the body at rows i and j; its residual ``v_j x (G_ij^T v_i)`` (|r| = sin of the
+    angle between them).  ``x`` = vec(P) (row-major, P = T_g^-1) and h (rad/s): 12 numbers."""
 
-    def __init__(self, y, t, pairs, D, still_means, still_sd, P0, pair_w=None, pair_sd=1.0):
-        self.y, self.t = y, t
-        dt = np.diff(t)
-        gap = dt > GAP_FACTOR * np.median(dt)
-        self.dt = np.concatenate([[0.0], np.where(gap, 0.0, dt)])
-        ybar = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2.0])
-        self.ybar = ybar
-        self.i, self.j = pairs[:, 0], pairs[:, 1]
-        self.D = D                           # (n_pairs, 3, 3) frame rotations D_ij
+    def __init__(self, y, t, dt, i, j, vi, vj, kind, still_means, still_sd, P0):
+        self.y, self.t, self.dt = y, t, dt      # dt[k]: the step into row k (0 at a gap)
+        self.ybar = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2.0])
+        self.i, self.j, self.vi, self.vj, self.kind = i, j, vi, vj, kind
         self.still_means, self.still_sd = still_means, still_sd
         self.P0 = P0                         # the prior's centre
-        self.pair_w = np.ones(len(self.i)) if pair_w is None else pair_w
-        self.pair_sd = pair_sd
+        self.pair_w = np.ones(len(i))
+        self.pair_sd = np.ones(len(i))
 
-    # -- the model
     @staticmethod
     def unpack(x):
         return x[:9].reshape(3, 3), x[9:]
@@ -160,39 +147,45 @@ class Problem:
         phi = ((self.ybar - h) @ P.T) * self.dt[:, None]
         return prefix_products(expm(phi)), phi
 
+    def rotations(self, Q):
+        """G_ij = Q_i^T Q_j of every pair."""
+        return np.swapaxes(Q[self.i], 1, 2) @ Q[self.j]
+
     def pair_residuals(self, x, Q=None):
         if Q is None:
             Q = self.integrate(x)[0]
-        G = np.swapaxes(Q[self.i], 1, 2) @ Q[self.j]
-        return logm(np.swapaxes(self.D, 1, 2) @ G)
+        p = np.einsum("kba,kb->ka", self.rotations(Q), self.vi)       # G^T v_i
+        return np.cross(self.vj, p)
 
-    def pair_jacobian(self, x, Q, phi, r):
-        """(n_pairs, 3, 12): d r_ij / d x."""
+    def pair_jacobian(self, x, Q, phi):
+        """(n_pairs, 3, 12): d r / d x.  G -> G exp([d]x) moves G^T v_i = p by -d x p, so
+        dr/dd = [v_j]x [p]x, and d = Q_j^T sum_k Q_k J_r(phi_k) dphi_k over rows i+1..j."""
         P, h = self.unpack(x)
         W = Q @ jac_right(phi) * self.dt[:, None, None]              # (N, 3, 3)
         z = self.ybar - h
         Z = np.einsum("kca,kb->kcab", W, z).reshape(len(W), 3, 9)   # d/dvec(P)
         cW = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(W, 0)])
         cZ = np.concatenate([np.zeros((1, 3, 9)), np.cumsum(Z, 0)])
-        i, j = self.i + 1, self.j + 1                                 # sums over rows i+1..j
-        QjT = np.swapaxes(Q[self.j], 1, 2)
-        A = jac_right_inv(r) @ QjT
+        i, j = self.i + 1, self.j + 1
+        p = np.einsum("kba,kb->ka", self.rotations(Q), self.vi)
+        A = _skew(self.vj) @ _skew(p) @ np.swapaxes(Q[self.j], 1, 2)
         JP = A @ (cZ[j] - cZ[i])
         Jh = -A @ ((cW[j] - cW[i]) @ P)
         return np.concatenate([JP, Jh], 2)
 
     def residuals(self, x, with_jacobian=False):
-        """The weighted residual vector (pairs, still blocks, prior) and its Jacobian."""
+        """The weighted residual vector (pairs, still blocks, prior), the raw pair
+        residuals, and with_jacobian the Jacobian of the first."""
         P, h = self.unpack(x)
         Q, phi = self.integrate(x)
         r = self.pair_residuals(x, Q)
-        sw = np.sqrt(self.pair_w)[:, None] / self.pair_sd
+        sw = (np.sqrt(self.pair_w) / self.pair_sd)[:, None]
         rs = ((self.still_means - h) @ P.T) / self.still_sd[:, None]
         rp = (P - self.P0).ravel() / PRIOR_SD
         res = np.concatenate([(r * sw).ravel(), rs.ravel(), rp])
         if not with_jacobian:
             return res, r
-        Jp = self.pair_jacobian(x, Q, phi, r) * sw[:, :, None]
+        Jp = self.pair_jacobian(x, Q, phi) * sw[:, :, None]
         nb = len(self.still_means)
         Js = np.zeros((nb, 3, 12))
         zs = self.still_means - h
@@ -317,9 +310,9 @@ def still_blocks(y, t, still):
     return means, ns, np.sqrt(white ** 2 / ns + tau ** 2) + 1e-12
 
 
-def choose_anchors(t, rate, quiet):
-    """At most one quiet row per ANCHOR_SPACING_S, the slowest, turning below ANCHOR_RATE_DPS."""
-    ok = np.flatnonzero(quiet & (rate < math.radians(ANCHOR_RATE_DPS)))
+def choose_anchors(t, rate):
+    """At most one row per ANCHOR_SPACING_S, the slowest, turning below ANCHOR_RATE_DPS."""
+    ok = np.flatnonzero(rate < math.radians(ANCHOR_RATE_DPS))
     if not len(ok):
         return ok
     bucket = np.floor((t[ok] - t[0]) / ANCHOR_SPACING_S).astype(np.int64)
@@ -328,42 +321,97 @@ def choose_anchors(t, rate, quiet):
     return np.sort(ok[order[first]])
 
 
-def choose_pairs(t, seg, anchors, M):
-    """Pairs (i, j) of anchors: same segment, within MAX_SPAN_S, turned MIN..MAX_TURN_DEG
-    (by their frames), at most MAX_PARTNERS per i spread over the candidates."""
+def choose_pairs(t, seg, anchors, Q):
+    """Pairs (i, j) of anchor rows: same segment, within MAX_SPAN_S, turned MIN_TURN_DEG or more
+    by the gyro (Q: its prefix rotations, any T_g near a rotation), at most MAX_PARTNERS per
+    i spread over the candidates."""
     out = []
     ta = t[anchors]
     hi = np.searchsorted(ta, ta + MAX_SPAN_S, "right")
-    lo_c, hi_c = math.cos(math.radians(MIN_TURN_DEG)), math.cos(math.radians(MAX_TURN_DEG))
+    lo_c = math.cos(math.radians(MIN_TURN_DEG))
     for a in range(len(anchors)):
         cand = np.arange(a + 1, hi[a])
         cand = cand[seg[anchors[cand]] == seg[anchors[a]]]
         if not len(cand):
             continue
-        D = M[a] @ np.swapaxes(M[cand], 1, 2)
-        c = (np.trace(D, axis1=1, axis2=2) - 1.0) / 2.0
-        cand = cand[(c <= lo_c) & (c >= hi_c)]
+        G = Q[anchors[a]].T @ Q[anchors[cand]]
+        c = (np.trace(G, axis1=1, axis2=2) - 1.0) / 2.0
+        cand = cand[c <= lo_c]
         if len(cand) > MAX_PARTNERS:
             cand = cand[np.linspace(0, len(cand) - 1, MAX_PARTNERS).round().astype(int)]
-        out.extend((a, c_) for c_ in cand)
+        out.extend((anchors[a], anchors[c_]) for c_ in cand)
     return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
-def _linear_start(prob, h0):
-    """P from rotation vectors: Log(D_ij) ~ P sum_k z_k dt_k (fixed-axis approximation),
-    least squares with Cauchy reweighting, ridge towards I where the data are silent."""
-    cz = np.concatenate([np.zeros((1, 3)), np.cumsum((prob.ybar - h0) * prob.dt[:, None], 0)])
-    S = cz[prob.j + 1] - cz[prob.i + 1]
-    Th = logm(prob.D)
-    w = np.ones(len(S))
-    lam = 1e-6 * max(float(np.sum(S * S)), 1e-12)
-    for _ in range(3):
-        A = (S * w[:, None]).T @ S + lam * np.eye(3)
-        P = np.linalg.solve(A, (S * w[:, None]).T @ Th + lam * np.eye(3)).T
-        e = np.linalg.norm(Th - S @ P.T, axis=1)
-        sc = 1.4826 * np.median(e) + 1e-9
-        w = 1.0 / (1.0 + (e / (CAUCHY_C * sc)) ** 2)
-    return P
+def shifted(v, t, rows, lag_s):
+    """Unit rows ``rows`` of v read lag_s later (linear interpolation): a sensor whose samples
+    show the orientation lag_s before their time stamp, aligned with the gyro."""
+    if lag_s == 0.0:
+        return unit_rows(v[rows])
+    tt = np.clip(t[rows] + lag_s, t[0], t[-1])
+    return unit_rows(np.stack([np.interp(tt, t, v[:, a]) for a in range(3)], -1))
+
+
+def pair_terms(rows, uf, ub, quiet):
+    """The pair terms of anchor pairs: the field at every pair, gravity where both ends are quiet
+    (uf, ub: unit gravity and field per row)."""
+    i, j = rows[:, 0], rows[:, 1]
+    g = quiet[i] & quiet[j]
+    ii = np.concatenate([i, i[g]])
+    jj = np.concatenate([j, j[g]])
+    vi = np.concatenate([ub[i], uf[i[g]]])
+    vj = np.concatenate([ub[j], uf[j[g]]])
+    kind = np.concatenate([np.full(len(i), FIELD), np.full(int(g.sum()), GRAVITY)])
+    return ii, jj, vi, vj, kind
+
+
+def _start(prob, h0):
+    """The signed axis permutation (P) that explains the pairs best (robust cost), with h0."""
+    best = None
+    for S in gauge.signed_permutations():
+        x = np.concatenate([S.ravel(), h0])
+        e = np.linalg.norm(prob.pair_residuals(x), axis=1)
+        c = float(np.sum(np.log1p((e / START_SCALE) ** 2)))
+        if best is None or c < best[0]:
+            best = (c, x)
+    return best[1]
+
+
+def _lag(prob, x, kind, v, t, rows_i, rows_j, lag0):
+    """The lag (s) of one sensor against the gyro that fits its pair terms best (robust cost
+    over a grid of LAG_STEP_S within +-MAX_LAG_S, parabola through the best three); updates
+    the terms' vectors."""
+    m = prob.kind == kind
+    if not m.any():
+        return 0.0
+    G = prob.rotations(prob.integrate(x)[0])[m]
+    sc = float(np.median(prob.pair_sd[m]))
+
+    def cost(lag):
+        ui, uj = shifted(v, t, rows_i[m], lag), shifted(v, t, rows_j[m], lag)
+        e = np.linalg.norm(np.cross(uj, np.einsum("kba,kb->ka", G, ui)), axis=1)
+        return float(np.sum(np.log1p((e / (CAUCHY_C * sc)) ** 2)))
+    grid = np.arange(-MAX_LAG_S, MAX_LAG_S + 1e-12, LAG_STEP_S)
+    c = np.array([cost(g) for g in grid])
+    k = int(np.argmin(c))
+    lag = float(grid[k])
+    if 0 < k < len(grid) - 1:
+        den = c[k - 1] - 2 * c[k] + c[k + 1]
+        if den > 0:
+            lag += 0.5 * LAG_STEP_S * (c[k - 1] - c[k + 1]) / den
+    prob.vi[m], prob.vj[m] = shifted(v, t, rows_i[m], lag), shifted(v, t, rows_j[m], lag)
+    return lag
+
+
+def _reweight(prob, x):
+    """Robust sd per kind of term (median |r|) and Cauchy weights."""
+    e = np.linalg.norm(prob.pair_residuals(x), axis=1)
+    for k in (FIELD, GRAVITY):
+        m = prob.kind == k
+        if m.any():
+            prob.pair_sd[m] = max(float(np.median(e[m])) / CHI2_MEDIAN, 1e-6)
+    prob.pair_w = 1.0 / (1.0 + (e / (CAUCHY_C * prob.pair_sd * math.sqrt(2.0))) ** 2)
+    return e
 
 
 # ---------------------------------------------------------------- the fit
@@ -375,13 +423,13 @@ def _fail(reason, unit, **extra):
     return out
 
 
-def _covariance(prob, x, J, r):
-    """Sandwich covariance of x: pair scores summed per CLUSTER_S block of the first anchor,
-    still blocks and the prior as independent observations."""
+def covariance(prob, x):
+    """Sandwich covariance of x: the pair terms' scores summed per CLUSTER_S block of their
+    first row (terms that share a row share its errors), still blocks and the prior as
+    independent observations."""
     res, _, J = prob.residuals(x, with_jacobian=True)
     n3 = 3 * len(prob.i)
-    H = J.T @ J
-    Hinv = np.linalg.pinv(H)
+    Hinv = np.linalg.pinv(J.T @ J)
     gp = (J[:n3] * res[:n3, None]).reshape(len(prob.i), 3, 12).sum(1)
     cl = np.floor((prob.t[prob.i] - prob.t[0]) / CLUSTER_S).astype(np.int64)
     _, inv = np.unique(cl, return_inverse=True)
@@ -389,7 +437,7 @@ def _covariance(prob, x, J, r):
     np.add.at(G, inv, gp)
     k = len(G)
     B = G.T @ G * (k / max(k - 1, 1))
-    Jr = J[n3:]                       # still blocks and prior: their own weights are their sd
+    Jr = J[n3:]                       # still blocks and the prior: scaled by their own sd
     B += Jr.T @ Jr
     return Hinv @ B @ Hinv
 
@@ -400,9 +448,9 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     f, b: (N, 3) calibrated gravity and field per row (accelerometer axes); y_g: (N, 3) raw
     gyro in ``unit`` (``dps`` or ``rad/s``); t_s: (N,) increasing seconds (gaps allowed);
     quiet: (N,) bool, rows whose accelerometer can be trusted.  Returns a FitResult with T,
-    h (in unit), T_se, h_se, success and reason, message, n_pairs, n_outliers, n_anchors,
-    n_windows (still blocks), residual_rms_deg, nit, status, time_s."""
-    import time
+    h (in unit), T_se, h_se, success and reason, message, n_pairs (pair terms), n_field,
+    n_gravity, n_outliers, n_anchors, n_windows (still blocks), residual_rms_deg, nit,
+    status, time_s."""
     t0 = time.perf_counter()
     f, b, y, t, quiet = _check_inputs(f, b, y_g, t_s, quiet, unit)
     s = UNITS[unit]
@@ -410,49 +458,60 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     seg = np.concatenate([[0], np.cumsum(dt > GAP_FACTOR * np.median(dt))])
     h0, still = still_rows(y, t, quiet)
     means, ns, sds = still_blocks(y, t, still)
-    rate = np.linalg.norm(y - h0, axis=1)
-    anchors = choose_anchors(t, rate, quiet)
-    M = triad(f[anchors], b[anchors])
-    pa = choose_pairs(t, seg, anchors, M)
-    common = dict(n_anchors=int(len(anchors)), n_pairs=int(len(pa)), n_windows=int(len(means)),
-                  n_still_rows=int(still.sum()))
-    if len(pa) < MIN_PAIRS:
-        return _fail("only %d pairs of quiet rows within %.1f s that turned %g..%g deg (%d anchors); "
-                     "need %d: turn the board between short pauses" % (len(pa), MAX_SPAN_S, MIN_TURN_DEG,
-                                                                       MAX_TURN_DEG, len(anchors), MIN_PAIRS),
-                     unit, **common)
-    D = M[pa[:, 0]] @ np.swapaxes(M[pa[:, 1]], 1, 2)
-    rows = anchors[pa]
-    prob = Problem(y, t, rows, D, means, sds, np.eye(3))
-    P0 = _linear_start(prob, h0)
-    prob.P0, _ = gauge.nearest_signed_permutation(P0)
-    x = np.concatenate([P0.ravel(), h0])
-    info = {"status": 0, "nit": 0}
-    nit = 0
-    for _ in range(PASSES):
-        r = prob.pair_residuals(x)
-        e = np.linalg.norm(r, axis=1)
-        prob.pair_sd = max(float(np.median(e)) / CHI3_MEDIAN, 1e-6)      # per component
-        prob.pair_w = 1.0 / (1.0 + (e / (CAUCHY_C * prob.pair_sd * math.sqrt(3.0))) ** 2)
+    anchors = choose_anchors(t, np.linalg.norm(y - h0, axis=1))
+    steps = np.concatenate([[0.0], np.where(dt > GAP_FACTOR * np.median(dt), 0.0, dt)])
+    none = np.zeros(0, np.int64)
+    prob = Problem(y, t, steps, none, none, np.zeros((0, 3)), np.zeros((0, 3)), none, means, sds, np.eye(3))
+    Q0, _ = prob.integrate(np.concatenate([np.eye(3).ravel(), h0]))
+    rows = choose_pairs(t, seg, anchors, Q0)
+    common = dict(n_anchors=int(len(anchors)), n_windows=int(len(means)), n_still_rows=int(still.sum()))
+    if len(rows) < MIN_PAIRS:
+        return _fail("only %d pairs of slow rows (below %g dps) within %.1f s that turned %g deg or more "
+                     "(%d such rows); need %d: turn the board between short pauses"
+                     % (len(rows), ANCHOR_RATE_DPS, MAX_SPAN_S, MIN_TURN_DEG, len(anchors),
+                        MIN_PAIRS), unit, n_pairs=int(len(rows)), **common)
+    i, j, vi, vj, kind = pair_terms(rows, unit_rows(f), unit_rows(b), quiet)
+    # only the rows some pair integrates over: compressed, a step of 0 where a run starts
+    cover = np.zeros(len(t) + 1, np.int64)
+    np.add.at(cover, rows[:, 0], 1)
+    np.add.at(cover, rows[:, 1] + 1, -1)
+    keep = np.cumsum(cover)[:-1] > 0
+    new = np.cumsum(keep) - 1
+    st = steps[keep] * np.concatenate([[False], np.diff(np.flatnonzero(keep)) == 1])
+    prob = Problem(y[keep], t[keep], st, new[i], new[j], vi, vj, kind, means, sds, np.eye(3))
+    prob.pair_w, prob.pair_sd = np.ones(len(prob.i)), np.full(len(prob.i), START_SCALE)
+    x = _start(prob, h0)
+    prob.P0 = x[:9].reshape(3, 3).copy()
+    info, nit = {"status": 0, "message": "not run"}, 0
+    lags = [0.0, 0.0]
+    for k in range(PASSES):
+        _reweight(prob, x)
+        if k:
+            lags = [_lag(prob, x, kd, v, t, i, j, 0.0) for kd, v in ((FIELD, b), (GRAVITY, f))]
+            _reweight(prob, x)
         x, info = lm.levenberg_marquardt(_LMModel(prob), x, max_iter=50, ftol=1e-10, xtol=1e-10)
         nit += info["nit"]
-    r = prob.pair_residuals(x)
-    e = np.linalg.norm(r, axis=1)
+    Q, _ = prob.integrate(x)
+    e = np.linalg.norm(prob.pair_residuals(x, Q), axis=1)
     P, h = prob.unpack(x)
     T = np.linalg.inv(P)
-    cov = _covariance(prob, x, None, r)
-    # vec(T) = vec(P^-1): dT = -T dP T
-    K = -np.einsum("ia,bj->ijab", T, T).reshape(9, 9)
+    cov = covariance(prob, x)
+    K = -np.einsum("ia,bj->ijab", T, T).reshape(9, 9)        # vec(T) = vec(P^-1): dT = -T dP T
     cT = K @ cov[:9, :9] @ K.T
     T_se = np.sqrt(np.maximum(np.diag(cT), 0.0)).reshape(3, 3)
     h_se = np.sqrt(np.maximum(np.diag(cov[9:, 9:]), 0.0)) / s
     inl = prob.pair_w >= OUTLIER_WEIGHT
+    rms = lambda m: math.degrees(math.asin(min(1.0, math.sqrt(float(np.mean(e[m] ** 2)))))) if m.any() else None
     out = FitResult(method="gyro", unit=unit, T=T, h=h / s, T_se=T_se, h_se=h_se,
-                    cov_T_h=np.block([[cT, (K @ cov[:9, 9:]) / s], [(cov[9:, :9] @ K.T) / s, cov[9:, 9:] / s / s]]),
-                    residual_rms_deg=math.degrees(math.sqrt(float(np.mean(e[inl] ** 2)))) if inl.any() else None,
-                    n_outliers=int((~inl).sum()), nit=nit, status=info["status"],
-                    lm_message=info["message"], **common)
-    out.axes = axis_spread(logm(D)[inl])
+                    cov_T_h=np.block([[cT, K @ cov[:9, 9:] / s], [cov[9:, :9] @ K.T / s, cov[9:, 9:] / s / s]]),
+                    residual_rms_deg=rms(inl),
+                    residual_rms_deg_field=rms(inl & (prob.kind == FIELD)),
+                    residual_rms_deg_gravity=rms(inl & (prob.kind == GRAVITY)),
+                    n_pairs=int(len(prob.i)), n_field=int(np.sum(prob.kind == FIELD)),
+                    n_gravity=int(np.sum(prob.kind == GRAVITY)), n_outliers=int((~inl).sum()),
+                    lag_field_s=lags[0], lag_gravity_s=lags[1],
+                    nit=nit, status=info["status"], lm_message=info["message"], **common)
+    out.axes = axis_spread(logm(prob.rotations(Q)[inl]))
     bad = [(a, c) for a in range(3) for c in range(3) if not T_se[a, c] <= MAX_T_SE]
     if bad:
         out.success = False
@@ -463,8 +522,9 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
         out.reason = "the fit did not converge: " + info["message"]
     else:
         out.success, out.reason = True, None
-    out.message = ("gyro fitted from %d pairs (%d outliers), %d still blocks; residual %.2f deg RMS"
-                   % (len(pa), out.n_outliers, len(means), out.residual_rms_deg or float("nan"))
+    out.message = ("gyro fitted from %d pair terms (%d field, %d gravity; %d outliers), %d still blocks; "
+                   "residual %.2f deg RMS" % (out.n_pairs, out.n_field, out.n_gravity, out.n_outliers,
+                                              len(means), out.residual_rms_deg)
                    if out.success else "gyro not determined: " + out.reason)
     out.time_s = time.perf_counter() - t0
     return out

@@ -1,0 +1,212 @@
+#!/usr/bin/env python3
+"""Benchmark of the gyroscope fit from a stream (issue 15; a script, not a test).
+
+1. Real streams: the BROAD development trials (``--data DIR``: the folder with ``NN.full.csv``,
+   ``NN.truth.json`` and ``score.py``; not part of the project).  For each trial the
+   accelerometer/magnetometer calibration is either the trial's truth (isolates the gyro
+   estimator) or dipcal's own (``dipcal fit NN.full.csv -o CAL --dip 68.1``, the real
+   pipeline).  f, b from it, quiet rows as score.py counts them slow (|y_g - median| < 1
+   rad/s, |f| within 3 % of 1), ``fit_gyro``; the gyro entry goes into a copy of the
+   calibration (``gyro`` {T, h}, ``units.gyro``, ``quality.std_errors.gyro_T/gyro_h``), which the
+   data's own ``score.py`` scores: ``gyro_err_pct`` (rotation over 1 s windows against the optical
+   truth, % of the angle turned) and the still rate, beside the floor (the truth's own score)
+   and the ratio.  Targets: err <= 1.25x, still rate <= 1.5x the floor.
+2. Rates (``--rates``): the same fit on the trials thinned to every k-th row (285.7 Hz / k),
+   truth accel/mag, and on synthetic streams (``gyro.simulate_stream``, 5 seeds, known T, h)
+   at those rates: how fast a log must be for this estimator.
+
+Usage:  .venv/bin/python tools/bench_gyro.py --data DIR [--trials 24,30] [--no-dipcal]
+                                             [--rates 1,2,3,6,14] [--no-rates]
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.join(ROOT, "host"))
+from bench_io import DIPCAL, machine     # noqa: E402
+from dipcal import model_np, poses       # noqa: E402
+from dipcal.solver import gyro           # noqa: E402
+
+DIP = "68.1"
+QUIET_RATE_RAD_S = 1.0        # score.py's slow samples: |gyro| < 1 rad/s ...
+QUIET_ACCEL = 0.03            # ... and |a| within 3 % of g
+TARGET_ERR, TARGET_STILL = 1.25, 1.5
+SEEDS = 5
+
+
+def quiet_rows(f, y_dps):
+    rate = np.radians(np.linalg.norm(y_dps - np.median(y_dps, 0), axis=1))
+    return (rate < QUIET_RATE_RAD_S) & (np.abs(np.linalg.norm(f, axis=1) - 1.0) < QUIET_ACCEL)
+
+
+def load(data, tid):
+    P = poses.load([os.path.join(data, tid + ".full.csv")])
+    return P.accel, P.mag, np.degrees(P.gyro_rad_s), P.t_s
+
+
+def fit_on(cal, Ya, Ym, yg, t, step=1):
+    f, b = model_np.apply(cal, Ya, Ym)
+    sl = slice(None, None, step)
+    return gyro.fit_gyro(f[sl], b[sl], yg[sl], t[sl], quiet_rows(f[sl], yg[sl]), unit="dps")
+
+
+def with_gyro(cal, res):
+    out = json.loads(json.dumps(cal))
+    out.pop("gyro", None)
+    ent = gyro.calibration_entries(res)
+    out["gyro"] = ent["gyro"]
+    out.setdefault("units", {})["gyro"] = ent["units_gyro"]
+    out.setdefault("quality", {}).setdefault("std_errors", {}).update(ent["std_errors"])
+    return out
+
+
+def score(data, cal, tid, work, name):
+    path = os.path.join(work, "%s-%s.json" % (tid, name))
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(cal, fh)
+    p = subprocess.run([sys.executable, os.path.join(data, "score.py"), path, tid],
+                       capture_output=True, text=True)
+    if p.returncode:
+        raise SystemExit("score.py failed on %s: %s" % (path, p.stderr.strip()[-300:]))
+    s = json.loads(p.stdout)
+    return s["calib"], s["floor"]
+
+
+def truth_cal(data, tid):
+    with open(os.path.join(data, tid + ".truth.json"), encoding="utf-8") as fh:
+        cal = json.load(fh)
+    true_g = cal.pop("gyro")
+    return cal, true_g
+
+
+def dipcal_cal(data, tid, work):
+    out = os.path.join(work, tid + "-dipcal-fit.json")
+    t0 = time.perf_counter()
+    p = subprocess.run([DIPCAL, "fit", os.path.join(data, tid + ".full.csv"), "-o", out, "--dip", DIP],
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode or not os.path.exists(out):
+        return None, wall, (p.stdout + p.stderr).strip().splitlines()[-1:]
+    with open(out, encoding="utf-8") as fh:
+        return json.load(fh), wall, None
+
+
+def vs_truth(res, true_g):
+    T, h = np.array(true_g["T"]), np.array(true_g["h"])
+    return 100 * float(np.max(np.abs(res.T - T))), float(np.max(np.abs(res.h - h)))
+
+
+def real_table(data, trials, use_dipcal, work):
+    print("## Real streams (%s)" % ", ".join(t + ".full.csv" for t in trials))
+    print("| trial | accel/mag | pairs | out | resid deg | fit s | max|T-T_true| % | max|h-h_true| dps "
+          "| gyro_err_pct | floor | ratio | still dps | floor | ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    ok = True
+    for tid in trials:
+        Ya, Ym, yg, t = load(data, tid)
+        tcal, true_g = truth_cal(data, tid)
+        cals = [("truth", tcal)]
+        if use_dipcal:
+            dcal, wall, err = dipcal_cal(data, tid, work)
+            if dcal is None:
+                print("| %s | dipcal fit failed (%.0f s): %s |" % (tid, wall, err))
+            else:
+                cals.append(("dipcal", dcal))
+        for name, cal in cals:
+            t0 = time.perf_counter()
+            res = fit_on(cal, Ya, Ym, yg, t)
+            dt = time.perf_counter() - t0
+            if not res.success:
+                ok = False
+                print("| %s | %s | %d | - | - | %.2f | not fitted: %s |" % (tid, name, res.n_pairs, dt, res.reason))
+                continue
+            eT, eh = vs_truth(res, true_g)
+            c, fl = score(data, with_gyro(cal, res), tid, work, name)
+            r1 = c["gyro_err_pct"] / fl["gyro_err_pct"]
+            r2 = c["gyro_still_rate_dps"] / fl["gyro_still_rate_dps"]
+            ok = ok and r1 <= TARGET_ERR and r2 <= TARGET_STILL
+            print("| %s | %s | %d | %d | %.2f | %.2f | %.2f | %.3f | %.2f | %.2f | %.2f | %.3f | %.3f | %.2f |" % (
+                tid, name, res.n_pairs, res.n_outliers, res.residual_rms_deg, dt, eT, eh,
+                c["gyro_err_pct"], fl["gyro_err_pct"], r1, c["gyro_still_rate_dps"],
+                fl["gyro_still_rate_dps"], r2))
+    print("targets: gyro_err_pct <= %.2fx and still rate <= %.1fx the floor: %s"
+          % (TARGET_ERR, TARGET_STILL, "met" if ok else "NOT met"))
+
+
+def rate_table(data, trials, steps):
+    print("\n## Rates: every k-th row (truth accel/mag), and synthetic streams (%d seeds)" % SEEDS)
+    print("| rate Hz | trial | pairs | max|T-T_true| % | max|h-h_true| dps | gyro_err_pct / floor |")
+    print("|---|---|---|---|---|---|")
+    for tid in trials:
+        Ya, Ym, yg, t = load(data, tid)
+        tcal, true_g = truth_cal(data, tid)
+        with tempfile.TemporaryDirectory() as work:
+            for k in steps:
+                res = fit_on(tcal, Ya, Ym, yg, t, step=k)
+                hz = 1.0 / np.median(np.diff(t[::k]))
+                if not res.success:
+                    print("| %.1f | %s | %d | not fitted: %s | | |" % (hz, tid, res.n_pairs, res.reason))
+                    continue
+                eT, eh = vs_truth(res, true_g)
+                c, fl = score(data, with_gyro(tcal, res), tid, work, "k%d" % k)
+                print("| %.1f | %s | %d | %.2f | %.3f | %.2f |" % (hz, tid, res.n_pairs, eT, eh,
+                                                                  c["gyro_err_pct"] / fl["gyro_err_pct"]))
+    print("| rate Hz | synthetic | pairs (mean) | max|T-T_true| % (worst seed) | max|h-h_true| dps (worst) | "
+          "T se % (mean of max) |")
+    for k in steps:
+        hz = 285.7 / k
+        eT, eh, se, npairs, fails = [], [], [], [], 0
+        for seed in range(SEEDS):
+            rng = np.random.default_rng(100 + seed)
+            T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+            h = rng.normal(0.0, 2.0, 3)
+            f, b, y, t, q, _ = gyro.simulate_stream(rng, T, h, rate_hz=hz)
+            res = gyro.fit_gyro(f, b, y, t, q)
+            if not res.success:
+                fails += 1
+                continue
+            eT.append(100 * np.max(np.abs(res.T - T)))
+            eh.append(np.max(np.abs(res.h - h)))
+            se.append(100 * np.max(res.T_se))
+            npairs.append(res.n_pairs)
+        if eT:
+            print("| %.1f | %d/%d fitted | %.0f | %.3f | %.4f | %.3f |" % (
+                hz, SEEDS - fails, SEEDS, np.mean(npairs), max(eT), max(eh), np.mean(se)))
+        else:
+            print("| %.1f | 0/%d fitted | | | | |" % (hz, SEEDS))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", required=True, metavar="DIR",
+                   help="the BROAD development folder (NN.full.csv, NN.truth.json, score.py)")
+    p.add_argument("--trials", default="24,30")
+    p.add_argument("--no-dipcal", action="store_true", help="only the truth accel/mag calibration")
+    p.add_argument("--rates", default="1,2,3,6,14", help="thinning steps k (285.7/k Hz)")
+    p.add_argument("--no-rates", action="store_true")
+    a = p.parse_args(argv)
+    trials = [x.strip() for x in a.trials.split(",") if x.strip()]
+    for tid in trials:
+        if not os.path.exists(os.path.join(a.data, tid + ".full.csv")):
+            p.error("--data %s has no %s.full.csv" % (a.data, tid))
+    steps = [int(x) for x in a.rates.split(",")]
+    print("machine:", machine())
+    with tempfile.TemporaryDirectory() as work:
+        real_table(a.data, trials, not a.no_dipcal, work)
+    if not a.no_rates:
+        rate_table(a.data, trials, steps)
+
+
+if __name__ == "__main__":
+    main()
