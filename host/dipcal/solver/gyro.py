@@ -534,7 +534,9 @@ def axis_spread(theta):
     """Eigen-decomposition of the turned axes: (weights summing to 1, axes as columns)."""
     A = theta.T @ theta if len(theta) else np.eye(3)
     val, vec = np.linalg.eigh(A)
-    return val[::-1] / max(float(val.sum()), 1e-300), vec[:, ::-1]
+    vec = vec[:, ::-1]
+    vec = vec * np.sign(vec[np.argmax(np.abs(vec), 0), np.arange(3)])      # largest component > 0
+    return val[::-1] / max(float(val.sum()), 1e-300), np.round(vec, 2) + 0.0
 
 
 def axes_text(axes):
@@ -567,7 +569,7 @@ def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200
     world (ENU) per row; f and b exact plus ``frame_noise`` on quiet rows, plus a hand's
     acceleration of 0.1..0.3 g on moving ones; y_g = T w + h + white noise of the density
     ``noise_dps_rt_hz`` (w, h, y_g in ``unit``)."""
-    s = UNITS[unit] / UNITS["dps"]
+    s = UNITS["dps"] / UNITS[unit]          # dps -> unit
     dt = 1.0 / rate_hz
     prof = [(rest_s, 0.0, np.zeros(3))]
     for k in range(moves):
