@@ -2,24 +2,33 @@
 Papafotis & Sotiriadis 2019).
 
 w is the angular rate in the accelerometer's calibrated axes, the body frame of the
-calibrated gravity ``f`` and field ``b``.  Between two *anchor* rows i < j (quiet rows: the
-accelerometer shows gravity) the board turned by ``D_ij = M_i M_j^T``, ``M = [east, north,
-up]`` of each row (TRIAD: up = f/|f|, east = b x up).  The gyro, calibrated with the current
-(T_g, h_g) and integrated over every row between them (moving or not: the gyro needs no
-stillness), gives ``G_ij = E_i+1 ... E_j``, ``E_k = exp([P z_k dt_k]x)``, ``P = T_g^-1``,
-``z_k`` the mean raw reading of rows k-1 and k minus h_g (trapezoid).  The pair residual is
-``r_ij = Log(D_ij^T G_ij)`` (rad).  Still rows (quiet, the rate near zero) add ``P (mean y_g
-- h_g)`` over blocks of ``STILL_BLOCK_S``: they fix the bias.  A weak prior holds ``P`` near
-the nearest signed axis permutation (what the data leave open: rotations about one axis
-only determine one column of T_g).
+calibrated gravity ``f`` and field ``b``.  The gyro, calibrated with the current (T_g, h_g)
+and integrated over every row between two rows i < j (moving or not: the gyro needs no
+stillness), gives the turn ``G_ij = E_i+1 ... E_j``, ``E_k = exp([P z_k dt_k]x)``,
+``P = T_g^-1``, ``z_k`` the mean raw reading of rows k-1 and k minus h_g (trapezoid).  It
+must carry each direction fixed in the world from row i to row j: ``v_j = G_ij^T v_i``.
+Pair terms, residual ``v_j x (G_ij^T v_i)`` (|r| = sin of the angle missed):
+
+* the field ``b`` at every pair of slow rows (below ``ANCHOR_RATE_DPS``): the magnetometer
+  needs no stillness;
+* gravity ``f`` where both rows are quiet (the caller's rows whose accelerometer can be
+  trusted).
+
+This is the rotation between the two rows' (f, b) frames, split by sensor: a row whose
+accelerometer was not still loses its gravity term to the robust weights and keeps its
+field.  Each sensor's lag against the gyro (a magnetometer's filter: 9-12 ms on the BROAD
+streams) is fitted by a 1-D search between the passes.  Still rows (quiet, the rate within
+the noise) add ``P (mean y_g - h_g)`` over blocks of ``STILL_BLOCK_S``: they fix the bias.
+A weak prior holds ``P`` near the signed axis permutation that fits the pairs best (what the
+data leave open: rotations about one axis only determine one column of T_g).
 
 Solved by ``lm.levenberg_marquardt`` with analytic derivatives: with ``Q_k = E_1 ... E_k``
 (one prefix product per evaluation), ``dG_ij`` (right perturbation) ``= Q_j^T sum_k Q_k
 J_r(phi_k) dphi_k``, so every pair's Jacobian comes from cumulative sums over the rows.
-Robust: Cauchy weights on the pair residuals (an end whose accelerometer was not really
-still is an outlier), ``PASSES`` reweighting passes.  Standard errors: a sandwich with the
-pairs clustered in time blocks of ``CLUSTER_S`` (pairs that share an anchor share its
-frame's error).
+Robust: Cauchy weights per kind of term, ``PASSES`` reweighting passes.  Standard errors: a
+sandwich with the terms clustered in time blocks of ``CLUSTER_S`` (terms that share a row
+share its errors).  The field terms dominate on hand-held streams, so T_g's rotation part
+follows the field's frame: an error of the given R (or of mag.T's shape) passes into T_g.
 
     res = fit_gyro(f, b, y_g, t_s, quiet, unit="dps")
     res.success, res.reason, res.T, res.h, res.T_se, res.h_se, res.residual_rms_deg
