@@ -12,11 +12,11 @@
    truth, % of the angle turned) and the still rate, beside the floor (the truth's own score)
    and the ratio.  Targets: err <= 1.25x, still rate <= 1.5x the floor.
 2. Rates (``--rates``): the same fit on the trials thinned to every k-th row (285.7 Hz / k),
-   truth accel/mag, and on synthetic streams (``gyro.simulate_stream``, 5 seeds, known T, h)
-   at those rates: how fast a log must be for this estimator.
+   truth accel/mag, and on synthetic streams (``gyro.simulate_stream``, 5 seeds, known T, h,
+   the turning axis wobbling within each move) at those rates: how fast a log must be.
 
 Usage:  .venv/bin/python tools/bench_gyro.py --data DIR [--trials 24,30] [--no-dipcal]
-                                             [--rates 1,2,3,6,14] [--no-rates]
+                                             [--rates 1,2,3,6,10,14] [--no-rates]
 """
 
 import argparse
@@ -43,6 +43,7 @@ QUIET_RATE_RAD_S = 1.0        # score.py's slow samples: |gyro| < 1 rad/s ...
 QUIET_ACCEL = 0.03            # ... and |a| within 3 % of g
 TARGET_ERR, TARGET_STILL = 1.25, 1.5
 SEEDS = 5
+WOBBLE = 0.5                  # synthetic moves: half the rate about an axis turning at 3 Hz (coning)
 
 
 def quiet_rows(f, y_dps):
@@ -162,6 +163,7 @@ def rate_table(data, trials, steps):
                 c, fl = score(data, with_gyro(tcal, res), tid, work, "k%d" % k)
                 print("| %.1f | %s | %d | %.2f | %.3f | %.2f |" % (hz, tid, res.n_pairs, eT, eh,
                                                                   c["gyro_err_pct"] / fl["gyro_err_pct"]))
+    print("\nsynthetic: %d moves up to 200 dps, wobble %.1f (the turning axis changes at 3 Hz)" % (30, WOBBLE))
     print("| rate Hz | synthetic | pairs (mean) | max|T-T_true| % (worst seed) | max|h-h_true| dps (worst) | "
           "T se % (mean of max) |")
     for k in steps:
@@ -171,7 +173,7 @@ def rate_table(data, trials, steps):
             rng = np.random.default_rng(100 + seed)
             T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
             h = rng.normal(0.0, 2.0, 3)
-            f, b, y, t, q, _ = gyro.simulate_stream(rng, T, h, rate_hz=hz)
+            f, b, y, t, q, _ = gyro.simulate_stream(rng, T, h, rate_hz=hz, wobble=WOBBLE)
             res = gyro.fit_gyro(f, b, y, t, q)
             if not res.success:
                 fails += 1
@@ -193,7 +195,7 @@ def main(argv=None):
                    help="the BROAD development folder (NN.full.csv, NN.truth.json, score.py)")
     p.add_argument("--trials", default="24,30")
     p.add_argument("--no-dipcal", action="store_true", help="only the truth accel/mag calibration")
-    p.add_argument("--rates", default="1,2,3,6,14", help="thinning steps k (285.7/k Hz)")
+    p.add_argument("--rates", default="1,2,3,6,10,14", help="thinning steps k (285.7/k Hz)")
     p.add_argument("--no-rates", action="store_true")
     a = p.parse_args(argv)
     trials = [x.strip() for x in a.trials.split(",") if x.strip()]

@@ -571,20 +571,24 @@ def calibration_entries(res):
 # ---------------------------------------------------------------- a synthetic stream
 
 def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200.0, axes=None,
-                    noise_dps_rt_hz=0.01, frame_noise=0.002, dip_deg=60.0, unit="dps"):
+                    noise_dps_rt_hz=0.01, frame_noise=0.002, dip_deg=60.0, unit="dps", wobble=0.0):
     """A hand-held stream with known gyro truth: a rest, then ``moves`` turns (sin^2 rate
     profile, peak ``peak_dps`` about a random axis -- or the rows of ``axes`` -- for 0.6..1.0 s)
-    each followed by a 0.2..0.4 s pause.  Returns (f, b, y_g, t_s, quiet, C) with C body ->
+    each followed by a 0.2..0.4 s pause; ``wobble`` adds that fraction of the rate about a
+    perpendicular axis turning at 3 Hz (the axis changes within a move).  Returns (f, b, y_g, t_s, quiet, C) with C body ->
     world (ENU) per row; f and b exact plus ``frame_noise`` on quiet rows, plus a hand's
     acceleration of 0.1..0.3 g on moving ones; y_g = T w + h + white noise of the density
     ``noise_dps_rt_hz`` (w, h, y_g in ``unit``)."""
     s = UNITS["dps"] / UNITS[unit]          # dps -> unit
     dt = 1.0 / rate_hz
-    prof = [(rest_s, 0.0, np.zeros(3))]
+    prof = [(rest_s, 0.0, np.zeros(3), np.zeros(3), np.zeros(3))]
     for k in range(moves):
         ax = rng.standard_normal(3) if axes is None else np.asarray(axes[k % len(axes)], float)
-        prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), ax / np.linalg.norm(ax)))
-        prof.append((rng.uniform(0.2, 0.4), 0.0, np.zeros(3)))
+        ax = ax / np.linalg.norm(ax)
+        p1 = np.cross(ax, rng.standard_normal(3))
+        p1 /= np.linalg.norm(p1)
+        prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), ax, p1, np.cross(ax, p1)))
+        prof.append((rng.uniform(0.2, 0.4), 0.0, np.zeros(3), np.zeros(3), np.zeros(3)))
     ends = np.cumsum([p[0] for p in prof])
     n = int(ends[-1] / dt)
     t = np.arange(n) * dt
@@ -594,7 +598,9 @@ def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200
         start = ends[k] - np.array([p[0] for p in prof])[k]
         dur = np.array([p[0] for p in prof])[k]
         mag = np.array([p[1] for p in prof])[k] * np.sin(np.pi * (tt - start) / dur) ** 2
-        return mag[:, None] * np.array([p[2] for p in prof])[k]
+        ph = 2 * np.pi * 3.0 * tt
+        return mag[:, None] * (np.array([p[2] for p in prof])[k] + wobble * (
+            np.cos(ph)[:, None] * np.array([p[3] for p in prof])[k] + np.sin(ph)[:, None] * np.array([p[4] for p in prof])[k]))
     sub = 16                                # orientation integrated on a 16x finer grid (midpoint)
     tm = (np.arange(n * sub) + 0.5) * dt / sub
     E = expm(np.radians(rate(tm)) * dt / sub)
