@@ -372,6 +372,24 @@ QUOTES = [
     (T, r"`@micropython/micropython-webassembly-pyscript@([\w.-]+)`", _npm_version, str),
 ]
 
+# the gyroscope fit (docs/gyro.md): every named constant the page quotes
+from dipcal.solver import gyro as gyro_fit  # noqa: E402
+
+GY = "docs/gyro.md"
+QUOTES += [(GY, r"`%s` = ([\d.,]+)" % name, (lambda n=name: getattr(gyro_fit, n)), num) for name in (
+    "GAP_FACTOR", "STILL_RATE_DPS", "STILL_K", "STILL_BLOCK_S", "MAX_PARTNERS", "MAX_SPAN_S", "MIN_TURN_DEG",
+    "PASSES", "CLUSTER_S")] + [
+    (GY, r"`STILL_MARGIN_S` = (\d+) ms", lambda: gyro_fit.STILL_MARGIN_S * 1000, num),
+    (GY, r"`ANCHOR_SPACING_S` = (\d+) ms", lambda: gyro_fit.ANCHOR_SPACING_S * 1000, num),
+    (GY, r"`ANCHOR_RATE_DPS` = (\d+) dps", lambda: gyro_fit.ANCHOR_RATE_DPS, num),
+    (GY, r"±`MAX_LAG_S` = (\d+) ms \((\d+) ms grid", lambda: (gyro_fit.MAX_LAG_S * 1000, gyro_fit.LAG_STEP_S * 1000),
+     num),
+    (GY, r"`PRIOR_SD` = (\d+) %", lambda: gyro_fit.PRIOR_SD * 100, num),
+    (GY, r"`MAX_T_SE` = (\d+) %", lambda: gyro_fit.MAX_T_SE * 100, num),
+    (GY, r"Cauchy weights \(scale ([\d.]+) robust sd", lambda: gyro_fit.CAUCHY_C, num),
+    (GY, r"outlier \(weight\s+below ([\d.]+)\)", lambda: gyro_fit.OUTLIER_WEIGHT, num),
+]
+
 
 def _agree(got, want, reader):
     if reader is num:

@@ -571,10 +571,11 @@ def calibration_entries(res):
 # ---------------------------------------------------------------- a synthetic stream
 
 def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200.0, axes=None,
-                    noise_dps_rt_hz=0.01, frame_noise=0.002, dip_deg=60.0, unit="dps", wobble=0.0):
+                    noise_dps_rt_hz=0.01, frame_noise=0.002, dip_deg=60.0, unit="dps", wobble=0.0,
+                    pause_s=(0.2, 0.4)):
     """A hand-held stream with known gyro truth: a rest, then ``moves`` turns (sin^2 rate
     profile, peak ``peak_dps`` about a random axis -- or the rows of ``axes`` -- for 0.6..1.0 s)
-    each followed by a 0.2..0.4 s pause; ``wobble`` adds that fraction of the rate about a
+    each followed by a pause of ``pause_s`` (0.2..0.4 s); ``wobble`` adds that fraction of the rate about a
     perpendicular axis turning at 3 Hz (the axis changes within a move).  Returns (f, b, y_g, t_s, quiet, C) with C body ->
     world (ENU) per row; f and b exact plus ``frame_noise`` on quiet rows, plus a hand's
     acceleration of 0.1..0.3 g on moving ones; y_g = T w + h + white noise of the density
@@ -588,7 +589,7 @@ def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200
         p1 = np.cross(ax, rng.standard_normal(3))
         p1 /= np.linalg.norm(p1)
         prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), ax, p1, np.cross(ax, p1)))
-        prof.append((rng.uniform(0.2, 0.4), 0.0, np.zeros(3), np.zeros(3), np.zeros(3)))
+        prof.append((rng.uniform(*pause_s), 0.0, np.zeros(3), np.zeros(3), np.zeros(3)))
     ends = np.cumsum([p[0] for p in prof])
     n = int(ends[-1] / dt)
     t = np.arange(n) * dt
