@@ -3,6 +3,9 @@ differences, known truths recovered from synthetic streams on several seeds, wha
 cannot determine, and refusals of bad input."""
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -170,3 +173,13 @@ def test_bad_input_is_refused_in_one_line(change, match):
     with pytest.raises(ValueError, match=match) as e:
         gyro.fit_gyro(**args)
     assert "\n" not in str(e.value)
+
+
+def test_bench_gyro_refuses_a_folder_without_the_trials(tmp_path):
+    """tools/bench_gyro.py still starts (its figures are in docs/gyro.md; nothing is timed here)."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    script = os.path.join(root, "tools", "bench_gyro.py")
+    r = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True, cwd=root)
+    assert r.returncode == 0 and "--data DIR" in r.stdout, r.stdout + r.stderr
+    r = subprocess.run([sys.executable, script, "--data", str(tmp_path)], capture_output=True, text=True, cwd=root)
+    assert r.returncode == 2 and "has no 24.full.csv" in r.stderr and "machine:" not in r.stdout, r.stderr
