@@ -451,6 +451,11 @@ def covariance(prob, x):
     return Hinv @ B @ Hinv
 
 
+def _rms_deg(e, m):
+    """RMS angle (deg) of the residual lengths e (sines) where m, or None."""
+    return math.degrees(math.asin(min(1.0, math.sqrt(float(np.mean(e[m] ** 2)))))) if m.any() else None
+
+
 def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     """Fit ``y_g = T_g w + h_g`` from a stream (see the module's docstring).
 
@@ -510,12 +515,11 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     T_se = np.sqrt(np.maximum(np.diag(cT), 0.0)).reshape(3, 3)
     h_se = np.sqrt(np.maximum(np.diag(cov[9:, 9:]), 0.0)) / s
     inl = prob.pair_w >= OUTLIER_WEIGHT
-    rms = lambda m: math.degrees(math.asin(min(1.0, math.sqrt(float(np.mean(e[m] ** 2)))))) if m.any() else None
     out = FitResult(method="gyro", unit=unit, T=T, h=h / s, T_se=T_se, h_se=h_se,
                     cov_T_h=np.block([[cT, K @ cov[:9, 9:] / s], [cov[9:, :9] @ K.T / s, cov[9:, 9:] / s / s]]),
-                    residual_rms_deg=rms(inl),
-                    residual_rms_deg_field=rms(inl & (prob.kind == FIELD)),
-                    residual_rms_deg_gravity=rms(inl & (prob.kind == GRAVITY)),
+                    residual_rms_deg=_rms_deg(e, inl),
+                    residual_rms_deg_field=_rms_deg(e, inl & (prob.kind == FIELD)),
+                    residual_rms_deg_gravity=_rms_deg(e, inl & (prob.kind == GRAVITY)),
                     n_pairs=int(len(prob.i)), n_field=int(np.sum(prob.kind == FIELD)),
                     n_gravity=int(np.sum(prob.kind == GRAVITY)), n_outliers=int((~inl).sum()),
                     lag_field_s=lags[0], lag_gravity_s=lags[1],
@@ -575,33 +579,31 @@ def simulate_stream(rng, T, h, rate_hz=285.7, rest_s=5.0, moves=30, peak_dps=200
                     pause_s=(0.2, 0.4)):
     """A hand-held stream with known gyro truth: a rest, then ``moves`` turns (sin^2 rate
     profile, peak ``peak_dps`` about a random axis -- or the rows of ``axes`` -- for 0.6..1.0 s)
-    each followed by a pause of ``pause_s`` (0.2..0.4 s); ``wobble`` adds that fraction of the rate about a
-    perpendicular axis turning at 3 Hz (the axis changes within a move).  Returns (f, b, y_g, t_s, quiet, C) with C body ->
-    world (ENU) per row; f and b exact plus ``frame_noise`` on quiet rows, plus a hand's
-    acceleration of 0.1..0.3 g on moving ones; y_g = T w + h + white noise of the density
-    ``noise_dps_rt_hz`` (w, h, y_g in ``unit``)."""
+    each followed by a pause of ``pause_s`` (0.2..0.4 s); ``wobble`` adds that fraction of the
+    rate about a perpendicular axis turning at 3 Hz (the axis changes within a move).
+    Returns (f, b, y_g, t_s, quiet, C) with C body -> world (ENU) per row; f and b exact plus
+    ``frame_noise`` on quiet rows, plus a hand's acceleration of 0.1..0.3 g on moving ones;
+    y_g = T w + h + white noise of the density ``noise_dps_rt_hz`` (w, h, y_g in ``unit``)."""
     s = UNITS["dps"] / UNITS[unit]          # dps -> unit
     dt = 1.0 / rate_hz
     prof = [(rest_s, 0.0, np.zeros(3), np.zeros(3), np.zeros(3))]
     for k in range(moves):
-        ax = rng.standard_normal(3) if axes is None else np.asarray(axes[k % len(axes)], float)
-        ax = ax / np.linalg.norm(ax)
-        p1 = np.cross(ax, rng.standard_normal(3))
-        p1 /= np.linalg.norm(p1)
-        prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), ax, p1, np.cross(ax, p1)))
+        a = rng.standard_normal(3) if axes is None else np.asarray(axes[k % len(axes)], float)
+        a = a / np.linalg.norm(a)
+        q = np.cross(a, rng.standard_normal(3))
+        q /= np.linalg.norm(q)
+        prof.append((rng.uniform(0.6, 1.0), peak_dps * rng.uniform(0.5, 1.0), a, q, np.cross(a, q)))
         prof.append((rng.uniform(*pause_s), 0.0, np.zeros(3), np.zeros(3), np.zeros(3)))
-    ends = np.cumsum([p[0] for p in prof])
+    dur, peak, ax, p1, p2 = (np.array([p[c] for p in prof]) for c in range(5))
+    ends = np.cumsum(dur)
     n = int(ends[-1] / dt)
     t = np.arange(n) * dt
 
     def rate(tt):                          # true rate, dps, (m, 3)
         k = np.minimum(np.searchsorted(ends, tt, "right"), len(prof) - 1)
-        start = ends[k] - np.array([p[0] for p in prof])[k]
-        dur = np.array([p[0] for p in prof])[k]
-        mag = np.array([p[1] for p in prof])[k] * np.sin(np.pi * (tt - start) / dur) ** 2
+        mag = peak[k] * np.sin(np.pi * (tt - ends[k] + dur[k]) / dur[k]) ** 2
         ph = 2 * np.pi * 3.0 * tt
-        return mag[:, None] * (np.array([p[2] for p in prof])[k] + wobble * (
-            np.cos(ph)[:, None] * np.array([p[3] for p in prof])[k] + np.sin(ph)[:, None] * np.array([p[4] for p in prof])[k]))
+        return mag[:, None] * (ax[k] + wobble * (np.cos(ph)[:, None] * p1[k] + np.sin(ph)[:, None] * p2[k]))
     sub = 16                                # orientation integrated on a 16x finer grid (midpoint)
     tm = (np.arange(n * sub) + 0.5) * dt / sub
     E = expm(np.radians(rate(tm)) * dt / sub)
