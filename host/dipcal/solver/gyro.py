@@ -40,6 +40,7 @@ import time
 import numpy as np
 
 from dipcal.solver import gauge, lm
+from dipcal.solver.init import unit_rows
 from dipcal.solver.result import FitResult
 
 UNITS = {"dps": math.pi / 180.0, "rad/s": 1.0}     # unit -> rad/s
@@ -60,6 +61,9 @@ PASSES = 4                # robust weights <-> fit
 PRIOR_SD = 0.1            # P within 10 % of the nominal signed permutation
 MAX_T_SE = 0.01           # a T_g term with a standard error above 1 % is not determined
 CLUSTER_S = 4.0           # the sandwich's time blocks
+SE_FACTOR = 2.0           # the sandwich's errors x 2: on synthetic streams the errors were 1.8x
+                          # the sandwich's (RMS over 8 seeds x 9 terms; the fitted lags and the
+                          # robust weights are not in it)
 MAX_LAG_S = 0.03          # the magnetometer's and the accelerometer's lag against the gyro:
 LAG_STEP_S = 0.002        # ... searched within +-30 ms on a 2 ms grid
 CHI2_MEDIAN = 1.1774     # median of |e|/sd for an isotropic 2-vector (the residual is normal to v_j)
@@ -119,10 +123,6 @@ def prefix_products(E):
         Q[s:] = Q[:-s] @ Q[s:]
         s *= 2
     return Q
-
-
-def unit_rows(v):
-    return v / np.linalg.norm(v, axis=1)[:, None]
 
 
 # ---------------------------------------------------------------- the problem
@@ -509,7 +509,7 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     e = np.linalg.norm(prob.pair_residuals(x, Q), axis=1)
     P, h = prob.unpack(x)
     T = np.linalg.inv(P)
-    cov = covariance(prob, x)
+    cov = covariance(prob, x) * SE_FACTOR ** 2
     K = -np.einsum("ia,bj->ijab", T, T).reshape(9, 9)        # vec(T) = vec(P^-1): dT = -T dP T
     cT = K @ cov[:9, :9] @ K.T
     T_se = np.sqrt(np.maximum(np.diag(cT), 0.0)).reshape(3, 3)
