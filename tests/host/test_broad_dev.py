@@ -122,3 +122,18 @@ def test_bench_broad_runs_on_one_trial():
     assert row, r.stdout
     slow, mt, fs, fmt, rs, rmt = (float(row.group(i)) for i in range(2, 8))
     assert abs(rs - slow / fs) < 0.01 and abs(rmt - mt / fmt) < 0.01 and rs <= BOUND and rmt <= BOUND, r.stdout
+
+
+def test_gyro_from_a_full_rate_stream_is_written_and_scored(tmp_path):
+    # issue 15 from a stream (dipcal fit --gyro): the gyro entry is written, validated, and
+    # the rate left on still samples is within the issue's 1.5x of the truth's (the rotation
+    # error, 1.25x, is not met yet with dipcal's own alignment: docs/gyro.md)
+    r, out = _fit(tmp_path, "24.full.csv", "--gyro")
+    assert r.returncode == 0, r.stderr
+    assert "gyro: T_g [" in r.stdout
+    cal = json.loads(out.read_text())
+    assert cal["units"]["gyro"] == "dps" and len(cal["gyro"]["T"]) == 3
+    assert len(cal["quality"]["std_errors"]["gyro_h"]) == 3
+    s = _score(out, "24")
+    assert s["calib"]["gyro_still_rate_dps"] <= 1.5 * s["floor"]["gyro_still_rate_dps"], s
+

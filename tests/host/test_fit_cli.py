@@ -511,3 +511,11 @@ def test_pull_names_the_units_fit_will_use(tmp_path):
     said = []
     pull.save_log(data, str(tmp_path / "got.csv"), "board:/log.csv", say=said.append)
     assert "accel m/s2, mag uT" in said[0] and any("states no units" in s for s in said)
+
+
+def test_gyro_option_needs_the_gyro_columns(tmp_path, capsys):
+    log, truth = _sim(tmp_path, "--poses", "12")
+    out = tmp_path / "c.json"
+    assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9", "--gyro"]) == 1
+    err = _err_line(capsys)
+    assert "--gyro needs the gyro columns gx,gy,gz with a '# gyro_unit:' line" in err and not out.exists()

@@ -322,6 +322,19 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-backg
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
+GYRO_SHOWN_JS = """
+window.dipcalGyroShown = [];
+document.addEventListener("DOMContentLoaded", function () {
+  var t = document.getElementById("t_ms");
+  new MutationObserver(function () {
+    window.dipcalGyroShown.push(['gyrobox', 'gyro_heading', 'gyro_raw_heading', 't_ms', 'gyromark'].map(function (k) {
+      var e = document.getElementById(k);
+      return k === 'gyrobox' ? e.hidden : k === 'gyromark' ? e.getAttribute('visibility') : e.textContent; }));
+  }).observe(t, {childList: true, characterData: true, subtree: true});
+});
+"""
+
+
 def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path):
     """The page (served by LiveServer, read by Debian's chromium through playwright) shows the
     gyro box and a calibrated gyro heading that matches the truth at the board time it shows."""
@@ -348,15 +361,13 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": 1280, "height": 900})
+                # every update the page shows (the board runs on the simulated clock: sampling
+                # the page in wall time would see a few of them only)
+                page.add_init_script(GYRO_SHOWN_JS)
                 page.goto(server.url)
                 page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=60000)
-                deadline = time.monotonic() + 25
-                while time.monotonic() < deadline and t.is_alive():
-                    samples.append(page.evaluate(
-                        "['gyrobox', 'gyro_heading', 'gyro_raw_heading', 't_ms', 'gyromark'].map(function (k) {"
-                        " var e = document.getElementById(k); return k === 'gyrobox' ? e.hidden :"
-                        " k === 'gyromark' ? e.getAttribute('visibility') : e.textContent; })"))
-                    time.sleep(0.25)
+                t.join(timeout=120)
+                samples = page.evaluate("window.dipcalGyroShown")
                 page.screenshot(path=str(tmp_path / "live_page_gyro.png"), full_page=True)
                 if os.environ.get("DIPCAL_TEST_ARTIFACTS"):
                     import shutil

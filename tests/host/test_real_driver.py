@@ -314,7 +314,7 @@ import sys
 for p in %r:
     sys.path.insert(0, p)
 import time
-import sim_motion as sim
+import _simkit as sim
 import sim_bmi270 as s2
 import sim_bmm150
 import bmi270, bmm150

@@ -19,6 +19,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 from dipcal import files, poses, readings, wmm
 from dipcal.cli import EXIT_USAGE, number
 from dipcal.errors import DipcalError
@@ -51,6 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="expected dip, deg (WMM sign: + when the field points down)")
     p.add_argument("--sensor", help="sensor name for its known axis map (e.g. lsm9ds1); default: the log's")
     p.add_argument("--no-robust", action="store_true", help="keep every row (no outlier rejection)")
+    p.add_argument("--gyro", action="store_true",
+                   help="also fit the gyroscope (T_g, h_g) from a stream's gyro columns, >= 50 Hz "
+                        "(docs/gyro.md; not yet from pose sessions)")
     p.add_argument("--force", action="store_true",
                    help="overwrite CALIB.json even with a poor fit, or when it is not a calibration")
 
@@ -177,6 +182,8 @@ def run(args: argparse.Namespace) -> None:
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
+    if args.gyro:
+        _gyro(cal, P)
     # per-term disturbance thresholds for the board's flags (issue 11)
     cal["disturbance"] = thresholds(q)
     if exp is not None:
@@ -190,6 +197,37 @@ def run(args: argparse.Namespace) -> None:
         # written so that it can be inspected (report, the numbers above), but the command failed
         raise DipcalError("the fit is poor (%s): %s written for inspection; not for use"
                           % (q["reason"].split("; ")[0], args.output))
+
+
+def _gyro(cal, P):
+    """``--gyro``: the gyroscope from the log's gyro columns against the fitted calibration's
+    gravity and field (``solver.gyro.fit_gyro``); its entries go into cal, or a one-line
+    error says why the log cannot give them (nothing is written then)."""
+    from dipcal import model_np
+    from dipcal.solver import gyro
+    unit = P.meta.get("gyro_unit")
+    if P.gyro_rad_s is None or P.t_s is None or unit not in poses.GYRO_TO_RAD_S:
+        raise DipcalError("%s: --gyro needs the gyro columns gx,gy,gz with a '# gyro_unit:' line (dps or rad/s) "
+                          "and a t_ms column in every log" % ", ".join(P.names))
+    f, b = model_np.apply(cal, P.accel, P.mag)
+    y = P.gyro_rad_s / poses.GYRO_TO_RAD_S[unit]
+    # rows the accelerometer can be trusted on: turning under 1 rad/s, |f| within 3 % of g
+    w = np.linalg.norm(P.gyro_rad_s - np.median(P.gyro_rad_s, 0), axis=1)
+    quiet = (w < 1.0) & (np.abs(np.linalg.norm(f, axis=1) - 1.0) < 0.03)
+    r = gyro.fit_gyro(f, b, y, P.t_s, quiet, unit=unit)
+    if not r.success:
+        raise DipcalError("%s: the gyroscope cannot be calibrated from this log: %s" % (", ".join(P.names), r.reason))
+    ent = gyro.calibration_entries(r)
+    cal["gyro"] = ent["gyro"]
+    cal["units"]["gyro"] = ent["units_gyro"]
+    cal["quality"].setdefault("std_errors", {})
+    if cal["quality"]["std_errors"] is not None:
+        cal["quality"]["std_errors"].update(ent["std_errors"])
+    cal["quality"]["gyro"] = {"residual_rms_deg": float(r.residual_rms_deg), "pairs": int(r.n_pairs),
+                              "message": str(r.message)}
+    print("gyro: T_g %s, h_g %s %s (residual %.2f deg over %d pairs)"
+          % (_fmt_mat(np.asarray(ent["gyro"]["T"])), " ".join("%.3f" % x for x in ent["gyro"]["h"]), unit,
+             r.residual_rms_deg, r.n_pairs))
 
 
 def _fmt_mat(M):
