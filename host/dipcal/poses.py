@@ -635,9 +635,10 @@ def combine(parts, paths, forced=None):
             PO.append(np.full(m, -1, np.int64))
         if "t_ms" in c and TS is not None and m:
             # sample times (s), each file after the previous one's last: a stream's motion window
-            t = (c["t_ms"] - c["t_ms"][0]) / 1000.0
-            TS.append(t + t_end)
-            t_end = float(np.max(t) + t_end) + 3600.0 if np.all(np.isfinite(t)) else t_end
+            t = c["t_ms"] * 1e-3             # one array, changed in place (10^6 rows: 8 MB)
+            t -= t[0] - t_end
+            TS.append(t)
+            t_end = float(np.max(t)) + 3600.0 if np.all(np.isfinite(t)) else t_end
         elif m:
             TS = None
         # the gyroscope in rad/s, when the file has its columns and says their unit

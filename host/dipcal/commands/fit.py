@@ -167,6 +167,8 @@ def run(args: argparse.Namespace) -> None:
     if args.method == "paper":
         limit_s = args.max_time if args.max_time is not None else paper.MAX_TIME_S
     kw = {"progress": _progress(args.method, limit_s), "max_iter": args.max_iter, "max_time_s": args.max_time}
+    if P.has_poses and not args.gyro:
+        P.t_s = P.gyro_rad_s = None   # only a stream (or --gyro) uses them: not kept beside 10^6 rows
     try:
         try:
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,

@@ -951,6 +951,7 @@ def robust_fine_fit(u, start, amap, wts, opts, rec):
     scored at each pass); the final pass fits all, and its scores must reject the same rows,
     else one more full pass runs with the weights they give.  Returns the FineFit."""
     lam, info = wts.lam, wts.info
+    wts.lam = None                # (the fine fit's lambdas replace them: one set of per-row weights alive)
     cand_rows = np.nonzero(u.keep)[0]                       # rows the fine fit judges
     w = np.where(u.keep & ~start.screened, 1.0, 0.0)
     st = wts.st_start
