@@ -24,15 +24,12 @@ Example::
 """
 
 from dipcal_device import store
+from dipcal_model import console as _line  # the LIVE line's one writer (and reader)
 
 
 def heading_text(h_deg):
     """Heading as the LIVE line prints it, in [0, 360): 359.996 reads 0.00, never 360.00."""
-    return "%.2f" % (round(h_deg, 2) % 360.0)
-
-
-def _v(x):
-    return "%.4f,%.4f,%.4f" % (x[0], x[1], x[2])
+    return "%.2f" % _line.heading_round(h_deg, 2)
 
 
 def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, console=True,
@@ -107,20 +104,13 @@ def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, co
                 yg[i] /= avg
             f, b = cal.apply(ya, ym)
             try:
-                h = heading_text(cal.heading_deg())
+                h = cal.heading_deg()
             except ValueError:
-                h = "-"
+                h = None  # printed "-"
             p, r = cal.pitch_roll_deg()
             ds.check(f, b)
-            g = ""
-            if has_g:
-                g = " yg=" + _v(yg)
-                if cal_g:
-                    g += " w=" + _v(cal.rate(yg))
-            print("LIVE t_ms=%d heading_deg=%s pitch_deg=%.2f roll_deg=%.2f dip_deg=%.2f fn=%.4f bn=%.4f "
-                  "flags=%d f=%s b=%s ya=%s ym=%s%s"
-                  % (t_mid, h, p, r, cal.dip_deg(), ds.accel_err + 1.0, ds.mag_err + 1.0, ds.flags,
-                     _v(f), _v(b), _v(ya), _v(ym), g))
+            print(_line.live_line(t_mid, h, p, r, cal.dip_deg(), ds.accel_err + 1.0, ds.mag_err + 1.0, ds.flags,
+                                  f, b, ya, ym, yg if has_g else None, cal.rate(yg) if cal_g else None))
             n += 1
             if con is not None and con.read_char() in ("q", "Q"):
                 reason = "stopped"

@@ -66,15 +66,29 @@ def test_heading_never_shows_360():
     assert "heading    0.0 deg" in TerminalView(io.StringIO(), tty=False).format(u)
     u = parse_line(LINE.replace("heading_deg=45.12", "heading_deg=359.94"))
     assert "heading  359.9 deg" in TerminalView(io.StringIO(), tty=False).format(u)
+
+
+def test_page_rounds_the_heading_as_the_terminal_does():
+    """The page's headingText (JavaScript) against the one Python rule (console.heading_round
+    through dipcal.live.heading_shown): every heading the board prints (2 decimals, halves
+    included), headings past 360, and the wrap at 360."""
     node = shutil.which("node")
     if node is None:
         pytest.fail("node is needed to run the page's heading formatter (tools/dev.py setup)")
+    from dipcal.live import heading_shown
     from dipcal.live.web import PAGE_DIR
     js = open(os.path.join(PAGE_DIR, "live.js")).read()
     fn = re.search(r"function headingText\(h\) \{.*?\}\n", js).group(0)
-    r = subprocess.run([node, "-e", fn + "console.log([359.96, 359.94, 0.04, 12.345].map(headingText).join(' '))"],
-                       capture_output=True, text=True, timeout=60)
-    assert r.stdout.split() == ["0.0", "359.9", "0.0", "12.3"], r.stdout + r.stderr
+    values = ["%.2f" % (i / 100) for i in range(36000)] + ["359.96", "359.95", "-0.04", "-0.05",
+                                                           "372.25", "719.99", "0.049999"]
+    r = subprocess.run([node, "-e", fn + "console.log(process.argv.slice(1).map(Number).map(headingText).join(' '))",
+                        "--"] + values, capture_output=True, text=True, timeout=60)
+    page = r.stdout.split()
+    assert len(page) == len(values), r.stderr
+    want = ["%.1f" % heading_shown(float(v)) for v in values]
+    differ = [(v, p, w) for v, p, w in zip(values, page, want) if p != w]
+    assert not differ, differ[:10]
+    assert page[values.index("359.96")] == "0.0" and page[values.index("0.15")] == "0.2"
 
 
 def test_page_server_refuses_a_non_local_bind_unless_asked():

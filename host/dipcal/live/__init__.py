@@ -17,42 +17,44 @@ import json
 import sys
 
 from dipcal.errors import DipcalError
+from dipcal_model import console
 
 # Longest silence allowed from the board while streaming (it prints 10-20 lines a second).
 QUIET_S = 15.0
 FLAG_NAMES = ("ok", "motion", "magnetic", "motion+magnetic")
 
 
-def _vec(text):
-    return [float(x) for x in text.split(",")]
-
-
 def parse_line(line):
-    """A LIVE line -> update dict, an INFO/ERROR/DONE line -> (tag, fields/text); else None."""
-    tag, _, text = line.strip().partition(" ")
+    """A LIVE line -> update dict, an INFO/ERROR/DONE line -> (tag, fields/text); else None.
+
+    The line itself is dipcal_model.console's (``live_line`` writes it, ``live_values`` reads it)."""
+    tag, text, kv = console.split(line.strip())
     if tag == "LIVE":
-        kv = dict(p.split("=", 1) for p in text.split() if "=" in p)
         try:
-            flags = int(kv["flags"])
-            h = kv["heading_deg"]
-            return {"t_ms": int(kv["t_ms"]),
-                    "heading_deg": None if h == "-" else float(h),
-                    "pitch_deg": float(kv["pitch_deg"]), "roll_deg": float(kv["roll_deg"]),
-                    "dip_deg": float(kv["dip_deg"]), "f_norm": float(kv["fn"]), "b_norm": float(kv["bn"]),
-                    "f": _vec(kv["f"]), "b": _vec(kv["b"]), "accel_raw": _vec(kv["ya"]), "mag_raw": _vec(kv["ym"]),
+            v = console.live_values(kv)
+            flags = v["flags"]
+            return {"t_ms": v["t_ms"], "heading_deg": v["heading_deg"],
+                    "pitch_deg": v["pitch_deg"], "roll_deg": v["roll_deg"],
+                    "dip_deg": v["dip_deg"], "f_norm": v["fn"], "b_norm": v["bn"],
+                    "f": v["f"], "b": v["b"], "accel_raw": v["ya"], "mag_raw": v["ym"],
                     "disturbed": flags != 0, "disturbance": FLAG_NAMES[flags & 3], "flags": flags,
                     # the gyro: raw when the sensor has one, calibrated with a gyro calibration
-                    "gyro_raw": _vec(kv["yg"]) if "yg" in kv else None,
-                    "w": _vec(kv["w"]) if "w" in kv else None,
+                    "gyro_raw": v["yg"], "w": v["w"],
                     # filled by the stream from the rates (dipcal.live.gyro)
                     "gyro_heading_deg": None, "gyro_raw_heading_deg": None}
         except (KeyError, ValueError, IndexError):
             return None
     if tag in ("INFO", "DONE"):
-        return (tag, dict(p.split("=", 1) for p in text.split() if "=" in p), text)
+        return (tag, kv, text)
     if tag in ("ERROR", "WARN"):
         return (tag, {}, text)
     return None
+
+
+def heading_shown(h_deg):
+    """A heading as the terminal and the page show it, one decimal: rounded, then wrapped
+    (console.heading_round): 359.96 shows 0.0, never 360.0."""
+    return console.heading_round(h_deg, 1)
 
 
 class TerminalView:
@@ -69,16 +71,15 @@ class TerminalView:
         self.info = info
 
     def format(self, u):
-        # rounded first, then wrapped: 359.96 shows 0.0, never 360.0
-        h = "  ---  " if u["heading_deg"] is None else "%6.1f" % (round(u["heading_deg"], 1) % 360.0)
+        h = "  ---  " if u["heading_deg"] is None else "%6.1f" % heading_shown(u["heading_deg"])
         exp = self.info.get("inclination_deg")
         dip = "dip %5.1f" % u["dip_deg"] + (" (fit %.1f)" % float(exp) if exp else "")
         flag = u["disturbance"].upper() if u["disturbed"] else "ok"
         gyro = ""
         if u.get("gyro_heading_deg") is not None:
-            gyro += "  gyro %5.1f" % (round(u["gyro_heading_deg"], 1) % 360.0)
+            gyro += "  gyro %5.1f" % heading_shown(u["gyro_heading_deg"])
         if u.get("gyro_raw_heading_deg") is not None:
-            gyro += "  raw gyro %5.1f" % (round(u["gyro_raw_heading_deg"], 1) % 360.0)
+            gyro += "  raw gyro %5.1f" % heading_shown(u["gyro_raw_heading_deg"])
         return ("heading %s deg%s  pitch %+5.1f  roll %+6.1f  %s  |f| %.3f  |b| %.3f  %s"
                 % (h, gyro, u["pitch_deg"], u["roll_deg"], dip, u["f_norm"], u["b_norm"], flag))
 
