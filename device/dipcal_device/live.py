@@ -24,7 +24,7 @@ Example::
 """
 
 from dipcal_device import store
-from dipcal_model import console as _line  # the LIVE line's one writer (and reader)
+from dipcal_model import liveline as _line  # the LIVE line's one writer (dipcal live reads it)
 
 
 def heading_text(h_deg):

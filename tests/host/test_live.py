@@ -69,7 +69,7 @@ def test_heading_never_shows_360():
 
 
 def test_page_rounds_the_heading_as_the_terminal_does():
-    """The page's headingText (JavaScript) against the one Python rule (console.heading_round
+    """The page's headingText (JavaScript) against the one Python rule (liveline.heading_round
     through dipcal.live.heading_shown): every heading the board prints (2 decimals, halves
     included), headings past 360, and the wrap at 360."""
     node = shutil.which("node")

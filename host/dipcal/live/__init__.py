@@ -17,7 +17,7 @@ import json
 import sys
 
 from dipcal.errors import DipcalError
-from dipcal_model import console
+from dipcal_model import console, liveline
 
 # Longest silence allowed from the board while streaming (it prints 10-20 lines a second).
 QUIET_S = 15.0
@@ -27,11 +27,11 @@ FLAG_NAMES = ("ok", "motion", "magnetic", "motion+magnetic")
 def parse_line(line):
     """A LIVE line -> update dict, an INFO/ERROR/DONE line -> (tag, fields/text); else None.
 
-    The line itself is dipcal_model.console's (``live_line`` writes it, ``live_values`` reads it)."""
+    The line is the console protocol's (dipcal_model.liveline: ``live_line`` writes it, ``live_values`` reads it)."""
     tag, text, kv = console.split(line.strip())
     if tag == "LIVE":
         try:
-            v = console.live_values(kv)
+            v = liveline.live_values(kv)
             flags = v["flags"]
             return {"t_ms": v["t_ms"], "heading_deg": v["heading_deg"],
                     "pitch_deg": v["pitch_deg"], "roll_deg": v["roll_deg"],
@@ -53,8 +53,8 @@ def parse_line(line):
 
 def heading_shown(h_deg):
     """A heading as the terminal and the page show it, one decimal: rounded, then wrapped
-    (console.heading_round): 359.96 shows 0.0, never 360.0."""
-    return console.heading_round(h_deg, 1)
+    (liveline.heading_round): 359.96 shows 0.0, never 360.0."""
+    return liveline.heading_round(h_deg, 1)
 
 
 class TerminalView:

@@ -25,7 +25,7 @@
   })();
 
   // rounded first (halves up), then wrapped: 359.96 shows "0.0", never "360.0".  The rule is
-  // dipcal_model.console.heading_round's; tests/host/test_live.py holds this one against it.
+  // dipcal_model.liveline.heading_round's; tests/host/test_live.py holds this one against it.
   function headingText(h) { return ((Math.round(h * 10) / 10) % 360).toFixed(1); }
   function fix(x, k) { return x === null || x === undefined ? "-" : x.toFixed(k); }
 
