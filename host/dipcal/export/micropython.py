@@ -1,8 +1,8 @@
 """``--to micropython``: one self-contained module for boards too small for dipcal_device.
 
 No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the same
-arithmetic as ``dipcal_model.model`` (its ``affine3`` is written into the module, so the
-numbers are the board package's); with a gyro
+arithmetic as ``dipcal_model.model`` (its ``affine3``, ``heading_deg``, ``dip_deg`` and
+``pitch_roll_deg`` are written into the module, so the numbers are the board package's); with a gyro
 entry also its 12 (``_G``) and ``apply_gyro``, the C header's ``dipcal_apply_gyro``.
 """
 
@@ -44,35 +44,13 @@ def apply(y_a, y_m, f=None, b=None):
     return affine3(_C, 0, y_a, _f if f is None else f), affine3(_C, 12, y_m, _b if b is None else b)
 
 
+%(model)s
+
+
 def heading_deg(f, b, declination_deg=0.0):
     """Tilt-compensated heading of the board's +x axis, degrees clockwise from magnetic
     north (true north with declination_deg), in [0, 360)."""
-    e0 = b[1] * f[2] - b[2] * f[1]
-    e1 = b[2] * f[0] - b[0] * f[2]
-    e2 = b[0] * f[1] - b[1] * f[0]
-    n0 = f[1] * e2 - f[2] * e1
-    un = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-    if un == 0.0 or (n0 == 0.0 and e0 == 0.0):
-        raise ValueError("heading undefined: +x is vertical or the field is parallel to gravity")
-    h = (math.atan2(e0, n0 / un) * _RAD + declination_deg) % 360.0
-    if h >= 360.0:
-        h -= 360.0
-    return h
-
-
-def dip_deg(f, b):
-    """Measured inclination, WMM sign (+ when the field points down)."""
-    d = f[0] * b[0] + f[1] * b[1] + f[2] * b[2]
-    c0 = f[1] * b[2] - f[2] * b[1]
-    c1 = f[2] * b[0] - f[0] * b[2]
-    c2 = f[0] * b[1] - f[1] * b[0]
-    return math.atan2(-d, math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)) * _RAD
-
-
-def pitch_roll_deg(f):
-    """(pitch: +x above the horizon, roll: about x, + right side down), degrees."""
-    return (math.atan2(f[0], math.sqrt(f[1] * f[1] + f[2] * f[2])) * _RAD,
-            math.atan2(f[1], f[2]) * _RAD)
+    return _heading_deg(f, b, (1.0, 0.0, 0.0), declination_deg)
 
 
 def norms(f, b):
@@ -80,6 +58,13 @@ def norms(f, b):
     return (math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
             math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]))
 '''
+
+
+def _source(fn, name=None):
+    """The board's own function (dipcal_model.model), its text written into the module
+    (renamed to ``name``): one definition of the heading, dip and tilt maths."""
+    text = inspect.getsource(fn).rstrip("\n")
+    return text if name is None else text.replace("def %s(" % fn.__name__, "def %s(" % name, 1)
 
 
 def _tuple(name, comment, c):
@@ -134,8 +119,8 @@ def render(form, cal, module="dipcal_cal"):
                       form.coefficients))
     if form.G is not None:
         out.append(_tuple("_G", "rows of G | G h_g (w = G y_g - G h_g, G = T_g^-1)", form.gyro_coefficients))
-    # the board's own affine product (dipcal_model.model.affine3), written into the module
-    out.append(_BODY.replace("%(affine3)s", inspect.getsource(model.affine3).rstrip("\n")))
+    out.append(_BODY.replace("%(affine3)s", _source(model.affine3)).replace("%(model)s", "\n\n\n".join(
+        [_source(model.heading_deg, "_heading_deg"), _source(model.dip_deg), _source(model.pitch_roll_deg)])))
     if form.G is not None:
         out.append(_GYRO)
     return Export("micropython", "".join(out), kept(_KEPT, form), dropped(cal, _KEYS, _SENSOR))
