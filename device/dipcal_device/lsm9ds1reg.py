@@ -12,6 +12,9 @@ Example::
 
 import math
 
+# sensors is already loaded (it opens this reader): its defaults cost no heap here
+from dipcal_device.sensors import NOISE_ACCEL_G, NOISE_MAG_GAUSS, NOISE_GYRO_DPS
+
 try:
     from micropython import const
 except ImportError:
@@ -52,9 +55,7 @@ GYRO_FS = ((245, 8.75), (500, 17.5), (None, None), (2000, 70.0))      # dps, mdp
 MAG_FS = ((4, 0.14), (8, 0.29), (12, 0.43), (16, 0.58))               # gauss, mgauss/LSB
 
 # Assumed per-axis RMS noise at the rates set here (typical, conservative); noise= overrides.
-NOISE_ACCEL_G = 0.003
-NOISE_MAG_GAUSS = 0.003
-NOISE_GYRO_DPS = 0.2
+# NOISE_ACCEL_G, NOISE_MAG_GAUSS, NOISE_GYRO_DPS: imported above from sensors, their one home.
 
 
 def _code_of(table, value, what):

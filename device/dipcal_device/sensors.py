@@ -29,12 +29,12 @@ Examples::
 
 import math
 
-# Default RMS noise per axis of a FunctionSensor (typical MEMS parts on a table; say noise=
-# for yours).  The LSM9DS1 reader has its own, in lsm9ds1reg.
+# Default RMS noise per axis (typical MEMS parts on a table; say noise= for yours): of a
+# FunctionSensor and of the LSM9DS1 reader (lsm9ds1reg takes these).
 NOISE_ACCEL_G = 0.003
 NOISE_MAG_GAUSS = 0.003
 NOISE_GYRO_DPS = 0.2
-_G0 = 9.80665
+_G0 = 9.80665  # settings.G0: importing it would cost the logger 1.6 KB (tests/mp/test_sensor_constants)
 DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1", "bmi270")
 # make_sensor's keywords, pairs of dipcal's name and micropython-lib's ("-": none).  Either is
 # taken for every driver and handed on under the name that driver's adapter uses (the
