@@ -89,7 +89,10 @@ def setup(s, sensor, plan, out, path, options):
 
 
 def columns(has_gyro):
-    """The log's columns (dipcal_model.logfile): time, pose, target, count, means, sds."""
+    """The log's columns: time, pose, target, count, means, sds.  Its own copy of
+    dipcal_model.logfile.columns (tests/mp/test_logfile holds them equal): importing
+    logfile here would raise the session's peak heap (tools/bench_board_mem.py: the
+    12-pose session no longer ran in a 96K heap)."""
     c = ["t_ms", "pose", "target", "n", "ax", "ay", "az", "mx", "my", "mz"]
     if has_gyro:
         c += ["gx", "gy", "gz"]

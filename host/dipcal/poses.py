@@ -65,7 +65,7 @@ def held_factor(meta, odr_key):
     return math.sqrt(per_s / odr) if 0.0 < odr < per_s else 1.0
 
 
-_SD = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")
+_SD = logfile.SD  # a pose's per-axis sds (the log layout's, dipcal_model.logfile)
 _HEAD_CHUNK = 65536
 
 

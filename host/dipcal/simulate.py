@@ -330,10 +330,8 @@ def scale_truth(truth, sa, sm, accel_unit, mag_unit):
 
 def log_text(sim, meta):
     """The log file text for a ``simulate`` result (units already converted)."""
-    cols = ["t_ms", "pose", "n", "ax", "ay", "az", "mx", "my", "mz"]
     have_sd = sim.get("sd_a") is not None
-    if have_sd:
-        cols += ["ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd"]
+    cols = logfile.columns(target=False, sd=have_sd)
     out = [logfile.header_text(meta, cols)]
     Ya, Ym = sim["Ya"], sim["Ym"]
     for i in range(len(Ya)):

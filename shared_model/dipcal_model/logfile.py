@@ -27,9 +27,11 @@ import math
 MARKER = "dipcal-log"
 VERSION = 1
 REQUIRED = ("ax", "ay", "az", "mx", "my", "mz")
+GYRO = ("gx", "gy", "gz")
+SD = ("ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd")  # a pose's per-axis sds
+GYRO_SD = ("gx_sd", "gy_sd", "gz_sd")
 # Known optional numeric columns; anything else is carried along as text.
-NUMERIC = REQUIRED + ("t_ms", "pose", "n", "gx", "gy", "gz",
-                      "ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd", "gx_sd", "gy_sd", "gz_sd")
+NUMERIC = REQUIRED + ("t_ms", "pose", "n") + GYRO + SD + GYRO_SD
 ACCEL_UNITS = ("g", "m/s2", "counts")
 MAG_UNITS = ("gauss", "uT", "counts")
 GYRO_UNITS = ("dps", "rad/s", "counts")
@@ -305,6 +307,20 @@ def parse_meta(lines, source="log"):
             break
         meta_line(log, text, lineno)
     return log.meta
+
+
+def columns(gyro=False, target=True, sd=True):
+    """The column layout of a pose log, in order: t_ms, pose, [target], n, the means
+    (ax..mz, [gx..gz]), [their sds in the same order].  The board's logger writes all of
+    them (gyro when its sensor has one); ``dipcal simulate`` leaves out target."""
+    c = ["t_ms", "pose"] + (["target"] if target else []) + ["n"] + list(REQUIRED)
+    if gyro:
+        c += GYRO
+    if sd:
+        c += SD
+        if gyro:
+            c += GYRO_SD
+    return c
 
 
 def header_text(meta, columns):

@@ -152,3 +152,21 @@ def test_typed_meta_names_the_line():
 def test_version_zero_and_negative_refused():
     for ver in ("0", "-1"):
         raises(ValueError, _parse, "# dipcal-log %s\nax,ay,az,mx,my,mz\n0,0,1,0.2,0,-0.4\n" % ver)
+
+
+def test_column_layout_has_one_home():
+    """logfile.columns is the layout the board's logger writes (logsetup.columns, its copy)
+    and every column of it that holds a number is one parse() reads as a number."""
+    from dipcal_device import logsetup
+    plain = logfile.columns()
+    check(plain == ["t_ms", "pose", "target", "n", "ax", "ay", "az", "mx", "my", "mz",
+                    "ax_sd", "ay_sd", "az_sd", "mx_sd", "my_sd", "mz_sd"], "columns() %r", plain)
+    gyro = logfile.columns(True)
+    check(gyro[10:13] == ["gx", "gy", "gz"] and gyro[-3:] == ["gx_sd", "gy_sd", "gz_sd"] and len(gyro) == 22,
+          "columns(True) %r", gyro)
+    check(logfile.columns(target=False, sd=False) == ["t_ms", "pose", "n", "ax", "ay", "az", "mx", "my", "mz"],
+          "columns(target=False, sd=False) %r", logfile.columns(target=False, sd=False))
+    for g in (False, True):
+        check(logsetup.columns(g) == logfile.columns(g), "logsetup.columns(%r) %r", g, logsetup.columns(g))
+        for c in logfile.columns(g):
+            check(c == "target" or c in logfile.NUMERIC, "column %s not numeric", c)
