@@ -27,11 +27,6 @@ from dipcal_device import store
 from dipcal_model import liveline as _line  # the LIVE line's one writer (dipcal live reads it)
 
 
-def heading_text(h_deg):
-    """Heading as the LIVE line prints it, in [0, 360): 359.996 reads 0.00, never 360.00."""
-    return "%.2f" % _line.heading_round(h_deg, 2)
-
-
 def run(hz=15, seconds=None, avg=4, cal_path=store.DEFAULT_PATH, sensor=None, console=True,
         axis=(1.0, 0.0, 0.0), declination_deg=0.0):
     """Print LIVE lines until ``seconds`` pass, ``q`` or Ctrl-C; returns the number printed."""

@@ -138,11 +138,3 @@ def test_calfile_keeps_and_checks_the_disturbance_object():
     e = raises(ValueError, calfile.validate, bad, "cal.json")
     check("disturbance.mag_norm" in str(e), "%s", e)
 
-
-def test_live_heading_text_rounds_then_wraps():
-    """The LIVE line's heading is in [0, 360) after rounding: never 360.00."""
-    from dipcal_device.live import heading_text
-    check(heading_text(359.996) == "0.00", "heading_text(359.996) %r", heading_text(359.996))
-    check(heading_text(359.994) == "359.99", "heading_text(359.994) %r", heading_text(359.994))
-    check(heading_text(0.004) == "0.00", "heading_text(0.004) %r", heading_text(0.004))
-    check(heading_text(123.456) == "123.46", "heading_text(123.456) %r", heading_text(123.456))
