@@ -14,6 +14,10 @@
     STATS loops=... loop_us_mean=... loop_us_max=... late=... heap_free_min=...
     DONE reason=complete|stopped|timeout|max_poses|log_full|error poses=12 new=12 path=dipcal_log.csv
     DIPCAL-CHECK {json}   the self-check's record (dipcal_device.selfcheck)
+    LIVE t_ms=... heading_deg=... ...    one update of ``dipcal live`` (dipcal_device.live):
+                     written by ``liveline.live_line``, read back by ``liveline.live_values``
+                     (dipcal_model.liveline: the LIVE line's code, apart so the logger's heap
+                     does not carry it)
 
 Example::
 
