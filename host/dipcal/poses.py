@@ -610,7 +610,11 @@ def combine(parts, paths, forced=None):
     P.accel_unit, P.mag_unit = units
     have_sd = all(all(c in p.cols for c in _SD) and "n" in p.cols for p in parts)
     have_pose = [("pose" in p.cols) for p in parts]
-    A, M, SA, SM, NN, G, F, L, PO, TS, GY = [], [], [], [], [], [], [], [], [], [], []
+    # sample times and gyro rates serve a stream (and the gyro fit from one): logs whose every
+    # file has a pose column do not carry them (at 10^6 rows, 8 and 24 MB)
+    stream = not all(have_pose)
+    A, M, SA, SM, NN, G, F, L, PO = [], [], [], [], [], [], [], [], []
+    TS, GY = ([], []) if stream else (None, None)
     t_end = 0.0
     offset = 0
     for k, part in enumerate(parts):

@@ -513,9 +513,21 @@ def test_pull_names_the_units_fit_will_use(tmp_path):
     assert "accel m/s2, mag uT" in said[0] and any("states no units" in s for s in said)
 
 
-def test_gyro_option_needs_the_gyro_columns(tmp_path, capsys):
+def test_gyro_option_needs_a_stream_with_the_gyro_columns(tmp_path, capsys):
     log, truth = _sim(tmp_path, "--poses", "12")
     out = tmp_path / "c.json"
     assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9", "--gyro"]) == 1
+    err = _err_line(capsys)
+    assert "--gyro fits the gyroscope from a stream (no pose column)" in err and not out.exists()
+    # a plain 6-column stream: no gyro columns
+    from dipcal import rotations
+    C = rotations.random_rotations(np.random.default_rng(3), 400)          # body -> world
+    dip = np.radians(54.9)
+    F = np.einsum("kji,j->ki", C, [0.0, 0.0, 1.0])
+    B = np.einsum("kji,j->ki", C, [0.0, 0.45 * np.cos(dip), -0.45 * np.sin(dip)])
+    plain = tmp_path / "six.csv"
+    plain.write_text("".join("%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n" % (tuple(f) + tuple(b)) for f, b in zip(F, B)))
+    capsys.readouterr()
+    assert cli.main(["fit", str(plain), "-o", str(out), "--dip", "54.9", "--gyro"]) == 1
     err = _err_line(capsys)
     assert "--gyro needs the gyro columns gx,gy,gz with a '# gyro_unit:' line" in err and not out.exists()

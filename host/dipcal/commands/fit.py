@@ -167,8 +167,6 @@ def run(args: argparse.Namespace) -> None:
     if args.method == "paper":
         limit_s = args.max_time if args.max_time is not None else paper.MAX_TIME_S
     kw = {"progress": _progress(args.method, limit_s), "max_iter": args.max_iter, "max_time_s": args.max_time}
-    if P.has_poses and not args.gyro:
-        P.t_s = P.gyro_rad_s = None   # only a stream (or --gyro) uses them: not kept beside 10^6 rows
     try:
         try:
             res = core.fit(P.accel, P.mag, method=args.method, dip_deg=dip, dip_source=dip_source,
@@ -208,6 +206,9 @@ def _gyro(cal, P):
     from dipcal import model_np
     from dipcal.solver import gyro
     unit = P.meta.get("gyro_unit")
+    if P.has_poses:
+        raise DipcalError("%s: --gyro fits the gyroscope from a stream (no pose column) at 50 Hz or more; the "
+                          "gyro fit from pose sessions is not built yet" % ", ".join(P.names))
     if P.gyro_rad_s is None or P.t_s is None or unit not in poses.GYRO_TO_RAD_S:
         raise DipcalError("%s: --gyro needs the gyro columns gx,gy,gz with a '# gyro_unit:' line (dps or rad/s) "
                           "and a t_ms column in every log" % ", ".join(P.names))
