@@ -185,6 +185,8 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
         found = "bmi270" if find_bmi270(i2c) is not None else "dipcal"
     kw = _sensor_kw(found, sensor_kw)
     if found == "bmi270":
+        import gc
+        gc.collect()   # the driver's import and its 8 KB configuration upload want contiguous blocks
         from dipcal_device.bosch import BMI270BMM150
         return BMI270BMM150(i2c, **kw)
     if driver == "lsm9ds1":
