@@ -90,9 +90,7 @@ LOOSE_FTOL = 1e-8         # intermediate IRLS passes
 SUBSAMPLE = 100000        # intermediate IRLS passes fit at most this many units (a fixed random subset;
                           # every row is still scored); the final pass fits all and checks the rejections
 LOOSE_GROUP = 16.0        # a pose whose samples' variance exceeds 16x (sd 4x) the pooled one is not averaged
-MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
-MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
-                          # the gap is small, which no clean session shows: gap >= 15)
+MIN_GAP, MIN_SV_RATIO = init.MIN_GAP, init.MIN_SV_RATIO   # an ellipsoid fit's determination (init.determined)
 STREAM_USABLE_MAX_DEG = 6.0   # a stream whose magnetometer is calibrated but the rest near the prior is
                               # usable while its whole predicted heading error stays within this
 MAX_SCALE_RATIO = 2.0     # fitted gravity (field) against the readings' size: beyond, a wrong fit
@@ -610,7 +608,7 @@ def initial_fit(u, opts, rec):
         Hm0, hm0, vm0, infm = init.ellipsoid_fit(u.ym[rows], "magnetometer")
         screened = np.zeros(u.N0, bool)
     for what, inf, Y, H, v in (("accelerometer", infa, u.ya, Ha0, va0), ("magnetometer", infm, u.ym, Hm0, vm0)):
-        if inf["sv_ratio"] < 1e-6 or (inf["gap"] < MIN_GAP and inf["sv_ratio"] < MIN_SV_RATIO):
+        if not init.determined(inf):
             # a second quadric (a cylinder, a pair of planes) fits the readings within their
             # noise: e.g. rotations about one axis at two tilts, or directions on one cap
             U = init.unit_rows(init.affine(Y[rows], H, v))
@@ -1041,13 +1039,12 @@ def _paper_refit(u, start, amap, opts, rec, fine):
 
 
 # --------------------------------------------------------------------------- stages 2-5 of a stream
-def _stream_starts(u, t, half, spikes):
+def _stream_starts(u, t, half, na, spikes):
     """(name, Ha, va) starts of the accelerometer: the motion-weighted ellipsoid of the quiet
     rows when it is plausible for a MEMS part, and always the nominal sphere; and the rows'
-    start weights (1 / sd)."""
+    start weights (1 / sd); ``na`` the rows' |y_a| (normalised)."""
     starts = []
     ok = u.keep & ~spikes
-    na = init.row_norms(u.ya)
     rho2 = stream.motion_level(np.where(ok, na - float(np.median(na[ok])), 0.0), t, half)
     w0 = np.where(ok, 1.0 / np.sqrt(1.0 + rho2 / 0.005 ** 2), 0.0)
     try:
@@ -1079,16 +1076,8 @@ def _stream_passes(u, opts, rec, st, t, half, spikes, sig_m, prior):
     n_corr = stream.correlated_rows(t, half)
     out = ~u.keep
     for rpass in range(stream.PASSES):
-        lam, rho2, ra, rm, moving = stream.stream_weights(u.ya, u.ym, st, t, half, sig_a, sig_m, out, spikes,
-                                                          opts.gyro_rad_s, n_corr)
-        # the accelerometer's sd: the robust spread of the magnitude residuals of the rows
-        # that hold still (local scatter under RHO_MAX), at least 1e-3 of g
-        still = ~out & ~moving & ~spikes
-        sig_new = max(1.4826 * float(np.median(np.abs(ra[still]))), 1e-3) if still.any() else 0.05
-        if abs(sig_new - sig_a) > 0.1 * sig_a:
-            sig_a = sig_new
-            lam, rho2, ra, rm, moving = stream.stream_weights(u.ya, u.ym, st, t, half, sig_a, sig_m, out, spikes,
-                                                              opts.gyro_rad_s, n_corr)
+        lam, rho2, moving, sig_a = stream.stream_weights(u.ya, u.ym, st, t, half, sig_a, sig_m, out, spikes,
+                                                         opts.gyro_rad_s, n_corr)
         idx = np.nonzero(~out)[0]
         ya_fit = u.ya.copy(order="F")
         mv = (moving | spikes) & ~out
@@ -1125,10 +1114,10 @@ def stream_fit(u, opts, rec):
         Hm0, _, vm0, s_m, info_m = stream.robust_ellipsoid(u.ym, keep.astype(float), "magnetometer")
     except FitError:
         raise _stream_refusal(u, "its magnetometer readings do not determine an ellipsoid") from None
-    if not stream.determined(info_m):
+    if not init.determined(info_m):
         raise _stream_refusal(u, "its magnetometer readings do not determine their ellipsoid (another quadric "
                                  "fits them as well)")
-    starts, w0 = _stream_starts(u, t, half, spikes)
+    starts, w0 = _stream_starts(u, t, half, na, spikes)
     P = None if not opts.sensor else np.asarray(axis_maps.axis_map(opts.sensor), float)
     quiet = keep & ~spikes
     quiet &= w0 >= np.median(w0[quiet])

@@ -65,6 +65,17 @@ def _right_singular(X, w, design):
     return np.sqrt(np.maximum(ev[order], 0.0)), V[:, order].T
 
 
+MIN_GAP = 4.0             # ellipsoid fit: 2nd-smallest / smallest singular value (noise's) at least,
+MIN_SV_RATIO = 0.05       # unless the 2nd-smallest is a sizeable part of the largest (only checked when
+                          # the gap is small, which no clean session shows: gap >= 15)
+
+
+def determined(info):
+    """An ellipsoid fit's ``info`` says no second quadric (a cylinder, a pair of planes)
+    fits the readings as well: the one rule of the pose path and the stream path."""
+    return not (info["sv_ratio"] < 1e-6 or (info["gap"] < MIN_GAP and info["sv_ratio"] < MIN_SV_RATIO))
+
+
 def ellipsoid_fit(Y, what="sensor", w=None):
     """Symmetric H, offset h (Y units) and v = H h with |H (y - h)| ~ 1; ``w`` optional row
     weights of the algebraic residuals (e.g. 1 / noise of a pose mean).
@@ -72,7 +83,7 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     Returns (H, h, v, info) where info has 'sv_ratio' (second-smallest / largest singular
     value of the design; small means the points do not determine an ellipsoid) and 'gap'
     (second-smallest / smallest: near 1 when a second quadric fits as well as the ellipsoid,
-    the smallest being the noise's; clean sessions show 15-800, see ``core.MIN_GAP``)."""
+    the smallest being the noise's; clean sessions show 15-800, see ``MIN_GAP``)."""
     c0, s0, X = _normalised(Y, what)
     s, Vt = _right_singular(X, w, quadric_design)
     th = Vt[-1]

@@ -16,7 +16,9 @@ of its own in the exact LM, and each of its three terms has its own weight:
   the current ellipsoid along its calibrated direction (``onto_ellipsoid``).  Its
   magnitude is biased (|g + a| > g on average, so a fit that weighs it shrinks the
   ellipsoid: on the BROAD streams to a third of g), its direction much less;
-* taps and bumps (|y_a| beyond ``SPIKE_FACTOR`` of the median) are outliers.
+* taps and bumps (|y_a| beyond ``SPIKE_FACTOR`` of the median) count for the magnetometer
+  only: their accelerometer term is weighted as moving (rho^2 >= 1) and gives only its
+  direction.
 
 What a hand-held stream does not determine -- typically the accelerometer's offsets and
 scales and the alignment R, when the board was still only lying flat -- is held by a weak
@@ -136,18 +138,15 @@ def sides_text(seen):
         ", ".join(seen) or "no face", ", ".join("%s (%s)" % (f, FACE_WORDS[f]) for f in miss))
 
 
-def determined(info):
-    """The ellipsoid fit's info says no second quadric fits as well (``core``'s rule)."""
-    return not (info["sv_ratio"] < 1e-6 or (info["gap"] < 4.0 and info["sv_ratio"] < 0.05))
-
-
 def stream_weights(ya, ym, st, t, half, sig_a, sig_m, out, spikes, gyro_rad_s=None, n_corr=1.0):
-    """Per-row weights (lambda_a, lambda_m, lambda_al), rho^2, the magnitude residuals and
-    the moving rows at the state st.  ``out``: rows not in the fit; ``spikes``: rows whose
-    accelerometer is ignored (rho^2 >= 1); n_corr rows sample one correlation time of the
-    motion (``correlated_rows``)."""
+    """Per-row weights (lambda_a, lambda_m, lambda_al), rho^2, the moving rows and the
+    accelerometer's sd at the state st.  ``sig_a``: the sd so far, replaced by the robust
+    spread of the still rows' magnitude residuals (at least 1e-3 g) when that differs by
+    over 10 %; ``out``: rows not in the fit; ``spikes``: rows whose accelerometer is ignored
+    (rho^2 >= 1); n_corr rows sample one correlation time of the motion (``correlated_rows``)."""
     ra = init.magnitude_residuals(ya, st.Ha, st.va)
     rm = init.magnitude_residuals(ym, st.Hm, st.vm)
+    still = ~(spikes | out)
     spikes = spikes | out
     rho2 = motion_level(np.where(spikes, 0.0, ra), t, half)
     rho2[spikes] = np.maximum(rho2[spikes], 1.0)
@@ -159,6 +158,10 @@ def stream_weights(ya, ym, st, t, half, sig_a, sig_m, out, spikes, gyro_rad_s=No
     s_m = max(1.4826 * float(np.median(np.abs(rm[~out]))), sig_m)
     wmag = 1.0 / (1.0 + (rm / (MAG_CAUCHY * s_m)) ** 2)
     moving = rho2 > RHO_MAX ** 2
+    still &= ~moving
+    sig_new = max(1.4826 * float(np.median(np.abs(ra[still]))), 1e-3) if still.any() else 0.05
+    if abs(sig_new - sig_a) > 0.1 * sig_a:
+        sig_a = sig_new
     # the dip's own scatter on the still rows (a room's field is not uniform): the robust
     # spread of f.Rm - d at st, at least the sensors' noise and DIP_FLOOR
     U = init.unit_rows(init.affine(ya, st.Ha, st.va))
@@ -175,7 +178,7 @@ def stream_weights(ya, ym, st, t, half, sig_a, sig_m, out, spikes, gyro_rad_s=No
     lam_al = wmag / (s_al2 + k)
     for lam in (lam_a, lam_m, lam_al):
         lam[out] = 0.0
-    return {"a": lam_a, "m": lam_m, "al": lam_al}, rho2, ra, rm, moving
+    return {"a": lam_a, "m": lam_m, "al": lam_al}, rho2, moving, sig_a
 
 
 def correlated_rows(t, half):
