@@ -357,7 +357,6 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
                 except Exception as e:  # reported below, in the test's thread
                     errors.append(e)
             t = threading.Thread(target=run, daemon=True)
-            t.start()
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": 1280, "height": 900})
@@ -365,6 +364,13 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
                 # the page in wall time would see a few of them only)
                 page.add_init_script(GYRO_SHOWN_JS)
                 page.goto(server.url)
+                # the stream starts once the page listens: on the simulated clock the board's
+                # 35 s can pass while a loaded machine is still starting chromium (CI, 2026-12-21)
+                deadline = time.monotonic() + 60
+                while server.pages() < 1 and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                assert server.pages() >= 1, "the page never opened its event stream"
+                t.start()
                 page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=60000)
                 t.join(timeout=120)
                 samples = page.evaluate("window.dipcalGyroShown")

@@ -182,6 +182,11 @@ class LiveServer:
             self._subs.append(q)
         return q
 
+    def pages(self):
+        """How many pages are subscribed to the updates now."""
+        with self._lock:
+            return len(self._subs)
+
     def unsubscribe(self, q):
         with self._lock:
             if q in self._subs:
