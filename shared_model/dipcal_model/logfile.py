@@ -309,6 +309,19 @@ def parse_meta(lines, source="log"):
     return log.meta
 
 
+# The gyro moves of a pose session (``NAME_moves.csv`` beside the log, ``MOVE`` lines on
+# serial; docs/formats.md): every raw gyro sample read between a pose row and the next one.
+MOVES_MARKER = "dipcal-moves"
+MOVES_VERSION = 1
+MOVES_COLUMNS = ("t_ms", "move", "gx", "gy", "gz")
+GYRO_SOURCES = ("fifo", "poll")   # every sample the chip made | one per logger step
+
+
+def moves_path(path):
+    """The moves file of the log at ``path``: dipcal_log.csv -> dipcal_log_moves.csv."""
+    return path[:-4] + "_moves.csv" if path.endswith(".csv") else path + "_moves"
+
+
 def columns(gyro=False, target=True, sd=True):
     """The column layout of a pose log, in order: t_ms, pose, [target], n, the means
     (ax..mz, [gx..gz]), [their sds in the same order].  The board's logger writes all of
