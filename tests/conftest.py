@@ -24,7 +24,8 @@ def _portable_tests_run_in_tmp_path(request, monkeypatch, tmp_path):
 # The few tests of a minute or more (on this project's 2-core machine) go first, so that
 # pytest-xdist (tools/dev.py test) runs them beside the many short ones rather than alone at
 # the end; a name that no longer matches only loses its place.
-LONG_FIRST = ("test_ports.py::test_portable_tests_on_micropython_ulab_wasm",
+LONG_FIRST = ("test_ports.py::test_portable_module_on_micropython_ulab_wasm[tests/mp/test_logger.py]",
+              "test_ports.py::test_portable_module_on_micropython_ulab_wasm[tests/mp/test_logger_files.py]",
               "test_board_fuzz.py::test_corpus_in_this_interpreter",
               "test_ports.py::test_portable_tests_on_micropython_unix")
 

@@ -108,7 +108,15 @@ def test_portable_module_as_mpy_on_small_heap(module, mpy_tree, tmp_path):
     _check_summary(r)
 
 
-def test_portable_tests_on_micropython_ulab_wasm():
+# The ulab build runs each portable module in its own Node process: one process for all of
+# them took a minute on an idle machine and three or four under load, and one test of that
+# length bounds the whole suite on two xdist workers.  Separate processes also start each
+# module on a fresh heap, as the .mpy runs above do.
+_WASM_MODULES = ([p.relative_to(ROOT).as_posix() for p in sorted((ROOT / "tests" / "ulab").glob("test_*.py"))]
+                 + [p.relative_to(ROOT).as_posix() for p in sorted((ROOT / "tests" / "mp").glob("test_*.py"))])
+
+
+def _wasm_ready():
     node = shutil.which("node")
     if node is None:
         pytest.skip("node not found: ulab tests not run")
@@ -116,9 +124,36 @@ def test_portable_tests_on_micropython_ulab_wasm():
         pytest.skip("node not found: ulab tests not run "
                     "(npm package missing: run python3 tools/dev.py test or "
                     "cd tools/node && npm ci)")
-    r = _run([node, "tools/ulab_runner.mjs", "tests/ulab", "tests/mp"])
+    return node
+
+
+@pytest.mark.parametrize("module", _WASM_MODULES or ["no-modules"])
+def test_portable_module_on_micropython_ulab_wasm(module):
+    """One portable module (tests/ulab or tests/mp) under the MicroPython+ulab wasm build."""
+    if module == "no-modules":
+        pytest.fail("no tests/ulab/test_*.py or tests/mp/test_*.py found")
+    node = _wasm_ready()
+    r = _run([node, "tools/ulab_runner.mjs", module])
     _check_summary(r)
     assert "SKIP tests/ulab/" not in r.stdout, "ulab tests skipped under the ulab build"
+
+
+def test_the_ulab_wasm_runs_cover_every_portable_module():
+    """The per-module wasm runs above together run what one run of the two folders would:
+    the runner's own collection (tools/mp_runner.py, as the wasm build uses it) of
+    tests/ulab and tests/mp names exactly those modules, and each is one of the runs."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import mp_runner
+    finally:
+        sys.path.pop(0)
+    collected = [Path(f).relative_to(ROOT).as_posix()
+                 for f in mp_runner._collect([str(ROOT / "tests" / "ulab"), str(ROOT / "tests" / "mp")])]
+    assert len(collected) >= 20, collected
+    assert sorted(collected) == sorted(_WASM_MODULES), (
+        "wasm runs %s, runner collects %s" % (_WASM_MODULES, collected))
+    assert len(set(_WASM_MODULES)) == len(_WASM_MODULES)
+    assert any(m.startswith("tests/ulab/") for m in _WASM_MODULES)
 
 
 def _onboard_sources():

@@ -95,6 +95,18 @@ def test_page_rounds_the_heading_as_the_terminal_does():
     assert page[values.index("359.96")] == "0.0" and page[values.index("0.15")] == "0.2"
 
 
+def test_wait_page_needs_the_page_and_waits_for_a_listener():
+    r = run_dipcal("live", "--wait-page", "--port", "/dev/null-no-board")
+    assert r.returncode == 2 and "--wait-page" in r.stderr and "add --web" in r.stderr, r.stderr
+    from dipcal.live.web import LiveServer
+    with LiveServer() as srv:
+        assert srv.pages() == 0 and srv.wait_for_page(timeout_s=0.2) is False   # nobody listens
+        q = srv.subscribe()
+        assert srv.pages() == 1 and srv.wait_for_page(timeout_s=0) is True
+        srv.unsubscribe(q)
+        assert srv.pages() == 0
+
+
 def test_page_server_refuses_a_non_local_bind_unless_asked():
     r = run_dipcal("live", "--web", "--bind", "0.0.0.0", "--port", "/dev/null-no-board")
     assert r.returncode == 2, r.stderr
@@ -325,7 +337,9 @@ def _chromium_or_skip():
 def test_live_sim_web_page_in_a_real_browser_and_the_terminal_view(tmp_path):
     _chromium_or_skip()
     from playwright.sync_api import sync_playwright
-    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--web", "--seconds", "45"], stdout=subprocess.PIPE,
+    # --wait-page: the board's 45 s start once the page listens; on the simulated clock they
+    # could otherwise pass while a loaded machine is still starting chromium
+    proc = subprocess.Popen([DIPCAL, "live", "--sim", "--web", "--wait-page", "--seconds", "45"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     out_lines, err = [], []
     try:

@@ -168,6 +168,7 @@ def demo_live(folder, truth, seed=2026, seconds=None, board="nano33"):
     import argparse
     from dipcal.commands import live
     args = argparse.Namespace(port=None, sim=True, web=True, json=False, seconds=seconds, hz=15, http_port=0,
-                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed, board=board, drivers=None)
+                              bind="127.0.0.1", bind_any=False, dir=None, seed=seed, board=board, drivers=None,
+                              wait_page=False)
     print("\n== Live view: the scripted hand keeps turning the board (Ctrl-C ends it)", flush=True)
     return live.run(args, folder=folder, truth=truth)

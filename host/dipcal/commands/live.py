@@ -5,6 +5,7 @@ disturbance flag in the terminal (in place), as JSON lines, or in a browser.
     dipcal live --sim                      the simulated board: calibrated first, then turned slowly
     dipcal live --sim --board nano33-rev2  the same on a simulated Rev2 (BMI270 + BMM150)
     dipcal live --web                      also a page at http://127.0.0.1:PORT/ (first line printed)
+    dipcal live --web --wait-page          the same, the stream starting once a page has opened
     dipcal live --json                     one JSON object per update (heading_deg, dip_deg, f, b, disturbed, ...)
     dipcal live --seconds 30               end after 30 s (else Ctrl-C)
 """
@@ -29,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "as `dipcal demo` does, then turned slowly by the scripted hand")
     p.add_argument("--web", action="store_true", help="serve the live page (compass, horizon, dip, field "
                    "directions) on 127.0.0.1")
+    p.add_argument("--wait-page", action="store_true", help="with --web: start the board's stream once "
+                   "a page has opened the view, so that the page misses none of it")
     p.add_argument("--json", action="store_true", help="print one JSON object per update instead of the view")
     p.add_argument("--seconds", type=float, metavar="S", help="end after S seconds (default: until Ctrl-C)")
     p.add_argument("--hz", type=int, default=15, help="updates per second, 10..20 (default 15)")
@@ -49,6 +52,8 @@ def check_args(args):
         raise DipcalError("--hz %d: the live stream runs at 10..20 updates a second" % args.hz, EXIT_USAGE)
     if args.seconds is not None and args.seconds <= 0:
         raise DipcalError("--seconds must be positive, got %g" % args.seconds, EXIT_USAGE)
+    if args.wait_page and not args.web:
+        raise DipcalError("--wait-page waits for the page of --web; add --web", EXIT_USAGE)
     if args.web:
         from dipcal.live.web import is_local
         if not is_local(args.bind) and not args.bind_any:
@@ -102,6 +107,7 @@ def _run(args, folder, truth):
         views.append(server)
     try:
         if not (args.sim or folder):
+            _wait_for_page(args, server)
             n = stream(args.port, views, seconds=args.seconds, hz=args.hz)
             return _end(n)
         from dipcal.live import sim
@@ -128,6 +134,7 @@ def _run(args, folder, truth):
                 msg = "simulated board on %s: the scripted hand turns it slowly; %s" % (
                     board.port, "ends after %g s" % args.seconds if args.seconds else "Ctrl-C ends")
                 print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
+                _wait_for_page(args, server)
                 n = stream(board.port, views, seconds=args.seconds, hz=args.hz)
         finally:
             if tmp is not None:
@@ -139,6 +146,16 @@ def _run(args, folder, truth):
     finally:
         if server is not None:
             server.close()
+
+
+def _wait_for_page(args, server):
+    """--wait-page: the board's stream starts once a page listens (a simulated board's
+    clock stands still meanwhile: its tour is not half over when the browser arrives)."""
+    if server is None or not args.wait_page:
+        return
+    if server.pages() < 1:
+        print("waiting for a page at %s" % server.url, file=sys.stderr if args.json else sys.stdout, flush=True)
+        server.wait_for_page()
 
 
 def _end(n):

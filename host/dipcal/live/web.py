@@ -187,6 +187,16 @@ class LiveServer:
         with self._lock:
             return len(self._subs)
 
+    def wait_for_page(self, timeout_s=None):
+        """Block until a page listens to the updates (or ``timeout_s`` passed); True if one does."""
+        import time
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while self.pages() < 1:
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
     def unsubscribe(self, q):
         with self._lock:
             if q in self._subs:
