@@ -12,6 +12,8 @@ Example::
 
 from ulab import numpy as np
 
+from dipcal_model.model import dip_deg
+
 
 def _affine(c, k):
     """(M^T, o) of the 12 coefficients at c[k:] (rows of M|o): rows are samples, so
@@ -54,9 +56,6 @@ class Batch:
         return np.dot(Y, Gt) - g0
 
     def dips_deg(self, F, B):
-        """Per-row dip (degrees, WMM sign) of batch results, with ulab."""
-        d = np.sum(F * B, axis=1)
-        c0 = F[:, 1] * B[:, 2] - F[:, 2] * B[:, 1]
-        c1 = F[:, 2] * B[:, 0] - F[:, 0] * B[:, 2]
-        c2 = F[:, 0] * B[:, 1] - F[:, 1] * B[:, 0]
-        return np.degrees(np.arctan2(-d, np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)))
+        """Per-row dip (degrees, WMM sign) of batch results: the model's dip_deg on the
+        columns, with ulab's sqrt and arctan2."""
+        return dip_deg(F.transpose(), B.transpose(), np.sqrt, np.arctan2)

@@ -95,11 +95,7 @@ def flags_batch(F, B, cal, inclination_deg=None):
     inc = cal["inclination_deg"] if inclination_deg is None else inclination_deg
     nf = np.sqrt(np.sum(F * F, axis=1))
     nb = np.sqrt(np.sum(B * B, axis=1))
-    d = np.sum(F * B, axis=1)
-    c0 = F[:, 1] * B[:, 2] - F[:, 2] * B[:, 1]
-    c1 = F[:, 2] * B[:, 0] - F[:, 0] * B[:, 2]
-    c2 = F[:, 0] * B[:, 1] - F[:, 1] * B[:, 0]
-    dip = np.degrees(np.arctan2(-d, np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)))
+    dip = dip_deg(F.transpose(), B.transpose(), np.sqrt, np.arctan2)   # the model's, on columns
     # (this ulab build has no working np.where: comparisons times 1.0 instead)
     motion = (abs(nf - 1.0) > ta) * 1.0
     mag = np.maximum((abs(nb - 1.0) > tm) * 1.0, (abs(dip - inc) > td) * (1.0 - motion))

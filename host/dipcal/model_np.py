@@ -11,6 +11,8 @@ Example::
 
 import numpy as np
 
+from dipcal_model import model
+
 
 def apply(cal, Ya, Ym):
     Ta = np.asarray(cal["accel"]["T"], float)
@@ -21,21 +23,23 @@ def apply(cal, Ya, Ym):
     return F, M @ R.T
 
 
+# Heading, dip, pitch and roll are dipcal_model.model's own functions, run on the columns
+# (F.T[0] is every row's x) with numpy's sqrt and arctan2: one definition of the formulas.
+
 def dip_deg(F, B):
-    d = np.sum(F * B, axis=1)
-    c = np.linalg.norm(np.cross(F, B), axis=1)
-    return np.degrees(np.arctan2(-d, c))
+    return model.dip_deg(_cols(F), _cols(B), np.sqrt, np.arctan2)
 
 
 def heading_deg(F, B, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
-    east = np.cross(B, F)
-    north = np.cross(F, east) / np.linalg.norm(F, axis=1)[:, None]
-    a = np.asarray(axis, float)
-    h = np.degrees(np.arctan2(east @ a, north @ a)) + declination_deg
-    return np.mod(h, 360.0)
+    """Headings in [0, 360) (0 where undefined: the model's per-sample ValueError)."""
+    east, north = model.east_north(_cols(F), _cols(B), tuple(float(a) for a in axis), np.sqrt)
+    return np.mod(np.degrees(np.arctan2(east, north)) + declination_deg, 360.0)
 
 
 def pitch_roll_deg(F):
-    pitch = np.degrees(np.arctan2(F[:, 0], np.hypot(F[:, 1], F[:, 2])))
-    roll = np.degrees(np.arctan2(F[:, 1], F[:, 2]))
-    return pitch, roll
+    return model.pitch_roll_deg(_cols(F), np.sqrt, np.arctan2)
+
+
+def _cols(X):
+    """The three columns of an N x 3 array (a 3 x N view)."""
+    return np.asarray(X, float).T

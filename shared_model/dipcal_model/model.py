@@ -66,12 +66,17 @@ def affine3(c, k, x, out):
     return out
 
 
-def heading_deg(f, b, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
-    """Tilt-compensated heading of a body ``axis`` (accel frame), degrees clockwise from
-    magnetic north (true north when ``declination_deg`` is given), in [0, 360).
+# The formulas below are the one definition of heading, dip, pitch, roll and tilt: the
+# board runs them, the exported MicroPython module carries their text, the C header is
+# translated from them (dipcal.export.pyc), and the numpy (dipcal.model_np) and ulab
+# (dipcal_device.batch) batch versions call them on columns.  So they are written
+# elementwise: f[i], b[i] may be floats or equal-length arrays, with ``sqrt`` and ``atan2``
+# of the same kind (math's by default, numpy's or ulab's for arrays); no branch on a value
+# except in ``heading_deg``, which is per sample only.
 
-    East = (b x up), north = up x east; both need no normalisation for atan2.
-    """
+def east_north(f, b, axis, sqrt=math.sqrt):
+    """(east, north) components of the body ``axis`` in the horizontal plane, for atan2:
+    east = b x up, north = up x east / |up| (neither needs normalising for atan2)."""
     u0 = f[0]
     u1 = f[1]
     u2 = f[2]
@@ -79,42 +84,48 @@ def heading_deg(f, b, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
     e0 = b[1] * u2 - b[2] * u1
     e1 = b[2] * u0 - b[0] * u2
     e2 = b[0] * u1 - b[1] * u0
-    # north = up x east (scaled by |up|^2, irrelevant for atan2)
+    # north = up x east (scaled by |up|^2: divided by |up| once, like east)
     n0 = u1 * e2 - u2 * e1
     n1 = u2 * e0 - u0 * e2
     n2 = u0 * e1 - u1 * e0
-    un = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    x = (axis[0] * n0 + axis[1] * n1 + axis[2] * n2) / un
-    y = axis[0] * e0 + axis[1] * e1 + axis[2] * e2
-    if x == 0.0 and y == 0.0:
+    un = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    return (axis[0] * e0 + axis[1] * e1 + axis[2] * e2,
+            (axis[0] * n0 + axis[1] * n1 + axis[2] * n2) / un)
+
+
+def heading_deg(f, b, axis=(1.0, 0.0, 0.0), declination_deg=0.0):
+    """Tilt-compensated heading of a body ``axis`` (accel frame), degrees clockwise from
+    magnetic north (true north when ``declination_deg`` is given), in [0, 360)."""
+    east, north = east_north(f, b, axis)
+    if north == 0.0 and east == 0.0:
         raise ValueError("heading undefined: the axis is vertical or the field is parallel to gravity")
-    h = math.atan2(y, x) * _RAD + declination_deg
+    h = math.atan2(east, north) * _RAD + declination_deg
     h = h % 360.0
     if h >= 360.0:
         h -= 360.0
     return h
 
 
-def pitch_roll_deg(f):
+def pitch_roll_deg(f, sqrt=math.sqrt, atan2=math.atan2):
     """Pitch (x axis above the horizon, +nose up) and roll (about x, + right side down)
     of the board from the specific force f (points up at rest), degrees."""
-    pitch = math.atan2(f[0], math.sqrt(f[1] * f[1] + f[2] * f[2])) * _RAD
-    roll = math.atan2(f[1], f[2]) * _RAD
+    pitch = atan2(f[0], sqrt(f[1] * f[1] + f[2] * f[2])) * _RAD
+    roll = atan2(f[1], f[2]) * _RAD
     return pitch, roll
 
 
-def tilt_deg(f):
+def tilt_deg(f, sqrt=math.sqrt, atan2=math.atan2):
     """Angle between the board's z axis and the vertical, degrees (0 = lying flat, face up)."""
-    return math.atan2(math.sqrt(f[0] * f[0] + f[1] * f[1]), f[2]) * _RAD
+    return atan2(sqrt(f[0] * f[0] + f[1] * f[1]), f[2]) * _RAD
 
 
-def dip_deg(f, b):
+def dip_deg(f, b, sqrt=math.sqrt, atan2=math.atan2):
     """Measured inclination, WMM sign (+ when the field points down): f . b = -sin(dip)|f||b|."""
     d = f[0] * b[0] + f[1] * b[1] + f[2] * b[2]
     c0 = f[1] * b[2] - f[2] * b[1]
     c1 = f[2] * b[0] - f[0] * b[2]
     c2 = f[0] * b[1] - f[1] * b[0]
-    return math.atan2(-d, math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)) * _RAD
+    return atan2(-d, sqrt(c0 * c0 + c1 * c1 + c2 * c2)) * _RAD
 
 
 class Model:

@@ -1,6 +1,7 @@
 """The numpy wrapper gives the same numbers as the shared pure-Python model."""
 
 import numpy as np
+import pytest
 
 from dipcal import model_np
 from dipcal_model import calfile, model
@@ -54,3 +55,97 @@ def test_the_solver_uses_the_one_numpy_heading():
     # the body x axis's heading of C: atan2(east, north) of C's first column
     np.testing.assert_allclose(model_np.heading_deg(F, B),
                                np.degrees(np.arctan2(C[:, 0, 0], C[:, 1, 0])) % 360.0, atol=1e-9)
+
+
+# One definition of the formulas, run everywhere: the model's functions per sample under
+# CPython, the MicroPython unix port and the ulab wasm build, and on columns with numpy
+# (model_np) and ulab (the same functions, ulab's sqrt/arctan2; Calibrator.dips_deg).
+RUNTIME_SCRIPT = r"""
+import json
+from dipcal_model import model
+F = %(F)s
+B = %(B)s
+out = {"heading": [], "dip": [], "pitch": [], "roll": [], "tilt": []}
+for f, b in zip(F, B):
+    try:
+        out["heading"].append(model.heading_deg(f, b, (0.0, 1.0, 0.0), -3.5))
+    except ValueError:
+        out["heading"].append(None)
+    out["dip"].append(model.dip_deg(f, b))
+    p, r = model.pitch_roll_deg(f)
+    out["pitch"].append(p)
+    out["roll"].append(r)
+    out["tilt"].append(model.tilt_deg(f))
+try:
+    from ulab import numpy as np
+except ImportError:
+    np = None
+if np is not None:
+    Fc = np.array(F).transpose()
+    Bc = np.array(B).transpose()
+    e, n = model.east_north(Fc, Bc, (0.0, 1.0, 0.0), np.sqrt)
+    out["ulab_east_north"] = [list(e), list(n)]
+    out["ulab_dip"] = list(model.dip_deg(Fc, Bc, np.sqrt, np.arctan2))
+    p, r = model.pitch_roll_deg(Fc, np.sqrt, np.arctan2)
+    out["ulab_pitch_roll"] = [list(p), list(r)]
+    out["ulab_tilt"] = list(model.tilt_deg(Fc, np.sqrt, np.arctan2))
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _in_runtime(runtime, script, tmp_path):
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from conftest import ROOT
+    path = tmp_path / "formulas.py"
+    path.write_text(script)
+    if runtime == "cpython":
+        cmd = [sys.executable, str(path)]
+        env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "shared_model"))
+    elif runtime == "unix-port":
+        cmd = [os.path.join(os.path.dirname(sys.executable), "micropython"), str(path)]
+        env = dict(os.environ, MICROPYPATH=os.path.join(ROOT, "shared_model"))
+    else:
+        node = shutil.which("node")
+        if node is None:
+            pytest.skip("node not found: the ulab build not run")
+        cmd = [node, os.path.join(ROOT, "tools", "ulab_runner.mjs"), "--exec", str(path)]
+        env = None
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    line = [ln for ln in r.stdout.split("\n") if ln.startswith("RESULT ")]
+    assert line, r.stdout + r.stderr
+    return json.loads(line[0][len("RESULT "):])
+
+
+@pytest.mark.parametrize("runtime", ["cpython", "unix-port", "ulab-wasm"])
+def test_the_formulas_give_the_same_numbers_in_every_runtime(runtime, tmp_path):
+    rng = np.random.default_rng(17)
+    F = rng.normal(size=(300, 3))
+    B = rng.normal(size=(300, 3))
+    F[0] = [0.0, 1.0, 0.0]          # the axis (0, 1, 0) vertical: no heading
+    got = _in_runtime(runtime, RUNTIME_SCRIPT % {"F": repr(F.tolist()), "B": repr(B.tolist())}, tmp_path)
+    h = model_np.heading_deg(F, B, axis=(0.0, 1.0, 0.0), declination_deg=-3.5)
+    assert got["heading"][0] is None
+    ok = [k for k in range(1, 300) if got["heading"][k] is not None]
+    assert len(ok) == 299
+    dh = (np.array([got["heading"][k] for k in ok]) - h[ok] + 180.0) % 360.0 - 180.0
+    assert np.abs(dh).max() < 1e-9
+    p, r = model_np.pitch_roll_deg(F)
+    np.testing.assert_allclose(got["dip"], model_np.dip_deg(F, B), atol=1e-9)
+    np.testing.assert_allclose(got["pitch"], p, atol=1e-9)
+    np.testing.assert_allclose(got["roll"], r, atol=1e-9)
+    np.testing.assert_allclose(got["tilt"], model.tilt_deg(F.T, np.sqrt, np.arctan2), atol=1e-9)
+    # the numpy batch is the per-sample model, sample by sample (CPython floats)
+    np.testing.assert_allclose(model_np.dip_deg(F, B), [model.dip_deg(f, b) for f, b in zip(F, B)], atol=1e-12)
+    if runtime != "ulab-wasm":
+        assert "ulab_dip" not in got
+        return
+    e, n = model.east_north(F.T, B.T, (0.0, 1.0, 0.0), np.sqrt)
+    np.testing.assert_allclose(got["ulab_east_north"], [e, n], atol=1e-12)
+    np.testing.assert_allclose(got["ulab_dip"], got["dip"], atol=1e-9)
+    np.testing.assert_allclose(got["ulab_pitch_roll"], [p, r], atol=1e-9)
+    np.testing.assert_allclose(got["ulab_tilt"], got["tilt"], atol=1e-9)

@@ -6,7 +6,8 @@ Arduino sketch needs, and any number of C files of one program may include it (e
 its own copy; no "multiple definition" at link time, no macro needed).
 """
 
-from dipcal.export import Export, dropped, fmt, kept
+from dipcal.export import Export, dropped, fmt, kept, pyc
+from dipcal_model import model
 
 _KEPT = ["accel T and h, mag T and h, R (as A, h_a, B, h_m)", "fitted dip", "units", "sensor settings"]
 _KEYS = ("format", "version", "created", "units", "sensor", "gravity", "field", "disturbance", "gyro")
@@ -30,6 +31,24 @@ def _vec(name, v):
 def _define_str(name, value):
     text = str(value).replace("\\", "").replace('"', "")
     return '#define %s "%s"\n' % (name, text)
+
+
+def formulas():
+    """The heading, dip and pitch/roll functions: dipcal_model.model's own, translated to C."""
+    names = {"_RAD": "DIPCAL_RAD_TO_DEG"}
+    parts = [
+        pyc.c_function(model.heading_deg, "dipcal_heading_deg", arrays=("f", "b"), names=names,
+                       bind={"axis": (1.0, 0.0, 0.0), "declination_deg": "DIPCAL_DECLINATION_DEG"},
+                       comment="Tilt-compensated heading of +x, degrees clockwise from magnetic north "
+                       "(+ DIPCAL_DECLINATION_DEG), in [0, 360): east = b x up, north = up x east (no "
+                       "normalisation needed for atan2).  NAN when +x is vertical or the field is "
+                       "parallel to gravity."),
+        pyc.c_function(model.dip_deg, "dipcal_dip_deg", arrays=("f", "b"), names=names),
+        pyc.c_function(model.pitch_roll_deg, "dipcal_pitch_roll_deg", arrays=("f",), names=names,
+                       outs=("pitch_deg", "roll_deg")),
+    ]
+    helper = pyc.MOD_HELPER + "\n" if any(uses_mod for _, uses_mod in parts) else ""
+    return helper + "\n".join(text for text, _ in parts)
 
 
 def render(form, cal):
@@ -123,44 +142,7 @@ static inline void dipcal_apply_gyro(const float y_g[3], float w[3])
 }
 #endif
 
-/* Tilt-compensated heading of +x: east = b x up, north = up x east (no normalisation
- * needed for atan2).  NAN when +x is vertical or the field is parallel to gravity. */
-static inline float dipcal_heading_deg(const float f[3], const float b[3])
-{
-    float e0 = b[1] * f[2] - b[2] * f[1];
-    float e1 = b[2] * f[0] - b[0] * f[2];
-    float e2 = b[0] * f[1] - b[1] * f[0];
-    float n0 = f[1] * e2 - f[2] * e1;
-    float un = sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
-    float h;
-    if (un == 0.0f || (n0 == 0.0f && e0 == 0.0f))
-        return NAN;
-    h = atan2f(e0, n0 / un) * DIPCAL_RAD_TO_DEG + DIPCAL_DECLINATION_DEG;
-    h = fmodf(h, 360.0f);
-    if (h < 0.0f)
-        h += 360.0f;
-    if (h >= 360.0f)
-        h -= 360.0f;
-    return h;
-}
-
-/* Measured inclination, WMM sign (+ when the field points down): f.b = -sin(dip)|f||b|. */
-static inline float dipcal_dip_deg(const float f[3], const float b[3])
-{
-    float d = f[0] * b[0] + f[1] * b[1] + f[2] * b[2];
-    float c0 = f[1] * b[2] - f[2] * b[1];
-    float c1 = f[2] * b[0] - f[0] * b[2];
-    float c2 = f[0] * b[1] - f[1] * b[0];
-    return atan2f(-d, sqrtf(c0 * c0 + c1 * c1 + c2 * c2)) * DIPCAL_RAD_TO_DEG;
-}
-
-/* Pitch: +x above the horizon (+ nose up); roll: about x (+ right side down). */
-static inline void dipcal_pitch_roll_deg(const float f[3], float *pitch_deg, float *roll_deg)
-{
-    *pitch_deg = atan2f(f[0], sqrtf(f[1] * f[1] + f[2] * f[2])) * DIPCAL_RAD_TO_DEG;
-    *roll_deg = atan2f(f[1], f[2]) * DIPCAL_RAD_TO_DEG;
-}
-
+%(formulas)s
 #endif /* DIPCAL_CALIBRATION_H */
-""")
+""".replace("%(formulas)s", formulas()))
     return Export("c", "".join(out), kept(_KEPT, form), dropped(cal, _KEYS, _SENSOR))

@@ -1,8 +1,8 @@
 """``--to micropython``: one self-contained module for boards too small for dipcal_device.
 
 No JSON, no dipcal packages: the 24 coefficients as a tuple of floats and the same
-arithmetic as ``dipcal_model.model`` (its ``affine3``, ``heading_deg``, ``dip_deg`` and
-``pitch_roll_deg`` are written into the module, so the numbers are the board package's); with a gyro
+arithmetic as ``dipcal_model.model`` (its ``affine3``, ``east_north``, ``heading_deg``, ``dip_deg``
+and ``pitch_roll_deg`` are written into the module, so the numbers are the board package's); with a gyro
 entry also its 12 (``_G``) and ``apply_gyro``, the C header's ``dipcal_apply_gyro``.
 """
 
@@ -120,7 +120,8 @@ def render(form, cal, module="dipcal_cal"):
     if form.G is not None:
         out.append(_tuple("_G", "rows of G | G h_g (w = G y_g - G h_g, G = T_g^-1)", form.gyro_coefficients))
     out.append(_BODY.replace("%(affine3)s", _source(model.affine3)).replace("%(model)s", "\n\n\n".join(
-        [_source(model.heading_deg, "_heading_deg"), _source(model.dip_deg), _source(model.pitch_roll_deg)])))
+        [_source(model.east_north), _source(model.heading_deg, "_heading_deg"), _source(model.dip_deg),
+         _source(model.pitch_roll_deg)])))
     if form.G is not None:
         out.append(_GYRO)
     return Export("micropython", "".join(out), kept(_KEPT, form), dropped(cal, _KEYS, _SENSOR))
