@@ -138,8 +138,12 @@ if (execFile !== null) {
     err(`ulab_runner: Python raised: ${e && e.message ? e.message : e}`);
     process.exitCode = 1;
   }
-  process.exit();
+  // no process.exit(): it would drop what a pipe has not yet taken of stdout (> 64 KB)
+} else {
+  runTests();
 }
+
+function runTests() {
 const args = ["--root", VROOT, "--cwd", "/work", ...runnerArgs, ...vtargets];
 const code = `
 import sys
@@ -157,3 +161,4 @@ try {
   rc = 1;
 }
 process.exitCode = rc === 0 ? 0 : 1;
+}

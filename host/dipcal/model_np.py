@@ -40,6 +40,19 @@ def pitch_roll_deg(F):
     return model.pitch_roll_deg(_cols(F), np.sqrt, np.arctan2)
 
 
+def dip_deg_of_d(d):
+    """The dip (deg, WMM sign) of a field whose direction makes the cosine ``d`` with the
+    upward f: the solver's parameter d = f.b / |f||b| = -sin(dip).  The model's dip_deg of
+    such a pair (d clipped to [-1, 1]); d a number or an array."""
+    d = np.clip(d, -1.0, 1.0)
+    return model.dip_deg((0.0, 0.0, 1.0), (np.sqrt(1.0 - d * d), 0.0, d), np.sqrt, np.arctan2)
+
+
+def d_of_dip_deg(dip_deg):
+    """The inverse of dip_deg_of_d: -sin(dip)."""
+    return -np.sin(np.radians(dip_deg))
+
+
 def _cols(X):
     """The three columns of an N x 3 array (a 3 x N view)."""
     return np.asarray(X, float).T

@@ -1,5 +1,7 @@
 """The numpy wrapper gives the same numbers as the shared pure-Python model."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,16 @@ def test_the_formulas_give_the_same_numbers_in_every_runtime(runtime, tmp_path):
     np.testing.assert_allclose(got["ulab_dip"], got["dip"], atol=1e-9)
     np.testing.assert_allclose(got["ulab_pitch_roll"], [p, r], atol=1e-9)
     np.testing.assert_allclose(got["ulab_tilt"], got["tilt"], atol=1e-9)
+
+
+def test_the_solvers_d_and_the_dip_are_the_models():
+    """The solver's parameter d = f.b/|f||b| = -sin(dip) and back (core, quality): the
+    model's dip of a field at that dip, arrays and numbers, clipped outside [-1, 1]."""
+    dips = np.linspace(-89.5, 89.5, 37)
+    d = model_np.d_of_dip_deg(dips)
+    np.testing.assert_allclose(d, -np.sin(np.radians(dips)), atol=1e-15)
+    np.testing.assert_allclose(model_np.dip_deg_of_d(d), dips, atol=1e-9)
+    for dip in (-60.0, 0.0, 35.5):
+        b = [math.cos(math.radians(dip)) * 0.4, 0.0, -math.sin(math.radians(dip)) * 0.4]   # |b| = 0.4
+        assert abs(float(model_np.dip_deg_of_d(float(model_np.d_of_dip_deg(dip)))) - model.dip_deg([0.0, 0.0, 2.0], b)) < 1e-9
+    assert model_np.dip_deg_of_d(1.5) == -90.0 and model_np.dip_deg_of_d(-1.5) == 90.0

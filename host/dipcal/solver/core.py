@@ -66,7 +66,7 @@ from typing import TYPE_CHECKING, Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from dipcal import readings
+from dipcal import model_np, readings
 from dipcal.readings import FIELD_RANGE
 from dipcal.solver import exact, gauge, init, paper, quality, segments, stream
 from dipcal.solver.errors import FitError
@@ -632,7 +632,7 @@ def decide_sign(cands, expected_dip=None, dip_source=None, sensor=None):
     """Pick the candidate (field sign) and say who decided.  Returns (cand, note)."""
     by_dip = None
     if expected_dip is not None and abs(expected_dip) >= 5.0:
-        want = -math.sin(math.radians(expected_dip))     # f.Rm
+        want = float(model_np.d_of_dip_deg(expected_dip))     # f.Rm
         by_dip = max(cands, key=lambda c: c["d"] * np.sign(want))
     by_map = None
     P_s = None
@@ -657,7 +657,7 @@ def decide_sign(cands, expected_dip=None, dip_source=None, sensor=None):
 
 
 def _dip_of(dd):
-    return -math.degrees(math.asin(max(-1.0, min(1.0, dd))))
+    return float(model_np.dip_deg_of_d(dd))
 
 
 def _conflict(sensor, d_map, dip_source, expected_dip):
@@ -695,7 +695,7 @@ def axes(U, W, opts, rec):
         name = str(opts.sensor).upper()
         cand, P_det = init.with_known_map(det, P_s)
         if opts.dip_deg is not None and abs(opts.dip_deg) >= 5.0:
-            want = -math.sin(math.radians(opts.dip_deg))
+            want = float(model_np.d_of_dip_deg(opts.dip_deg))
             if cand["d"] * want < 0:
                 # the known map is right: a start whose dip disagrees with the expected one is
                 # suspect, not the map; the fit starts from R = I and the expected dip, and only
@@ -734,7 +734,7 @@ def _state0(u, start, amap, idx, paper_init=False):
     Hm = amap.P @ start.Hm0
     vm = amap.P @ start.vm0
     if paper_init:
-        Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), -math.sin(math.radians(amap.dip_init))
+        Ha, va, R, dd = np.eye(3), np.zeros(3), np.eye(3), float(model_np.d_of_dip_deg(amap.dip_init))
     else:
         Ha, va, R, dd = start.Ha0, start.va0, amap.R0, amap.d
     F = _directions(u.ya, idx, Ha, va)
@@ -1104,7 +1104,7 @@ def stream_fit(u, opts, rec):
     stream never showed.  Returns (AxisMap, FineFit)."""
     t, half = stream.time_axis(opts.t_s, u.N0)
     keep = u.keep
-    want = None if opts.dip_deg is None else -math.sin(math.radians(opts.dip_deg))
+    want = None if opts.dip_deg is None else float(model_np.d_of_dip_deg(opts.dip_deg))
     prior = exact.stream_prior(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD, want,
                                math.cos(math.radians(opts.dip_deg or 0.0)) * math.radians(stream.PRIOR_DIP_SD_DEG),
                                math.radians(stream.PRIOR_R_SD_DEG))
@@ -1390,7 +1390,7 @@ def calibration(u, amap, fine, opts, rec):
     cal = _cal_from_state(st, u.sa, u.sm, opts.units, opts.sensor_meta)
     scale_check(cal, u.sa, u.sm)
     if opts.sensor and opts.dip_deg is not None and abs(opts.dip_deg) >= 5.0 \
-            and st.d * -math.sin(math.radians(opts.dip_deg)) < 0:
+            and st.d * model_np.d_of_dip_deg(opts.dip_deg) < 0:
         raise FitError(_conflict(opts.sensor, st.d, opts.dip_source, opts.dip_deg))
     field_units_check(cal["field"], opts.units[1])
     _record_rejections(u, fine, opts, rec)

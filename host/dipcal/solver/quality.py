@@ -38,9 +38,7 @@ def row_scores(st, ya, ym):
     nu = init.row_norms(u)
     nw = init.row_norms(w)
     dots = np.einsum("ij,ij->i", u, init.affine(w, st.R, np.zeros(3))) / (nu * nw)
-    dip_row = -np.arcsin(np.clip(dots, -1, 1))
-    dip = -math.asin(max(-1.0, min(1.0, st.d)))
-    return nu - 1.0, nw - 1.0, dip_row - dip
+    return nu - 1.0, nw - 1.0, np.radians(model_np.dip_deg_of_d(dots) - model_np.dip_deg_of_d(st.d))
 
 
 def _globals_step(st, dg):
@@ -56,7 +54,7 @@ def _file_quantities(st, sa, sm, R_ref):
     Tm = sm * np.linalg.inv(st.Hm)
     hm = Tm @ st.vm
     rot = gauge.logm_so3(gauge.project_so3(st.R) @ R_ref.T) * _RAD
-    dip = -math.degrees(math.asin(max(-1.0, min(1.0, st.d))))
+    dip = float(model_np.dip_deg_of_d(st.d))
     return np.concatenate([Ta.ravel(), ha, Tm.ravel(), hm, rot, [dip]])
 
 
@@ -76,7 +74,7 @@ def heading_sd(st, cov, k=100, held=None):
     field directions (accelerometer axes) of the orientations a log held."""
     if held is None:
         C = test_orientations(k)
-        dip = -math.asin(max(-1.0, min(1.0, st.d)))
+        dip = math.radians(model_np.dip_deg_of_d(st.d))
         up = np.array([0.0, 0.0, 1.0])
         bw = np.array([0.0, math.cos(dip), -math.sin(dip)])
         F = np.einsum("kji,j->ki", C, up)
