@@ -51,12 +51,14 @@ import numpy as np
 from dipcal import readings
 from dipcal.rotations import euler_zyx, random_rotations, tilted_rotations  # noqa: F401 (re-exported)
 from dipcal.solver import gauge
+from dipcal_device import lsm9ds1reg
 from dipcal_model import axes, logfile
 
 G0 = readings.G0
-# LSM9DS1 sensitivities (datasheet table 3): accel mg/LSB, mag mgauss/LSB by full scale.
-LSB_G = {2: 0.061e-3, 4: 0.122e-3, 8: 0.244e-3, 16: 0.732e-3}
-LSB_GAUSS = {4: 0.14e-3, 8: 0.29e-3, 12: 0.43e-3, 16: 0.58e-3}
+# LSM9DS1 sensitivities by full scale, g and gauss per LSB: the board reader's datasheet tables
+# (dipcal_device.lsm9ds1reg, in mg and mgauss per LSB).
+LSB_G = {g: mg * 1e-3 for g, mg in lsm9ds1reg.ACCEL_FS}
+LSB_GAUSS = {gauss: mgauss * 1e-3 for gauss, mgauss in lsm9ds1reg.MAG_FS}
 # Per-sample RMS noise.  The LSM9DS1 datasheet gives none for the accelerometer; these are
 # typical measured values at 119-238 Hz; magnetometer after LIS3MDL-class dies (~3 mgauss).
 NOISE_G = {2: 1.8e-3, 4: 2.0e-3, 8: 2.4e-3, 16: 3.5e-3}
