@@ -46,20 +46,22 @@ int main(void)
 """
 
 
-def _build(tmp_path, functions):
-    src = tmp_path / "t.c"
-    src.write_text(PROGRAM % functions)
-    exe = tmp_path / "t"
+def _cc_run(tmp_path, name, source, stdin=""):
+    """Compile ``source`` with cc (C99, -Werror), run it on ``stdin``; its stdout."""
+    src = tmp_path / (name + ".c")
+    src.write_text(source)
+    exe = tmp_path / name
     r = subprocess.run(CC + ["-o", str(exe), str(src), "-lm"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr + src.read_text()
-    return exe
-
-
-def _run(exe, F, B):
-    inp = "\n".join(" ".join("%.9g" % v for v in row) for row in np.hstack([F, B])) + "\n"
-    r = subprocess.run([str(exe)], input=inp, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr + source
+    r = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    return np.array([[float(v) for v in ln.split()] for ln in r.stdout.split("\n") if ln.strip()])
+    return r.stdout
+
+
+def _run(tmp_path, functions, F, B):
+    inp = "\n".join(" ".join("%.9g" % v for v in row) for row in np.hstack([F, B])) + "\n"
+    out = _cc_run(tmp_path, "t", PROGRAM % functions, inp)
+    return np.array([[float(v) for v in ln.split()] for ln in out.split("\n") if ln.strip()])
 
 
 def _adiff(a, b):
@@ -78,9 +80,8 @@ def test_translated_functions_compile_and_agree_with_the_model(tmp_path, axis, d
                             outs=("pitch_deg", "roll_deg")),
              pyc.c_function(model.tilt_deg, "other_tilt", arrays=("f",), names=NAMES)]
     assert [m for _, m in parts] == [True, False, False, False]
-    exe = _build(tmp_path, pyc.MOD_HELPER + "\n".join(t for t, _ in parts))
     F, B = _vectors(2000, seed=int(10 * decl) % 97)
-    got = _run(exe, F, B)
+    got = _run(tmp_path, pyc.MOD_HELPER + "\n".join(t for t, _ in parts), F, B)
     assert got.shape == (2000, 5)
     e, n = model.east_north(F.T, B.T, axis, np.sqrt)
     ok = np.hypot(e, n) > 0.05 * np.linalg.norm(F, axis=1) * np.linalg.norm(B, axis=1)
@@ -102,18 +103,13 @@ def test_the_header_carries_the_translation_and_nan_where_the_model_raises(tmp_p
     for fn in (model.heading_deg, model.dip_deg, model.pitch_roll_deg):
         assert "(dipcal_model.model.%s, translated by dipcal.export.pyc)" % fn.__name__ in text
     assert text.count("atan2f(") == 4 and "dipcal_mod(h, 360.0f)" in text
-    src = tmp_path / "nan.c"
-    src.write_text("#include <math.h>\n#include <stdio.h>\n#define DIPCAL_RAD_TO_DEG 57.29577951308232f\n"
+    out = _cc_run(tmp_path, "nan", "#include <math.h>\n#include <stdio.h>\n#define DIPCAL_RAD_TO_DEG 57.29577951308232f\n"
                    "#define DIPCAL_DECLINATION_DEG 0.0f\n" + text +
                    "\nint main(void)\n{\n    const float up_x[3] = {1.0f, 0.0f, 0.0f}, b[3] = {0.3f, 0.2f, -0.5f};\n"
                    "    const float zero[3] = {0.0f, 0.0f, 0.0f}, flat[3] = {0.0f, 0.0f, 1.0f};\n"
                    "    printf(\"%d %d %.6f\\n\", isnan(dipcal_heading_deg(up_x, b)) != 0,\n"
                    "           isnan(dipcal_heading_deg(zero, b)) != 0, dipcal_heading_deg(flat, b));\n"
-                   "    return 0;\n}\n")
-    exe = tmp_path / "nan"
-    r = subprocess.run(CC + ["-o", str(exe), str(src), "-lm"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout.split()
+                   "    return 0;\n}\n").split()
     with pytest.raises(ValueError):
         model.heading_deg([1.0, 0.0, 0.0], [0.3, 0.2, -0.5])
     assert out[:2] == ["1", "1"]
@@ -124,16 +120,10 @@ def test_python_remainder_in_c(tmp_path):
     """dipcal_mod is Python's %: the divisor's sign, where fmodf keeps the dividend's."""
     _need_cc()
     xs = [-720.5, -360.0, -1.0e-6, -0.0, 0.0, 1.0e-6, 359.75, 360.0, 725.125, -12.5]
-    src = tmp_path / "mod.c"
-    src.write_text("#include <math.h>\n#include <stdio.h>\n" + pyc.MOD_HELPER +
+    out = _cc_run(tmp_path, "mod", "#include <math.h>\n#include <stdio.h>\n" + pyc.MOD_HELPER +
                    "int main(void)\n{\n    float x;\n    while (scanf(\"%f\", &x) == 1)\n"
                    "        printf(\"%.9g %.9g\\n\", dipcal_mod(x, 360.0f), dipcal_mod(x, -7.0f));\n"
-                   "    return 0;\n}\n")
-    exe = tmp_path / "mod"
-    r = subprocess.run(CC + ["-o", str(exe), str(src), "-lm"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    out = subprocess.run([str(exe)], input=" ".join(repr(x) for x in xs), capture_output=True, text=True,
-                         timeout=60).stdout.split("\n")
+                   "    return 0;\n}\n", " ".join(repr(x) for x in xs)).split("\n")
     assert len([ln for ln in out if ln]) == len(xs)
     for x, ln in zip(xs, out):
         a, b = (float(v) for v in ln.split())
