@@ -85,9 +85,8 @@ def _paren(x, prec):
 class _Function:
     """One Python function being turned into C statements (a callee inlined into it)."""
 
-    def __init__(self, fn, tr):
+    def __init__(self, fn):
         self.fn = fn
-        self.tr = tr
         try:
             self.file = inspect.getsourcefile(fn) or "?"
             lines, self.first = inspect.getsourcelines(fn)
@@ -122,10 +121,8 @@ class _Function:
 
 
 class _Translator:
-    def __init__(self, fn, arrays, bind, names, outs):
-        self.top = fn
+    def __init__(self, arrays, names, outs):
         self.arrays = tuple(arrays)
-        self.bind = dict(bind or {})
         self.names = dict(names or {})
         self.outs = tuple(outs or ())
         self.declared = set()
@@ -344,7 +341,7 @@ class _Translator:
 
     def inline(self, st, tgt, env, F, out, depth):
         call = st.value
-        callee = _Function(F.fn.__globals__[call.func.id], self)
+        callee = _Function(F.fn.__globals__[call.func.id])
         if call.keywords:
             F.refuse(st, "keyword arguments to %s" % call.func.id)
         names, _ = callee.params()
@@ -447,8 +444,8 @@ def c_function(fn, name, arrays=(), bind=None, names=None, outs=None, comment=No
     with defaults take them; ``names``: module globals -> C names; ``outs``: for a function
     returning a tuple, the names of its C out-pointers (the C function is then void).
     Returns (text, uses_mod): whether it calls ``dipcal_mod`` (``MOD_HELPER``)."""
-    F = _Function(fn, None)
-    tr = _Translator(fn, arrays, bind, names, outs)
+    F = _Function(fn)
+    tr = _Translator(arrays, names, outs)
     given = {a: ("array", a) for a in arrays}
     for k, v in (bind or {}).items():
         given[k] = tr.binding(v, F, k)
@@ -456,7 +453,6 @@ def c_function(fn, name, arrays=(), bind=None, names=None, outs=None, comment=No
     stmts = []
     tr.block(F.body(), env, F, stmts, True)
     ret_float = not tr.outs
-    live = set()
     while True:
         live = _used(stmts, set())
         slim = _drop_dead(stmts, live)
