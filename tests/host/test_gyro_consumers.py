@@ -342,7 +342,6 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
         pytest.skip("Debian's chromium is not installed (%s): apt-get install -y chromium "
                     "(tools/dev.py test does it when root)" % CHROMIUM)
     import threading
-    import time
     from playwright.sync_api import sync_playwright
     from dipcal.live import sim, stream
     from dipcal.live.web import LiveServer
@@ -366,10 +365,7 @@ def test_live_page_shows_the_gyro_heading_in_a_real_browser(gyro_board, tmp_path
                 page.goto(server.url)
                 # the stream starts once the page listens: on the simulated clock the board's
                 # 35 s can pass while a loaded machine is still starting chromium (CI, 2026-12-21)
-                deadline = time.monotonic() + 60
-                while server.pages() < 1 and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                assert server.pages() >= 1, "the page never opened its event stream"
+                assert server.wait_for_page(timeout_s=60), "the page never opened its event stream"
                 t.start()
                 page.wait_for_function("window.dipcalLive && window.dipcalLive.count() >= 20", timeout=60000)
                 t.join(timeout=120)

@@ -192,9 +192,7 @@ def test_page_server_closes_with_a_page_that_stopped_reading():
     s.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
     try:
         deadline = time.monotonic() + 30
-        while not srv._subs and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert srv._subs, "the page never subscribed"
+        assert srv.wait_for_page(timeout_s=30), "the page never subscribed"
         q = srv._subs[0]
         big = {"pad": "x" * 65536}
         while not q.full() and time.monotonic() < deadline:   # the socket buffers fill, then the queue
