@@ -12,6 +12,10 @@ and the installed file keeps loading when a commit is refused.
 import gc
 import json
 
+# MicroPython: each case starts on a collected heap (a 64 KB board's).  CPython needs none, and
+# a full collection in a pytest process (numpy, every test module) costs ~20 ms a case.
+_COLLECT = hasattr(gc, "mem_free")
+
 class Out:
     """The mutated file, built in one buffer allocated before the run (a 64 KB heap
     fragments: a new 1 KB bytes object per case would soon not fit), plus padding that
@@ -182,7 +186,8 @@ def main(seed=1, count=200, folder="fuzzcal", verbose=False):
     refused = 0
     memory = 0
     for case in range(count):
-        gc.collect()
+        if _COLLECT:
+            gc.collect()
         if verbose:
             print("case %d: %s bytes free, %d failures" % (case, gc.mem_free() if hasattr(gc, "mem_free") else "?", len(fails)))
         mutate(good, r, out)
