@@ -7,7 +7,7 @@ nothing of the logger.
 Example::
 
     from dipcal_device import logappend
-    last = logappend.load_existing("dipcal_log.csv", columns, meta, sess.poses)
+    last, log_meta = logappend.load_existing("dipcal_log.csv", columns, meta, sess.poses)
 """
 
 from dipcal_model import logfile
@@ -31,7 +31,8 @@ def load_existing(path, columns, meta, poses):
     """Take over the log at ``path`` to continue it: it must have this session's
     ``columns`` and agree with its header ``meta`` on MATCH_KEYS.  Its poses go into the
     pose table ``poses`` (targets taken marked done) and a line cut by a power cut is
-    closed off.  Returns the log's last pose number; ValueError saying why it cannot be
+    closed off.  Returns the log's last pose number and its header metadata (dict: its
+    ``moves`` and ``session`` pair it with its moves file); ValueError saying why it cannot be
     continued (the log and ``poses`` are then untouched)."""
     try:
         with open(path) as fh:
@@ -64,4 +65,4 @@ def load_existing(path, columns, meta, poses):
             # close off a line cut by a power cut so it can never parse as a pose
             fh.write(",#cut\n")
         fh.write("# appended session, %d poses before\n" % poses.n)
-    return pose_id
+    return pose_id, log.meta

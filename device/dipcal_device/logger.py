@@ -52,6 +52,10 @@ class Session:
     match_deg    a guided pose counts for a target within this angle (default 30)
     tolerance    multiplies the stillness thresholds (default 1; 3 in free, hand-held, mode)
     raw          also log every sample of each pose window (to NAME_raw.csv / RAW lines)
+    moves        log the raw gyro samples between poses (to NAME_moves.csv / MOVE lines;
+                 default True when the sensor has a gyro): every sample of the chip's FIFO
+                 when the sensor has one (gyro_n), else one per step
+    moves_max_bytes  the moves file's byte budget on flash (default 32768)
     max_poses, max_bytes, reserve_bytes   bounds; start is refused if flash lacks the room
     led          status LED (Pin, DigitalInOut or pin number); console: StdinCommands()
     clock, printer, statvfs   injectable for tests (fake time, captured output, fake flash)
@@ -308,6 +312,13 @@ class Session:
         """Take one sample and act on it (the body of run(); tests may drive it directly)."""
         t0 = shims.perf_us()
         self.sensor.read(self._sample)
+        w = self.writer
+        if w.move:   # the move since the last pose, up to and including the next pose's step
+            t_ms = self.clock.ticks_diff(now, self._t0)
+            if self.gyro_fifo:
+                w.write_moves(t_ms, self.sensor.gyro_buf, 0, self.sensor.gyro_n)
+            else:
+                w.write_moves(t_ms, self._sample, 6, 1)
         code = self.det.push(self._sample)
         if self.det.bias_relearned != self._bias_relearned:
             self._bias_relearned = self.det.bias_relearned

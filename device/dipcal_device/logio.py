@@ -1,5 +1,5 @@
-"""The logger's output: ``LogWriter`` owns the log and raw-log files, the bytes in the
-log, the row formats, the pose numbers and the ``LOG``/``RAW`` stream.  Opening a log
+"""The logger's output: ``LogWriter`` owns the log, raw-log and moves files, the bytes in
+each, the row formats, the pose and move numbers and the ``LOG``/``RAW``/``MOVE`` stream.  Opening a log
 (dipcal_device.logopen: room on flash, rotation, appending, read-only drives) is
 imported only while a session starts.
 
@@ -9,7 +9,12 @@ Example (what Session does)::
     w = logio.LogWriter("file", "dipcal_log.csv", None, columns, 9, 65536, print)
     w.open(sess)                                  # header written (or continued)
     pid = w.write_pose(t_ms, "3", n, mean, sd)    # 0: the row would pass max_bytes
+    w.write_moves(t_ms, gyro, 6, 1)               # move pid: gyro[6:9], one sample
     w.close()
+
+The moves file (``NAME_moves.csv``, docs/formats.md) is flushed at the end of each move
+(when the next pose row is written) and every MOVES_FLUSH_ROWS rows, never per sample
+(flash wear): a power cut loses at most the rows since the last flush.
 """
 
 import sys
@@ -20,6 +25,9 @@ except ImportError:  # pragma: no cover
     import uos as os
 
 from dipcal_model.buf import zeros
+
+MOVES_FLUSH_ROWS = 128   # about 4.5 KB: one littlefs block of the nRF52840's flash
+_TRUNC_BYTES = 32        # room kept for the line "# move k truncated"
 
 
 def flush(f):
@@ -34,7 +42,8 @@ class LogWriter:
     may turn it into 'serial'); ``raw_path`` None logs no raw samples; ``columns`` are the
     log's (``k`` channels: 6 or 9); ``printer`` takes the streamed LOG/RAW lines."""
 
-    def __init__(self, out, path, raw_path, columns, k, max_bytes, printer):
+    def __init__(self, out, path, raw_path, columns, k, max_bytes, printer, moves=False,
+                 moves_max_bytes=0):
         self.out = out
         self.path = path
         self.raw_path = raw_path
@@ -45,11 +54,22 @@ class LogWriter:
         self.pose_id = 0        # the last pose number in the log
         self._file = None
         self._raw_file = None
+        self._moves_file = None
         self._bytes = 0         # bytes on flash: the log's (appended included) and raw rows
         self._row_fmt = None    # logfile.format_row's line as a % template (logopen.prepare)
         self._raw_fmt = None
         self._raw_head = None   # the raw log's header until it is written
         self._raw_row = zeros(k) if raw_path else None
+        self.moves = moves      # asked for; moves_name says whether they are logged
+        self.moves_max_bytes = moves_max_bytes
+        self.moves_name = None  # the moves file's name (the log's header key) when logged
+        self.session = None     # the id pairing the log and its moves file
+        self.move = 0           # the move being logged (the last pose's number); 0: none
+        self._moves_file = None
+        self._moves_bytes = 0
+        self._moves_budget = 0
+        self._move_fmt = None
+        self._move_rows = 0     # rows since the moves file's last flush
 
     def open(self, s):
         """Open the log of session ``s`` and write its header unless continuing one (logopen
@@ -59,12 +79,24 @@ class LogWriter:
         had = dipcal_device.loaded(names)
         from dipcal_device import logopen
         try:
-            self.out, self._file, self._bytes, self._raw_file, self.pose_id = logopen.open_log(s, self)
+            self.out, self._file, self._bytes, self._raw_file, self.pose_id, mv = logopen.open_log(s, self)
+            if mv is not None:
+                self.moves_name, self._moves_file, self._moves_bytes, self._moves_budget, self.session = mv
             head, self._row_fmt, self._raw_fmt, self._raw_head = logopen.prepare(s, self)
+            moves_head = None
+            if self.moves_name:
+                moves_head, self._move_fmt = logopen.prepare_moves(s, self)
         finally:
             dipcal_device.unload(names, had)
         if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
             self.write(head)
+        f = self._moves_file
+        if moves_head and ((f is not None and self._moves_bytes == 0) or (f is None and self.out != "file")):
+            if f is not None:
+                f.write(moves_head)
+                flush(f)
+                self._moves_bytes = len(moves_head)
+            self._stream("MOVE ", moves_head)
 
     def write(self, text, raw=False, flush_now=True):
         """Write log text to the file (flushed unless told) and/or stream it."""
@@ -74,8 +106,10 @@ class LogWriter:
             if flush_now:
                 flush(f)
             self._bytes += len(text)
+        self._stream("RAW " if raw else "LOG ", text)
+
+    def _stream(self, tag, text):
         if self.out in ("serial", "both"):
-            tag = "RAW " if raw else "LOG "
             start = 0
             while start < len(text):
                 end = text.find("\n", start)
@@ -98,7 +132,52 @@ class LogWriter:
             return 0
         self.write(row)
         self.pose_id = pid
+        if self.moves_name:   # the move before this pose ends, the next one starts
+            f = self._moves_file
+            if f is not None and self._move_rows:
+                flush(f)
+                self._move_rows = 0
+            if f is not None or self.out in ("serial", "both"):
+                self.move = pid
         return pid
+
+    def write_moves(self, t_ms, buf, i0, n):
+        """Log ``n`` gyro samples of the current move at board time ``t_ms``: x, y, z of
+        sample j at buf[i0 + 3j ...] (the sensor's FIFO buffer, or the sample's out[6:9]).
+        A row that would pass the moves budget ends the file with '# move k truncated'."""
+        k = self.move
+        fmt = self._move_fmt
+        f = self._moves_file
+        stream = self.out in ("serial", "both")
+        for i in range(i0, i0 + 3 * n, 3):
+            row = fmt % (t_ms, k, buf[i], buf[i + 1], buf[i + 2])
+            if f is not None:
+                if self._moves_bytes + len(row) + _TRUNC_BYTES > self._moves_budget:
+                    self._moves_full(k)
+                    f = None
+                else:
+                    f.write(row)
+                    self._moves_bytes += len(row)
+                    self._move_rows += 1
+            if stream:
+                self.printer("MOVE " + row[:-1])
+        if f is not None and self._move_rows >= MOVES_FLUSH_ROWS:
+            flush(f)
+            self._move_rows = 0
+
+    def _moves_full(self, k):
+        """The moves file reached its budget: close it off, say so once; the stream (if
+        any) goes on, the poses always do."""
+        f = self._moves_file
+        f.write("# move %d truncated\n" % k)
+        f.close()
+        self._moves_file = None
+        stream = self.out in ("serial", "both")
+        if not stream:
+            self.move = 0
+        self.printer("INFO moves file reached its %d bytes at move %d: it ends there, %s; the "
+                     "poses go on" % (self._moves_budget, k,
+                                      "the MOVE stream goes on" if stream else "no more moves are logged"))
 
     def write_raw(self, pid, t_end, n, det, sample_ms):
         """The pose window's samples (``det``'s ring), one row each, flushed once per pose
@@ -122,7 +201,8 @@ class LogWriter:
             flush(f)
 
     def close(self):
-        for f in (self._file, self._raw_file):
+        self.move = 0
+        for f in (self._file, self._raw_file, self._moves_file):
             if f is not None:
                 try:
                     f.close()
@@ -130,3 +210,4 @@ class LogWriter:
                     pass
         self._file = None
         self._raw_file = None
+        self._moves_file = None

@@ -7,11 +7,17 @@ only while a session starts: it decides, the writer keeps what it returns.
 Example (what LogWriter.open does)::
 
     from dipcal_device import logopen
-    out, f, nbytes, raw_f, pose_id = logopen.open_log(sess, writer)
+    out, f, nbytes, raw_f, pose_id, moves = logopen.open_log(sess, writer)
     head, row_fmt, raw_fmt, raw_head = logopen.prepare(sess, writer)
+    moves_head, move_fmt = logopen.prepare_moves(sess, writer)   # when moves are logged
 """
 
 import sys
+
+try:
+    import os
+except ImportError:  # pragma: no cover
+    import uos as os
 
 from dipcal_model import logfile
 from dipcal_device import logfiles
@@ -53,6 +59,10 @@ def header_meta(s):
     return m
 
 
+def _base(path):
+    return path[path.rfind("/") + 1:]
+
+
 def prepare(s, w):
     """The header text of the log of session ``s``, and the writer ``w``'s row formats
     and raw-log header: (head, row format, raw row format, raw head or None).  A row
@@ -66,7 +76,101 @@ def prepare(s, w):
         m = header_meta(s)
         m["kind"] = "raw samples of the pose windows"
         raw_head = logfile.header_text(m, ["t_ms", "pose"] + w.columns[4:4 + k])
-    return logfile.header_text(header_meta(s), w.columns), row_fmt, raw_fmt, raw_head
+    m = header_meta(s)
+    if w.moves_name:
+        m["moves"] = w.moves_name
+        m["session"] = w.session
+    return logfile.header_text(m, w.columns), row_fmt, raw_fmt, raw_head
+
+
+def prepare_moves(s, w):
+    """The moves file's header (``dipcal-moves 1``, docs/formats.md) and row format."""
+    sm = s.sensor.meta
+    unit = sm.get("gyro_unit", "dps")
+    m = {"log": _base(w.path), "session": w.session, "sensor": sm.get("sensor", "?"),
+         "gyro_unit": unit, "sample_ms": s.sample_ms,
+         "logger": "dipcal_device %s on %s" % (_VERSION, sys.implementation.name)}
+    if s.gyro_fifo:   # every sample the chip made, drained from its FIFO at each step
+        m["gyro_source"] = logfile.GYRO_SOURCES[0]
+        m["gyro_odr_hz"] = _g(s.sensor.gyro_fifo_hz)
+    else:             # one sample per logger step
+        m["gyro_source"] = logfile.GYRO_SOURCES[1]
+        m["gyro_odr_hz"] = _g(1000.0 / s.sample_ms)
+    sens = sm.get("gyro_sensitivity_mdps_lsb")
+    if unit == "counts" and sens:
+        m["gyro_sensitivity_dps"] = _g(sens * 0.001)
+    head = logfile.header_text(m, logfile.MOVES_COLUMNS, logfile.MOVES_MARKER, logfile.MOVES_VERSION)
+    return head, logfile.format_row(["%d", "%d", "%.6g", "%.6g", "%.6g"])
+
+
+def _session_id():
+    """8 hex digits naming this session in its log and moves file (they pair by it)."""
+    try:
+        b = os.urandom(4)
+    except (AttributeError, NotImplementedError, OSError):
+        import time
+        t = time.ticks_ms() if hasattr(time, "ticks_ms") else int(time.time() * 1000)
+        b = bytes([(t >> 0) & 255, (t >> 8) & 255, (t >> 16) & 255, (t >> 24) & 255])
+    return "%02x%02x%02x%02x" % (b[0], b[1], b[2], b[3])
+
+
+def _session_of(path):
+    """The ``session`` of the file's header, or None."""
+    try:
+        with open(path) as fh:
+            for line in fh:
+                if not line.startswith("#"):
+                    break
+                if line.startswith("# session:"):
+                    return line[10:].strip()
+    except OSError:
+        pass
+    return None
+
+
+# A moves file smaller than this holds no useful move (one 2 s hand move polled at 50 Hz
+# is about 3.6 KB): below it the flash is left to the log.
+MOVES_MIN_BYTES = 4096
+
+
+def _open_moves(s, w, path, log_meta, room):
+    """The moves file of session ``s`` (None when moves are off or cannot be logged):
+    (name for the log's header, file or None when only streamed, bytes in it, its byte
+    budget, session id).  ``path`` None: no file (streaming); ``log_meta`` the header of
+    the log continued (None: a new log); ``room`` the flash left after the log's need and
+    reserve (None: unknown)."""
+    if not w.moves:
+        return None
+    name = logfile.moves_path(_base(w.path))
+    if log_meta is None:
+        session = _session_id()
+    else:
+        session = log_meta.get("session")
+        if "moves" not in log_meta or not session:
+            s.say("INFO", "%s was logged without moves: this session logs none (a new log "
+                          "logs them)" % w.path)
+            return None
+    if path is None:
+        return name, None, 0, 0, session
+    budget = w.moves_max_bytes
+    if room is not None and room < budget:
+        budget = room
+    if budget < MOVES_MIN_BYTES:
+        stream = w.out == "both"
+        s.say("INFO", "no room on flash for the moves file (%d bytes left after the log and its "
+                      "reserve, %d needed): moves %s" % (max(0, budget), MOVES_MIN_BYTES,
+                                                        "only streamed" if stream else "not logged"))
+        return (name, None, 0, 0, session) if stream else None
+    mp = logfile.moves_path(path)
+    try:
+        if log_meta is not None and _exists(mp) and _session_of(mp) == session:
+            return name, open(mp, "a"), _size(mp), budget, session
+        if _exists(mp):   # not this log's (its log was continued elsewhere, or is gone)
+            s.say("INFO", "%s belongs to another session: kept as %s" % (mp, logfiles.keep_orphan(mp)))
+        return name, open(mp, "w"), 0, budget, session
+    except OSError as e:
+        s.say("WARN", "cannot write %s (%s); moves not saved on flash" % (mp, e))
+        return (name, None, 0, 0, session) if w.out == "both" else None
 
 
 def estimate_bytes(s, w):
@@ -77,12 +181,12 @@ def estimate_bytes(s, w):
 
 
 def open_log(s, w):
-    """Check the room on flash and open the log of session ``s`` (and its raw log) for the
-    writer ``w``: returns its (out, file, bytes in the file, raw file, last pose number);
-    out 'serial' streams instead.  OSError, after an ERROR line, when out='file' cannot
-    write."""
+    """Check the room on flash and open the log of session ``s`` (and its raw log and moves
+    file) for the writer ``w``: returns its (out, file, bytes in the file, raw file, last
+    pose number, moves: see _open_moves); out 'serial' streams instead.  OSError, after an
+    ERROR line, when out='file' cannot write."""
     if w.out == "serial":
-        return "serial", None, 0, None, 0
+        return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
     path = w.path
     need = estimate_bytes(s, w)
     if need > w.max_bytes:
@@ -94,14 +198,15 @@ def open_log(s, w):
                % (free, need, s.reserve_bytes, logfiles.old_name(path)))
         if w.out in ("auto", "both"):  # the stream carries the log anyway
             s.say("WARN", msg + "; streaming instead")
-            return "serial", None, 0, None, 0
+            return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
         s.say("ERROR", msg)
         raise OSError(msg)
     pose_id = None
+    log_meta = None
     try:
         if s.append and _exists(path):
-            pose_id = _continue(s, w)
-        elif _exists(path):
+            pose_id, log_meta = _continue(s, w)
+        elif _exists(path) or _exists(logfile.moves_path(path)):
             _keep_previous(s, path)
         f = open(path, "a" if pose_id is not None else "w")
     except OSError as e:
@@ -112,29 +217,32 @@ def open_log(s, w):
             raw_f = open(w.raw_path, "a" if (pose_id is not None and _exists(w.raw_path)) else "w")
         except OSError as e:
             s.say("WARN", "cannot write %s (%s); raw samples not saved" % (w.raw_path, e))
+    room = None if free is None else free - need - s.reserve_bytes
+    moves = _open_moves(s, w, path, log_meta, room)
     if pose_id is None:
-        return w.out, f, 0, raw_f, 0
-    return w.out, f, _size(path), raw_f, pose_id
+        return w.out, f, 0, raw_f, 0, moves
+    return w.out, f, _size(path), raw_f, pose_id, moves
 
 
 def _continue(s, w):
     """logappend.load_existing, imported for the call only (most sessions never append):
-    the last pose number of the log continued, or None when a new log was started."""
+    the last pose number of the log continued and its header (None, None when a new log
+    was started)."""
     import dipcal_device
     names = ("dipcal_device.logappend",)
     had = dipcal_device.loaded(names)
     from dipcal_device import logappend
     try:
-        pose_id = logappend.load_existing(w.path, w.columns, header_meta(s), s.poses)
+        pose_id, log_meta = logappend.load_existing(w.path, w.columns, header_meta(s), s.poses)
     except ValueError as e:  # another sensor setting, other columns, no usable pose
         s.say("WARN", "%s; starting a new log" % e)
         s.poses.reset()
         _keep_previous(s, w.path)
-        return None
+        return None, None
     finally:
         dipcal_device.unload(names, had)
     s.say("INFO", "continuing %s: %d poses already" % (w.path, s.poses.n))
-    return pose_id
+    return pose_id, log_meta
 
 
 def _keep_previous(s, path):
@@ -148,7 +256,7 @@ def _open_failed(s, w, e):
     if w.out in ("auto", "both"):  # the stream carries the log anyway
         s.say("WARN", "cannot write %s (%s): the drive is read-only to code (CircuitPython "
                       "without a boot.py remount); streaming over serial instead" % (w.path, e))
-        return "serial", None, 0, None, 0
+        return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
     msg = "cannot write %s: %s" % (w.path, e)
     s.say("ERROR", msg)
     raise OSError(msg)

@@ -18,7 +18,8 @@ OPTIONS = {
     "extras": False, "raw": False, "raw_path": None, "max_poses": None, "max_bytes": 65536,
     "reserve_bytes": 8192, "append": False, "led": None, "console": None, "clock": None,
     "printer": None, "statvfs": None, "meta": None, "remind_ms": 20000,
-    "until_complete": True, "min_poses": 12, "heap_probe": False,
+    "until_complete": True, "min_poses": 12, "heap_probe": False, "moves": None,
+    "moves_max_bytes": 32768,
 }
 
 
@@ -38,6 +39,17 @@ def setup(s, sensor, plan, out, path, options):
         raise ValueError("still_ms (%d) must cover at least 3 samples of %d ms" % (s.still_ms, sample_ms))
     s.sensor = sensor
     s.has_gyro = bool(getattr(sensor, "has_gyro", False))
+    # the gyro moves between poses (NAME_moves.csv): on by default with a gyro
+    if s.moves is None:
+        s.moves = s.has_gyro
+    if s.moves not in (True, False):
+        raise ValueError("moves must be True or False, got %r" % (s.moves,))
+    if s.moves and not s.has_gyro:
+        raise ValueError("moves=True needs a sensor with a gyro (this one has none); leave moves out")
+    if not isinstance(s.moves_max_bytes, int) or s.moves_max_bytes < 4096:
+        raise ValueError("moves_max_bytes must be a whole number of bytes >= 4096, got %r"
+                         % (s.moves_max_bytes,))
+    s.gyro_fifo = s.moves and hasattr(sensor, "gyro_n")   # every sample the chip made
     s.k = 9 if s.has_gyro else 6
     s.window_n = int(s.still_ms // sample_ms)
     # Long-lived buffers first (the ring is the largest block), then everything else.
@@ -67,7 +79,7 @@ def setup(s, sensor, plan, out, path, options):
     s.printer = s.printer or print
     s.meta = s.meta or {}  # extra header keys of the log
     s.writer = logio.LogWriter(out, path, s.raw_path if s.raw else None, columns(s.has_gyro),
-                               s.k, s.max_bytes, s.printer)
+                               s.k, s.max_bytes, s.printer, s.moves, s.moves_max_bytes)
     s._plan_cover = None
     s._bias_relearned = 0
     s.n_new = 0        # poses taken in this session

@@ -336,9 +336,10 @@ def columns(gyro=False, target=True, sd=True):
     return c
 
 
-def header_text(meta, columns):
-    """The comment block and header line a logger writes at the top of a new log."""
-    out = ["# %s %d\n" % (MARKER, VERSION)]
+def header_text(meta, columns, marker=MARKER, version=VERSION):
+    """The comment block and header line a logger writes at the top of a new log (or, with
+    ``MOVES_MARKER, MOVES_VERSION``, of its moves file)."""
+    out = ["# %s %d\n" % (marker, version)]
     for key in sorted(meta.keys()):
         value = str(meta[key])
         if "\n" in value or ":" in key:

@@ -28,13 +28,23 @@ class ScriptedConsole:
 
 
 class Capture:
-    """A printer that keeps the logger's lines (bounded by the test's length)."""
+    """A printer that keeps the logger's lines (bounded by the test's length).  ``MOVE``
+    lines (a gyro sample each, most of a stream) are only counted in ``n_moves``, or handed
+    to ``moves(line)`` when given (e.g. a file's write): a small heap keeps no transcript
+    of them."""
 
-    def __init__(self, echo=False):
+    def __init__(self, echo=False, moves=None):
         self.lines = []
         self.echo = echo
+        self.moves = moves
+        self.n_moves = 0
 
     def __call__(self, line):
+        if line.startswith("MOVE "):
+            self.n_moves += 1
+            if self.moves is not None:
+                self.moves(line)
+            return
         self.lines.append(line)
         if self.echo:
             print(line)
