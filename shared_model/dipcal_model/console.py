@@ -3,6 +3,7 @@
 
     LOG <text>       a line of the dipcal-log file (only when streaming: out='serial'|'both')
     RAW <text>       a line of the raw-sample log (streaming with raw=True)
+    MOVE <text>      a line of the moves file (the gyro samples between poses; moves=True)
     PROMPT <text>    what to do now: 'pose 5/12: stand the board on its left edge, ..., hold still'
     POSE k=5 target=3 n=50 t_ms=12040 up=0.001,-0.999,0.012   a pose was logged (k: pose number;
                      ' repeat=1' when it repeats an orientation on request)
@@ -26,7 +27,7 @@ Example::
     fields["reason"] in console.REASONS
 """
 
-TAGS = ("LOG", "RAW", "PROMPT", "POSE", "PROGRESS", "COVERAGE", "INFO", "WARN", "ERROR", "STATS", "DONE")
+TAGS = ("LOG", "RAW", "MOVE", "PROMPT", "POSE", "PROGRESS", "COVERAGE", "INFO", "WARN", "ERROR", "STATS", "DONE")
 REASONS = ("complete", "stopped", "timeout", "max_poses", "log_full", "error")
 CHECK_PREFIX = "DIPCAL-CHECK "
 

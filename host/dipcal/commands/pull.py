@@ -4,6 +4,10 @@ The board's bytes are checked with the loader of ``fit`` before anything is writ
 usable log is written under a temporary name and renamed; an existing file is never
 replaced unless ``--force`` is given, and never by a log that is not usable: those bytes
 go to a side file (``NAME.board-unusable``, numbered when taken) whose name is printed.
+A log whose header names a moves file (``# moves:``, the gyro moves between its poses)
+brings that file along, from beside the log on the board (``logfile.moves_path``: it
+travels with its log when the board keeps an old one) to beside the local log, after
+checking that it is a ``dipcal-moves`` file of the same session (``# session:``).
 
 Example::
 
@@ -15,6 +19,7 @@ import os
 
 from dipcal import files, poses
 from dipcal.errors import DipcalError
+from dipcal_model import logfile
 
 DEFAULT_REMOTE = "dipcal_log.csv"
 
@@ -66,6 +71,45 @@ def save_log(data, path, source, say=print):
     return P
 
 
+def log_moves(data):
+    """The log's ``moves`` and ``session`` header values (None when it names no moves file)."""
+    try:
+        meta = logfile.parse_meta(data.decode("utf-8", "replace").splitlines(), "log")
+    except ValueError:
+        return None, None
+    return meta.get("moves"), meta.get("session")
+
+
+def check_moves(data, session, source):
+    """Why the bytes at ``source`` are not the moves file of the log of ``session``, or None."""
+    lines = data.decode("utf-8", "replace").splitlines()
+    want = "# %s %d" % (logfile.MOVES_MARKER, logfile.MOVES_VERSION)
+    if not lines or lines[0].strip() != want:
+        return "%s does not start with '%s'" % (source, want)
+    got = logfile.parse_meta(lines, source).get("session")
+    if got != session:
+        return "%s is session %s's, the log is session %s's" % (source, got, session)
+    return None
+
+
+def save_moves(data, path, session, source, say=print):
+    """The moves bytes to ``path`` (atomically) when they pair with the log; else say why
+    and write nothing (the log is pulled anyway)."""
+    why = check_moves(data, session, source)
+    if why:
+        say("warning: %s: moves not pulled (the poses are)" % why)
+        return False
+    files.write_atomic(path, data)
+    n = sum(1 for ln in data.decode("utf-8", "replace").splitlines() if ln[:1].isdigit())
+    say("pulled %s -> %s: %d gyro samples of the moves between poses" % (source, path, n))
+    return True
+
+
+def _missing(name, source, say):
+    say("warning: the log names moves file %s but %s is not there: only the poses are pulled"
+        % (name, source))
+
+
 def run(args: argparse.Namespace) -> None:
     out = args.output or os.path.basename(args.remote)
     check_output(out, args.force)
@@ -77,7 +121,16 @@ def run(args: argparse.Namespace) -> None:
                 data = fh.read()
         except OSError as e:
             raise DipcalError("%s: cannot read (%s)" % (src, e.strerror or e))
+        name, session = log_moves(data)
+        msrc = logfile.moves_path(src)
+        if name:
+            files.check_output(logfile.moves_path(out), inputs=[msrc], force=args.force, what="moves")
         save_log(data, out, src)
+        if name and os.path.exists(msrc):
+            with open(msrc, "rb") as fh:
+                save_moves(fh.read(), logfile.moves_path(out), session, msrc)
+        elif name:
+            _missing(name, msrc, print)
         return 0
     from dipcal.board import Board
     with Board(args.port) as b:
@@ -85,5 +138,16 @@ def run(args: argparse.Namespace) -> None:
             raise DipcalError("no %s on the board at %s; record one with `dipcal record`"
                               % (args.remote, b.port))
         data = b.read_file(args.remote)
+        name, session = log_moves(data)
+        remote_moves = logfile.moves_path(args.remote)
+        mdata = None
+        if name:
+            files.check_output(logfile.moves_path(out), force=args.force, what="moves")
+            if b.exists(remote_moves):
+                mdata = b.read_file(remote_moves)
     save_log(data, out, "%s:%s" % (b.port, args.remote))
+    if mdata is not None:
+        save_moves(mdata, logfile.moves_path(out), session, "%s:%s" % (b.port, remote_moves))
+    elif name:
+        _missing(name, "%s:%s" % (b.port, remote_moves), print)
     return 0

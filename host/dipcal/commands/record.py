@@ -2,8 +2,10 @@
 
 The board's logger (``dipcal_device.main_log``) prompts for each orientation; its lines
 are streamed here as they are printed: prompts and a progress bar on the terminal, log
-lines into LOG.csv (flushed at each pose).  Ctrl-C stops the board's session and keeps
-every pose taken.  The board also keeps its own copy in ``dipcal_log.csv``.
+lines into LOG.csv (flushed at each pose), the gyro moves between poses (``MOVE`` lines)
+into LOG_moves.csv (``logfile.moves_path``) beside it.  Ctrl-C stops the board's session
+and keeps every pose taken.  The board also keeps its own copy in ``dipcal_log.csv`` (and
+``dipcal_log_moves.csv``, up to its flash budget).
 """
 
 import argparse
@@ -37,8 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 class Recorder:
     """Turns the logger's console lines into a log file and a live display."""
 
-    def __init__(self, out, tty=None, say=print):
+    def __init__(self, out, tty=None, say=print, moves=None):
         self.out = out
+        self.moves = moves      # the moves file being written (MOVE lines), or None
+        self.move_lines = 0
         self.tty = sys.stdout.isatty() if tty is None else tty
         self.say = say
         self.partial = b""
@@ -82,7 +86,14 @@ class Recorder:
         if tag == "LOG":
             self.out.write(text + "\n")
             self.out.flush()
+            if self.moves is not None:
+                self.moves.flush()
             self.log_lines += 1
+            return
+        if tag == "MOVE":
+            if self.moves is not None:
+                self.moves.write(text + "\n")
+            self.move_lines += 1
             return
         if tag in ("RAW", "STATS", ""):
             return
@@ -147,14 +158,40 @@ def _count_poses(path):
         return 0
 
 
+def _save_moves(tmp, path, rec, n):
+    """The moves file beside the saved log: the MOVE lines received (one header and rows),
+    or, when the board sent none, no file (one left by the log replaced with --force goes:
+    it was that log's).  Returns what to say about it."""
+    if rec.move_lines > 1:
+        try:
+            os.replace(tmp, path)
+        except OSError as e:
+            raise DipcalError("cannot save %s (%s); the moves are in %s" % (path, e.strerror or e, tmp))
+        return "; moves: %s (%d lines)" % (path, rec.move_lines)
+    _remove(tmp)
+    if os.path.exists(path):
+        _remove(path)
+    return ""
+
+
+def _remove(path):
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
 def run(args: argparse.Namespace) -> None:
     files.check_output(args.output, force=args.force, what="log")
+    moves_out = logfile.moves_path(args.output)
+    files.check_output(moves_out, force=args.force, what="moves")
     code = _session_code(args)
     from dipcal.board import Board
     interrupted = False
     lost = None
     rec = None
     tmp = args.output + ".part"
+    tmp_moves = moves_out + ".part"
     try:
         with Board(args.port) as b:
             have = b.exec("try:\n import dipcal_device.main_log\n print(1)\nexcept ImportError as e:\n print(e)\n",
@@ -164,10 +201,11 @@ def run(args: argparse.Namespace) -> None:
                                   % have)
             try:
                 out = open(tmp, "w", encoding="utf-8")
+                moves = open(tmp_moves, "w", encoding="utf-8")
             except OSError as e:
-                raise DipcalError("cannot write %s (%s)" % (tmp, e.strerror or e))
-            with out:
-                rec = Recorder(out)
+                raise DipcalError("cannot write %s (%s)" % (e.filename, e.strerror or e))
+            with out, moves:
+                rec = Recorder(out, moves=moves)
                 try:
                     print("recording on %s (plan %s); Ctrl-C stops and keeps the poses taken"
                           % (b.port, args.plan))
@@ -187,10 +225,8 @@ def run(args: argparse.Namespace) -> None:
     # The one output rule: OUTPUT is replaced only by a log with at least one pose.
     n = _count_poses(tmp) if rec.log_lines else 0
     if n == 0:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
+        _remove(tmp)
+        _remove(tmp_moves)
         kept = "%s is unchanged" % args.output if os.path.exists(args.output) else "nothing saved"
         if interrupted:
             print("stopped before the first pose; %s" % kept)
@@ -205,9 +241,10 @@ def run(args: argparse.Namespace) -> None:
         os.replace(tmp, args.output)
     except OSError as e:
         raise DipcalError("cannot save %s (%s); the poses are in %s" % (args.output, e.strerror or e, tmp))
+    said = _save_moves(tmp_moves, moves_out, rec, n)
     if lost is not None:
-        raise DipcalError("%s; the %d poses received are saved in %s (the board also keeps "
-                          "dipcal_log.csv: `dipcal pull`)" % (lost, n, args.output))
+        raise DipcalError("%s; the %d poses received are saved in %s%s (the board also keeps "
+                          "dipcal_log.csv: `dipcal pull`)" % (lost, n, args.output, said))
     reason = (rec.done or {}).get("reason", "interrupted")
-    print("saved %s: %d poses (%s)" % (args.output, n, reason))
+    print("saved %s: %d poses (%s)%s" % (args.output, n, reason, said))
     return 130 if interrupted else 0
