@@ -14,7 +14,9 @@ Options (MicroPython has no argparse: --name=value only):
 The session runs on the simulated LSM9DS1 (host/dipcal/simboard/sensor/sim_lsm9ds1.py) with a fake clock, so
 only the logger's own processing time is measured (with time.ticks_us), never sleeps.
 Three numbers separate the logger from the simulator:
-  logger step, trivial sensor: read of a cached sample + still detector + bookkeeping
+  logger step, trivial sensor: read of a cached sample + still detector + bookkeeping, with
+                               the gyro moves off, polled (one row a step to NAME_moves.csv)
+                               and from a FIFO (2-3 rows a step: 119 Hz at 20 ms a step)
   sim read:                    the simulator answering 3 register reads (not on a board)
   full step, simulated chip:   the micropython-lib adapter on the simulated bus
 """
@@ -99,6 +101,46 @@ def _cleanup(d):
     os.rmdir(d)
 
 
+class FifoSensor:
+    """A sensor with the FIFO reader's interface (gyro_buf, gyro_n, gyro_fifo_hz): 2, 2, 3,
+    ... drained gyro samples a step (119 Hz at 20 ms a step), the newest also in out."""
+
+    def __init__(self, s):
+        from dipcal_model.buf import zeros
+        self.s = s
+        self.has_gyro = True
+        self.meta = dict(s.meta)
+        self.meta["gyro_source"] = "fifo"
+        self.noise = s.noise
+        self.mag_per_gauss = s.mag_per_gauss
+        self.gyro_buf = zeros(96)
+        self.gyro_n = 0
+        self.gyro_overruns = 0
+        self.gyro_fifo_hz = 119.0
+        self._k = 0
+
+    def read(self, out):
+        s = self.s
+        self._k += 1
+        n = 3 if self._k % 3 == 0 else 2
+        b = self.gyro_buf
+        for j in range(n):
+            s.read(out)
+            b[3 * j] = out[6]
+            b[3 * j + 1] = out[7]
+            b[3 * j + 2] = out[8]
+        self.gyro_n = n
+
+
+def _rows(path):
+    n = 0
+    with open(path) as fh:
+        for line in fh:
+            if line[:1].isdigit():
+                n += 1
+    return n
+
+
 def main():
     a0 = _alloc()
     from dipcal_device import logger, sensors, still, plans  # noqa: F401
@@ -125,22 +167,30 @@ def main():
         return cache[k[0]]
 
     fs = sensors.FunctionSensor(fn)
+    fifo = FifoSensor(fs)
     d = _fresh_dir()
     for still_ms in WINDOWS:
-        best = None
-        for rep in range(REPEAT):
-            clock = sim.SimClock()
-            sess = logger.Session(fs, plan="free", out="file",
-                                  path=d + "/bench_log%d_%d.csv" % (still_ms, rep), clock=clock,
-                                  printer=lambda s: None, until_complete=False, still_ms=still_ms)
-            sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
-            s = sess.summary()
-            if best is None or s["loop_us_mean"] < best["loop_us_mean"]:
-                best = s
-        print("logger step, trivial sensor, window %.1f s (%d samples): mean %d us, max %d us over %d "
-              "loops, best of %d (max includes the pose: stats + row write + flush)"
-              % (still_ms / 1000.0, sess.window_n, best["loop_us_mean"], best["loop_us_max"],
-                 best["loops"], REPEAT))
+        for mode in ("off", "poll", "fifo"):
+            best = None
+            rows = 0
+            for rep in range(REPEAT):
+                clock = sim.SimClock()
+                path = d + "/bench_log%d_%s_%d.csv" % (still_ms, mode, rep)
+                # a budget no session here reaches: every step after the pose writes its rows
+                sess = logger.Session(fifo if mode == "fifo" else fs, plan="free", out="file",
+                                      path=path, clock=clock, printer=lambda s: None,
+                                      until_complete=False, still_ms=still_ms, moves=mode != "off",
+                                      moves_max_bytes=1 << 24)
+                sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
+                s = sess.summary()
+                if best is None or s["loop_us_mean"] < best["loop_us_mean"]:
+                    best = s
+                    rows = _rows(path[:-4] + "_moves.csv") if mode != "off" else 0
+            print("logger step, trivial sensor, window %.1f s (%d samples), moves %s: mean %d us, max %d us "
+                  "over %d loops, best of %d (max includes the pose: stats + row write + flush); "
+                  "%d moves rows"
+                  % (still_ms / 1000.0, sess.window_n, mode, best["loop_us_mean"], best["loop_us_max"],
+                     best["loops"], REPEAT, rows))
 
     # --- 2. simulated chip alone
     targets = plans.get("12").targets

@@ -42,8 +42,7 @@ class LogWriter:
     may turn it into 'serial'); ``raw_path`` None logs no raw samples; ``columns`` are the
     log's (``k`` channels: 6 or 9); ``printer`` takes the streamed LOG/RAW lines."""
 
-    def __init__(self, out, path, raw_path, columns, k, max_bytes, printer, moves=False,
-                 moves_max_bytes=0):
+    def __init__(self, out, path, raw_path, columns, k, max_bytes, printer):
         self.out = out
         self.path = path
         self.raw_path = raw_path
@@ -60,8 +59,6 @@ class LogWriter:
         self._raw_fmt = None
         self._raw_head = None   # the raw log's header until it is written
         self._raw_row = zeros(k) if raw_path else None
-        self.moves = moves      # asked for; moves_name says whether they are logged
-        self.moves_max_bytes = moves_max_bytes
         self.moves_name = None  # the moves file's name (the log's header key) when logged
         self.session = None     # the id pairing the log and its moves file
         self.move = 0           # the move being logged (the last pose's number); 0: none
@@ -80,22 +77,16 @@ class LogWriter:
         from dipcal_device import logopen
         try:
             self.out, self._file, self._bytes, self._raw_file, self.pose_id, mv = logopen.open_log(s, self)
-            if mv is not None:
-                self.moves_name, self._moves_file, self._moves_bytes, self._moves_budget, self.session = mv
-            head, self._row_fmt, self._raw_fmt, self._raw_head = logopen.prepare(s, self)
             moves_head = None
-            if self.moves_name:
-                moves_head, self._move_fmt = logopen.prepare_moves(s, self)
+            if mv is not None:
+                (self.moves_name, self._moves_file, self._moves_bytes, self._moves_budget, self.session,
+                 moves_head, self._move_fmt) = mv
+            head, self._row_fmt, self._raw_fmt, self._raw_head = logopen.prepare(s, self)
         finally:
             dipcal_device.unload(names, had)
         if (self._file is not None and self._bytes == 0) or (self._file is None and self.out != "file"):
             self.write(head)
-        f = self._moves_file
-        if moves_head and ((f is not None and self._moves_bytes == 0) or (f is None and self.out != "file")):
-            if f is not None:
-                f.write(moves_head)
-                flush(f)
-                self._moves_bytes = len(moves_head)
+        if moves_head:   # a new moves file's header (in the file already), or streaming
             self._stream("MOVE ", moves_head)
 
     def write(self, text, raw=False, flush_now=True):

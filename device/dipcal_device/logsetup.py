@@ -79,7 +79,7 @@ def setup(s, sensor, plan, out, path, options):
     s.printer = s.printer or print
     s.meta = s.meta or {}  # extra header keys of the log
     s.writer = logio.LogWriter(out, path, s.raw_path if s.raw else None, columns(s.has_gyro),
-                               s.k, s.max_bytes, s.printer, s.moves, s.moves_max_bytes)
+                               s.k, s.max_bytes, s.printer)
     s._plan_cover = None
     s._bias_relearned = 0
     s.n_new = 0        # poses taken in this session
