@@ -8,9 +8,13 @@ Example::
     imu = LSM9DS1(I2C(0, scl=Pin(5), sda=Pin(4)))   # CircuitPython: LSM9DS1(board.I2C())
     out = [0.0] * 9
     imu.read(out)        # accel g, mag gauss (die axes), gyro dps; no allocation
+
+    imu = LSM9DS1(i2c, fifo=True)   # FIFO in continuous mode, 119 Hz: every gyro sample
+    imu.read(out)        # drains the FIFO: out = newest sample; imu.gyro_buf[:3 * imu.gyro_n]
 """
 
 import math
+from array import array
 
 # sensors is already loaded (it opens this reader): its defaults cost no heap here
 from dipcal_device.sensors import NOISE_ACCEL_G, NOISE_MAG_GAUSS, NOISE_GYRO_DPS
@@ -30,6 +34,9 @@ _CTRL_REG6_XL = const(0x20)
 _CTRL_REG8 = const(0x22)
 _CTRL_REG9 = const(0x23)
 _FIFO_CTRL = const(0x2E)
+_FIFO_SRC = const(0x2F)
+_FIFO_CONTINUOUS = const(0xC0)   # FIFO_CTRL FMODE 110, FTH 0
+_FIFO_LEVELS = const(32)
 _OUT_G = const(0x18)
 _OUT_XL = const(0x28)
 _CTRL_REG1_M = const(0x20)
@@ -47,6 +54,8 @@ _SOFT_RST = const(0x04)   # CTRL_REG2_M: SOFT_RST
 
 # ODR code (bits 7:5 of CTRL_REG1_G / CTRL_REG6_XL) -> Hz; 0 = power down
 ODR_XG_HZ = (0.0, 14.9, 59.5, 119.0, 238.0, 476.0, 952.0)
+XG_ODR_HZ = 59.5         # the reader's accel/gyro rate (bypass) when none is given
+XG_ODR_FIFO_HZ = 119.0   # with fifo=True (issue 15: the moves' gyro samples at >= 119 Hz)
 # DO code (bits 4:2 of CTRL_REG1_M) -> Hz
 ODR_MAG_HZ = (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0, 80.0)
 # FS code -> (full scale, datasheet sensitivity)
@@ -157,9 +166,10 @@ def reset(regs, addr_xg, addr_mag):
 
 
 def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0,
-              accel_range_g=None, gyro_range_dps=None, mag_range_gauss=None):
+              accel_range_g=None, gyro_range_dps=None, mag_range_gauss=None, fifo=False):
     """Write the logger's settings, read them back (OSError if one differs), return them.
-    Ranges left None keep what is set (an invalid gyro code 0b10 becomes 2000 dps)."""
+    Ranges left None keep what is set (an invalid gyro code 0b10 becomes 2000 dps).
+    fifo=True: FIFO_EN and continuous mode (FIFO_CTRL 0xC0), written after the data rates."""
     check_ids(regs, addr_xg, addr_mag)
     odr = _code_of(ODR_XG_HZ, xg_odr_hz, "accel/gyro data rate (Hz)")
     if odr == 0:
@@ -176,14 +186,23 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0,
     fs_m = (regs.read(addr_mag, _CTRL_REG2_M) >> 5) & 3
     if mag_range_gauss is not None:
         fs_m = _code_of(MAG_FS, mag_range_gauss, "mag range (gauss)")
+    reg9 = regs.read(addr_xg, _CTRL_REG9) & ~0x02 & 0xFF
     plan = (
         (addr_xg, _CTRL_REG8, 0x44),              # BDU, register auto-increment
         (addr_xg, _FIFO_CTRL, 0x00),              # FIFO bypass: OUT registers hold the newest sample
-        (addr_xg, _CTRL_REG9, regs.read(addr_xg, _CTRL_REG9) & ~0x02 & 0xFF),  # FIFO_EN off
+        (addr_xg, _CTRL_REG9, reg9),              # FIFO_EN off
         (addr_xg, _CTRL_REG4, 0x38),              # gyro X, Y, Z on
         (addr_xg, _CTRL_REG5_XL, 0x38),           # accel X, Y, Z on, no decimation
         (addr_xg, _CTRL_REG1_G, (odr << 5) | (fs_g << 3)),
         (addr_xg, _CTRL_REG6_XL, (odr << 5) | (fs_a << 3)),
+    )
+    if fifo:
+        # bypass above resets the FIFO; then FIFO_EN and continuous mode, at the rates set:
+        # 32 levels of gyro + accel, the oldest dropped (FIFO_SRC OVRN) when not drained
+        plan = plan[:1] + plan[3:] + ((addr_xg, _CTRL_REG9, reg9 | 0x02),
+                                      (addr_xg, _FIFO_CTRL, _FIFO_CONTINUOUS))
+        regs.write(addr_xg, _FIFO_CTRL, 0x00)
+    plan += (
         (addr_mag, _CTRL_REG1_M, 0x60 | (do << 2)),   # X/Y ultra-high-performance
         (addr_mag, _CTRL_REG2_M, fs_m << 5),
         (addr_mag, _CTRL_REG3_M, 0x00),           # continuous conversion
@@ -217,32 +236,55 @@ def configure(regs, addr_xg, addr_mag, xg_odr_hz=59.5, mag_odr_hz=80.0,
     }
 
 
+def _drain_levels(src):
+    # FIFO_SRC: FSS 5:0 unread levels (0..32)
+    n = src & 0x3F
+    return _FIFO_LEVELS if n > _FIFO_LEVELS else n
+
+
 class LSM9DS1:
     """The LSM9DS1 on ``i2c`` set up for the logger.  xg_address 0x6B|0x6A, mag_address
     0x1E|0x1C (found when left out); accel_range_g 2|4|8|16, gyro_range_dps 245|500|2000,
-    mag_range_gauss 4|8|12|16; xg_odr_hz 14.9..952, mag_odr_hz 0.625..80; counts=True logs
-    raw counts; noise={"accel":, "mag":, "gyro":} per-axis RMS in the logged units."""
+    mag_range_gauss 4|8|12|16; xg_odr_hz 14.9..952 (default 59.5, with fifo 119), mag_odr_hz
+    0.625..80; counts=True logs raw counts; noise={"accel":, "mag":, "gyro":} per-axis RMS in
+    the logged units; fifo=True: the FIFO in continuous mode, every read() drains it (gyro_buf,
+    gyro_n, gyro_overruns, gyro_fifo_hz)."""
 
     has_gyro = True
     driver = "dipcal lsm9ds1reg"
 
     def __init__(self, i2c, xg_address=None, mag_address=None, accel_range_g=4, gyro_range_dps=245,
-                 mag_range_gauss=4, xg_odr_hz=59.5, mag_odr_hz=80.0, counts=False, noise=None):
+                 mag_range_gauss=4, xg_odr_hz=None, mag_odr_hz=80.0, counts=False, noise=None,
+                 fifo=False):
+        if fifo is not True and fifo is not False:
+            raise ValueError("fifo %r: give True (the FIFO in continuous mode, every gyro sample) "
+                             "or False (bypass: the newest sample per read)" % (fifo,))
+        if xg_odr_hz is None:
+            xg_odr_hz = XG_ODR_FIFO_HZ if fifo else XG_ODR_HZ
         regs = regs_for(i2c)
         xg_address, mag_address = check_ids(regs, xg_address, mag_address)
         reset(regs, xg_address, mag_address)
         self._setup(regs, xg_address, mag_address, counts, noise, xg_odr_hz, mag_odr_hz,
-                    accel_range_g, gyro_range_dps, mag_range_gauss)
+                    accel_range_g, gyro_range_dps, mag_range_gauss, fifo)
 
     def _setup(self, regs, addr_xg, addr_mag, counts, noise, xg_odr_hz, mag_odr_hz,
-               accel_range_g, gyro_range_dps, mag_range_gauss):
+               accel_range_g, gyro_range_dps, mag_range_gauss, fifo=False):
         self.regs = regs
         self.addr_xg = addr_xg
         self.addr_mag = addr_mag
         self._buf = bytearray(6)
         cfg = configure(regs, addr_xg, addr_mag, xg_odr_hz, mag_odr_hz,
-                        accel_range_g, gyro_range_dps, mag_range_gauss)
+                        accel_range_g, gyro_range_dps, mag_range_gauss, fifo)
         self.settings = cfg
+        self._fifo = fifo
+        if fifo:
+            # only a FIFO reader has these (a sensor without gyro_n is polled by the logger)
+            self.gyro_buf = array("f", bytes(4 * 3 * _FIFO_LEVELS))   # x,y,z per sample, oldest first
+            self.gyro_n = 0
+            self.gyro_overruns = 0
+            self.gyro_fifo_hz = cfg["gyro_odr_hz"]
+            self._last = array("f", bytes(4 * 6))   # newest accel, gyro drained (for an empty FIFO)
+            self._have_last = False
         a_lsb = cfg["accel_sensitivity_mg_lsb"] * 0.001   # g per count
         m_lsb = cfg["mag_sensitivity_mgauss_lsb"] * 0.001  # gauss per count
         g_lsb = cfg["gyro_sensitivity_mdps_lsb"] * 0.001   # dps per count
@@ -270,6 +312,10 @@ class LSM9DS1:
                 "i2c_addresses": "xg=0x%02x mag=0x%02x" % (addr_xg, addr_mag)}
         for k in cfg:
             meta[k] = cfg[k]
+        if fifo:
+            meta["gyro_source"] = "fifo"
+            meta["gyro_fifo_hz"] = cfg["gyro_odr_hz"]
+            meta["fifo"] = "continuous, 32 levels, drained by each read"
         self.meta = meta
 
     def _read3(self, addr, reg, out, i, k):
@@ -283,7 +329,48 @@ class LSM9DS1:
             i += 1
 
     def read(self, out):
-        """out[0:3] accel, out[3:6] mag, out[6:9] gyro."""
+        """out[0:3] accel, out[3:6] mag, out[6:9] gyro (with fifo: the newest FIFO sample's,
+        and every drained gyro sample in gyro_buf, gyro_n of them)."""
+        if self._fifo:
+            self._drain(out)
+            self._read3(self.addr_mag, _OUT_M | _AUTO_INC, out, 3, self._km)
+            return
         self._read3(self.addr_xg, _OUT_XL | _AUTO_INC, out, 0, self._ka)
         self._read3(self.addr_mag, _OUT_M | _AUTO_INC, out, 3, self._km)
         self._read3(self.addr_xg, _OUT_G | _AUTO_INC, out, 6, self._kg)
+
+    def _drain(self, out):
+        # FIFO_SRC once, then per unread level OUT_G (6 bytes) and OUT_XL (6 bytes): the accel
+        # read reaching OUT_Z_H_XL takes the level off (see sim_lsm9ds1 for the model and its
+        # sources).  Samples arriving during the drain stay for the next read.
+        regs = self.regs
+        xg = self.addr_xg
+        src = regs.read(xg, _FIFO_SRC)
+        if src & 0x40:
+            self.gyro_overruns += 1         # OVRN: the FIFO was full and lost its oldest
+        n = _drain_levels(src)
+        gb = self.gyro_buf
+        last = self._last
+        if n == 0 and not self._have_last:
+            # nothing drained yet: the OUT registers, as in bypass
+            self._read3(xg, _OUT_G | _AUTO_INC, last, 3, self._kg)
+            self._read3(xg, _OUT_XL | _AUTO_INC, last, 0, self._ka)
+        for i in range(n):
+            self._read3(xg, _OUT_G | _AUTO_INC, gb, 3 * i, self._kg)
+            if i == n - 1:
+                self._read3(xg, _OUT_XL | _AUTO_INC, last, 0, self._ka)
+            else:
+                regs.read_into(xg, _OUT_XL | _AUTO_INC, self._buf)   # takes the level off
+        if n:
+            j = 3 * (n - 1)
+            last[3] = gb[j]
+            last[4] = gb[j + 1]
+            last[5] = gb[j + 2]
+            self._have_last = True
+        self.gyro_n = n
+        out[0] = last[0]
+        out[1] = last[1]
+        out[2] = last[2]
+        out[6] = last[3]
+        out[7] = last[4]
+        out[8] = last[5]

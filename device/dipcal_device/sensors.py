@@ -42,7 +42,7 @@ DRIVERS = ("dipcal", "lsm9ds1", "adafruit_lsm9ds1", "bmi270")
 # only when called.
 _KEYWORDS = ("accel_range_g accel_scale gyro_range_dps gyro_scale mag_range_gauss magnet_scale "
              "xg_address address_imu mag_address address_magnet xg_odr_hz - mag_odr_hz - "
-             "counts - noise -")
+             "counts - noise - fifo -")
 
 
 def _sensor_kw(driver, kw):
@@ -52,6 +52,9 @@ def _sensor_kw(driver, kw):
              "imu mag sensor" if driver == "bmi270" else "").split()
     out = {}
     for k in kw:
+        if k == "fifo" and driver != "dipcal":
+            raise ValueError("sensor keyword 'fifo' needs dipcal's own LSM9DS1 reader (driver "
+                             "dipcal); the %s driver gives one polled gyro sample per read" % driver)
         if k in extra:
             out[k] = kw[k]
             continue

@@ -284,3 +284,163 @@ def test_the_fits_axis_map_agrees_with_the_simulators_figure_1_geometry():
     other = {"accel_gyro": sim.FIGURE1_AXES["accel_gyro"], "mag": ((0, 1, 0), (1, 0, 0), (0, 0, 1))}
     check([list(r) for r in sim.die_map(other)] != [list(r) for r in axis_map("LSM9DS1")],
           "a swapped figure gives the same map %r", sim.die_map(other))
+
+
+# ------------------------------------------------------------------ the FIFO (fifo=True)
+def _fifo_board(noise_gyro=0.0):
+    """Still, a turn about a tilted axis, still: the rate steps make the sample order visible."""
+    R0 = sim.orientation((0, 0, 1))
+    R1 = sim.orientation((1, 0, 0), "Y", 1)
+    motion = sim.Motion(R0).still(700).rotate_to(R1, 900).still(700).rotate_to(R0, 600).still(2000)
+    params = {"noise": {"accel": 0.002, "mag": 0.0025, "gyro": noise_gyro}}
+    return sim.make_board(motion, params=params)
+
+
+def _drain_for(clock, s, ms, step_ms):
+    """Read every step_ms for ms (simulated); the drained gyro samples, oldest first."""
+    got = []
+    out = [0.0] * 9
+    t_end = clock.ticks_ms() + ms
+    while clock.ticks_ms() < t_end:
+        clock.sleep_ms(step_ms)
+        s.read(out)
+        check(0 <= s.gyro_n <= 32, "gyro_n %r", s.gyro_n)
+        for i in range(s.gyro_n):
+            got.append((s.gyro_buf[3 * i], s.gyro_buf[3 * i + 1], s.gyro_buf[3 * i + 2]))
+        if s.gyro_n:   # out holds the newest drained sample's gyro
+            check(out[6:9] == [s.gyro_buf[3 * s.gyro_n - 3], s.gyro_buf[3 * s.gyro_n - 2],
+                               s.gyro_buf[3 * s.gyro_n - 1]], "out %r", out[6:9])
+    return got
+
+
+def test_fifo_reader_sets_continuous_mode_at_119_hz():
+    clock, chip, bus = _fifo_board()
+    s = LSM9DS1(bus, fifo=True)
+    check(chip.xg[0x2E] == 0xC0 and chip.xg[0x23] & 0x02, "FIFO_CTRL %r, CTRL_REG9 %r",
+          chip.xg[0x2E], chip.xg[0x23])
+    check(chip.xg_odr() == 119.0 and s.gyro_fifo_hz == 119.0, "odr %r", chip.xg_odr())
+    m = s.meta
+    check(m["gyro_source"] == "fifo" and m["gyro_fifo_hz"] == 119.0 and m["gyro_odr_hz"] == 119.0,
+          "meta %r", m)
+    check(len(s.gyro_buf) == 96 and s.gyro_n == 0 and s.gyro_overruns == 0, "buf %r", len(s.gyro_buf))
+    # an ODR given is kept; the bypass reader has no FIFO attributes (the logger polls it)
+    clock, chip, bus = _fifo_board()
+    check(LSM9DS1(bus, fifo=True, xg_odr_hz=238).gyro_fifo_hz == 238.0, "238 Hz not kept")
+    clock, chip, bus = _fifo_board()
+    s = LSM9DS1(bus)
+    check(not hasattr(s, "gyro_n") and "gyro_source" not in s.meta and chip.xg[0x2E] == 0,
+          "bypass reader has FIFO attributes")
+
+
+def test_fifo_delivers_every_sample_at_the_odr():
+    clock, chip, bus = _fifo_board()
+    s = LSM9DS1(bus, fifo=True)
+    t0_us = clock.t_us
+    got = _drain_for(clock, s, 4500, 40)
+    t1_us = clock.t_us
+    # every sample the chip put in the FIFO was drained, none twice, none lost
+    check(s.gyro_overruns == 0 and chip.fifo_overwritten == 0, "overruns %r", s.gyro_overruns)
+    check(len(got) + chip.fifo_level == chip.fifo_stored, "drained %d + left %d != stored %d",
+          len(got), chip.fifo_level, chip.fifo_stored)
+    # and their count is the ODR times the simulated time
+    want = (t1_us - t0_us) * 1e-6 * 119.0
+    check(abs(len(got) + chip.fifo_level - want) <= 2.0, "%d samples in %.3f s at 119 Hz (want %.1f)",
+          len(got), (t1_us - t0_us) * 1e-6, want)
+
+
+def test_fifo_samples_are_the_motion_s_rates_through_the_error_model():
+    clock, chip, bus = _fifo_board()
+    s = LSM9DS1(bus, fifo=True)
+    got = _drain_for(clock, s, 4000, 55)
+    check(len(got) > 400, "only %d samples", len(got))
+    lsb = 0.00875
+    # the samples are consecutive ODR ticks: one offset aligns all of them with the motion
+    best = None
+    for j0 in range(0, 200):
+        err = 0.0
+        for k in range(len(got)):
+            want = chip.model.gyro_expected(chip.motion.state((j0 + k) * 1000.0 / 119.0)[1])
+            e = max(abs(got[k][i] - want[i]) for i in range(3))
+            if e > err:
+                err = e
+            if err > 10 * lsb:
+                break
+        if best is None or err < best[1]:
+            best = (j0, err)
+    check(best[1] <= 0.5 * lsb + 1e-4, "no alignment of the %d samples within half an LSB: best %r",
+          len(got), best)
+    turning = [g for g in got if abs(g[0]) + abs(g[1]) + abs(g[2]) > 50.0]
+    check(len(turning) > 100, "the turns are not in the samples (%d turning)", len(turning))
+
+
+def test_fifo_overrun_is_counted_when_not_drained():
+    clock, chip, bus = _fifo_board(noise_gyro=0.08)
+    s = LSM9DS1(bus, fifo=True)
+    out = [0.0] * 9
+    clock.sleep_ms(100)
+    s.read(out)
+    check(s.gyro_overruns == 0 and 10 <= s.gyro_n <= 13, "gyro_n %r", s.gyro_n)
+    clock.sleep_ms(600)                       # 71 samples into 32 levels
+    s.read(out)
+    check(s.gyro_n == 32 and s.gyro_overruns == 1, "gyro_n %r, overruns %r", s.gyro_n, s.gyro_overruns)
+    check(chip.fifo_overwritten >= 35, "overwritten %r", chip.fifo_overwritten)
+    clock.sleep_ms(100)
+    s.read(out)                               # drained in time again: no new overrun
+    check(s.gyro_overruns == 1 and 10 <= s.gyro_n <= 15, "gyro_n %r, overruns %r", s.gyro_n,
+          s.gyro_overruns)
+
+
+def test_fifo_counts_mode_and_reads_between_samples():
+    clock, chip, bus = _fifo_board()
+    s = LSM9DS1(bus, fifo=True, counts=True)
+    out = [0.0] * 9
+    clock.sleep_ms(30)
+    s.read(out)
+    n = s.gyro_n
+    check(n >= 2 and s.meta["gyro_unit"] == "counts", "gyro_n %r", n)
+    for i in range(3 * n):
+        check(s.gyro_buf[i] == int(s.gyro_buf[i]), "count %r", s.gyro_buf[i])
+    keep = out[:]
+    s.read(out)                               # no new sample since: nothing drained, out kept
+    check(s.gyro_n == 0 and out[0:3] == keep[0:3] and out[6:9] == keep[6:9], "out %r", out)
+
+
+def test_fifo_setting_is_checked_and_only_for_the_own_reader():
+    clock, chip, bus = _fifo_board()
+    e = raises(ValueError, LSM9DS1, bus, fifo="yes")
+    check("fifo 'yes': give True" in str(e), e)
+    e = raises(ValueError, sensors.make_sensor, i2c=bus, driver="lsm9ds1", fifo=True)
+    check("sensor keyword 'fifo' needs dipcal's own LSM9DS1 reader" in str(e), e)
+    s = sensors.make_sensor(i2c=bus, fifo=True)
+    check(s.meta["gyro_source"] == "fifo", "meta %r", s.meta)
+
+
+def test_fifo_of_the_simulated_chip_at_register_level():
+    # the registers as another driver sees them: FSS counts, OVRN, FTH, FIFO mode stops when full
+    clock, chip, bus = _fifo_board()
+    bus.writeto_mem(0x6B, 0x10, bytes([0x60]))     # 119 Hz gyro
+    bus.writeto_mem(0x6B, 0x23, bytes([0x02]))     # FIFO_EN
+    bus.writeto_mem(0x6B, 0x2E, bytes([0xC0 | 10]))  # continuous, FTH 10
+    clock.sleep_ms(50)                              # ~6 samples
+    src = bus.readfrom_mem(0x6B, 0x2F, 1)[0]
+    check(5 <= src & 0x3F <= 7 and not src & 0xC0, "FIFO_SRC %r", src)
+    clock.sleep_ms(50)
+    src = bus.readfrom_mem(0x6B, 0x2F, 1)[0]
+    check(src & 0x80 and not src & 0x40, "FTH not set at %r", src)
+    # (a sample arriving between the reads adds one: counted by the chip's fifo_stored)
+    n, k = src & 0x3F, chip.fifo_stored
+    bus.readfrom_mem(0x6B, 0x18, 6)                 # a gyro read takes nothing
+    check(bus.readfrom_mem(0x6B, 0x2F, 1)[0] & 0x3F == n + chip.fifo_stored - k, "gyro read took a level")
+    n, k = bus.readfrom_mem(0x6B, 0x2F, 1)[0] & 0x3F, chip.fifo_stored
+    bus.readfrom_mem(0x6B, 0x28, 6)                 # the accel read does
+    check(bus.readfrom_mem(0x6B, 0x2F, 1)[0] & 0x3F == n - 1 + chip.fifo_stored - k,
+          "accel read took no level")
+    clock.sleep_ms(400)
+    src = bus.readfrom_mem(0x6B, 0x2F, 1)[0]
+    check(src & 0x3F == 32 and src & 0x40, "full continuous FIFO %r", src)
+    bus.writeto_mem(0x6B, 0x2E, bytes([0x00]))     # bypass empties it
+    check(bus.readfrom_mem(0x6B, 0x2F, 1)[0] == 0, "bypass kept the FIFO")
+    bus.writeto_mem(0x6B, 0x2E, bytes([0x20]))     # FIFO mode: stops when full, no overrun
+    clock.sleep_ms(500)
+    src = bus.readfrom_mem(0x6B, 0x2F, 1)[0]
+    check(src & 0x3F == 32 and not src & 0x40, "FIFO mode %r", src)

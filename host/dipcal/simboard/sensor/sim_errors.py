@@ -154,7 +154,11 @@ class ErrorModel:
         y = mat_vec(self.Tm, m)
         return ([a[i] + self.ha[i] for i in range(3)], [y[i] + self.hm[i] for i in range(3)])
 
-    def accel_gyro(self, R, omega, extra_f):
+    def gyro_expected(self, omega):
+        """Noise-free gyro reading (dps, gyro die axes) for the body rate omega (dps)."""
+        return [omega[i] + self.gbias[i] for i in range(3)]
+
+    def accel_gyro(self, R, omega, extra_f, odr_hz=None):
         f, _ = self.true_f_m(R, extra_f)
         a = mat_vec(self.Ta, f)
         na = self.noise["accel"]
