@@ -254,11 +254,11 @@ def test_board_copy_of_a_gyro_calibration_fits_the_board_limit():
 # ------------------------------------------------------------------------------ on the simulated board
 def _gyro_truth(truth):
     """The simulated chip's gyro as a calibration entry: the truth file's when it has one, else the
-    simulator's model today (rate + bias, in the accelerometer's axes)."""
+    simulator's example gyro (what the chip applies to a truth without one)."""
     if truth.get("gyro"):
         return {"T": truth["gyro"]["T"], "h": truth["gyro"]["h"]}
     from dipcal.simboard.sensor import sim_errors
-    return {"T": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "h": list(sim_errors.EXAMPLE["gyro"]["bias"])}
+    return {"T": [list(r) for r in sim_errors.EXAMPLE["gyro"]["T"]], "h": list(sim_errors.EXAMPLE["gyro"]["h"])}
 
 
 @pytest.fixture(scope="module")

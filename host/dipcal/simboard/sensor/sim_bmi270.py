@@ -18,7 +18,9 @@ board and the tests (MicroPython and CPython).
   update at that rate, in counts of 32768 / full scale, saturating at the int16 limits.
 
 The specific force and rate come from the same ``ErrorModel`` and ``Motion`` as the
-LSM9DS1's (``sim_lsm9ds1``): scale, cross-axis, offsets, gyro bias, noise.
+LSM9DS1's (``sim_lsm9ds1``): scale, cross-axis, offsets, the gyro's full T_g (scale,
+cross-axis, misalignment) and bias, noise (the gyro's: ``NOISE``, the datasheet's
+0.008 dps/sqrt(Hz) over the ~40 Hz band of normal mode, per sample).
 """
 
 import sim_bmm150
@@ -113,7 +115,7 @@ class SimBMI270:
             return
         self._idx = idx
         R, omega, extra, _ = self.motion.state(idx * 1000.0 / odr)
-        acc, gyr = self.model.accel_gyro(R, omega, extra)
+        acc, gyr = self.model.accel_gyro(R, omega, extra, odr)
         ka = 32768.0 / ACC_RANGE_G[self.r[0x41] & 3]
         kg = 32768.0 / GYR_RANGE_DPS[min(4, self.r[0x43] & 7)]
         for i in range(3):

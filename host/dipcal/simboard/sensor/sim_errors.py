@@ -3,8 +3,11 @@
 
 * ``ErrorModel``: the errors in the calibration-file convention (``y_a = T_a f + h_a``,
   ``y_m = T_m m + h_m`` with |f| = |m| = 1 at rest, m in magnetometer die axes
-  = P^T R^T B_world), gyro bias and Gaussian noise; ``from_calibration(cal)`` injects the
-  truth of another simulator (a dict with accel/mag T and h, like a calibration file).
+  = P^T R^T B_world; ``y_g = T_g w + h_g`` in dps, w the body rate in the accelerometer's
+  axes, T_g a full 3x3: scale, cross-axis and the gyro die's misalignment) and Gaussian noise
+  (the gyro's from its rate noise density at the chip's ODR); ``from_calibration(cal)``
+  injects the truth of another simulator (a dict with accel/mag T and h, like a calibration
+  file, and its gyro T and h when it has them); ``gyro_truth(seed)`` draws a gyro.
   The chips quantise, saturate and time the samples; this module only says what a
   perfect converter would read.
 * ``DIE_MAPS``: P (v_accel = P v_mag) of each sensor the model knows, by ``params["sensor"]``;
@@ -72,12 +75,49 @@ EXAMPLE = {
               "h": [0.021, -0.013, 0.034]},
     "mag": {"T": [[0.519, 0.0147, -0.0098], [0.0049, 0.4655, 0.0196], [-0.0074, 0.0098, 0.5292]],
             "h": [0.112, -0.071, 0.183]},
-    "gyro": {"bias": [1.2, -2.3, 0.7]},
-    "noise": {"accel": 0.002, "mag": 0.0025, "gyro": 0.08},
+    # scale errors of 2-3 %, cross-axis/misalignment terms of 0.5-1 deg (0.009-0.017), the
+    # zero-rate level ("bias"; the older name of h, still taken)
+    "gyro": {"T": [[1.021, 0.012, -0.009], [-0.015, 0.968, 0.011], [0.008, -0.013, 1.034]],
+             "h": [1.2, -2.3, 0.7]},
+    # per-sample RMS; the gyro's comes from GYRO_NOISE_DENSITY at the chip's ODR unless
+    # "gyro" is given here
+    "noise": {"accel": 0.002, "mag": 0.0025},
     "inclination_deg": 64.0,
     "field_gauss": 0.49,
     "sensor": "LSM9DS1",
 }
+
+
+# LSM9DS1 gyro rate noise density, dps/sqrt(Hz): the figure the project uses for the LSM9DS1
+# (docs/gyro.md's stream measurement); the per-sample RMS is density * sqrt(ODR / 2), the
+# noise band taken as the Nyquist band: 0.082 dps at 59.5 Hz (the 0.08 dps this model used
+# before), 0.116 dps at 119 Hz.
+GYRO_NOISE_DENSITY = 0.015
+IDENTITY3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+
+
+def gyro_truth(seed, scale_sd=0.02, misalign_deg=0.8, bias_dps=2.5):
+    """A random gyro ``{"T", "h"}`` (dps): per-axis scale errors N(0, scale_sd), every
+    off-diagonal term N(0, misalign_deg) (cross-axis and die misalignment together, as small
+    angles), bias uniform in +-bias_dps.  The same seed gives the same gyro on every port."""
+    rng = Rng(seed * 2654435761 + 97)
+    k = math.radians(misalign_deg)
+    T = [[0.0] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(3):
+            T[i][j] = 1.0 + scale_sd * rng.gauss() if i == j else k * rng.gauss()
+    h = [bias_dps * (2.0 * rng.uniform() - 1.0) for _ in range(3)]
+    return {"T": T, "h": h}
+
+
+def _gyro_params(g):
+    # {"T", "h"} (or the older {"bias"}) -> (T, h)
+    if "T" in g:
+        T = [[float(x) for x in row] for row in g["T"]]
+    else:
+        T = [row[:] for row in IDENTITY3]
+    h = g["h"] if "h" in g else g["bias"]
+    return T, [float(x) for x in h]
 
 
 def _mat_t_vec(M, v):
@@ -99,8 +139,10 @@ class ErrorModel:
         self.ha = p["accel"]["h"]
         self.Tm = p["mag"]["T"]
         self.hm = p["mag"]["h"]
-        self.gbias = p["gyro"]["bias"]
+        self.Tg, self.hg = _gyro_params(p["gyro"])
+        self.gbias = self.hg
         self.noise = p["noise"]
+        self.gyro_noise_density = p.get("gyro_noise_density", GYRO_NOISE_DENSITY)
         inc = math.radians(p["inclination_deg"])
         self.field_gauss = p["field_gauss"]
         self.b_world = [0.0, math.cos(inc), -math.sin(inc)]  # unit, north and down
@@ -113,7 +155,8 @@ class ErrorModel:
 
     @staticmethod
     def from_calibration(cal, noise=None, gyro_bias=None, seed=1):
-        """Truth from a calibration-style dict (accel/mag T and h, inclination_deg).
+        """Truth from a calibration-style dict (accel/mag T and h, inclination_deg, and the
+        gyro's T and h, dps or rad/s as its units say; ``gyro_bias`` replaces h).
 
         With ``R`` (a real calibration file), the file's convention holds exactly:
         ``y_m = T_m m + h_m`` with ``m = R^T b`` (b the field in accel axes), so any
@@ -128,8 +171,13 @@ class ErrorModel:
             p["field_gauss"] = cal["field"]
         if noise:
             p["noise"] = noise
+        if cal.get("gyro"):
+            T, h = _gyro_params(cal["gyro"])
+            if (cal.get("units") or {}).get("gyro") == "rad/s":
+                h = [math.degrees(x) for x in h]
+            p["gyro"] = {"T": T, "h": h}
         if gyro_bias:
-            p["gyro"] = {"bias": gyro_bias}
+            p["gyro"] = {"T": p.get("gyro", EXAMPLE["gyro"])["T"], "h": gyro_bias}
         model = ErrorModel(p, seed)
         if "R" in cal:
             model.P = cal["R"]  # true_f_m computes P^T b = R^T b = m
@@ -155,17 +203,27 @@ class ErrorModel:
         return ([a[i] + self.ha[i] for i in range(3)], [y[i] + self.hm[i] for i in range(3)])
 
     def gyro_expected(self, omega):
-        """Noise-free gyro reading (dps, gyro die axes) for the body rate omega (dps)."""
-        return [omega[i] + self.gbias[i] for i in range(3)]
+        """Noise-free gyro reading y_g = T_g w + h_g (dps, gyro die axes) for the body rate
+        w (dps, accelerometer axes)."""
+        y = mat_vec(self.Tg, omega)
+        return [y[i] + self.hg[i] for i in range(3)]
+
+    def gyro_sd(self, odr_hz=None):
+        """Per-sample RMS gyro noise (dps): noise["gyro"] when given, else the rate noise
+        density over the Nyquist band of the ODR (59.5 Hz when none is said)."""
+        if "gyro" in self.noise:
+            return self.noise["gyro"]
+        return self.gyro_noise_density * math.sqrt((odr_hz or 59.5) / 2.0)
 
     def accel_gyro(self, R, omega, extra_f, odr_hz=None):
         f, _ = self.true_f_m(R, extra_f)
         a = mat_vec(self.Ta, f)
         na = self.noise["accel"]
-        ng = self.noise["gyro"]
+        ng = self.gyro_sd(odr_hz)
         g = self.rng.gauss
         acc = [a[i] + self.ha[i] + na * g() for i in range(3)]
-        gyr = [omega[i] + self.gbias[i] + ng * g() for i in range(3)]
+        y = self.gyro_expected(omega)
+        gyr = [y[i] + ng * g() for i in range(3)]
         return acc, gyr
 
     def mag(self, R, dist):
