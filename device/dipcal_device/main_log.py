@@ -11,6 +11,9 @@ CircuitPython::
     main_log.run(plan="12")                        # board.I2C() or SCL1/SDA1; streams if CIRCUITPY is read-only
 
 A driver you have instead: ``sensor_kw={"driver": "lsm9ds1"}`` (or "adafruit_lsm9ds1").
+With the gyro moves on (``moves``, the logger's default) dipcal's own LSM9DS1 reader is
+opened with its FIFO (``fifo=True``, accel/gyro at 119 Hz), recorded in dipcal_board.json so
+the self-check reopens it the same way; the other drivers poll.
 
 Any other IMU: ``main_log.run(sensor=sensors.FunctionSensor(fn, ...))``.
 Every other keyword goes to ``logger.Session`` (out, path, still_ms, led, append, raw, ...).
@@ -40,7 +43,8 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
         console=True, max_ms=None, **session_kw):
     if sensor is None:
         try:
-            sensor = make_sensor(i2c, scl, sda, i2c_id, **(sensor_kw or {}))
+            sensor = make_sensor(i2c, scl, sda, i2c_id, moves=session_kw.get("moves") is not False,
+                                 **(sensor_kw or {}))
         except (OSError, ImportError, ValueError, TypeError) as e:
             print("ERROR %s" % e)
             return None
@@ -48,7 +52,9 @@ def run(plan="12", sensor=None, i2c=None, scl=None, sda=None, i2c_id=0, sensor_k
         # what the chip reports: push checks the settings, the self-check reopens it.
         open_kw = {}
         if i2c is None:
-            open_kw = {"i2c_id": i2c_id, "sensor_kw": sensor_kw or {}}
+            open_kw = {"i2c_id": i2c_id, "sensor_kw": dict(sensor_kw or {})}
+            if hasattr(sensor, "gyro_n"):   # opened with its FIFO: reopen it so
+                open_kw["sensor_kw"]["fifo"] = True
             if scl is not None:
                 open_kw["scl"] = scl
                 open_kw["sda"] = sda

@@ -158,7 +158,7 @@ def _circuitpython():
     return sys.implementation.name == "circuitpython"
 
 
-def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, **sensor_kw):
+def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None, moves=False, **sensor_kw):
     """The IMU on this board's I2C: ``i2c`` if given, else on CircuitPython the bus
     ``dipcal_device.cpbus`` finds (scl/sda pin names), else machine.I2C(i2c_id[, scl, sda]).
 
@@ -167,7 +167,9 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     drivers (``dipcal_device.bosch``); "lsm9ds1" / "adafruit_lsm9ds1": that driver through
     its adapter in ``dipcal_device.drivers``.  Keywords: see _KEYWORDS (either name of a
     pair, for every driver), imu / driver_class ("lsm9ds1"), lsm ("adafruit_lsm9ds1"),
-    imu / mag / sensor ("bmi270")."""
+    imu / mag / sensor ("bmi270").  ``moves`` True (a session that logs its gyro moves):
+    dipcal's own LSM9DS1 reader opens with fifo=True (every gyro sample, 119 Hz) unless the
+    keywords say fifo; the other drivers give one polled sample per read."""
     if driver is not None and driver not in DRIVERS:
         raise ValueError("driver %r is not one of %s" % (driver, ", ".join(DRIVERS)))
     if i2c is None:
@@ -186,6 +188,8 @@ def make_sensor(i2c=None, scl=None, sda=None, i2c_id=0, freq=400000, driver=None
     found = driver
     if driver is None:
         found = "bmi270" if find_bmi270(i2c) is not None else "dipcal"
+    if moves and found == "dipcal" and "fifo" not in sensor_kw:
+        sensor_kw["fifo"] = True
     kw = _sensor_kw(found, sensor_kw)
     if found == "bmi270":
         import gc

@@ -272,7 +272,8 @@ def test_whole_session_with_the_real_driver_as_accurate_as_the_default_path(tmp_
         else:
             assert meta["driver"] == "dipcal lsm9ds1reg"
             assert "also present" not in out["install"]   # the simulated firmware has no driver
-            assert "sensor_kw" not in out["board_json"]["open"] or not out["board_json"]["open"]["sensor_kw"]
+            # opened with its FIFO for the session's gyro moves: the self-check reopens it so
+            assert out["board_json"]["open"]["sensor_kw"] == {"fifo": True}
         assert meta["mag_odr_hz"] == "80.0" and meta["accel_sensitivity_mg_lsb"] == "0.122"
         results[label] = simulate.evaluate(fitted, truth)
     print(json.dumps(results, indent=1))

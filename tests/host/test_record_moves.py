@@ -3,7 +3,10 @@ a whole session on the simulated board (MicroPython unix port behind a pty, simu
 its MOVE stream saved beside the recorded log, the board's moves file pulled beside the
 pulled one."""
 
+import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -11,6 +14,11 @@ from conftest import run_dipcal
 from dipcal import simulate
 from dipcal.simboard import SimBoard
 from dipcal_model import logfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# micropython-lib's lsm9ds1 driver (no FIFO access: the logger polls it), as test_real_driver
+DRIVER = os.path.normpath(os.path.join(ROOT, "..", "shared", "thirdparty", "micropython-lib", "lsm9ds1",
+                                       "lsm9ds1.py"))
 
 
 @pytest.fixture
@@ -38,13 +46,14 @@ def _read_moves(path):
     return meta, rows, cut
 
 
-def _check_pairs(log_path, moves_path, complete=True):
+def _check_pairs(log_path, moves_path, source, complete=True):
     """Every move between consecutive poses has rows, in time order between its poses' t_ms."""
     with open(log_path, encoding="utf-8") as fh:
         log = logfile.parse(fh, log_path)
     meta, rows, cut = _read_moves(moves_path)
     assert meta["session"] == log.meta["session"] and log.meta["moves"] == "dipcal_log_moves.csv"
-    assert meta["gyro_source"] == "poll" and meta["gyro_unit"] == "dps"
+    assert meta["gyro_source"] == source and meta["gyro_unit"] == "dps"
+    step = int(log.meta["sample_ms"])
     t = log.column("t_ms")
     by = {}
     for r in rows:
@@ -56,21 +65,35 @@ def _check_pairs(log_path, moves_path, complete=True):
         ts = by.get(k)
         assert ts, "move %d has no rows (moves %s)" % (k, sorted(by))
         assert ts == sorted(ts) and t[k - 1] < ts[0] and ts[-1] == t[k], (k, ts[0], ts[-1], t[k - 1], t[k])
-        # one sample a logger step (polled): no step skipped
-        assert len(ts) == (t[k] - t[k - 1]) // int(log.meta["sample_ms"])
+        span = t[k] - t[k - 1]
+        if source == "poll":   # one sample a logger step: no step skipped
+            assert len(ts) == span // step and float(meta["gyro_odr_hz"]) == 1000.0 / step
+        else:                  # every sample the chip made: 119 a second, drained at each step
+            assert abs(len(ts) - 0.119 * span) <= 3 and len(set(ts)) == span // step, (k, len(ts), span)
     return log, meta, rows, cut
 
 
-def test_record_then_pull_carry_the_moves(simboard, tmp_path):
+@pytest.mark.parametrize("driver", [None, "lsm9ds1"])
+def test_record_then_pull_carry_the_moves(simboard, tmp_path, driver):
+    """dipcal's own reader drains the chip's FIFO (119 Hz); micropython-lib's driver is polled."""
+    if driver:
+        if not os.path.isfile(DRIVER):
+            pytest.skip("micropython-lib's lsm9ds1 driver not found at %s" % DRIVER)
+        mpremote = os.path.join(os.path.dirname(sys.executable), "mpremote")
+        r = subprocess.run([mpremote, "connect", simboard.port, "fs", "mkdir", ":lib", "+",
+                            "fs", "cp", DRIVER, ":lib/lsm9ds1.py"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stdout + r.stderr
+    source = "poll" if driver else "fifo"
     r = run_dipcal("install", "--port", simboard.port)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr
     out = tmp_path / "rec.csv"
-    r = run_dipcal("record", "--port", simboard.port, "-o", out, timeout=300)
+    r = run_dipcal("record", "--port", simboard.port, "-o", out, *(["--driver", driver] if driver else []),
+                   timeout=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr
     rec_moves = tmp_path / "rec_moves.csv"
     assert "saved %s: 12 poses (complete); moves: %s" % (out, rec_moves) in r.stdout
     assert not os.path.exists(str(rec_moves) + ".part")
-    log, meta, rows, cut = _check_pairs(str(out), str(rec_moves))
+    log, meta, rows, cut = _check_pairs(str(out), str(rec_moves), source)
     assert not cut and len(log.rows) == 12          # the stream is not bounded by the flash
     assert {r[1] for r in rows} == set(range(1, 12))  # the session ends at pose 12: no move 12
     # the board's own copy, pulled beside the pulled log
@@ -79,11 +102,17 @@ def test_record_then_pull_carry_the_moves(simboard, tmp_path):
     assert r.returncode == 0, r.stderr
     got_moves = tmp_path / "pulled_moves.csv"
     assert "-> %s:" % got_moves in r.stdout and "gyro samples" in r.stdout
-    plog, pmeta, prows, pcut = _check_pairs(str(got), str(got_moves), complete=False)
+    plog, pmeta, prows, pcut = _check_pairs(str(got), str(got_moves), source, complete=False)
     assert plog.rows == log.rows and pmeta["session"] == meta["session"]
     # the board's file is the stream up to its flash budget
     assert prows == rows[:len(prows)] and (pcut or prows == rows)
     assert os.path.getsize(got_moves) <= 32768
+    if source == "fifo":   # 119 rows a second pass the board's 32 KB within the session
+        assert pcut == [max(r[1] for r in prows)]
+    # the self-check after a push reopens the sensor as the session did
+    with open(os.path.join(simboard.flash, "dipcal_board.json")) as fh:
+        opened = json.load(fh)["open"]["sensor_kw"]
+    assert opened == ({"driver": "lsm9ds1"} if driver else {"fifo": True})
     # again: the outputs exist, refused without --force, nothing changed
     before = got_moves.read_bytes()
     r = run_dipcal("pull", "--port", simboard.port, "-o", got)

@@ -14,9 +14,11 @@ from _loggerkit import _board, _reader, _session, _parse
 from _mptest import check
 
 
-def _moves(path):
-    with open(logfile.moves_path(path)) as fh:
-        return _parse_moves(fh, path)
+def _moves(path, mp=None):
+    """The moves file of the log at ``path`` (or the file ``mp``), parsed."""
+    mp = mp or logfile.moves_path(path)
+    with open(mp) as fh:
+        return _parse_moves(fh, mp)
 
 
 def _parse_moves(lines, what, step_ms=20):
@@ -162,8 +164,7 @@ def test_rotation_keeps_each_log_with_its_moves():
     s3, cap3, _, _, _ = _session(motion, path=path)
     s3.run(max_ms=motion.duration_ms)
     orphan = logfiles.old_name(logfile.moves_path(path))
-    with open(orphan) as fh:
-        check("# session: %s\n" % second in fh.read(), "the orphan moves file was not kept")
+    check(_moves(None, orphan)[0]["session"] == second, "the orphan moves file was not kept")
     check(_moves(path)[0]["session"] == _parse(path).meta["session"] != second, "third pair")
     # an aborted session (no pose, no move) replaces nothing and leaves no moves file
     s4, cap4, _, _, _ = _session(motion, path=path)
@@ -197,8 +198,8 @@ def test_append_continues_the_moves_file():
     logger.Session(_reader(bus3), plan="12", path=path, append=True, clock=clock3,
                    printer=cap3).run(max_ms=motion2.duration_ms)
     check(_moves(path)[0]["session"] == session, "the moves file does not pair with its log")
-    with open(logfiles.old_name(logfile.moves_path(path))) as fh:
-        check("00000000" in fh.read(), "the other session's moves file was not kept")
+    check(_moves(None, logfiles.old_name(logfile.moves_path(path)))[0]["session"] == "00000000",
+          "the other session's moves file was not kept")
 
 
 def test_moves_option():
@@ -222,3 +223,85 @@ def test_moves_option():
     sess.run(max_ms=2500)
     check(not fs.exists(logfile.moves_path(sess.path)) and "moves" not in _parse(sess.path).meta,
           "moves=False logged moves")
+
+
+def _parse_fifo(path):
+    """Per move of a FIFO moves file: [rows, first t_ms, last t_ms, drains, largest drain,
+    times never decrease, sum gx, gy, gz]."""
+    moves = {}
+    meta = {}
+    last_t = None
+    with open(logfile.moves_path(path)) as fh:
+        for ln in fh:
+            if ln.startswith("# ") and ":" in ln:
+                k, v = ln[2:].split(":", 1)
+                meta[k.strip()] = v.strip()
+                continue
+            if not ln[:1].isdigit():
+                continue
+            f = ln.split(",")
+            t = int(f[0])
+            k = int(f[1])
+            m = moves.get(k)
+            if m is None:
+                m = moves[k] = [0, t, t, 1, 0, True, 0.0, 0.0, 0.0]
+                run = 0
+            elif t != m[2]:
+                if t < m[2]:
+                    m[5] = False
+                m[3] += 1
+                run = 0
+            run += 1
+            if run > m[4]:
+                m[4] = run
+            m[0] += 1
+            m[2] = t
+            for c in range(3):
+                m[6 + c] += float(f[2 + c])
+            last_t = t
+    return meta, moves, last_t
+
+
+def test_moves_from_the_fifo_every_sample():
+    targets = plans.get("12").targets
+    motion = sim.guided_motion(targets[:4])
+    # 119 rows a second: 17 KB a move of this hand, past the default budget after two moves
+    sess, cap, chip, bus, clock = _session(motion, sensor_kw={"fifo": True}, moves_max_bytes=1 << 20)
+    res = sess.run(max_ms=motion.duration_ms)
+    check(res["poses"] == 4 and sess.gyro_fifo, res)
+    log = _parse(sess.path)
+    check(log.meta["accel_odr_hz"] == "119.0" and log.meta["gyro_source"] == "fifo", log.meta)
+    meta, moves, _ = _parse_fifo(sess.path)
+    check(meta["gyro_source"] == "fifo" and float(meta["gyro_odr_hz"]) == 119.0, meta)
+    check(meta["session"] == log.meta["session"], meta)
+    t = [int(x) for x in log.column("t_ms")]
+    dt = 1.0 / float(meta["gyro_odr_hz"])
+    for k in (1, 2, 3):
+        n, t0, t1, drains, most, ordered = moves[k][:6]
+        check(ordered and t[k - 1] < t0 and t1 == t[k], "move %d: %r..%r, poses %d, %d", k, t0, t1, t[k - 1], t[k])
+        # every sample the chip made in the move: 119 a second, 2 or 3 a 20 ms step, none lost
+        span_s = (t1 - t[k - 1]) * 0.001
+        check(abs(n - 119.0 * span_s) <= 3 and most <= 4 and drains == (t1 - t[k - 1]) // sess.sample_ms,
+              "move %d: %d samples in %.2f s, %d drains, at most %d at once", k, n, span_s, drains, most)
+        bias = [log.column(c)[k - 1] for c in ("gx", "gy", "gz")]
+        w = [(moves[k][6 + c] - n * bias[c]) * dt for c in range(3)]
+        got = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+        want = _turned_deg(motion, t[k - 1] + sess._t0, t[k] + sess._t0)
+        check(want > 30 and abs(got - want) < 0.05 * want, "move %d turned %.1f deg, the hand %.1f", k, got, want)
+    check(sess.sensor.gyro_overruns == 0, "overruns %r", sess.sensor.gyro_overruns)
+
+
+def test_main_log_opens_the_fifo_when_moves_are_on():
+    from dipcal_device import main_log
+    motion = sim.guided_motion(plans.get("12").targets[:2])
+    for moves, source in ((None, "fifo"), (False, None)):
+        clock, chip, bus = _board(motion)
+        path = sim.tmp_dir("mainfifo") + "/log.csv"
+        kw = {} if moves is None else {"moves": moves}
+        res = main_log.run(plan="12", i2c=bus, clock=clock, printer=sim.Capture(), path=path,
+                           max_ms=motion.duration_ms, console=False, **kw)
+        check(res["poses"] == 2, res)
+        meta = _parse(path).meta
+        check(meta.get("gyro_source") == source and (meta["accel_odr_hz"] == "119.0") == (source == "fifo"),
+              "moves=%r: %r", moves, meta)
+        check(fs.exists(logfile.moves_path(path)) == (source == "fifo"), "moves=%r", moves)
