@@ -207,30 +207,37 @@ def main():
     sim_us = _dus(_us(), t0) // n
     print("sim read (3 register reads answered by the simulator, not on a board): %d us" % sim_us)
 
-    # --- 3. full guided 12-pose session on the simulated chip, heap probed at every 50th loop
-    clock, chip, bus = sim.make_board(motion)
-    hw = LSM9DS1(bus)
-    b0 = _alloc()
-    sess = logger.Session(hw, plan="12", out="file", path=d + "/bench_log12.csv", clock=clock,
-                          printer=lambda s: None, heap_probe=True)
-    b1 = _alloc()
-    s = sess.run(max_ms=motion.duration_ms + 3000)
-    b2 = _alloc()
-    print("guided 12-pose session (%s reader): %s, %d poses, %d loops at %d ms/sample, late %d"
-          % (hw.meta["driver"], s["reason"], s["poses"], s["loops"],
-             sess.sample_ms, s["late"]))
-    print("full step, simulated chip: mean %d us, max %d us (max: a pose, or a gc pause)"
-          % (s["loop_us_mean"], s["loop_us_max"]))
-    print("sampling budget at %d ms/sample: %d us; mean full step uses %.1f %% of it"
-          % (sess.sample_ms, sess.sample_ms * 1000, 100.0 * s["loop_us_mean"] / (sess.sample_ms * 1000)))
-    if b0 is not None:
-        print("heap: Session object (ring buffer %d samples x %d floats, pose tables) %d bytes"
-              % (sess.window_n, sess.k, b1 - b0))
-        if s["heap_free_min"] is not None:
-            total = gc.mem_free() + gc.mem_alloc()
-            print("heap: peak live during the session (gc.collect every 50 samples) %d bytes above "
-                  "the level before the Session was made" % (total - s["heap_free_min"] - b0))
-        print("heap: live after the session %d bytes" % (b2 - b0))
+    # --- 3. full guided 12-pose session on the simulated chip, heap probed at every 50th loop:
+    # moves polled (the reader without FIFO), then drained from the chip's FIFO at 119 Hz
+    sess = s = hw = None   # the sessions above: not counted in the heap figures below
+    for fifo in (False, True):
+        sess = s = hw = None
+        clock, chip, bus = sim.make_board(motion)
+        hw = LSM9DS1(bus, fifo=fifo)
+        b0 = _alloc()
+        path = d + "/bench_log12%s.csv" % ("_fifo" if fifo else "")
+        sess = logger.Session(hw, plan="12", out="file", path=path, clock=clock,
+                              printer=lambda s: None, heap_probe=True, moves_max_bytes=1 << 24)
+        b1 = _alloc()
+        s = sess.run(max_ms=motion.duration_ms + 3000)
+        b2 = _alloc()
+        print("guided 12-pose session (%s reader%s, moves %s): %s, %d poses, %d loops at %d ms/sample, "
+              "late %d, %d moves rows"
+              % (hw.meta["driver"], ", FIFO at %g Hz" % hw.gyro_fifo_hz if fifo else "",
+                 "fifo" if fifo else "poll", s["reason"], s["poses"], s["loops"], sess.sample_ms,
+                 s["late"], _rows(path[:-4] + "_moves.csv")))
+        print("full step, simulated chip: mean %d us, max %d us (max: a pose, or a gc pause)"
+              % (s["loop_us_mean"], s["loop_us_max"]))
+        print("sampling budget at %d ms/sample: %d us; mean full step uses %.1f %% of it"
+              % (sess.sample_ms, sess.sample_ms * 1000, 100.0 * s["loop_us_mean"] / (sess.sample_ms * 1000)))
+        if b0 is not None:
+            print("heap: Session object (ring buffer %d samples x %d floats, pose tables) %d bytes"
+                  % (sess.window_n, sess.k, b1 - b0))
+            if s["heap_free_min"] is not None:
+                total = gc.mem_free() + gc.mem_alloc()
+                print("heap: peak live during the session (gc.collect every 50 samples) %d bytes above "
+                      "the level before the Session was made" % (total - s["heap_free_min"] - b0))
+            print("heap: live after the session %d bytes" % (b2 - b0))
     _cleanup(d)
 
 
