@@ -14,7 +14,8 @@ Options (MicroPython has no argparse: --name=value only):
 The session runs on the simulated LSM9DS1 (host/dipcal/simboard/sensor/sim_lsm9ds1.py) with a fake clock, so
 only the logger's own processing time is measured (with time.ticks_us), never sleeps.
 Three numbers separate the logger from the simulator:
-  logger step, trivial sensor: read of a cached sample + still detector + bookkeeping, with
+  logger step, trivial sensor: read of a cached sample + still detector + bookkeeping (the
+                               median step, robust to other jobs; mean and max too), with
                                the gyro moves off, polled (one row a step to NAME_moves.csv)
                                and from a FIFO (2-3 rows a step: 119 Hz at 20 ms a step)
   sim read:                    the simulator answering 3 register reads (not on a board)
@@ -36,6 +37,7 @@ Loop time and heap of the pose logger on the simulated LSM9DS1 (fake clock).
 
 ROOT = "."
 WINDOWS = (500, 1000, 2000)
+STEPS = 3000   # logger steps per session of the per-step figure (60 s at 20 ms)
 REPEAT = 3
 for a in sys.argv[1:]:
     if a in ("-h", "--help"):
@@ -169,10 +171,11 @@ def main():
     fs = sensors.FunctionSensor(fn)
     fifo = FifoSensor(fs)
     d = _fresh_dir()
+    from array import array
+    dts = array("i", [0] * STEPS)
     for still_ms in WINDOWS:
         for mode in ("off", "poll", "fifo"):
             best = None
-            rows = 0
             for rep in range(REPEAT):
                 clock = sim.SimClock()
                 path = d + "/bench_log%d_%s_%d.csv" % (still_ms, mode, rep)
@@ -181,16 +184,25 @@ def main():
                                       path=path, clock=clock, printer=lambda s: None,
                                       until_complete=False, still_ms=still_ms, moves=mode != "off",
                                       moves_max_bytes=1 << 24)
-                sess.run(max_ms=60000)  # 3000 loops, one pose (the board never moves)
-                s = sess.summary()
-                if best is None or s["loop_us_mean"] < best["loop_us_mean"]:
-                    best = s
-                    rows = _rows(path[:-4] + "_moves.csv") if mode != "off" else 0
-            print("logger step, trivial sensor, window %.1f s (%d samples), moves %s: mean %d us, max %d us "
-                  "over %d loops, best of %d (max includes the pose: stats + row write + flush); "
-                  "%d moves rows"
-                  % (still_ms / 1000.0, sess.window_n, mode, best["loop_us_mean"], best["loop_us_max"],
-                     best["loops"], REPEAT, rows))
+                # the body of run(): one pose (the board never moves), then its moves
+                sess.start()
+                for i in range(STEPS):
+                    clock.sleep_ms(sess.sample_ms)
+                    now = clock.ticks_ms()
+                    t0 = _us()
+                    sess.step(now)
+                    dts[i] = _dus(_us(), t0)
+                sess.writer.close()
+                srt = sorted(dts)
+                r = (srt[STEPS // 2], sum(dts) // STEPS, srt[-1], sess.n_poses,
+                     _rows(path[:-4] + "_moves.csv") if mode != "off" else 0)
+                if best is None or r[0] < best[0]:
+                    best = r
+            print("logger step, trivial sensor, window %.1f s (%d samples), moves %s: median %d us, "
+                  "mean %d us, max %d us over %d steps, best median of %d (the mean and max include "
+                  "the pose and the flushes); %d pose, %d moves rows"
+                  % (still_ms / 1000.0, sess.window_n, mode, best[0], best[1], best[2], STEPS, REPEAT,
+                     best[3], best[4]))
 
     # --- 2. simulated chip alone
     targets = plans.get("12").targets
