@@ -134,6 +134,15 @@ class FifoSensor:
         self.gyro_n = n
 
 
+def _median(hist, n):
+    seen = 0
+    for i in range(len(hist)):
+        seen += hist[i]
+        if 2 * seen >= n:
+            return i
+    return len(hist) - 1
+
+
 def _rows(path):
     n = 0
     with open(path) as fh:
@@ -172,7 +181,7 @@ def main():
     fifo = FifoSensor(fs)
     d = _fresh_dir()
     from array import array
-    dts = array("i", [0] * STEPS)
+    hist = array("i", [0] * 4096)   # steps per microsecond (the last bin: 4095 us and more)
     for still_ms in WINDOWS:
         for mode in ("off", "poll", "fifo"):
             best = None
@@ -186,15 +195,22 @@ def main():
                                       moves_max_bytes=1 << 24)
                 # the body of run(): one pose (the board never moves), then its moves
                 sess.start()
+                for i in range(len(hist)):
+                    hist[i] = 0
+                total = 0
+                most = 0
                 for i in range(STEPS):
                     clock.sleep_ms(sess.sample_ms)
                     now = clock.ticks_ms()
                     t0 = _us()
                     sess.step(now)
-                    dts[i] = _dus(_us(), t0)
+                    dt = _dus(_us(), t0)
+                    hist[dt if dt < 4095 else 4095] += 1
+                    total += dt
+                    if dt > most:
+                        most = dt
                 sess.writer.close()
-                srt = sorted(dts)
-                r = (srt[STEPS // 2], sum(dts) // STEPS, srt[-1], sess.n_poses,
+                r = (_median(hist, STEPS), total // STEPS, most, sess.n_poses,
                      _rows(path[:-4] + "_moves.csv") if mode != "off" else 0)
                 if best is None or r[0] < best[0]:
                     best = r

@@ -41,7 +41,10 @@ def test_bench_sensor_measures_each_module():
 def test_bench_logger_runs_a_whole_session():
     r = _run([os.path.join(BIN, "micropython"), "-X", "heapsize=512K", "tools/bench_logger.py"])
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "guided 12-pose session (dipcal lsm9ds1reg reader): complete, 12 poses" in r.stdout
+    assert "guided 12-pose session (dipcal lsm9ds1reg reader, moves poll): complete, 12 poses" in r.stdout
+    assert "guided 12-pose session (dipcal lsm9ds1reg reader, FIFO at 119 Hz, moves fifo): complete, 12 poses" in r.stdout
+    for mode in ("off", "poll", "fifo"):
+        assert "window 1.0 s (50 samples), moves %s: median" % mode in r.stdout
 
 
 def test_bench_broad_help_and_bad_options_run_nothing(tmp_path):

@@ -27,7 +27,7 @@ from dipcal.errors import DipcalError
 from dipcal.export import disturbance
 from dipcal.live import stream as live_stream
 from dipcal.solver import core, exact, init, lm, paper, quality, segments, stream
-from dipcal_device import config, disturb, logfiles, logger, logsetup, lsm9ds1reg, plans, sensors, still
+from dipcal_device import config, disturb, logfiles, logger, logio, logmoves, logsetup, lsm9ds1reg, plans, sensors, still
 from dipcal_device import live as device_live
 from dipcal_model import axes, calcheck, calfile, console, logfile
 
@@ -265,6 +265,10 @@ QUOTES = [
     (L, r"which limit is exceeded every (\d+) s", lambda: OPTION["remind_ms"] / 1000, num),
     (L, r"plus an (\d+) KB reserve", lambda: OPTION["reserve_bytes"] / 1024, num),
     (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: OPTION["max_bytes"] / 1024, num),
+    (L, r"takes at most `moves_max_bytes` \((\d+) KB default\)", lambda: OPTION["moves_max_bytes"] / 1024, num),
+    (L, r"under (\d+) KB \(one move\) no moves file", lambda: logmoves.MOVES_MIN_BYTES / 1024, num),
+    (L, r"and every (\d+) rows \(about", lambda: logio.MOVES_FLUSH_ROWS, num),
+    (L, r"accel/gyro at 59\.5 Hz, ([\d.]+) Hz with the", lambda: lsm9ds1reg.XG_ODR_FIFO_HZ, num),
     # the robust fit (docs/robust.md)
     (RB, r"\\\|Δy\\\| > ([\d.]+)·√2·σ_step", lambda: segments.JUMP_Z, num),
     (RB, r"a row more than ([\d.]+) σ_step from the piece's mean", lambda: segments.JUMP_Z, num),
