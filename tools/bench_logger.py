@@ -143,6 +143,11 @@ def _median(hist, n):
     return len(hist) - 1
 
 
+def _size(path):
+    import os
+    return os.stat(path)[6]
+
+
 def _rows(path):
     n = 0
     with open(path) as fh:
@@ -249,11 +254,12 @@ def main():
         b1 = _alloc()
         s = sess.run(max_ms=motion.duration_ms + 3000)
         b2 = _alloc()
+        mp = path[:-4] + "_moves.csv"
         print("guided 12-pose session (%s reader%s, moves %s): %s, %d poses, %d loops at %d ms/sample, "
-              "late %d, %d moves rows"
+              "late %d; moves file %d rows, %d bytes (log %d bytes)"
               % (hw.meta["driver"], ", FIFO at %g Hz" % hw.gyro_fifo_hz if fifo else "",
                  "fifo" if fifo else "poll", s["reason"], s["poses"], s["loops"], sess.sample_ms,
-                 s["late"], _rows(path[:-4] + "_moves.csv")))
+                 s["late"], _rows(mp), _size(mp), _size(path)))
         print("full step, simulated chip: mean %d us, max %d us (max: a pose, or a gc pause)"
               % (s["loop_us_mean"], s["loop_us_max"]))
         print("sampling budget at %d ms/sample: %d us; mean full step uses %.1f %% of it"

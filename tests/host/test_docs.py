@@ -236,8 +236,9 @@ QUOTES = [
     (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (OPTION["sample_ms"], 1000 / OPTION["sample_ms"]),
      num),
     (L, r"still for (\d+) ms", lambda: OPTION["still_ms"], num),
-    (L, r"the chip runs accel/gyro at ([\d.]+) Hz and the magnetometer at (\d+) Hz",
-     lambda: (lsm9ds1reg.XG_ODR_HZ, default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
+    (L, r"the chip runs accel/gyro at ([\d.]+) Hz, ([\d.]+) Hz with the \[gyro moves\]\(#the-gyro-moves-between-poses\) "
+        r"on, and the magnetometer at (\d+) Hz",
+     lambda: (lsm9ds1reg.XG_ODR_HZ, lsm9ds1reg.XG_ODR_FIFO_HZ, default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
      num),
     (L, r"logger's default rates \(([\d.]+) Hz accel/gyro, (\d+) Hz mag\)",
      lambda: (lsm9ds1reg.XG_ODR_HZ, default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
@@ -268,7 +269,8 @@ QUOTES = [
     (L, r"takes at most `moves_max_bytes` \((\d+) KB default\)", lambda: OPTION["moves_max_bytes"] / 1024, num),
     (L, r"under (\d+) KB \(one move\) no moves file", lambda: logmoves.MOVES_MIN_BYTES / 1024, num),
     (L, r"and every (\d+) rows \(about", lambda: logio.MOVES_FLUSH_ROWS, num),
-    (L, r"accel/gyro at 59\.5 Hz, ([\d.]+) Hz with the", lambda: lsm9ds1reg.XG_ODR_FIFO_HZ, num),
+    (L, r"The FIFO holds (\d+) levels, \d+/([\d.]+) Hz", lambda: (32, lsm9ds1reg.XG_ODR_FIFO_HZ)
+     if "_FIFO_LEVELS = const(32)" in inspect.getsource(lsm9ds1reg) else "other depth", num),
     # the robust fit (docs/robust.md)
     (RB, r"\\\|Δy\\\| > ([\d.]+)·√2·σ_step", lambda: segments.JUMP_Z, num),
     (RB, r"a row more than ([\d.]+) σ_step from the piece's mean", lambda: segments.JUMP_Z, num),
