@@ -61,8 +61,8 @@ def print_settings():
 
 
 def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
-    """Load ``cal_path``, average ``n`` readings of ``sensor`` ``dt_ms`` apart (new samples at
-    the sensor's data rate), print and return the check."""
+    """Load ``cal_path``, average ``n`` readings of ``sensor`` ``dt_ms`` apart, each after
+    the wait (new samples at the sensor's data rate), print and return the check."""
     c = Calibrator.load(cal_path)
     result = {"file": cal_path, "inclination_deg": c.inclination_deg, "ulab": c.has_ulab()}
     if sensor is not None:
@@ -73,11 +73,12 @@ def run(cal_path="calibration.json", sensor=None, n=16, dt_ms=20):
         acc = zeros(6)
         sleep_ms = getattr(time, "sleep_ms", None)
         for _ in range(n):
-            sensor.read(buf)
+            # wait first: a sensor just opened has no sample yet (a FIFO just enabled is empty)
             if sleep_ms is not None:
                 sleep_ms(dt_ms)
             else:
                 time.sleep(dt_ms / 1000.0)
+            sensor.read(buf)
             for i in range(6):
                 acc[i] += buf[i]
         for i in range(6):
