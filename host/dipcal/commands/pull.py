@@ -131,6 +131,7 @@ def run(args: argparse.Namespace) -> None:
                 save_moves(fh.read(), logfile.moves_path(out), session, msrc)
         elif name:
             _missing(name, msrc, print)
+        _stale(name, out)
         return 0
     from dipcal.board import Board
     with Board(args.port) as b:
@@ -150,4 +151,13 @@ def run(args: argparse.Namespace) -> None:
         save_moves(mdata, logfile.moves_path(out), session, "%s:%s" % (b.port, remote_moves))
     elif name:
         _missing(name, "%s:%s" % (b.port, remote_moves), print)
+    _stale(name, out)
     return 0
+
+
+def _stale(name, out):
+    """A moves file left beside a log pulled (with --force) that has none is another log's."""
+    mp = logfile.moves_path(out)
+    if not name and os.path.exists(mp):
+        print("warning: %s is beside %s but the log names no moves file: it belongs to another "
+              "log (delete it or move it with its log)" % (mp, out))
