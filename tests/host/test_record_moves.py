@@ -128,3 +128,9 @@ def test_record_then_pull_carry_the_moves(simboard, tmp_path, driver):
     os.remove(flash_moves)
     r = run_dipcal("pull", "--port", simboard.port, "-o", tmp_path / "third.csv")
     assert r.returncode == 0 and "is not there: only the poses are pulled" in r.stdout
+    # a log without moves pulled over one with them: the moves file left there is flagged
+    with open(os.path.join(simboard.flash, "dipcal_log.csv"), "w") as fh:
+        fh.write("# dipcal-log 1\n# accel_unit: g\n# mag_unit: gauss\nax,ay,az,mx,my,mz\n0,0,1,0.2,0,-0.4\n"
+                 "1,0,0,0.1,0.2,-0.4\n")
+    r = run_dipcal("pull", "--port", simboard.port, "-o", got, "--force")
+    assert r.returncode == 0 and "belongs to another log" in r.stdout and got_moves.read_bytes() == before
