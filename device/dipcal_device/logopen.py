@@ -7,7 +7,7 @@ only while a session starts: it decides, the writer keeps what it returns.
 Example (what LogWriter.open does)::
 
     from dipcal_device import logopen
-    out, f, nbytes, raw_f, pose_id = logopen.open_log(sess, writer)
+    out, f, nbytes, raw_f, pose_id, moves = logopen.open_log(sess, writer)
     head, row_fmt, raw_fmt, raw_head = logopen.prepare(sess, writer)
 """
 
@@ -66,7 +66,26 @@ def prepare(s, w):
         m = header_meta(s)
         m["kind"] = "raw samples of the pose windows"
         raw_head = logfile.header_text(m, ["t_ms", "pose"] + w.columns[4:4 + k])
-    return logfile.header_text(header_meta(s), w.columns), row_fmt, raw_fmt, raw_head
+    m = header_meta(s)
+    if w.moves_name:
+        m["moves"] = w.moves_name
+        m["session"] = w.session
+    return logfile.header_text(m, w.columns), row_fmt, raw_fmt, raw_head
+
+
+def _open_moves(s, w, path, log_meta, room):
+    """logmoves.open_moves, imported for the call only when the session logs moves (a
+    session without them opens as before, in as little heap)."""
+    if not s.moves:
+        return None
+    import dipcal_device
+    names = ("dipcal_device.logmoves",)
+    had = dipcal_device.loaded(names)
+    from dipcal_device import logmoves
+    try:
+        return logmoves.open_moves(s, w, path, log_meta, room)
+    finally:
+        dipcal_device.unload(names, had)
 
 
 def estimate_bytes(s, w):
@@ -77,12 +96,12 @@ def estimate_bytes(s, w):
 
 
 def open_log(s, w):
-    """Check the room on flash and open the log of session ``s`` (and its raw log) for the
-    writer ``w``: returns its (out, file, bytes in the file, raw file, last pose number);
-    out 'serial' streams instead.  OSError, after an ERROR line, when out='file' cannot
-    write."""
+    """Check the room on flash and open the log of session ``s`` (and its raw log and moves
+    file) for the writer ``w``: returns its (out, file, bytes in the file, raw file, last
+    pose number, moves: see logmoves.open_moves); out 'serial' streams instead.  OSError, after an
+    ERROR line, when out='file' cannot write."""
     if w.out == "serial":
-        return "serial", None, 0, None, 0
+        return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
     path = w.path
     need = estimate_bytes(s, w)
     if need > w.max_bytes:
@@ -94,14 +113,15 @@ def open_log(s, w):
                % (free, need, s.reserve_bytes, logfiles.old_name(path)))
         if w.out in ("auto", "both"):  # the stream carries the log anyway
             s.say("WARN", msg + "; streaming instead")
-            return "serial", None, 0, None, 0
+            return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
         s.say("ERROR", msg)
         raise OSError(msg)
     pose_id = None
+    log_meta = None
     try:
         if s.append and _exists(path):
-            pose_id = _continue(s, w)
-        elif _exists(path):
+            pose_id, log_meta = _continue(s, w)
+        elif _exists(path) or _exists(logfile.moves_path(path)):
             _keep_previous(s, path)
         f = open(path, "a" if pose_id is not None else "w")
     except OSError as e:
@@ -112,29 +132,32 @@ def open_log(s, w):
             raw_f = open(w.raw_path, "a" if (pose_id is not None and _exists(w.raw_path)) else "w")
         except OSError as e:
             s.say("WARN", "cannot write %s (%s); raw samples not saved" % (w.raw_path, e))
+    room = None if free is None else free - need - s.reserve_bytes
+    moves = _open_moves(s, w, path, log_meta, room)
     if pose_id is None:
-        return w.out, f, 0, raw_f, 0
-    return w.out, f, _size(path), raw_f, pose_id
+        return w.out, f, 0, raw_f, 0, moves
+    return w.out, f, _size(path), raw_f, pose_id, moves
 
 
 def _continue(s, w):
     """logappend.load_existing, imported for the call only (most sessions never append):
-    the last pose number of the log continued, or None when a new log was started."""
+    the last pose number of the log continued and its header (None, None when a new log
+    was started)."""
     import dipcal_device
     names = ("dipcal_device.logappend",)
     had = dipcal_device.loaded(names)
     from dipcal_device import logappend
     try:
-        pose_id = logappend.load_existing(w.path, w.columns, header_meta(s), s.poses)
+        pose_id, log_meta = logappend.load_existing(w.path, w.columns, header_meta(s), s.poses)
     except ValueError as e:  # another sensor setting, other columns, no usable pose
         s.say("WARN", "%s; starting a new log" % e)
         s.poses.reset()
         _keep_previous(s, w.path)
-        return None
+        return None, None
     finally:
         dipcal_device.unload(names, had)
     s.say("INFO", "continuing %s: %d poses already" % (w.path, s.poses.n))
-    return pose_id
+    return pose_id, log_meta
 
 
 def _keep_previous(s, path):
@@ -148,7 +171,7 @@ def _open_failed(s, w, e):
     if w.out in ("auto", "both"):  # the stream carries the log anyway
         s.say("WARN", "cannot write %s (%s): the drive is read-only to code (CircuitPython "
                       "without a boot.py remount); streaming over serial instead" % (w.path, e))
-        return "serial", None, 0, None, 0
+        return "serial", None, 0, None, 0, _open_moves(s, w, None, None, None)
     msg = "cannot write %s: %s" % (w.path, e)
     s.say("ERROR", msg)
     raise OSError(msg)

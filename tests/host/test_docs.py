@@ -27,7 +27,7 @@ from dipcal.errors import DipcalError
 from dipcal.export import disturbance
 from dipcal.live import stream as live_stream
 from dipcal.solver import core, exact, init, lm, paper, quality, segments, stream
-from dipcal_device import config, disturb, logfiles, logger, logsetup, lsm9ds1reg, plans, sensors, still
+from dipcal_device import config, disturb, logfiles, logger, logio, logmoves, logsetup, lsm9ds1reg, plans, sensors, still
 from dipcal_device import live as device_live
 from dipcal_model import axes, calcheck, calfile, console, logfile
 
@@ -236,11 +236,12 @@ QUOTES = [
     (L, r"samples the LSM9DS1 every (\d+) ms \((\d+) Hz", lambda: (OPTION["sample_ms"], 1000 / OPTION["sample_ms"]),
      num),
     (L, r"still for (\d+) ms", lambda: OPTION["still_ms"], num),
-    (L, r"the chip runs accel/gyro at ([\d.]+) Hz and the magnetometer at (\d+) Hz",
-     lambda: (default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
+    (L, r"the chip runs accel/gyro at ([\d.]+) Hz, ([\d.]+) Hz with the \[gyro moves\]\(#the-gyro-moves-between-poses\) "
+        r"on, and the magnetometer at (\d+) Hz",
+     lambda: (lsm9ds1reg.XG_ODR_HZ, lsm9ds1reg.XG_ODR_FIFO_HZ, default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
      num),
     (L, r"logger's default rates \(([\d.]+) Hz accel/gyro, (\d+) Hz mag\)",
-     lambda: (default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
+     lambda: (lsm9ds1reg.XG_ODR_HZ, default(lsm9ds1reg.LSM9DS1.__init__, "mag_odr_hz")),
      num),
     (L, r"up to (\d+) old logs", lambda: logfiles.MAX_OLD_LOGS, num),
     (L, r"`field_h_gauss=([\d.]+)`", lambda: OPTION["field_h_gauss"], num),
@@ -265,6 +266,11 @@ QUOTES = [
     (L, r"which limit is exceeded every (\d+) s", lambda: OPTION["remind_ms"] / 1000, num),
     (L, r"plus an (\d+) KB reserve", lambda: OPTION["reserve_bytes"] / 1024, num),
     (L, r"bounded by `max_bytes` \((\d+) KB default", lambda: OPTION["max_bytes"] / 1024, num),
+    (L, r"takes at most `moves_max_bytes` \((\d+) KB default\)", lambda: OPTION["moves_max_bytes"] / 1024, num),
+    (L, r"under (\d+) KB \(one move\) no moves file", lambda: logmoves.MOVES_MIN_BYTES / 1024, num),
+    (L, r"and every (\d+) rows \(about", lambda: logio.MOVES_FLUSH_ROWS, num),
+    (L, r"The FIFO holds (\d+) levels, \d+/([\d.]+) Hz", lambda: (32, lsm9ds1reg.XG_ODR_FIFO_HZ)
+     if "_FIFO_LEVELS = const(32)" in inspect.getsource(lsm9ds1reg) else "other depth", num),
     # the robust fit (docs/robust.md)
     (RB, r"\\\|Δy\\\| > ([\d.]+)·√2·σ_step", lambda: segments.JUMP_Z, num),
     (RB, r"a row more than ([\d.]+) σ_step from the piece's mean", lambda: segments.JUMP_Z, num),
@@ -386,7 +392,7 @@ QUOTES = [
               "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.GYRO_FS if r)),
               "%d" % default(lsm9ds1reg.LSM9DS1.__init__, "mag_range_gauss"),
               "|".join("%d" % g for g in sorted(r for r, _ in lsm9ds1reg.MAG_FS))), str),
-    (DR, r"xg_odr_hz=([\d.]+) \(", lambda: default(lsm9ds1reg.LSM9DS1.__init__, "xg_odr_hz"), num),
+    (DR, r"xg_odr_hz=([\d.]+) \(", lambda: lsm9ds1reg.XG_ODR_HZ, num),
     (DR, r"xg_odr_hz=[\d.]+ \(([\d.|]+)\)", lambda: tuple(sorted(r for r in lsm9ds1reg.ODR_XG_HZ if r)),
      lambda s: tuple(sorted(float(x) for x in s.split("|")))),
     (DR, r"mag_odr_hz=([\d.]+) \(([\d.]+) \.\. (\d+)\)",
