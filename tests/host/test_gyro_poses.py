@@ -1,0 +1,168 @@
+"""The gyroscope from a pose session (dipcal.solver.gyro_poses): derivatives against central
+differences, known truths recovered on several seeds within their Cramer-Rao bound, a bad pose
+found, what the moves cannot determine, and refusals of bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dipcal import moves
+from dipcal.solver import gauge, gyro_poses as gp
+
+H_TRUE = np.array([1.2, -2.3, 0.7])     # dps
+
+
+def _session(seed, plan="12", **kw):
+    rng = np.random.default_rng(seed)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    S = gp.simulate_session(rng, T, H_TRUE, plan=plan, odr_error=0.004, **kw)
+    S["t_fit"], _, _ = moves.fifo_times(S["moves_t_ms"], S["moves_k"], S["odr_hz"])
+    return T, S
+
+
+def _fit(S, **kw):
+    return gp.fit_gyro_poses(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"],
+                             S["moves_k"], S["moves_y"], unit=S["unit"], sd_f=1e-3, sd_b=1e-3, **kw)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_jacobian_matches_central_differences(seed):
+    T, S = _session(seed)
+    prob, _ = gp.build(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"], S["moves_k"],
+                       S["moves_y"], sd_f=1e-3, sd_b=1e-3)
+    rng = np.random.default_rng(seed)
+    x = np.r_[np.linalg.inv(T).ravel() + rng.normal(0, 0.01, 9), np.radians(H_TRUE) + rng.normal(0, 0.001, 3)]
+    prob.set_weights(x)
+    assert len(prob.a) == 11 and prob.still_use.all()
+    _, _, J = prob.residuals(x, with_jacobian=True)
+    Jn = np.zeros_like(J)
+    for k in range(12):
+        d = np.zeros(12)
+        d[k] = 1e-6
+        Jn[:, k] = (prob.residuals(x + d)[0] - prob.residuals(x - d)[0]) / 2e-6
+    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
+    assert err.max() < 1e-5, err
+
+
+@pytest.mark.parametrize("seed,plan", [(1, "12"), (2, "12"), (3, "12"), (4, "24")])
+def test_known_truth_recovered_within_the_bound(seed, plan):
+    T, S = _session(seed, plan)
+    r = _fit(S)
+    assert r.success, r.reason
+    assert r.verdict == "good" and not r.dropped_poses and not r.cut_moves
+    # every term within 4 of its own standard error, and the errors are the bound's
+    zT = (r.T - T) / r.T_se
+    zh = (r.h - H_TRUE) / r.h_se
+    assert np.abs(zT).max() < 4.0 and np.abs(zh).max() < 4.0, (zT, zh)
+    assert np.allclose(r.T_se, r.crb_T * math.sqrt(max(1.0, r.chi2_reduced)), rtol=0.02)
+    assert np.abs(r.T - T).max() < 0.002 and np.abs(r.h - H_TRUE).max() < 0.02
+    assert 0.5 < r.chi2_reduced < 2.0
+    # the raw gyro misses each move by degrees, the calibrated one by a fraction of one
+    raw = np.array([m["raw_error_deg"] for m in r.moves])
+    cal = np.array([m["error_deg"] for m in r.moves])
+    assert np.median(raw) > 2.0 and np.median(cal) < 0.5
+
+
+def test_errors_over_seeds_match_the_cramer_rao_bound():
+    """The scatter of the estimates over seeds is the bound's (RMS of z within 0.6..1.5)."""
+    z = []
+    for seed in range(10, 16):
+        T, S = _session(seed)
+        r = _fit(S)
+        z.append(np.r_[((r.T - T) / r.crb_T).ravel(), (r.h - H_TRUE) / r.crb_h])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.6 < rms < 1.5, rms
+
+
+@pytest.mark.parametrize("seed,bad", [(1, 4), (2, 5), (3, 9)])
+def test_a_pose_logged_while_the_hand_still_turned_is_dropped(seed, bad):
+    T, S = _session(seed, bad_pose=bad)
+    r = _fit(S)
+    assert r.success, r.reason
+    assert r.dropped_poses == [bad + 1] and bad + 1 in r.dropped_still
+    assert np.abs(r.T - T).max() < 0.003 and np.abs(r.h - H_TRUE).max() < 0.02
+
+
+def test_without_the_robust_step_the_bad_pose_spoils_the_fit():
+    T, S = _session(1, bad_pose=4)
+    use = np.ones(12, bool)
+    prob, _ = gp.build(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"], S["moves_k"],
+                       S["moves_y"], sd_f=1e-3, sd_b=1e-3, use=use)
+    x = np.r_[np.eye(3).ravel(), np.radians(np.median(S["g_mean"], 0))]
+    x, _ = gp._solve(prob, x)
+    assert np.abs(np.linalg.inv(x[:9].reshape(3, 3)) - T).max() > 0.003
+
+
+def test_poses_the_pose_fit_rejected_are_skipped_and_the_gyro_integrates_through():
+    T, S = _session(2)
+    use = np.ones(12, bool)
+    use[6] = False
+    r = _fit(S, use=use)
+    assert r.success and r.n_moves == 10
+    assert [(m["from_pose"], m["to_pose"]) for m in r.moves][5:7] == [(6, 8), (8, 9)]
+
+
+def test_turning_about_one_axis_cannot_determine_the_other_columns():
+    """Moves that all turn about the accelerometer's z axis (heading turns on the table)."""
+    rng = np.random.default_rng(5)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    S = gp.simulate_session(rng, T, H_TRUE, plan="24", wobble_deg=0.0, hand_error_deg=0.0)
+    keep = np.isin(S["moves_k"], [1, 2, 3])           # the first face's three heading turns
+    sub = {k: S[k][:4] for k in ("f", "b", "pose", "g_mean", "g_sd", "n")}
+    t, _, _ = moves.fifo_times(S["moves_t_ms"][keep], S["moves_k"][keep], 119.0)
+    r = gp.fit_gyro_poses(sub["f"], sub["b"], sub["pose"], sub["g_mean"], sub["g_sd"], sub["n"], t,
+                          S["moves_k"][keep], S["moves_y"][keep], sd_f=1e-3, sd_b=1e-3)
+    assert not r.success and r.verdict == "poor"
+    assert "cannot determine T_g[0][0]" in r.reason and "T_g[2][2]" not in r.reason
+    assert "turn the board about x and y" in r.reason
+    assert r.turning_deg[2] > 150 and max(r.turning_deg[:2]) < 5        # 3 quarter turns: 156 deg
+
+
+def test_too_few_moves_and_bad_input_are_refused():
+    T, S = _session(1)
+    keep = np.isin(S["moves_k"], [1, 2])
+    r = gp.fit_gyro_poses(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"][keep],
+                          S["moves_k"][keep], S["moves_y"][keep])
+    assert not r.success and r.reason.startswith("only 2 moves")
+    bad = S["g_sd"].copy()
+    bad[3] = 0.0
+    with pytest.raises(ValueError, match="g_sd is not positive at pose 4"):
+        gp.fit_gyro_poses(S["f"], S["b"], S["pose"], S["g_mean"], bad, S["n"], S["t_fit"], S["moves_k"],
+                          S["moves_y"])
+    f = S["f"].copy()
+    f[2, 1] = np.nan
+    with pytest.raises(ValueError, match="f row 2 is not finite"):
+        gp.fit_gyro_poses(f, S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"], S["moves_k"],
+                          S["moves_y"])
+
+
+def test_a_saturated_move_is_dropped_with_a_note():
+    T, S = _session(3)
+    peak = np.abs(S["moves_y"][S["moves_k"] == 4]).max()
+    r = _fit(S, range_unit=peak / 0.99)
+    assert r.success and any(n.startswith("move 4 dropped: the gyro saturated") for n in r.notes)
+    assert (4, 5) not in [(m["from_pose"], m["to_pose"]) for m in r.moves]
+
+
+def test_calibration_entries_carry_the_verdict_and_the_move_errors():
+    T, S = _session(2)
+    r = _fit(S)
+    e = gp.calibration_entries(r)
+    assert e["units_gyro"] == "dps" and np.allclose(e["gyro"]["T"], r.T)
+    q = e["quality_gyro"]
+    assert q["verdict"] == "good" and len(q["move_errors"]) == 11 and q["drift_deg_per_min"] < 1.0
+    r.success, r.reason = False, "x"
+    with pytest.raises(ValueError, match="no calibration: x"):
+        gp.calibration_entries(r)
+
+
+def test_simulated_session_is_consistent():
+    """The simulator's own check: its rates carry each pose onto the next (T = I, h = 0 exact)."""
+    rng = np.random.default_rng(7)
+    S = gp.simulate_session(rng, np.eye(3), np.zeros(3), noise_dps=1e-6, sd_dir=1e-9)
+    prob, _ = gp.build(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["sample_t_s"],
+                       S["moves_k"], S["moves_y"])
+    e = gp.rotation_errors(prob, np.r_[np.eye(3).ravel(), np.zeros(3)])
+    assert len(e) == 11 and e.max() < 0.005
+    assert gauge.angle_deg(S["C"][0].T @ S["C"][1]) > 45
