@@ -518,7 +518,8 @@ def test_gyro_option_needs_a_stream_with_the_gyro_columns(tmp_path, capsys):
     out = tmp_path / "c.json"
     assert cli.main(["fit", log, "-o", str(out), "--dip", "54.9", "--gyro"]) == 1
     err = _err_line(capsys)
-    assert "--gyro fits the gyroscope from a stream (no pose column)" in err and not out.exists()
+    assert "--gyro: %s has no moves file (%s): the gyroscope is calibrated from the raw gyro samples" % (
+        os.path.basename(log), os.path.basename(log)[:-4] + "_moves.csv") in err and not out.exists()
     # a plain 6-column stream: no gyro columns
     from dipcal import rotations
     C = rotations.random_rotations(np.random.default_rng(3), 400)          # body -> world

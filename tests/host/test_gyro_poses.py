@@ -166,3 +166,66 @@ def test_simulated_session_is_consistent():
     e = gp.rotation_errors(prob, np.r_[np.eye(3).ravel(), np.zeros(3)])
     assert len(e) == 11 and e.max() < 0.005
     assert gauge.angle_deg(S["C"][0].T @ S["C"][1]) > 45
+
+
+def _truth_cal(seed, T, h):
+    from dipcal import simulate
+    truth = simulate.make_truth(np.random.default_rng(seed))
+    truth["gyro"] = {"T": np.asarray(T).tolist(), "h": np.asarray(h).tolist()}
+    truth["units"] = dict(truth["units"], gyro="dps")
+    return truth
+
+
+def test_errors_against_truth_are_gauge_free():
+    """A calibration whose accelerometer frame is turned by Q (f_est = Q f_true) carries
+    T_g Q^T: the errors are zero; a known error in the truth's frame is found exactly."""
+    truth = _truth_cal(1, np.eye(3) + 0.01 * np.arange(9).reshape(3, 3), H_TRUE)
+    Q = gauge.expm_so3([0.3, -0.2, 0.5])
+    est = dict(truth, accel={"T": (np.asarray(truth["accel"]["T"]) @ Q.T).tolist(), "h": truth["accel"]["h"]})
+    Tt = np.asarray(truth["gyro"]["T"])
+    est["gyro"] = {"T": (Tt @ Q.T).tolist(), "h": (H_TRUE * math.pi / 180).tolist()}
+    est["units"] = dict(truth["units"], gyro="rad/s")
+    e = gp.errors_against_truth(est, truth)
+    assert e["T_err_pct"] < 1e-9 and e["bias_err_dps"] < 1e-9 and abs(e["frame_deg"] - math.degrees(np.linalg.norm([0.3, -0.2, 0.5]))) < 1e-6
+    err = np.eye(3) + np.array([[0.002, 0.0, 0.0], [0.0, 0.0, -0.001], [0.0, 0.001, 0.0]])   # scale, 0.057 deg
+    est["gyro"]["T"] = (Tt @ err @ Q.T).tolist()
+    e = gp.errors_against_truth(est, truth)
+    assert abs(e["scale_err_pct"] - 0.2) < 1e-9 and abs(e["align_deg"] - math.degrees(0.001)) < 1e-9
+    assert e["cross_err_pct"] < 1e-9
+    assert "bias error 0.0000 dps, T_g error 0.200 %" in gp.errors_text(e)
+
+
+def test_fit_command_writes_the_gyro_of_a_pose_log_with_its_moves(tmp_path, capsys):
+    """End to end: a simulated 12-pose log and its moves file through `dipcal fit`; the gyro
+    against the truth gauge-free, the verdict, and the same log without moves or with --no-gyro."""
+    import json
+    from dipcal import cli
+    rng = np.random.default_rng(21)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    truth = _truth_cal(21, T, H_TRUE)
+    S = gp.simulate_session(rng, T, H_TRUE, odr_error=-0.003)
+    log_text, moves_text = gp.session_texts(truth, S, rng, log_name="poses.csv")
+    log = tmp_path / "poses.csv"
+    log.write_text(log_text)
+    (tmp_path / "poses_moves.csv").write_text(moves_text)
+    out = tmp_path / "cal.json"
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9"]) == 0
+    said = capsys.readouterr().out
+    assert "gyro ODR fitted from" in said and "gyro verdict: good" in said
+    cal = json.loads(out.read_text())
+    e = gp.errors_against_truth(cal, truth)
+    assert e["bias_err_dps"] < 0.02 and e["T_err_pct"] < 0.5 and e["align_deg"] < 0.2, e
+    assert cal["units"]["gyro"] == "dps" and len(cal["quality"]["std_errors"]["gyro_T"]) == 3
+    assert cal["quality"]["gyro"]["verdict"] == "good" and len(cal["quality"]["gyro"]["move_errors"]) == 11
+    # --no-gyro, and a log whose moves file is gone: no gyro, a note says why
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9", "--no-gyro"]) == 0
+    assert "gyro" not in json.loads(out.read_text())
+    (tmp_path / "poses_moves.csv").rename(tmp_path / "elsewhere.csv")
+    log.write_text(log_text.replace("# moves: poses_moves.csv\n", ""))
+    capsys.readouterr()
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9"]) == 0
+    said = capsys.readouterr().out
+    assert "note: no gyro entry: poses.csv has no moves file (poses_moves.csv)" in said
+    cal = json.loads(out.read_text())
+    assert "gyro" not in cal and cal["quality"]["gyro"]["verdict"] == "none"
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9", "--gyro"]) == 1

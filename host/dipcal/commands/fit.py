@@ -54,8 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensor", help="sensor name for its known axis map (e.g. lsm9ds1); default: the log's")
     p.add_argument("--no-robust", action="store_true", help="keep every row (no outlier rejection)")
     p.add_argument("--gyro", action="store_true",
-                   help="also fit the gyroscope (T_g, h_g) from a stream's gyro columns, >= 50 Hz "
-                        "(docs/gyro.md; not yet from pose sessions)")
+                   help="also fit the gyroscope (T_g, h_g): from a stream's gyro columns (>= 50 Hz), or "
+                        "from a pose log's moves file (NAME_moves.csv), which is then required; a pose log "
+                        "with a moves file gets the gyro by default (docs/gyro.md)")
+    p.add_argument("--no-gyro", action="store_true",
+                   help="do not fit the gyroscope from a pose log's moves file")
     p.add_argument("--force", action="store_true",
                    help="overwrite CALIB.json even with a poor fit, or when it is not a calibration")
 
@@ -182,7 +185,11 @@ def run(args: argparse.Namespace) -> None:
         raise DipcalError("%s: %s" % (", ".join(P.names), e), e.code)
     cal = res.calibration
     q = res.quality
-    if args.gyro:
+    if args.gyro and args.no_gyro:
+        raise DipcalError("give either --gyro or --no-gyro, not both", EXIT_USAGE)
+    if P.has_poses and not args.no_gyro:
+        _gyro_poses(cal, P, res, required=args.gyro)
+    elif args.gyro:
         _gyro(cal, P)
     # per-term disturbance thresholds for the board's flags (issue 11)
     cal["disturbance"] = thresholds(q)
@@ -233,6 +240,125 @@ def _gyro(cal, P):
              r.residual_rms_deg, r.n_pairs))
 
 
+def pose_gyro_inputs(cal, P, outliers=()):
+    """The pose-session gyro fit's inputs from the logs and their moves files: a dict of
+    fit_gyro_poses' arguments and ``notes``, or (None, reason) when a log cannot give them."""
+    from dipcal import model_np, moves
+    notes = []
+    arrays = {k: [] for k in ("f", "b", "pose", "g_mean", "g_sd", "n", "sd_f", "sd_b", "use", "mt", "mk", "my")}
+    rejected = set((os.path.basename(str(o.get("file"))), o.get("line")) for o in outliers if isinstance(o, dict))
+    unit = None
+    offset = 0
+    rng_units = []
+    for k, path in enumerate(P.paths):
+        meta = P.metas[k]
+        mpath = moves.find(path, meta)
+        if mpath is None:
+            return None, ("%s has no moves file (%s): the gyroscope is calibrated from the raw gyro samples "
+                          "of the moves between poses; record with a logger that writes them (docs/gyro.md)"
+                          % (P.names[k], os.path.basename(moves.logfile.moves_path(path))))
+        mv = moves.read(mpath, P.names[k])
+        notes.extend(mv.notes)
+        part = poses.parse_bytes(poses.read_bytes(path), path)
+        c = part.cols
+        need = ["pose", "n", "gx", "gy", "gz", "gx_sd", "gy_sd", "gz_sd"]
+        miss = [x for x in need if x not in c]
+        if miss:
+            return None, ("%s lacks the column(s) %s: the gyro's bias and noise come from each pose's still "
+                          "gx,gy,gz means and sds" % (P.names[k], ",".join(miss)))
+        lu = meta.get("gyro_unit")
+        if lu not in ("dps", "rad/s", "counts"):
+            return None, "%s states no '# gyro_unit:' line: its gx,gy,gz means have no unit" % P.names[k]
+        # the log's pose means in the moves' unit (counts -> dps with the moves file's sensitivity)
+        if lu == "counts":
+            if mv.sensitivity_dps is None:
+                return None, ("%s is in counts but %s gives no gyro_sensitivity_dps" % (P.names[k],
+                                                                                     os.path.basename(mpath)))
+            sc = mv.sensitivity_dps / (1.0 if mv.unit == "dps" else 180.0 / np.pi)
+        else:
+            sc = poses.GYRO_TO_RAD_S[lu] / poses.GYRO_TO_RAD_S[mv.unit]
+        if unit is not None and mv.unit != unit:
+            return None, "%s is in %s, an earlier moves file in %s" % (os.path.basename(mpath), mv.unit, unit)
+        unit = mv.unit
+        rows = np.flatnonzero(P.file_index == k)
+        line_of = {int(ln): i for i, ln in enumerate(part.lines)}
+        idx = np.array([line_of[int(P.line[r])] for r in rows], np.int64)
+        pose = c["pose"][idx].astype(np.int64)
+        if len(np.unique(pose)) != len(pose):
+            return None, "%s has several rows for one pose; the gyro fit needs one row per pose" % P.names[k]
+        F, B = model_np.apply(cal, P.accel[rows], P.mag[rows])
+        held = poses.held_factor(meta, "gyro_odr_hz")
+        arrays["f"].append(F)
+        arrays["b"].append(B)
+        arrays["pose"].append(pose + offset)
+        arrays["g_mean"].append(np.column_stack([c[a][idx] for a in ("gx", "gy", "gz")]) * sc)
+        arrays["g_sd"].append(np.column_stack([c[a][idx] for a in ("gx_sd", "gy_sd", "gz_sd")]) * sc)
+        arrays["n"].append(c["n"][idx] / held ** 2)
+        # direction noise of each pose's f and b: the sd of its means over the reading's size
+        for key, sd, size in (("sd_f", P.sd_a, cal["gravity"]), ("sd_b", P.sd_m, cal["field"])):
+            if sd is None:
+                arrays[key].append(np.full(len(rows), 1e-3))
+            else:
+                arrays[key].append(np.sqrt(np.mean(sd[rows] ** 2, 1) / P.n[rows]) / float(size))
+        arrays["use"].append(np.array([(P.names[k], int(P.line[r])) not in rejected for r in rows]))
+        # samples after the file's last pose join nothing (the next file is another session)
+        keep = mv.move != pose.max() if len(pose) else np.ones(len(mv.move), bool)
+        order = np.argsort(pose, kind="stable")
+        if not np.all(order == np.arange(len(pose))):
+            return None, "%s: pose numbers are not in order in the log" % P.names[k]
+        arrays["mt"].append(mv.t_s[keep])
+        arrays["mk"].append(mv.move[keep] + offset)
+        arrays["my"].append(mv.y[keep])
+        if "gyro_range_dps" in meta:
+            rng_units.append(float(meta["gyro_range_dps"]) * poses.GYRO_TO_RAD_S["dps"]
+                             / poses.GYRO_TO_RAD_S[unit])
+        offset += int(pose.max()) + 1 if len(pose) else 0
+    cat = {k: np.concatenate(v) for k, v in arrays.items()}
+    out = dict(f=cat["f"], b=cat["b"], pose=cat["pose"], g_mean=cat["g_mean"], g_sd=cat["g_sd"], n=cat["n"],
+               moves_t_s=cat["mt"], moves_k=cat["mk"], moves_y=cat["my"], unit=unit, sd_f=cat["sd_f"],
+               sd_b=cat["sd_b"], use=cat["use"], range_unit=min(rng_units) if rng_units else None)
+    return out, notes
+
+
+def _gyro_poses(cal, P, res, required=False):
+    """The gyroscope from a pose log's moves file (``solver.gyro_poses``): its entries go into
+    cal with its verdict in quality.gyro; a fit that is poor, or a log without moves, leaves
+    the gyro out with the reason (the accel/mag calibration is kept).  ``required`` (--gyro):
+    a log without its moves file is refused."""
+    from dipcal.solver import gyro_poses
+    q = cal["quality"]
+    inputs, notes = pose_gyro_inputs(cal, P, res.outliers or ())
+    if inputs is None:
+        if required:
+            raise DipcalError("--gyro: " + notes)
+        q["gyro"] = {"verdict": "none", "reason": notes}
+        print("note: no gyro entry: " + notes)
+        return
+    for n in notes:
+        print("note: " + n)
+    try:
+        r = gyro_poses.fit_gyro_poses(**inputs)
+    except ValueError as e:
+        raise DipcalError("%s: %s" % (", ".join(P.names), e))
+    for n in r.notes:
+        print("note: gyro: " + n)
+    if not r.success or r.verdict == "poor":
+        why = r.verdict_reason if r.success else r.reason
+        q["gyro"] = {"verdict": "poor", "reason": why, "method": "poses"}
+        print("gyro: not written (the accel/mag calibration is kept): " + why)
+        return
+    ent = gyro_poses.calibration_entries(r)
+    cal["gyro"] = ent["gyro"]
+    cal["units"]["gyro"] = ent["units_gyro"]
+    if q.get("std_errors") is not None:
+        q["std_errors"].update(ent["std_errors"])
+    q["gyro"] = ent["quality_gyro"]
+    print("gyro: T_g %s, h_g %s %s; %s" % (_fmt_mat(r.T), " ".join("%.4f" % x for x in r.h), r.unit, r.message))
+    print("  gyro bias +- %s %s, T_g +- %.3f %% (Cramer-Rao %.3f %%)"
+          % (" ".join("%.4f" % x for x in r.h_se), r.unit, 100 * float(np.max(r.T_se)),
+             100 * float(np.max(r.crb_T))))
+
+
 def _fmt_mat(M):
     return "[" + "; ".join(" ".join("%9.5f" % x for x in row) for row in M) + "]"
 
@@ -269,3 +395,6 @@ def _summary(args, res, dip, dip_source):
         if len(res.outliers) > 20:
             print("    ... %d more (see solver.outliers in the file)" % (len(res.outliers) - 20))
     print("  verdict: %s (%s)" % (q["verdict"], q["reason"]))
+    g = (cal.get("quality") or {}).get("gyro")
+    if isinstance(g, dict) and g.get("verdict"):
+        print("  gyro verdict: %s (%s)" % (g["verdict"], g.get("reason") or g.get("message", "")))

@@ -720,3 +720,57 @@ def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps
     return {"C": C_log, "f": f, "b": b, "pose": np.arange(1, K + 1), "t_s": t_pose, "g_mean": g_mean / s,
             "g_sd": g_sd / s, "n": nn, "moves_t_ms": np.floor(drain[keep] * 1000.0), "moves_k": k[keep],
             "moves_y": y[keep] / s, "sample_t_s": ts[keep], "unit": unit, "odr_hz": odr_hz}
+
+
+def session_texts(truth, S, rng, log_name="dipcal_log.csv", per_pose=None):
+    """(log text, moves text) of a simulated session ``S`` (``simulate_session``) for the
+    accel/mag calibration ``truth`` (g, gauss; ``dipcal.simulate``): the poses' accel/mag means
+    and sds from ``simulate.simulate`` at S's orientations, its gyro means, sds and times, and
+    the moves file the logger would write (FIFO, dps)."""
+    from dipcal import moves, simulate
+    from dipcal_model import logfile
+    sim = simulate.simulate(truth, S["C"], rng, per_pose=per_pose or int(np.median(S["n"])))
+    cols = logfile.columns(gyro=True, target=False)
+    meta = {"accel_unit": "g", "mag_unit": "gauss", "gyro_unit": S["unit"], "sensor": "LSM9DS1",
+            "moves": moves.logfile.moves_path(log_name), "gyro_odr_hz": S["odr_hz"]}
+    out = [logfile.header_text(meta, cols)]
+    for p in range(len(S["pose"])):
+        vals = [int(round(S["t_s"][p] * 1000.0)), int(S["pose"][p]), int(sim["n"][p])]
+        vals += [float(v) for v in sim["Ya"][p]] + [float(v) for v in sim["Ym"][p]]
+        vals += [float(v) for v in S["g_mean"][p]]
+        vals += [float(v) for v in sim["sd_a"][p]] + [float(v) for v in sim["sd_m"][p]]
+        vals += [float(v) for v in S["g_sd"][p]]
+        out.append(logfile.format_row(vals, digits=7))
+    mtext = moves.text(S["moves_t_ms"], S["moves_k"], S["moves_y"], unit=S["unit"], odr_hz=S["odr_hz"],
+                       log_name=log_name)
+    return "".join(out), mtext
+
+
+def errors_against_truth(cal, truth):
+    """Gauge-free errors of a calibration's gyro against the truth's (both ``y_g = T w + h``,
+    w in each one's accelerometer axes): T mapped into the truth's frame by the rotation Q
+    between the accelerometer frames (f_est = Q f_true, ``gauge.gauge_rotation``), then
+    E = T_true^-1 T_est Q - I.  Returns bias_err_dps (largest axis), scale_err_pct (largest
+    |diag E|), cross_err_pct (largest |off-diagonal of E's symmetric part|), T_err_pct (largest
+    |E|), align_deg (the angle of E's rotation part), frame_deg (the angle of Q)."""
+    gs = {"dps": 1.0, "rad/s": 180.0 / math.pi}
+    uc, ut = cal["units"].get("gyro", "dps"), truth["units"].get("gyro", "dps")
+    Q = gauge.gauge_rotation(cal, truth)
+    Te = np.asarray(cal["gyro"]["T"], float) @ Q
+    Tt = np.asarray(truth["gyro"]["T"], float)
+    E = np.linalg.solve(Tt, Te) - np.eye(3)
+    S = (E + E.T) / 2.0
+    A = (E - E.T) / 2.0
+    dh = np.asarray(cal["gyro"]["h"], float) * gs[uc] - np.asarray(truth["gyro"]["h"], float) * gs[ut]
+    off = S - np.diag(np.diag(S))
+    return {"bias_err_dps": float(np.max(np.abs(dh))), "scale_err_pct": float(100 * np.max(np.abs(np.diag(E)))),
+            "cross_err_pct": float(100 * np.max(np.abs(off))), "T_err_pct": float(100 * np.max(np.abs(E))),
+            "align_deg": float(math.degrees(math.sqrt(A[2, 1] ** 2 + A[0, 2] ** 2 + A[1, 0] ** 2))),
+            "frame_deg": gauge.angle_deg(Q)}
+
+
+def errors_text(err):
+    """The demo's summary line of ``errors_against_truth``."""
+    return ("gyro   bias error %.4f dps, T_g error %.3f %% (scale %.3f %%, cross-axis %.3f %%), alignment "
+            "%.3f deg" % (err["bias_err_dps"], err["T_err_pct"], err["scale_err_pct"], err["cross_err_pct"],
+                          err["align_deg"]))
