@@ -229,3 +229,35 @@ def test_fit_command_writes_the_gyro_of_a_pose_log_with_its_moves(tmp_path, caps
     cal = json.loads(out.read_text())
     assert "gyro" not in cal and cal["quality"]["gyro"]["verdict"] == "none"
     assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9", "--gyro"]) == 1
+
+
+def test_report_plots_each_moves_rotation_error_raw_and_calibrated(tmp_path, capsys):
+    import json
+    from dipcal import cli
+    from dipcal.commands import report
+    rng = np.random.default_rng(22)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    truth = _truth_cal(22, T, H_TRUE)
+    S = gp.simulate_session(rng, T, H_TRUE)
+    log_text, moves_text = gp.session_texts(truth, S, rng, log_name="poses.csv")
+    log = tmp_path / "poses.csv"
+    log.write_text(log_text)
+    (tmp_path / "poses_moves.csv").write_text(moves_text)
+    out = tmp_path / "cal.json"
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9"]) == 0
+    cal = json.loads(out.read_text())
+    P = report.load_rows(cal, [str(log)])
+    labels, raw, calib = report.gyro_move_errors(cal, P)
+    assert labels[0] == "1-2" and len(labels) == 11
+    # the same errors the fit recorded, and the raw gyro is degrees off where the calibrated is not
+    rec = cal["quality"]["gyro"]["move_errors"]
+    assert np.allclose(calib, [m["error_deg"] for m in rec], atol=1e-6)
+    assert np.allclose(raw, [m["raw_error_deg"] for m in rec], atol=1e-6)
+    assert np.median(raw) > 10 * np.median(calib)
+    assert cli.main(["report", str(out), str(log), "-o", str(tmp_path / "rep")]) == 0
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert (tmp_path / "rep" / "gyro_moves.png").stat().st_size > 5000
+    assert "gyro_moves.png" in page and "gyro verdict</th><td>good" in page
+    # without the gyro entry: no plot
+    del cal["gyro"]
+    assert report.gyro_move_errors(cal, P) is None

@@ -7,7 +7,9 @@ What it draws (after the paper's figures):
   |f|, |b| calibrated, per pose (Figs. 4 and 5);
 * ``dip.png``: per-pose dip against the fitted and the expected (WMM) value (Table 3);
 * ``coverage.png``: the gravity directions of the poses on the sphere;
-* ``residuals.png``: per-pose residuals of the three terms, rejected poses marked.
+* ``residuals.png``: per-pose residuals of the three terms, rejected poses marked;
+* ``gyro_moves.png`` (a calibration with ``gyro`` and a pose log with its moves file): each
+  move's rotation error, the raw gyro (T = I, h = 0 in the log's unit) against the calibrated.
 
 Everything is recomputed from the calibration file and the logs with the shared model.
 """
@@ -122,7 +124,7 @@ def _plot_series(plt, path, x, series, ylabel, title, rejected, hlines=()):
 
 
 OUTPUT_NAMES = ("convergence.png", "accel_norm.png", "mag_norm.png", "dip.png", "coverage.png",
-                "residuals.png", "index.html")
+                "residuals.png", "gyro_moves.png", "index.html")
 
 
 def convergence_figure(plt, solver):
@@ -243,8 +245,67 @@ def make_report(cal, log_paths, out_dir, cal_path="calibration", fmt=None):
     plt.close(fig)
     pngs.append(("residuals.png", "Residuals of the three terms; rejected poses marked."))
 
+    moves = gyro_move_errors(cal, P)
+    if moves is not None:
+        gyro_moves_figure(plt, moves).savefig(os.path.join(out_dir, "gyro_moves.png"))
+        plt.close("all")
+        pngs.append(("gyro_moves.png", "Rotation error of each move between poses: the raw gyro (T = I, h = 0) "
+                                       "against the calibrated one, each integrated over the move's samples "
+                                       "and compared with the turn between the poses' calibrated (f, b)."))
+
     write_html(os.path.join(out_dir, "index.html"), cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs)
     return [p for p, _ in pngs] + ["index.html"]
+
+
+def gyro_move_errors(cal, P):
+    """(labels, raw error deg, calibrated error deg) of each move, recomputed from the
+    calibration and the logs' moves files, or None (no gyro, no pose log, no moves file)."""
+    if not cal.get("gyro") or not P.has_poses:
+        return None
+    from dipcal.commands import fit
+    from dipcal.solver import gyro_poses
+    from dipcal.solver.gyro import UNITS
+    solver = cal.get("solver") or {}
+    try:
+        inputs, _ = fit.pose_gyro_inputs(cal, P, solver.get("outliers") or ())
+    except DipcalError as e:
+        print("warning: no gyro move plot: %s" % e)
+        return None
+    if inputs is None:
+        return None
+    unit = cal["units"].get("gyro", "dps")
+    if inputs["unit"] != unit:
+        print("warning: no gyro move plot: the moves are in %s, the calibration's gyro in %s" % (inputs["unit"], unit))
+        return None
+    dropped = set(((cal.get("quality") or {}).get("gyro") or {}).get("dropped_poses") or ())
+    inputs["use"] = inputs["use"] & ~np.isin(inputs["pose"], list(dropped))
+    prob, _ = gyro_poses.build(**inputs)
+    if not len(prob.a):
+        return None
+    T, h = np.asarray(cal["gyro"]["T"], float), np.asarray(cal["gyro"]["h"], float)
+    x_cal = np.concatenate([np.linalg.inv(T).ravel(), h * UNITS[unit]])
+    x_raw = np.concatenate([np.eye(3).ravel(), np.zeros(3)])
+    labels = ["%d-%d" % (prob.pose[a], prob.pose[b]) for a, b in zip(prob.a, prob.b_)]
+    return labels, gyro_poses.rotation_errors(prob, x_raw), gyro_poses.rotation_errors(prob, x_cal)
+
+
+def gyro_moves_figure(plt, moves):
+    labels, raw, calib = moves
+    x = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=100)
+    ax.bar(x - 0.2, raw, 0.4, label="raw (T = I, h = 0): RMS %.2f deg" % _rms(raw))
+    ax.bar(x + 0.2, calib, 0.4, label="calibrated: RMS %.3f deg" % _rms(calib))
+    ax.set_yscale("log")
+    ax.set_ylim(top=10.0 * max(float(np.max(raw)), float(np.max(calib))))      # room for the legend
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=45 if len(labels) > 14 else 0, fontsize=8)
+    ax.set_xlabel("move (from pose - to pose)")
+    ax.set_ylabel("rotation error (deg)")
+    ax.set_title("Gyroscope: each move's rotation against the poses' (f, b)")
+    ax.grid(alpha=0.3, which="both", axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def _matrix_html(M):
@@ -299,8 +360,12 @@ def write_html(path, cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs):
         ("dip - fit RMS (used)", "%.3f deg" % _rms(dips[used] - cal["inclination_deg"])),
         ("predicted heading error", "%s" % ("%.2f deg" % q["heading_error_deg"]
                                             if q.get("heading_error_deg") is not None else "?")),
-        ("units", "accel %s, mag %s" % (cal["units"]["accel"], cal["units"]["mag"])),
+        ("units", "accel %s, mag %s%s" % (cal["units"]["accel"], cal["units"]["mag"],
+                                          ", gyro %s" % cal["units"]["gyro"] if cal["units"].get("gyro") else "")),
     ]
+    g = q.get("gyro")
+    if isinstance(g, dict) and g.get("verdict"):
+        rows.append(("gyro verdict", "%s%s" % (g["verdict"], (" — " + g["reason"]) if g.get("reason") else "")))
     out = ["<!doctype html><meta charset=utf-8><title>dipcal report</title>",
            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
            "table{border-collapse:collapse}td,th{padding:2px 8px;text-align:left}"
@@ -317,6 +382,10 @@ def write_html(path, cal, cal_path, log_paths, P, rej, fa, fm, dips, pngs):
     for key in ("accel", "mag"):
         out.append("<tr><th>%s (%s)</th><td>%s</td><td>%s</td></tr>" % (
             key, e(cal["units"][key]), _matrix_html(cal[key]["T"]), _matrix_html([[v] for v in cal[key]["h"]])))
+    if cal.get("gyro"):
+        out.append("<tr><th>gyro (%s)</th><td>%s</td><td>%s</td></tr>" % (
+            e(cal["units"].get("gyro", "?")), _matrix_html(cal["gyro"]["T"]),
+            _matrix_html([[v] for v in cal["gyro"]["h"]])))
     out.append("<tr><th>R</th><td>%s</td><td></td></tr></table>" % _matrix_html(cal["R"]))
     notes = s.get("notes") or []
     if notes:
