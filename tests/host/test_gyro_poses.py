@@ -261,3 +261,17 @@ def test_report_plots_each_moves_rotation_error_raw_and_calibrated(tmp_path, cap
     # without the gyro entry: no plot
     del cal["gyro"]
     assert report.gyro_move_errors(cal, P) is None
+
+
+def test_demo_summary_prints_the_gyro_against_the_truth():
+    from dipcal.commands import demo
+    rng = np.random.default_rng(23)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    truth = _truth_cal(23, T, H_TRUE)
+    assert demo.gyro_summary(truth, dict(truth, gyro=None)) is None
+    est = dict(truth, gyro={"T": (T * 1.001).tolist(), "h": (H_TRUE + [0.01, 0, 0]).tolist()})
+    line, err = demo.gyro_summary(est, truth)
+    assert line.startswith("gyro   bias error 0.0100 dps, T_g error 0.100 %") and abs(err["scale_err_pct"] - 0.1) < 1e-9
+    no = dict(truth, gyro=None, quality={"gyro": {"verdict": "none", "reason": "poses.csv has no moves file"}})
+    line, err = demo.gyro_summary(no, truth)
+    assert err is None and line == "gyro   not calibrated: poses.csv has no moves file"

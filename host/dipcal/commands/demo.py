@@ -123,10 +123,15 @@ def run(args: argparse.Namespace) -> None:
           % (100 * after["mag_TTt_rel"], 1000 * after["mag_h_err"]))
     print("  alignment K = T_a R T_m^-1 within %.3f %%; dip %.3f deg (true %.3f)"
           % (100 * after["K_rel"], fitted["inclination_deg"], truth["inclination_deg"]))
+    gyro = gyro_summary(fitted, truth)
+    if gyro is not None:
+        print("  " + gyro[0])
     print("  files: %s" % ", ".join(sorted(os.listdir(folder))))
     print("  demo took %.0f s" % (time.monotonic() - t_start))
     summary = {"heading_rms_before_deg": before["heading_rms_deg"], "heading_rms_after_deg": after["heading_rms_deg"],
                "dip_error_deg": after["dip_error_deg"], "folder": folder}
+    if gyro is not None and gyro[1] is not None:
+        summary["gyro"] = gyro[1]
     crb = crb_heading(log, truth)
     summary["heading_crb_deg"] = crb["heading_deg"]
     with open(os.path.join(folder, "summary.json"), "w") as fh:
@@ -138,6 +143,20 @@ def run(args: argparse.Namespace) -> None:
     if getattr(args, "live", False):
         return demo_live(folder, truth, args.seed, board=board_name)
     return 0
+
+
+def gyro_summary(fitted, truth):
+    """(line, errors) of the fitted gyro against the truth's, gauge-free
+    (``solver.gyro_poses.errors_against_truth``); (line saying why, None) when the truth has a
+    gyro and the fit has none; None when the truth has no gyro."""
+    if not truth.get("gyro"):
+        return None
+    if not fitted.get("gyro"):
+        why = ((fitted.get("quality") or {}).get("gyro") or {}).get("reason") or "no gyro entry"
+        return "gyro   not calibrated: %s" % why, None
+    from dipcal.solver import gyro_poses
+    err = gyro_poses.errors_against_truth(fitted, truth)
+    return gyro_poses.errors_text(err), err
 
 
 def crb_heading(log_path, truth):
