@@ -444,7 +444,7 @@ def fit_gyro_poses(f, b, pose, g_mean, g_sd, n, moves_t_s, moves_k, moves_y, uni
     scale (a move with a sample at it is dropped).
 
     Returns a FitResult: success, reason, message, unit, T, h, T_se, h_se, cov_T_h (12x12),
-    crb_T, crb_h (the Cramer-Rao bound at the estimate), moves (one record per move term:
+    crb_T, crb_h, crb_cov_T_h (the Cramer-Rao bound at the estimate: sds and covariance), moves (one record per move term:
     poses, turn_deg, error raw/calibrated deg, chi2, outlier), dropped_poses, dropped_still,
     turning_deg (per axis), chi2_reduced, sd_g (per sample, unit), drift_deg_per_min,
     turn_error_pct, notes, nit, status, time_s."""
@@ -527,7 +527,7 @@ def fit_gyro_poses(f, b, pose, g_mean, g_sd, n, moves_t_s, moves_k, moves_y, uni
     drift = 60.0 * math.degrees(math.sqrt(max(cw[2, 2], 0.0)))
     turn_err = 100.0 * float(T_se[2, 2] / abs(T[2, 2]))       # the scale of turns about z (heading)
     out = FitResult(method="gyro-poses", unit=unit, T=T, h=x[9:] / s, T_se=T_se, h_se=h_se, cov_T_h=cov,
-                    crb_T=crb_sd[:9].reshape(3, 3), crb_h=crb_sd[9:], chi2_reduced=float(chi2),
+                    crb_T=crb_sd[:9].reshape(3, 3), crb_h=crb_sd[9:], crb_cov_T_h=cov_crb, chi2_reduced=float(chi2),
                     n_moves=int(len(prob.a)), moves=records, dropped_poses=dropped, cut_moves=cut,
                     dropped_still=dropped_still, turning_deg=turn.tolist(), drift_deg_per_min=drift,
                     turn_error_pct=turn_err, nit=info["nit"], status=info["status"],
