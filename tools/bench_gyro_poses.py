@@ -145,6 +145,11 @@ def main(argv=None):
     print("machine: %s; commit %s" % (machine(), head))
     print("gyro errors: scale +-3 %%, cross-axis N(0, 1 deg), bias 1-2 dps; noise 0.08 dps/sample at 119 Hz "
           "(ODR +0.3 %%), moves up to 200 dps; %d seeds" % a.seeds)
+    for plan in plans:
+        turn, frac, th = gp.plan_turning(plan)
+        print("plan %s: %d moves turn %s deg about the accelerometer's x/y/z (principal spread %s): %s"
+              % (plan, len(th), "/".join("%.0f" % v for v in turn), "/".join("%.2f" % v for v in frac),
+                 "every column of T_g is turned about" if turn.min() > 45 else "a column is barely turned about"))
     print("| plan | f, b | fitted | moves | bias err dps RMS (max) | bound | scale err % RMS (max) | bound | "
           "alignment deg RMS (max) | bound | fit s | targets |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")

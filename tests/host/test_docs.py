@@ -423,6 +423,21 @@ QUOTES += [(GY, r"`%s` = ([\d.,]+)" % name, (lambda n=name: getattr(gyro_fit, n)
     (GY, r"Cauchy weights \(scale ([\d.]+) robust sd", lambda: gyro_fit.CAUCHY_C, num),
     (GY, r"outlier \(weight\s+below ([\d.]+)\)", lambda: gyro_fit.OUTLIER_WEIGHT, num),
 ]
+# the pose-session gyro fit (docs/gyro.md, "From pose sessions"): its constants are quoted as gyro_poses.NAME
+from dipcal import moves as moves_reader  # noqa: E402
+from dipcal.solver import gyro_poses  # noqa: E402
+QUOTES += [(GY, r"`gyro_poses\.%s` = ([\d.]+)" % name, (lambda n=name: getattr(gyro_poses, n)), num) for name in (
+    "EARTH_RATE_DPS", "PASSES", "CHI2_OUT", "CHI2_OUT_STILL", "MIN_MOVES")] + [
+    (GY, r"`gyro_poses\.PRIOR_SD` = (\d+) %", lambda: gyro_poses.PRIOR_SD * 100, num),
+    (GY, r"`gyro_poses\.MAX_T_SE` = (\d+) %", lambda: gyro_poses.MAX_T_SE * 100, num),
+    (GY, r"`gyro_poses\.MAX_DROP_FRACTION` = (\d+) %", lambda: gyro_poses.MAX_DROP_FRACTION * 100, num),
+    (GY, r"`moves\.ODR_TOLERANCE` = (\d+) %", lambda: moves_reader.ODR_TOLERANCE * 100, num),
+    (GY, r"sample within (\d+) % of the gyro's range", lambda: round(100 * (1 - gyro_poses.SAT_FRACTION)), num),
+    (GY, r"every T_g standard error within ([\d.]+) % and the bias's heading drift of a level board "
+         r"\(60 s × the bias's standard error about the accelerometer's z axis\) within (\d+)°/min",
+     lambda: (gyro_poses.GOOD_T_SE * 100, gyro_poses.GOOD_DRIFT), num),
+    (GY, r"\(reduced chi-square above (\d+):", lambda: gyro_poses.POOR_CHI2, num),
+]
 
 
 def _agree(got, want, reader):

@@ -354,9 +354,10 @@ def _gyro_poses(cal, P, res, required=False):
         q["std_errors"].update(ent["std_errors"])
     q["gyro"] = ent["quality_gyro"]
     print("gyro: T_g %s, h_g %s %s; %s" % (_fmt_mat(r.T), " ".join("%.4f" % x for x in r.h), r.unit, r.message))
-    print("  gyro bias +- %s %s, T_g +- %.3f %% (Cramer-Rao %.3f %%)"
-          % (" ".join("%.4f" % x for x in r.h_se), r.unit, 100 * float(np.max(r.T_se)),
-             100 * float(np.max(r.crb_T))))
+    print("  gyro bias +- %s %s, T_g +- %.3f %% (Cramer-Rao %.3f %%); the Earth's rate (below %g dps) is "
+          "in the still means, not modelled" % (" ".join("%.4f" % x for x in r.h_se), r.unit,
+                                                100 * float(np.max(r.T_se)), 100 * float(np.max(r.crb_T)),
+                                                gyro_poses.EARTH_RATE_DPS))
 
 
 def _fmt_mat(M):

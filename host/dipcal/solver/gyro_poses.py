@@ -774,3 +774,15 @@ def errors_text(err):
     return ("gyro   bias error %.4f dps, T_g error %.3f %% (scale %.3f %%, cross-axis %.3f %%), alignment "
             "%.3f deg" % (err["bias_err_dps"], err["T_err_pct"], err["scale_err_pct"], err["cross_err_pct"],
                           err["align_deg"]))
+
+
+def plan_turning(plan):
+    """What a pose plan's moves can determine: the turn between consecutive targets placed
+    exactly (``simulate.plan_orientations`` without hand error; a hand's path changes the
+    path, not the net turn).  Returns (turning per accelerometer axis in deg, the fractions of
+    the turning along the principal axes, largest first, the rotation vectors (M, 3) deg)."""
+    from dipcal import simulate
+    C = simulate.plan_orientations(plan, np.random.default_rng(0), 0.0)
+    th = np.degrees([gauge.logm_so3(C[i].T @ C[i + 1]) for i in range(len(C) - 1)])
+    val = np.linalg.eigvalsh(th.T @ th)[::-1]
+    return np.sqrt(np.sum(th ** 2, 0)), val / val.sum(), th
