@@ -76,28 +76,39 @@ class Moves:
 
 
 def find(log_path, meta=None):
-    """The moves file of a log: the one its ``# moves:`` line names (beside it), else
-    ``logfile.moves_path`` when that exists; None when there is none.  A ``# moves:`` line
-    naming a file that is not there is refused (the log says it has moves)."""
+    """The moves file of a log: ``logfile.moves_path`` beside it (where ``dipcal record`` and
+    ``dipcal pull`` save it), else the file its ``# moves:`` line names, beside it; None when
+    there is none (``missing_text`` says why)."""
     meta = meta or {}
+    cands = [logfile.moves_path(log_path)]
     named = meta.get("moves")
     if named:
-        path = os.path.join(os.path.dirname(log_path), os.path.basename(str(named)))
-        if not os.path.isfile(path):
-            raise DipcalError("%s: its '# moves: %s' line names a moves file that is not beside it (%s); copy "
-                              "it there (dipcal pull fetches it with the log), or give --no-gyro"
-                              % (log_path, named, path))
-        return path
-    path = logfile.moves_path(log_path)
-    return path if os.path.isfile(path) else None
+        cands.append(os.path.join(os.path.dirname(log_path), os.path.basename(str(named))))
+    for path in cands:
+        if os.path.isfile(path):
+            return path
+    return None
+
+
+def missing_text(log_path, meta=None):
+    """Why a log has no moves file, and how to get one."""
+    meta = meta or {}
+    name = os.path.basename(logfile.moves_path(log_path))
+    if meta.get("moves"):
+        return ("%s names its moves file %s in its header, but neither that nor %s is beside it: copy it "
+                "there (dipcal pull and dipcal record save it beside the log)"
+                % (os.path.basename(log_path), meta["moves"], name))
+    return ("%s has no moves file (%s): the gyroscope is calibrated from the raw gyro samples of the moves "
+            "between poses; record with a logger that writes them (docs/gyro.md)" % (os.path.basename(log_path), name))
 
 
 def _fail(path, line, why):
     raise DipcalError("%s:%d: %s" % (path, line, why))
 
 
-def read(path, log_name=None):
-    """Read a moves file (see the module's docstring); DipcalError for a file that cannot be used."""
+def read(path, log_name=None, session=None):
+    """Read a moves file (see the module's docstring); DipcalError for a file that cannot be used,
+    or that is another session's than ``session`` (the log's ``# session:``, when both have one)."""
     try:
         with open(path, "rb") as fh:
             data = fh.read()
@@ -183,9 +194,9 @@ def read(path, log_name=None):
     meta = log.meta
     mv.meta = dict(meta)
     ml = log.meta_lines
-    if log_name is not None and meta.get("log") and os.path.basename(meta["log"]) != os.path.basename(log_name):
-        _fail(path, ml.get("log", 1), "belongs to the log %s, not to %s; give each log its own moves file"
-              % (meta["log"], os.path.basename(log_name)))
+    if session is not None and meta.get("session") is not None and str(meta["session"]) != str(session):
+        _fail(path, ml.get("session", 1), "is session %s's, but %s is session %s's; give each log its own moves "
+              "file" % (meta["session"], os.path.basename(log_name or "the log"), session))
     unit = meta.get("gyro_unit")
     if unit is None:
         raise DipcalError("%s: no '# gyro_unit:' line (dps, rad/s or counts); add it as the logger writes it" % path)

@@ -2,6 +2,8 @@
 the board's clock), units, truncated and broken moves dropped with a note, refusals naming the
 file and line with the fix."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -63,9 +65,12 @@ def test_find_by_the_header_line_or_beside_the_log(tmp_path):
     assert moves.find(str(log), {}) is None
     path = _write(tmp_path, S)
     assert moves.find(str(log), {}) == path
-    assert moves.find(str(log), {"moves": "s_moves.csv"}) == path
-    with pytest.raises(DipcalError, match=r"'# moves: other\.csv' line names a moves file that is not beside it"):
-        moves.find(str(log), {"moves": "other.csv"})
+    assert moves.find(str(log), {"moves": "dipcal_log_moves.csv"}) == path     # the board's name: saved as s_moves
+    os.rename(path, str(tmp_path / "dipcal_log_moves.csv"))
+    assert moves.find(str(log), {"moves": "dipcal_log_moves.csv"}) == str(tmp_path / "dipcal_log_moves.csv")
+    assert moves.find(str(log), {"moves": "other.csv"}) is None
+    assert "names its moves file other.csv in its header, but neither that nor s_moves.csv" in moves.missing_text(
+        str(log), {"moves": "other.csv"})
 
 
 @pytest.mark.parametrize("edit,match", [
@@ -78,7 +83,8 @@ def test_find_by_the_header_line_or_beside_the_log(tmp_path):
     (lambda t: t.replace("gyro_odr_hz: 119", "gyro_odr_hz: fast"), r":4: gyro_odr_hz is 'fast'"),
     (lambda t: t.replace("gyro_source: fifo", "gyro_source: dma"), r":5: gyro_source is 'dma'"),
     (lambda t: t.replace("t_ms,move,gx,gy,gz", "t_ms,gx,gy,gz,move"), r":7: header is t_ms,gx,gy,gz,move"),
-    (lambda t: t.replace("# log: s.csv", "# log: other.csv"), r":2: belongs to the log other.csv, not to s.csv"),
+    (lambda t: t.replace("# log: s.csv", "# log: s.csv\n# session: 1234abcd"), r":3: is session 1234abcd's, but "
+                                                                              r"s.csv is session 99999999's"),
     (lambda t: t.replace("gyro_odr_hz: 119", "gyro_odr_hz: 100"), r"ODR of 119(\.\d+)? Hz, not the 100 Hz"),
 ])
 def test_bad_files_are_refused_with_the_line_and_the_fix(tmp_path, edit, match):
@@ -89,4 +95,4 @@ def test_bad_files_are_refused_with_the_line_and_the_fix(tmp_path, edit, match):
     with open(path, "w") as fh:
         fh.write(new)
     with pytest.raises(DipcalError, match=match):
-        moves.read(path, "s.csv")
+        moves.read(path, "s.csv", "99999999")

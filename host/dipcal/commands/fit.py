@@ -254,10 +254,8 @@ def pose_gyro_inputs(cal, P, outliers=()):
         meta = P.metas[k]
         mpath = moves.find(path, meta)
         if mpath is None:
-            return None, ("%s has no moves file (%s): the gyroscope is calibrated from the raw gyro samples "
-                          "of the moves between poses; record with a logger that writes them (docs/gyro.md)"
-                          % (P.names[k], os.path.basename(moves.logfile.moves_path(path))))
-        mv = moves.read(mpath, P.names[k])
+            return None, moves.missing_text(path, meta)
+        mv = moves.read(mpath, P.names[k], meta.get("session"))
         notes.extend(mv.notes)
         part = poses.parse_bytes(poses.read_bytes(path), path)
         c = part.cols
