@@ -432,7 +432,9 @@ QUOTES += [(GY, r"`gyro_poses\.%s` = ([\d.]+)" % name, (lambda n=name: getattr(g
     (GY, r"`gyro_poses\.MAX_T_SE` = (\d+) %", lambda: gyro_poses.MAX_T_SE * 100, num),
     (GY, r"`gyro_poses\.MAX_DROP_FRACTION` = (\d+) %", lambda: gyro_poses.MAX_DROP_FRACTION * 100, num),
     (GY, r"`moves\.ODR_TOLERANCE` = (\d+) %", lambda: moves_reader.ODR_TOLERANCE * 100, num),
-    (GY, r"sample within (\d+) % of the gyro's range", lambda: round(100 * (1 - gyro_poses.SAT_FRACTION)), num),
+    (GY, r"largest sample reaches (\d+) % of the gyro's stated range", lambda: 100 * gyro_poses.SAT_FRACTION, num),
+    (GY, r"a move with a sample within ([\d.]+) % of that value is dropped",
+     lambda: round(100 * (1 - gyro_poses.SAT_CLIP), 6), num),
     (GY, r"every T_g standard error within ([\d.]+) % and the bias's heading drift of a level board "
          r"\(60 s × the bias's standard error about the accelerometer's z axis\) within (\d+)°/min",
      lambda: (gyro_poses.GOOD_T_SE * 100, gyro_poses.GOOD_DRIFT), num),

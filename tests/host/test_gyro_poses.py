@@ -138,11 +138,21 @@ def test_too_few_moves_and_bad_input_are_refused():
 
 
 def test_a_saturated_move_is_dropped_with_a_note():
+    """A chip that clips at its full scale (above the stated range, as the LSM9DS1's 286.7 dps
+    at 245): the moves that reach it are dropped, the others kept."""
     T, S = _session(3)
-    peak = np.abs(S["moves_y"][S["moves_k"] == 4]).max()
-    r = _fit(S, range_unit=peak / 0.99)
-    assert r.success and any(n.startswith("move 4 dropped: the gyro saturated") for n in r.notes)
-    assert (4, 5) not in [(m["from_pose"], m["to_pose"]) for m in r.moves]
+    peaks = {int(k): np.abs(S["moves_y"][S["moves_k"] == k]).max() for k in np.unique(S["moves_k"])}
+    clip = 0.999 * sorted(peaks.values())[-3]          # the three fastest moves reach it
+    S["moves_y"] = np.clip(S["moves_y"], -clip, clip)
+    hit = sorted(k for k in peaks if peaks[k] >= clip)
+    assert len(hit) == 3
+    r = _fit(S, range_unit=clip * 0.85)
+    assert r.success
+    assert [n.split(":")[0] for n in r.notes] == ["move %d dropped" % k for k in hit]
+    assert "the gyro saturated (it reads %.4g, its full scale" % clip in r.notes[0]
+    assert not set(hit) & set(m["from_pose"] for m in r.moves if m["to_pose"] == m["from_pose"] + 1)
+    # below the stated range nothing is taken for saturation
+    assert not _fit(S, range_unit=clip * 1.5).notes
 
 
 def test_calibration_entries_carry_the_verdict_and_the_move_errors():

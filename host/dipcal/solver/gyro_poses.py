@@ -49,7 +49,8 @@ CHI2_OUT_STILL = 21.1     # a still mean's (3 dof, p = 1e-4)
 CHI2_MEDIAN_4 = 3.357     # median of chi-square with 4 dof
 MAX_DROP_FRACTION = 0.2   # at most 20 % of the poses dropped as outliers
 PASSES = 3                # covariance (at the current x) <-> fit
-SAT_FRACTION = 0.98       # a sample within 2 % of the gyro's range is saturated: its move is dropped
+SAT_FRACTION = 0.98       # a session whose largest |sample| reaches 98 % of the gyro's range ...
+SAT_CLIP = 0.995          # ... clips there: a move with a sample within 0.5 % of it is dropped
 GOOD_T_SE = 0.002         # verdict good: T_g standard errors within 0.2 % ...
 GOOD_DRIFT = 1.0          # ... and the bias's heading drift within 1 deg per minute
 PRIOR_SD = 0.1            # a weak prior holds P within 10 % of the start's signed permutation
@@ -252,14 +253,19 @@ def chain(pose, moves_t_s, moves_k, moves_y, scale, range_unit=None):
     for k in sorted(set(int(v) for v in np.unique(moves_k)) - known):
         notes.append("move %d: no pose %d in the log; its samples are not used" % (k, k))
     n = 0
+    # saturation: a clipped axis sits at the chip's digital full scale (the LSM9DS1's 245 dps
+    # range reads up to 286.7 dps), the session's largest |sample|; only when that reaches the
+    # stated range
+    peak = float(np.max(np.abs(moves_y))) if len(moves_y) else 0.0
+    clip = peak * SAT_CLIP if range_unit is not None and peak >= SAT_FRACTION * range_unit else None
     for p in range(len(pose) - 1):
         idx = np.flatnonzero(moves_k == pose[p])
         if len(idx) < 2:
             continue
         idx = idx[np.argsort(moves_t_s[idx], kind="stable")]
-        if range_unit is not None and np.any(np.abs(moves_y[idx]) >= SAT_FRACTION * range_unit):
-            notes.append("move %d dropped: the gyro saturated (a sample within %.0f %% of its range %.4g); "
-                         "turn more slowly" % (pose[p], 100 * (1 - SAT_FRACTION), range_unit))
+        if clip is not None and np.any(np.abs(moves_y[idx]) >= clip):
+            notes.append("move %d dropped: the gyro saturated (it reads %.4g, its full scale; the range is %.4g); "
+                         "turn more slowly" % (pose[p], peak, range_unit))
             continue
         order.append(idx)
         first[p], last[p] = n, n + len(idx) - 1
