@@ -285,3 +285,12 @@ def test_demo_summary_prints_the_gyro_against_the_truth():
     no = dict(truth, gyro=None, quality={"gyro": {"verdict": "none", "reason": "poses.csv has no moves file"}})
     line, err = demo.gyro_summary(no, truth)
     assert err is None and line == "gyro   not calibrated: poses.csv has no moves file"
+
+
+def test_a_few_moves_are_at_best_usable():
+    """Three moves determine T_g exactly: nothing checks them against each other."""
+    T, S = _session(6)
+    keep = np.isin(S["moves_k"], [1, 4, 7])
+    r = _fit(dict(S, t_fit=S["t_fit"][keep], moves_k=S["moves_k"][keep], moves_y=S["moves_y"][keep]))
+    assert r.success and r.n_moves == 3
+    assert r.verdict == "usable" and r.verdict_reason.startswith("only 3 moves: T_g rests on them alone")

@@ -52,7 +52,8 @@ PASSES = 3                # covariance (at the current x) <-> fit
 SAT_FRACTION = 0.98       # a session whose largest |sample| reaches 98 % of the gyro's range ...
 SAT_CLIP = 0.995          # ... clips there: a move with a sample within 0.5 % of it is dropped
 GOOD_T_SE = 0.002         # verdict good: T_g standard errors within 0.2 % ...
-GOOD_DRIFT = 1.0          # ... and the bias's heading drift within 1 deg per minute
+GOOD_DRIFT = 1.0          # ... and the bias's heading drift within 1 deg per minute ...
+GOOD_MOVES = 6            # ... from 6 moves or more (3 determine T_g exactly: nothing checks them)
 PRIOR_SD = 0.1            # a weak prior holds P within 10 % of the start's signed permutation
                           # (what the moves leave open stays defined; it is not in the bound)
 POOR_CHI2 = 100.0         # the moves disagree with the poses 10x beyond their noise: poor
@@ -612,6 +613,9 @@ def gyro_verdict(res):
     text = ("T_g standard error up to %.3f %%, bias %.4f %s; heading drift of a level board %.2f deg/min, "
             "%.2f %% of each turn" % (100 * worst, float(np.max(res.h_se)), res.unit, res.drift_deg_per_min,
                                       res.turn_error_pct))
+    if res.n_moves < GOOD_MOVES:
+        return "usable", ("only %d moves: T_g rests on them alone, with too few to check each other (%d or more "
+                          "for good); %s" % (res.n_moves, GOOD_MOVES, text))
     if worst <= GOOD_T_SE and res.drift_deg_per_min <= GOOD_DRIFT:
         return "good", text
     return "usable", text
