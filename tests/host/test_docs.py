@@ -427,7 +427,7 @@ QUOTES += [(GY, r"`%s` = ([\d.,]+)" % name, (lambda n=name: getattr(gyro_fit, n)
 from dipcal import moves as moves_reader  # noqa: E402
 from dipcal.solver import gyro_poses  # noqa: E402
 QUOTES += [(GY, r"`gyro_poses\.%s` = ([\d.]+)" % name, (lambda n=name: getattr(gyro_poses, n)), num) for name in (
-    "EARTH_RATE_DPS", "PASSES", "CHI2_OUT", "CHI2_OUT_STILL", "MIN_MOVES", "GOOD_MOVES")] + [
+    "EARTH_RATE_DPS", "PASSES", "CHI2_OUT", "CHI2_OUT_STILL", "MIN_MOVES", "GOOD_MOVES", "GOOD_CHI2")] + [
     (GY, r"`gyro_poses\.PRIOR_SD` = (\d+) %", lambda: gyro_poses.PRIOR_SD * 100, num),
     (GY, r"`gyro_poses\.MAX_T_SE` = (\d+) %", lambda: gyro_poses.MAX_T_SE * 100, num),
     (GY, r"`gyro_poses\.MAX_DROP_FRACTION` = (\d+) %", lambda: gyro_poses.MAX_DROP_FRACTION * 100, num),

@@ -294,3 +294,15 @@ def test_a_few_moves_are_at_best_usable():
     r = _fit(dict(S, t_fit=S["t_fit"][keep], moves_k=S["moves_k"][keep], moves_y=S["moves_y"][keep]))
     assert r.success and r.n_moves == 3
     assert r.verdict == "usable" and r.verdict_reason.startswith("only 3 moves: T_g rests on them alone")
+
+
+def test_moves_that_disagree_with_the_poses_beyond_their_noise_are_not_good():
+    """A hand that starts and stops turning at once (400 dps): each edge falls between two
+    samples, so each move's integral is off by a fraction of a degree the noise does not explain."""
+    rng = np.random.default_rng(3)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    S = gp.simulate_session(rng, T, H_TRUE, abrupt=True, peak_dps=400)
+    S["t_fit"], _, _ = moves.fifo_times(S["moves_t_ms"], S["moves_k"], S["odr_hz"])
+    r = _fit(S)
+    assert r.success and r.chi2_reduced > gp.GOOD_CHI2
+    assert r.verdict == "usable" and r.verdict_reason.startswith("the moves disagree with the poses")

@@ -53,7 +53,8 @@ SAT_FRACTION = 0.98       # a session whose largest |sample| reaches 98 % of the
 SAT_CLIP = 0.995          # ... clips there: a move with a sample within 0.5 % of it is dropped
 GOOD_T_SE = 0.002         # verdict good: T_g standard errors within 0.2 % ...
 GOOD_DRIFT = 1.0          # ... and the bias's heading drift within 1 deg per minute ...
-GOOD_MOVES = 6            # ... from 6 moves or more (3 determine T_g exactly: nothing checks them)
+GOOD_MOVES = 6            # ... from 6 moves or more (3 determine T_g exactly: nothing checks them) ...
+GOOD_CHI2 = 4.0           # ... that agree with the poses within 2x their noise (reduced chi-square)
 PRIOR_SD = 0.1            # a weak prior holds P within 10 % of the start's signed permutation
                           # (what the moves leave open stays defined; it is not in the bound)
 POOR_CHI2 = 100.0         # the moves disagree with the poses 10x beyond their noise: poor
@@ -616,6 +617,9 @@ def gyro_verdict(res):
     if res.n_moves < GOOD_MOVES:
         return "usable", ("only %d moves: T_g rests on them alone, with too few to check each other (%d or more "
                           "for good); %s" % (res.n_moves, GOOD_MOVES, text))
+    if res.chi2_reduced > GOOD_CHI2:
+        return "usable", ("the moves disagree with the poses %.1fx beyond their noise (the standard errors "
+                          "include it); %s" % (math.sqrt(res.chi2_reduced), text))
     if worst <= GOOD_T_SE and res.drift_deg_per_min <= GOOD_DRIFT:
         return "good", text
     return "usable", text
@@ -642,7 +646,7 @@ def calibration_entries(res):
 
 def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps=200.0, noise_dps=0.08,
                      sd_dir=1e-3, still_s=1.2, step_ms=20.0, wobble_deg=15.0, hand_error_deg=20.0,
-                     unit="dps", bad_pose=None):
+                     unit="dps", bad_pose=None, abrupt=False):
     """A pose session with known gyro truth (``y_g = T w + h`` in ``unit``, w in the body axes
     of f, b): the plan's poses (``simulate.plan_orientations``), each held ``still_s``, joined
     by hand moves (the geodesic turn with a smooth speed profile, peak at most ``peak_dps``,
@@ -650,7 +654,8 @@ def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps
     samples at ``odr_hz * (1 + odr_error)`` with white noise ``noise_dps`` per sample; the
     logger drains the FIFO every ``step_ms`` (+-30 %), each drain's samples stamped with its
     whole-ms time.  ``bad_pose``: that pose (index) is logged while the hand still turns at
-    10-20 dps (its f, b are of an orientation 3-6 deg before its end).
+    5-10 dps (its f, b are of an orientation 3-6 deg before its end).  ``abrupt``: the hand
+    turns at a constant rate that starts and stops at once (no wobble), as no hand does.
 
     Returns a dict: C (K,3,3) body -> world, f, b (K,3) with direction noise ``sd_dir``,
     pose (K,) numbers 1.., t_s (K,) pose times, g_mean, g_sd (K,3), n (K,), moves_t_ms (N,)
@@ -691,7 +696,9 @@ def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps
         # the path C(u) = C_p exp(s(u) phi) exp(amp sin^2(pi u) psi), u in [0, 1]
         n = int(math.ceil(dur * odr * sub))
         u = np.linspace(0.0, 1.0, n + 1)
-        sp = u - np.sin(2 * np.pi * u) / (2 * np.pi)
+        sp = u if abrupt else u - np.sin(2 * np.pi * u) / (2 * np.pi)
+        if abrupt:
+            amp = 0.0
         A = expm(sp[:, None] * phi[None, :]) @ expm((amp * np.sin(np.pi * u) ** 2)[:, None] * psi[None, :])
         w = logm(np.swapaxes(A[:-1], 1, 2) @ A[1:]) / (dur / n)      # body rate, rad/s, at midpoints
         tm = t + react + (np.arange(n) + 0.5) * dur / n
