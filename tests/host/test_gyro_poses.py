@@ -227,9 +227,18 @@ def test_fit_command_writes_the_gyro_of_a_pose_log_with_its_moves(tmp_path, caps
     assert e["bias_err_dps"] < 0.02 and e["T_err_pct"] < 0.5 and e["align_deg"] < 0.2, e
     assert cal["units"]["gyro"] == "dps" and len(cal["quality"]["std_errors"]["gyro_T"]) == 3
     assert cal["quality"]["gyro"]["verdict"] == "good" and len(cal["quality"]["gyro"]["move_errors"]) == 11
-    # --no-gyro, and a log whose moves file is gone: no gyro, a note says why
+    # a broken moves file is refused (nothing written over the calibration); --no-gyro fits without it
+    good = out.read_text()
+    (tmp_path / "poses_moves.csv").write_text(moves_text.replace("gyro_source: fifo", "gyro_source: dma"))
+    capsys.readouterr()
+    assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9"]) == 1
+    err = capsys.readouterr().err
+    assert "poses_moves.csv:5: gyro_source is 'dma'" in err and "give --no-gyro to calibrate" in err
+    assert out.read_text() == good
     assert cli.main(["fit", str(log), "-o", str(out), "--dip", "54.9", "--no-gyro"]) == 0
     assert "gyro" not in json.loads(out.read_text())
+    (tmp_path / "poses_moves.csv").write_text(moves_text)
+    # a log whose moves file is gone: no gyro, a note says why
     (tmp_path / "poses_moves.csv").rename(tmp_path / "elsewhere.csv")
     log.write_text(log_text.replace("# moves: poses_moves.csv\n", ""))
     capsys.readouterr()

@@ -325,7 +325,11 @@ def _gyro_poses(cal, P, res, required=False):
     a log without its moves file is refused."""
     from dipcal.solver import gyro_poses
     q = cal["quality"]
-    inputs, notes = pose_gyro_inputs(cal, P, res.outliers or ())
+    try:
+        inputs, notes = pose_gyro_inputs(cal, P, res.outliers or ())
+    except DipcalError as e:
+        raise DipcalError("%s; give --no-gyro to calibrate the accelerometer and the magnetometer without it"
+                          % e, e.code)
     if inputs is None:
         if required:
             raise DipcalError("--gyro: " + notes)
