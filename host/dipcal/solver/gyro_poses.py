@@ -100,16 +100,15 @@ class Problem:
     def integrate(self, x):
         P, h = self.unpack(x)
         phi = ((self.ybar - h) @ P.T) * self.dt[:, None]
-        return prefix_products(expm(phi)), phi
+        return blocked_prefix(expm(phi)), phi
 
     def rotations(self, Q):
         return np.swapaxes(Q[self.s0], 1, 2) @ Q[self.s1]
 
-    def move_residuals(self, x, Q=None):
-        """(M, 6) raw residuals and the (M, 2, 3) carried directions p = G^T v_a."""
-        if Q is None:
-            Q = self.integrate(x)[0]
-        G = self.rotations(Q)
+    def move_residuals(self, x, Q=None, G=None):
+        """(M, 6) raw residuals and the carried directions p = G^T v_a of f and b (M, 3 each)."""
+        if G is None:
+            G = self.rotations(self.integrate(x)[0] if Q is None else Q)
         pf = np.einsum("kba,kb->ka", G, self.f[self.a])
         pb = np.einsum("kba,kb->ka", G, self.b[self.a])
         r = np.concatenate([np.cross(self.f[self.b_], pf), np.cross(self.b[self.b_], pb)], 1)
@@ -318,12 +317,41 @@ def turning_deg(prob, x):
     return np.sqrt(np.sum(th ** 2, 0)), th
 
 
+def blocked_prefix(E, block=64):
+    """Q_k = E_0 ... E_k (``gyro.prefix_products``'s result) in blocks: a log-depth scan within
+    blocks of ``block`` rows, then over the blocks' totals (about half the products)."""
+    n = len(E)
+    if n <= 2 * block:
+        return prefix_products(E)
+    m = n // block * block
+    Q = np.empty_like(E)
+    W = E[:m].reshape(-1, block, 3, 3).copy()            # (blocks, block, 3, 3)
+    s = 1
+    while s < block:                                     # within each block, all blocks at once
+        W[:, s:] = W[:, :-s] @ W[:, s:]
+        s *= 2
+    tot = prefix_products(W[:, -1].copy())               # prefix of the blocks' totals
+    W[1:] = tot[:-1, None] @ W[1:]
+    Q[:m] = W.reshape(-1, 3, 3)
+    if m < n:
+        Q[m:] = prefix_products(E[m:])
+        Q[m:] = Q[m - 1] @ Q[m:]
+    return Q
+
+
 def _start(prob, h0):
-    """The signed axis permutation (P) that carries the poses best, with h0."""
+    """The signed axis permutation (P) that carries the poses best, with h0.  Two integrations
+    serve all 48: exp([S v]x) = S exp([v]x) S^T for a rotation S, and an improper S is -S' with
+    S' a rotation (the gyro integrated with P = -I)."""
     best = None
+    G = {}
+    for sign in (1.0, -1.0):
+        G[sign] = prob.rotations(prob.integrate(np.concatenate([sign * np.eye(3).ravel(), h0]))[0])
     for S in gauge.signed_permutations():
         x = np.concatenate([S.ravel(), h0])
-        r, _, _ = prob.move_residuals(x)
+        sign = 1.0 if np.linalg.det(S) > 0 else -1.0
+        R = sign * S
+        r, _, _ = prob.move_residuals(x, G=R[None] @ G[sign] @ R.T[None])
         c = float(np.sum(np.log1p(np.sum(r * r, 1) / 0.01)))
         if best is None or c < best[0]:
             best = (c, x)
