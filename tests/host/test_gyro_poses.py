@@ -315,3 +315,14 @@ def test_moves_that_disagree_with_the_poses_beyond_their_noise_are_not_good():
     r = _fit(S)
     assert r.success and r.chi2_reduced > gp.GOOD_CHI2
     assert r.verdict == "usable" and r.verdict_reason.startswith("the moves disagree with the poses")
+
+
+@pytest.mark.parametrize("n", [1, 7, 128, 129, 1000, 4097])
+def test_blocked_prefix_products_are_the_scans(n):
+    from dipcal.solver import gyro
+    E = gyro.expm(np.random.default_rng(n).normal(0.0, 0.5, (n, 3)))
+    Q = gp.blocked_prefix(E)
+    ref = E[0].copy()
+    for k in range(1, n):
+        ref = ref @ E[k]
+    assert np.allclose(Q, gyro.prefix_products(E), atol=1e-12) and np.allclose(Q[-1], ref, atol=1e-12)
