@@ -57,3 +57,12 @@ def test_bench_broad_help_and_bad_options_run_nothing(tmp_path):
     assert r.returncode == 2 and "--forms 'raw,half': use raw, full or raw,full" in r.stderr and not r.stdout
     r = _run([sys.executable, "tools/bench_broad.py", "--data", str(tmp_path), "--trials", "24,99"])
     assert r.returncode == 2 and "--trials: no trial 99 in %s (there: 24)" % tmp_path in r.stderr and not r.stdout
+
+
+def test_bench_gyro_poses_runs_and_refuses_bad_options():
+    r = _run([sys.executable, "tools/bench_gyro_poses.py", "--seeds", "2", "--plans", "12"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert re.search(r"\| 12 \| truth \| 2/2 \| 11 \| [\d.]+ \([\d.]+\) \| [\d.]+ \|", r.stdout), r.stdout
+    assert "| 12 | dipcal | 2/2 | 11 |" in r.stdout and "plan 12: 11 moves turn" in r.stdout
+    r = _run([sys.executable, "tools/bench_gyro_poses.py", "--plans", "12,36"])
+    assert r.returncode == 2 and "--plans a list of 12 and 24" in r.stderr and not r.stdout
