@@ -9,6 +9,8 @@ stated one) with 0.08 dps noise per sample (the simulator's LSM9DS1), FIFO drain
 
 * ``truth``: the true directions with 1e-3 rad of noise: the gyro estimator alone, beside
   its Cramer-Rao bound (``fit_gyro_poses``' crb_T, crb_h at the estimate);
+* ``truth, poll``: the same with a driver that has no FIFO access: one sample per logger
+  step (20 ms +-30 %), the chip's newest, at the step's whole-ms time;
 * ``dipcal``: the whole pipeline: a log and its moves file written (``session_texts``:
   accel/mag means of ``simulate.simulate`` with ``simulate.make_truth`` errors) and
   ``dipcal fit`` run on them; the gyro compared with the truth gauge-free
@@ -73,11 +75,14 @@ def derived(Tt, Tfit, cov_T):
     return scale, align, sd_scale, np.array(sd_align)
 
 
-def run_truth(seed, plan):
+def run_truth(seed, plan, poll=False):
     rng = np.random.default_rng(seed)
     T, h = gyro_truth(rng)
-    S = gp.simulate_session(rng, T, h, plan=plan, odr_error=0.003)
-    t, _, _ = moves.fifo_times(S["moves_t_ms"], S["moves_k"], S["odr_hz"])
+    S = gp.simulate_session(rng, T, h, plan=plan, odr_error=0.003, poll=poll)
+    if poll:
+        t = S["moves_t_ms"] * 1e-3
+    else:
+        t, _, _ = moves.fifo_times(S["moves_t_ms"], S["moves_k"], S["odr_hz"])
     t0 = time.perf_counter()
     r = gp.fit_gyro_poses(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], t, S["moves_k"],
                           S["moves_y"], sd_f=1e-3, sd_b=1e-3)
@@ -156,10 +161,11 @@ def main(argv=None):
     met = True
     with tempfile.TemporaryDirectory() as folder:
         for plan in plans:
-            for kind in ("truth", "dipcal"):
+            for kind in ("truth", "truth, poll", "dipcal"):
                 got, fails = [], []
                 for seed in range(1, a.seeds + 1):
-                    r, why = run_truth(seed, plan) if kind == "truth" else run_dipcal(seed, plan, folder)
+                    r, why = (run_dipcal(seed, plan, folder) if kind == "dipcal"
+                              else run_truth(seed, plan, poll=kind != "truth"))
                     (got.append(r) if r is not None else fails.append("seed %d: %s" % (seed, why)))
                 if not got:
                     print("| %s | %s | 0/%d | | %s |" % (plan, kind, a.seeds, "; ".join(fails)))

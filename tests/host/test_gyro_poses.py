@@ -326,3 +326,14 @@ def test_blocked_prefix_products_are_the_scans(n):
     for k in range(1, n):
         ref = ref @ E[k]
     assert np.allclose(Q, gyro.prefix_products(E), atol=1e-12) and np.allclose(Q[-1], ref, atol=1e-12)
+
+
+def test_polled_samples_at_the_logger_steps_recover_the_truth():
+    """A driver without FIFO access: one sample per 20 ms step (+-30 %), the chip's newest."""
+    rng = np.random.default_rng(1)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    S = gp.simulate_session(rng, T, H_TRUE, poll=True)
+    assert 40 < 1.0 / np.median(np.diff(S["moves_t_ms"] * 1e-3)) < 60
+    r = _fit(dict(S, t_fit=S["moves_t_ms"] * 1e-3))
+    assert r.success and r.verdict == "good" and r.n_moves == 11
+    assert np.abs(r.T - T).max() < 0.002 and np.abs(r.h - H_TRUE).max() < 0.02

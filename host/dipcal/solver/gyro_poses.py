@@ -674,7 +674,7 @@ def calibration_entries(res):
 
 def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps=200.0, noise_dps=0.08,
                      sd_dir=1e-3, still_s=1.2, step_ms=20.0, wobble_deg=15.0, hand_error_deg=20.0,
-                     unit="dps", bad_pose=None, abrupt=False):
+                     unit="dps", bad_pose=None, abrupt=False, poll=False):
     """A pose session with known gyro truth (``y_g = T w + h`` in ``unit``, w in the body axes
     of f, b): the plan's poses (``simulate.plan_orientations``), each held ``still_s``, joined
     by hand moves (the geodesic turn with a smooth speed profile, peak at most ``peak_dps``,
@@ -684,6 +684,7 @@ def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps
     whole-ms time.  ``bad_pose``: that pose (index) is logged while the hand still turns at
     5-10 dps (its f, b are of an orientation 3-6 deg before its end).  ``abrupt``: the hand
     turns at a constant rate that starts and stops at once (no wobble), as no hand does.
+    ``poll``: a driver without FIFO access: one sample per logger step, the chip's newest.
 
     Returns a dict: C (K,3,3) body -> world, f, b (K,3) with direction noise ``sd_dir``,
     pose (K,) numbers 1.., t_s (K,) pose times, g_mean, g_sd (K,3), n (K,), moves_t_ms (N,)
@@ -755,7 +756,11 @@ def simulate_session(rng, T, h, plan="12", odr_hz=119.0, odr_error=0.0, peak_dps
         steps.append(steps[-1] + step_ms * 1e-3 * rng.uniform(0.7, 1.3))
     steps = np.array(steps)
     t_pose = steps[np.searchsorted(steps, t_pose)]
-    drain = steps[np.searchsorted(steps, ts)]
+    if poll:                                              # each step reads the newest sample
+        ys = y[np.clip(np.searchsorted(ts, steps, "right") - 1, 0, len(ts) - 1)]
+        ts, y, drain = steps, ys, steps
+    else:
+        drain = steps[np.searchsorted(steps, ts)]
     k = np.searchsorted(t_pose, drain, "left")            # samples read after pose k-1 (index) ...
     keep = (k >= 1) & (k <= K - 1)                        # ... up to the next pose's drain
     d = math.radians(simulate.DEFAULT_DIP)
