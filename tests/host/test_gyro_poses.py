@@ -337,3 +337,18 @@ def test_polled_samples_at_the_logger_steps_recover_the_truth():
     r = _fit(dict(S, t_fit=S["moves_t_ms"] * 1e-3))
     assert r.success and r.verdict == "good" and r.n_moves == 11
     assert np.abs(r.T - T).max() < 0.002 and np.abs(r.h - H_TRUE).max() < 0.02
+
+
+def test_the_bound_at_the_truth_is_the_fits_at_its_estimate():
+    T, S = _session(8)
+    r = _fit(S)
+    prob, _ = gp.build(S["f"], S["b"], S["pose"], S["g_mean"], S["g_sd"], S["n"], S["t_fit"], S["moves_k"],
+                       S["moves_y"], sd_f=1e-3, sd_b=1e-3)
+    cov, sd_T, sd_h = gp.crb(prob, np.r_[np.linalg.inv(T).ravel(), np.radians(H_TRUE)])
+    assert cov.shape == (12, 12) and np.allclose(np.sqrt(np.diag(cov))[9:], sd_h)
+    assert np.allclose(sd_T, r.crb_T, rtol=0.05) and np.allclose(sd_h, r.crb_h, rtol=0.05)
+    # the bound is the gyro noise's and the poses': ten times less of both, ten times smaller
+    prob.sd_g, prob.sd_f, prob.sd_b = prob.sd_g / 10, prob.sd_f / 10, prob.sd_b / 10
+    prob.still_se = prob.still_se / 10
+    _, sd_T10, _ = gp.crb(prob, np.r_[np.linalg.inv(T).ravel(), np.radians(H_TRUE)])
+    assert np.allclose(sd_T10, sd_T / 10, rtol=1e-6)

@@ -16,8 +16,9 @@ The move residuals are weighted by their full covariance (generalised least squa
 poses' direction noise (``sd_f``, ``sd_b``: a pose shared by two moves correlates them) and
 the gyro's white noise integrated over each move (``sd_g`` per sample, from the still
 windows' gx_sd).  With that covariance ``crb`` gives the Cramer-Rao bound of (T_g, h_g) of
-this linearised model, and the fit's covariance is the same matrix at the estimate (times
-the reduced chi-square when that is above 1).  Solved by ``lm.levenberg_marquardt`` with
+this linearised model (``res.crb_T``, ``res.crb_h`` at the estimate); the standard errors are
+the same matrix with a weak prior on P (``PRIOR_SD``), times the reduced chi-square when that
+is above 1.  Solved by ``lm.levenberg_marquardt`` with
 analytic derivatives (``solver.gyro``'s prefix products and right Jacobians).
 
 Robust: a move whose residual is far beyond its noise (a pose logged while the hand still
