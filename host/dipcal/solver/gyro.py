@@ -69,6 +69,15 @@ LAG_STEP_S = 0.002        # ... searched within +-30 ms on a 2 ms grid
 CHI2_MEDIAN = 1.1774     # median of |e|/sd for an isotropic 2-vector (the residual is normal to v_j)
 START_SCALE = math.sin(math.radians(5.0))   # the start's robust cost: Cauchy scale 5 deg
 OUTLIER_WEIGHT = 0.5      # a pair with a robust weight below 0.5 counts as an outlier
+# The joint fit (``joint=True``): the field frame's rotation against the accelerometer's, held by the
+# board's bounded position.  The calibrated specific force, carried by the gyro into one frame and
+# integrated twice over a window of POSITION_WINDOW_S, is the board's path plus gravity's t^2/2; a
+# hand keeps the board within an arm's reach (~0.3 m), and a 1 deg error of the gyro's frame
+# against the accelerometer's turns gravity by 0.17 m/s^2, 0.3 m after ~1.9 s: windows of twice
+# that see 1 deg above the hand's path (longer ones add the gyro's own integration error).
+POSITION_WINDOW_S = 4.0   # ... windows of 4 s, every half window
+POSITION_SUB_S = 0.02     # ... the path compared every 20 ms (its residual is smooth)
+G0 = 9.80665              # m/s^2 per g: the calibrated f is in units of g
 
 
 # ---------------------------------------------------------------- rotations, batched
@@ -127,6 +136,34 @@ def prefix_products(E):
 
 # ---------------------------------------------------------------- the problem
 
+def accel_correction(x):
+    """(M, c) of the joint fit's x[15:24]: f' = M f - c, M = I + the symmetric matrix of
+    (a00, a11, a22, a01, a02, a12), c in g; (I, 0) for a shorter x."""
+    if len(x) <= 12:
+        return np.eye(3), np.zeros(3)
+    a = x[15:21]
+    S = np.array([[a[0], a[3], a[4]], [a[3], a[1], a[5]], [a[4], a[5], a[2]]])
+    return np.eye(3) + S, x[21:24]
+
+
+def _sym_basis(v):
+    """(n, 3, 6): d(S v)/d(a00, a11, a22, a01, a02, a12) for the symmetric S of accel_correction."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([v[:, 0], z, z, v[:, 1], v[:, 2], z], -1),
+                     np.stack([z, v[:, 1], z, v[:, 0], z, v[:, 2]], -1),
+                     np.stack([z, z, v[:, 2], z, v[:, 0], v[:, 1]], -1)], 1)
+
+
+def _times_trapezoid(M, d):
+    """M @ A, A the trapezoid's running integral over steps d (v_k = sum_{m<=k} (F_m + F_m-1)
+    d_m-1 / 2, v_0 = 0), without forming A: F_m enters the steps into m and into m + 1."""
+    Rc = np.cumsum(M[:, ::-1], 1)[:, ::-1]             # sum over k >= m of M[:, k]
+    out = np.zeros_like(M)
+    out[:, 1:] += Rc[:, 1:] * (d / 2.0)
+    out[:, :-1] += Rc[:, 1:] * (d / 2.0)
+    return out
+
+
 FIELD, GRAVITY = 0, 1     # the two kinds of pair term
 
 
@@ -139,6 +176,11 @@ class Problem:
 
     def __init__(self, y, t, dt, i, j, vi, vj, kind, still_means, still_sd, P0):
         self.y, self.t, self.dt = y, t, dt      # dt[k]: the step into row k (0 at a gap)
+        # the joint fit (x of 15: vec P, h, e): the field's vectors turned by exp([e]x), a prior on
+        # e (centre, sd in rad), and the position windows (``set_windows``)
+        self.e_prior_sd = self.a_prior_sd = self.c_prior_sd = None
+        self.windows, self.win_w, self.win_sd = [], np.zeros(0), 1.0
+        self.f = None
         self.ybar = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2.0])
         self.i, self.j, self.vi, self.vj, self.kind = i, j, vi, vj, kind
         self.still_means, self.still_sd = still_means, still_sd
@@ -148,7 +190,43 @@ class Problem:
 
     @staticmethod
     def unpack(x):
-        return x[:9].reshape(3, 3), x[9:]
+        return x[:9].reshape(3, 3), x[9:12]
+
+    @staticmethod
+    def field_rotation(x):
+        """exp([e]x) of the joint fit's x[12:15] (the identity for a 12-number x)."""
+        return expm(x[None, 12:15])[0] if len(x) > 12 else np.eye(3)
+
+    def vectors(self, x):
+        """(v_i, v_j) of the pair terms at x: the joint fit's field turned by D, its gravity
+        through the accelerometer's correction (unit(M v - c))."""
+        if len(x) <= 12:
+            return self.vi, self.vj
+        D = self.field_rotation(x)
+        M, c = accel_correction(x)
+        m = (self.kind == FIELD)[:, None]
+        return (np.where(m, self.vi @ D.T, unit_rows(self.vi @ M.T - c)),
+                np.where(m, self.vj @ D.T, unit_rows(self.vj @ M.T - c)))
+
+    def set_windows(self, f, starts, ends):
+        """Position windows over rows [s, e) (consecutive rows, no gap inside): per window the
+        linear map L (3 sub-sampled path residuals per row kept) from the specific force in the
+        window's first frame to the path, twice integrated (trapezoid), minus its best
+        quadratic in time (the unknown start velocity and gravity)."""
+        self.f = f
+        self.windows = []
+        for a, e in zip(starts, ends):
+            tt = self.t[a:e] - self.t[a]
+            d = np.diff(tt)
+            n = e - a
+            step = max(1, int(round(POSITION_SUB_S / np.median(d))))
+            sub = np.arange(0, n, step)
+            X = np.stack([np.ones(n), tt, tt * tt / 2.0], 1)
+            Pr = -(X[sub] @ np.linalg.pinv(X))               # removes the best quadratic
+            Pr[np.arange(len(sub)), sub] += 1.0
+            L = _times_trapezoid(_times_trapezoid(Pr, d), d)   # v = A F, p = A v
+            self.windows.append((a, e, L))
+        self.win_w = np.ones(len(self.windows))
 
     def integrate(self, x):
         """(Q, phi): the gyro's prefix rotations and each row's increment."""
@@ -163,24 +241,88 @@ class Problem:
     def pair_residuals(self, x, Q=None):
         if Q is None:
             Q = self.integrate(x)[0]
-        p = np.einsum("kba,kb->ka", self.rotations(Q), self.vi)       # G^T v_i
-        return np.cross(self.vj, p)
+        vi, vj = self.vectors(x)
+        p = np.einsum("kba,kb->ka", self.rotations(Q), vi)            # G^T v_i
+        return np.cross(vj, p)
 
     def pair_jacobian(self, x, Q, phi):
         """(n_pairs, 3, 12): d r / d x.  G -> G exp([d]x) moves G^T v_i = p by -d x p, so
         dr/dd = [v_j]x [p]x, and d = Q_j^T sum_k Q_k J_r(phi_k) dphi_k over rows i+1..j."""
+        P, h = self.unpack(x)
+        cW, cZ = self._cumulative(x, Q, phi)
+        i, j = self.i + 1, self.j + 1
+        vi, vj = self.vectors(x)
+        G = self.rotations(Q)
+        p = np.einsum("kba,kb->ka", G, vi)
+        A = _skew(vj) @ _skew(p) @ np.swapaxes(Q[self.j], 1, 2)
+        JP = A @ (cZ[j] - cZ[i])
+        Jh = -A @ ((cW[j] - cW[i]) @ P)
+        out = [JP, Jh]
+        if len(x) > 12:
+            # r = v_j x p, p = G^T v_i: dr = -[p]x dv_j + [v_j]x G^T dv_i.  Field: v = D v0, D ->
+            # exp([J_l(e) de]x) D, dv = -[v]x J_l de.  Gravity: v = unit(M v0 - c),
+            # dv = (I - v v^T) / |M v0 - c| (dM v0 - dc)
+            Gt = np.swapaxes(G, 1, 2)
+            Jl = jac_right(-x[None, 12:15])[0]
+            Je = (_skew(p) @ _skew(vj) - _skew(vj) @ Gt @ _skew(vi)) @ Jl
+            fld = self.kind == FIELD
+            Je[~fld] = 0.0
+            M, c = accel_correction(x)
+            Ja = np.zeros((len(p), 3, 9))
+            g = ~fld
+            if g.any():
+                def dunit(v0, v):
+                    w = v0 @ M.T - c
+                    Pn = (np.eye(3) - np.einsum("ka,kb->kab", v, v)) / np.linalg.norm(w, axis=1)[:, None, None]
+                    return Pn @ np.concatenate([_sym_basis(v0), -np.broadcast_to(np.eye(3), (len(v0), 3, 3))], 2)
+                Ja[g] = -_skew(p[g]) @ dunit(self.vj[g], vj[g]) + _skew(vj[g]) @ Gt[g] @ dunit(self.vi[g], vi[g])
+            out += [Je, Ja]
+        return np.concatenate(out, 2)
+
+    def _cumulative(self, x, Q, phi):
+        """Cumulative sums over the rows (a leading 0) of W_k = Q_k J_r(phi_k) dt_k and of its
+        product with z_k: the right perturbation of G_ij is Q_j^T (cZ vec(dP) - cW P dh)
+        between rows i+1 and j."""
         P, h = self.unpack(x)
         W = Q @ jac_right(phi) * self.dt[:, None, None]              # (N, 3, 3)
         z = self.ybar - h
         Z = np.einsum("kca,kb->kcab", W, z).reshape(len(W), 3, 9)   # d/dvec(P)
         cW = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(W, 0)])
         cZ = np.concatenate([np.zeros((1, 3, 9)), np.cumsum(Z, 0)])
-        i, j = self.i + 1, self.j + 1
-        p = np.einsum("kba,kb->ka", self.rotations(Q), self.vi)
-        A = _skew(self.vj) @ _skew(p) @ np.swapaxes(Q[self.j], 1, 2)
-        JP = A @ (cZ[j] - cZ[i])
-        Jh = -A @ ((cW[j] - cW[i]) @ P)
-        return np.concatenate([JP, Jh], 2)
+        return cW, cZ
+
+    def position_residuals(self, x, Q, phi=None, with_jacobian=False):
+        """Per window: the path residual (m) of the specific force carried into the window's
+        first frame by the gyro (F_k = Q_s^T Q_k f'_k g, f' = M f - c), (n_sub, 3); with_jacobian
+        also its derivative (n_sub, 3, len(x)).  With u_k = Q_k f'_k g: dF_k = -Q_s^T [u_k]x
+        (C_k - C_s), C_k = (cZ vec(dP) - cW P dh) up to row k; f' does not depend on e."""
+        M, c = accel_correction(x)
+        fc = self.f @ M.T - c
+        u = np.einsum("kab,kb->ka", Q, fc) * G0
+        out, jac = [], []
+        if with_jacobian:
+            cW, cZ = self._cumulative(x, Q, phi)
+            P, _ = self.unpack(x)
+            C = np.concatenate([cZ[1:], -(cW[1:] @ P)], 2)              # (N, 3, 12)
+            Su = _skew(u)
+            M1 = (Su @ C).reshape(len(u), -1)
+            Su2 = Su.reshape(len(u), -1)
+            if len(x) > 12:
+                QB = (Q @ _sym_basis(self.f) * G0).reshape(len(u), -1)   # d u / d(sym dM)
+                Qc = (-Q * G0).reshape(len(u), -1)                      # d u / dc
+        for a, e, L in self.windows:
+            Qs = Q[a]
+            out.append(L @ (u[a:e] @ Qs))
+            if with_jacobian:
+                n = len(L)
+                A1 = (L @ M1[a:e]).reshape(n, 3, 12) - (L @ Su2[a:e]).reshape(n, 3, 3) @ C[a]
+                J = -np.einsum("ba,sbc->sac", Qs, A1)
+                if len(x) > 12:
+                    Ja = np.einsum("ba,sbc->sac", Qs, (L @ QB[a:e]).reshape(n, 3, 6))
+                    Jc = np.einsum("ba,sbc->sac", Qs, (L @ Qc[a:e]).reshape(n, 3, 3))
+                    J = np.concatenate([J, np.zeros((n, 3, 3)), Ja, Jc], 2)
+                jac.append(J)
+        return (out, jac) if with_jacobian else out
 
     def residuals(self, x, with_jacobian=False):
         """The weighted residual vector (pairs, still blocks, prior), the raw pair
@@ -191,20 +333,36 @@ class Problem:
         sw = (np.sqrt(self.pair_w) / self.pair_sd)[:, None]
         rs = ((self.still_means - h) @ P.T) / self.still_sd[:, None]
         rp = (P - self.P0).ravel() / PRIOR_SD
-        res = np.concatenate([(r * sw).ravel(), rs.ravel(), rp])
+        nx = len(x)
+        parts = [(r * sw).ravel()]
+        if self.windows:
+            pos = self.position_residuals(x, Q, phi, with_jacobian)
+            ws = [math.sqrt(w / (3.0 * len(L))) / self.win_sd for w, (_, _, L) in zip(self.win_w, self.windows)]
+            parts += [(rw * c).ravel() for rw, c in zip(pos[0] if with_jacobian else pos, ws)]
+        parts += [rs.ravel(), rp]
+        if nx > 12:
+            parts += [x[12:15] / self.e_prior_sd, x[15:21] / self.a_prior_sd, x[21:24] / self.c_prior_sd]
+        res = np.concatenate(parts)
         if not with_jacobian:
             return res, r
         Jp = self.pair_jacobian(x, Q, phi) * sw[:, :, None]
+        Jw = [(Jw_ * c).reshape(-1, nx) for Jw_, c in zip(pos[1], ws)] if self.windows else []
         nb = len(self.still_means)
-        Js = np.zeros((nb, 3, 12))
+        Js = np.zeros((nb, 3, nx))
         zs = self.still_means - h
         for a in range(3):
             Js[:, a, 3 * a:3 * a + 3] = zs
-        Js[:, :, 9:] = -P[None]
+        Js[:, :, 9:12] = -P[None]
         Js /= self.still_sd[:, None, None]
-        Jpr = np.zeros((9, 12))
+        Jpr = np.zeros((9, nx))
         Jpr[:, :9] = np.eye(9) / PRIOR_SD
-        return res, r, np.concatenate([Jp.reshape(-1, 12), Js.reshape(-1, 12), Jpr])
+        blocks = [Jp.reshape(-1, nx)] + Jw + [Js.reshape(-1, nx), Jpr]
+        if nx > 12:
+            Je = np.zeros((12, nx))
+            Je[:, 12:] = np.diag(np.r_[np.full(3, 1.0 / self.e_prior_sd), np.full(6, 1.0 / self.a_prior_sd),
+                                       np.full(3, 1.0 / self.c_prior_sd)])
+            blocks.append(Je)
+        return res, r, np.concatenate(blocks)
 
 
 class _LMModel:
@@ -395,9 +553,10 @@ def _lag(prob, x, kind, v, t, rows_i, rows_j, lag0):
         return 0.0
     G = prob.rotations(prob.integrate(x)[0])[m]
     sc = float(np.median(prob.pair_sd[m]))
+    D = prob.field_rotation(x) if kind == FIELD else np.eye(3)
 
     def cost(lag):
-        ui, uj = shifted(v, t, rows_i[m], lag), shifted(v, t, rows_j[m], lag)
+        ui, uj = shifted(v, t, rows_i[m], lag) @ D.T, shifted(v, t, rows_j[m], lag) @ D.T
         e = np.linalg.norm(np.cross(uj, np.einsum("kba,kb->ka", G, ui)), axis=1)
         return float(np.sum(np.log1p((e / (CAUCHY_C * sc)) ** 2)))
     grid = np.arange(-MAX_LAG_S, MAX_LAG_S + 1e-12, LAG_STEP_S)
@@ -420,6 +579,12 @@ def _reweight(prob, x):
         if m.any():
             prob.pair_sd[m] = max(float(np.median(e[m])) / CHI2_MEDIAN, 1e-6)
     prob.pair_w = 1.0 / (1.0 + (e / (CAUCHY_C * prob.pair_sd * math.sqrt(2.0))) ** 2)
+    if prob.windows:
+        # a window's path residual: RMS over its rows and axes; scale the robust median of those
+        Q = prob.integrate(x)[0]
+        rms = np.array([math.sqrt(float(np.mean(r * r))) for r in prob.position_residuals(x, Q)])
+        prob.win_sd = max(float(np.median(rms)), 1e-9)
+        prob.win_w = 1.0 / (1.0 + (rms / (CAUCHY_C * prob.win_sd)) ** 2)
     return e
 
 
@@ -437,16 +602,24 @@ def covariance(prob, x):
     first row (terms that share a row share its errors), still blocks and the prior as
     independent observations."""
     res, _, J = prob.residuals(x, with_jacobian=True)
+    nx = len(x)
     n3 = 3 * len(prob.i)
     Hinv = np.linalg.pinv(J.T @ J)
-    gp = (J[:n3] * res[:n3, None]).reshape(len(prob.i), 3, 12).sum(1)
-    cl = np.floor((prob.t[prob.i] - prob.t[0]) / CLUSTER_S).astype(np.int64)
+    gp = (J[:n3] * res[:n3, None]).reshape(len(prob.i), 3, nx).sum(1)
+    first = prob.t[prob.i]
+    k0 = n3
+    for a, _, L in prob.windows:          # a window's terms: one score, in the block of its start
+        k1 = k0 + 3 * len(L)
+        gp = np.vstack([gp, (J[k0:k1] * res[k0:k1, None]).sum(0)])
+        first = np.append(first, prob.t[a])
+        k0 = k1
+    cl = np.floor((first - prob.t[0]) / CLUSTER_S).astype(np.int64)
     _, inv = np.unique(cl, return_inverse=True)
-    G = np.zeros((inv.max() + 1, 12))
+    G = np.zeros((inv.max() + 1, nx))
     np.add.at(G, inv, gp)
     k = len(G)
     B = G.T @ G * (k / max(k - 1, 1))
-    Jr = J[n3:]                       # still blocks and the prior: scaled by their own sd
+    Jr = J[k0:]                       # still blocks and the priors: scaled by their own sd
     B += Jr.T @ Jr
     return Hinv @ B @ Hinv
 
@@ -456,8 +629,33 @@ def _rms_deg(e, m):
     return math.degrees(math.asin(min(1.0, math.sqrt(float(np.mean(e[m] ** 2)))))) if m.any() else None
 
 
-def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
+def position_windows(t, seg):
+    """(starts, ends) of the rows [s, e) of windows of POSITION_WINDOW_S, every half window,
+    inside one segment (no gap)."""
+    starts, ends = [], []
+    for sg in np.unique(seg):
+        rows = np.flatnonzero(seg == sg)
+        a, z = rows[0], rows[-1] + 1
+        t0 = t[a]
+        while t0 + POSITION_WINDOW_S <= t[z - 1]:
+            s_ = int(np.searchsorted(t, t0))
+            e_ = int(np.searchsorted(t, t0 + POSITION_WINDOW_S, "right"))
+            if e_ - s_ >= 10:
+                starts.append(s_)
+                ends.append(e_)
+            t0 += POSITION_WINDOW_S / 2.0
+    return np.array(starts, np.int64), np.array(ends, np.int64)
+
+
+def fit_gyro(f, b, y_g, t_s, quiet, unit="dps", joint=False, r_sd_deg=2.0, accel_sd=(0.02, 0.05)):
     """Fit ``y_g = T_g w + h_g`` from a stream (see the module's docstring).
+
+    joint: also fit the rotation D of the field's frame against the accelerometer's (b -> D b,
+    so R -> D R) and a correction of the accelerometer (f -> M f - c, M symmetric), held by the
+    board's bounded path (``POSITION_WINDOW_S``) and the gravity pairs, with priors of sd
+    ``r_sd_deg`` (per axis) at D = I and ``accel_sd`` = (scale and cross-axis, offset in g) at
+    M = I, c = 0 (the given calibration); the result then has R_correction (3x3),
+    R_correction_deg, R_correction_se_deg (3), accel_M, accel_c (g), n_position_windows.
 
     f, b: (N, 3) calibrated gravity and field per row (accelerometer axes); y_g: (N, 3) raw
     gyro in ``unit`` (``dps`` or ``rad/s``); t_s: (N,) increasing seconds (gaps allowed);
@@ -489,6 +687,10 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     cover = np.zeros(len(t) + 1, np.int64)
     np.add.at(cover, rows[:, 0], 1)
     np.add.at(cover, rows[:, 1] + 1, -1)
+    if joint:
+        ws, we = position_windows(t, seg)
+        np.add.at(cover, ws, 1)
+        np.add.at(cover, we, -1)
     keep = np.cumsum(cover)[:-1] > 0
     new = np.cumsum(keep) - 1
     st = steps[keep] * np.concatenate([[False], np.diff(np.flatnonzero(keep)) == 1])
@@ -496,6 +698,11 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     prob.pair_w, prob.pair_sd = np.ones(len(prob.i)), np.full(len(prob.i), START_SCALE)
     x = _start(prob, h0)
     prob.P0 = x[:9].reshape(3, 3).copy()
+    if joint:
+        prob.set_windows(f[keep], new[ws], new[we - 1] + 1)
+        prob.e_prior_sd = math.radians(r_sd_deg)
+        prob.a_prior_sd, prob.c_prior_sd = float(accel_sd[0]), float(accel_sd[1])
+        x = np.concatenate([x, np.zeros(12)])
     info, nit = {"status": 0, "message": "not run"}, 0
     lags = [0.0, 0.0]
     for k in range(PASSES):
@@ -510,13 +717,19 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
     P, h = prob.unpack(x)
     T = np.linalg.inv(P)
     cov = covariance(prob, x) * SE_FACTOR ** 2
+    if joint:
+        Mc, cc = accel_correction(x)
+        common.update(accel_M=Mc, accel_c=cc, R_correction=prob.field_rotation(x), R_correction_deg=math.degrees(float(np.linalg.norm(x[12:]))),
+                      R_correction_se_deg=np.degrees(np.sqrt(np.maximum(np.diag(cov[12:15, 12:15]), 0.0))),
+                      accel_se=np.sqrt(np.maximum(np.diag(cov[15:, 15:]), 0.0)),
+                      n_position_windows=len(prob.windows), position_rms_m=prob.win_sd)
     K = -np.einsum("ia,bj->ijab", T, T).reshape(9, 9)        # vec(T) = vec(P^-1): dT = -T dP T
     cT = K @ cov[:9, :9] @ K.T
     T_se = np.sqrt(np.maximum(np.diag(cT), 0.0)).reshape(3, 3)
-    h_se = np.sqrt(np.maximum(np.diag(cov[9:, 9:]), 0.0)) / s
+    h_se = np.sqrt(np.maximum(np.diag(cov[9:12, 9:12]), 0.0)) / s
     inl = prob.pair_w >= OUTLIER_WEIGHT
     out = FitResult(method="gyro", unit=unit, T=T, h=h / s, T_se=T_se, h_se=h_se,
-                    cov_T_h=np.block([[cT, K @ cov[:9, 9:] / s], [cov[9:, :9] @ K.T / s, cov[9:, 9:] / s / s]]),
+                    cov_T_h=np.block([[cT, K @ cov[:9, 9:12] / s], [cov[9:12, :9] @ K.T / s, cov[9:12, 9:12] / s / s]]),
                     residual_rms_deg=_rms_deg(e, inl),
                     residual_rms_deg_field=_rms_deg(e, inl & (prob.kind == FIELD)),
                     residual_rms_deg_gravity=_rms_deg(e, inl & (prob.kind == GRAVITY)),
@@ -525,7 +738,13 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps"):
                     lag_field_s=lags[0], lag_gravity_s=lags[1],
                     nit=nit, status=info["status"], lm_message=info["message"], **common)
     out.axes = axis_spread(logm(prob.rotations(Q)[inl]))
-    bad = [(a, c) for a in range(3) for c in range(3) if not T_se[a, c] <= MAX_T_SE]
+    # what the turns determine: T_g's errors given the joint terms (the frame's own error, which
+    # T_se includes, is R_correction_se_deg's)
+    T_se_given = T_se
+    if joint:
+        c12 = cov[:12, :12] - cov[:12, 12:] @ np.linalg.pinv(cov[12:, 12:]) @ cov[12:, :12]
+        T_se_given = np.sqrt(np.maximum(np.diag(K @ c12[:9, :9] @ K.T), 0.0)).reshape(3, 3)
+    bad = [(a, c) for a in range(3) for c in range(3) if not T_se_given[a, c] <= MAX_T_SE]
     if bad:
         out.success = False
         out.reason = ("cannot determine T_g%s (standard error above %g %%): %s"

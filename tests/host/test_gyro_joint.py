@@ -1,0 +1,76 @@
+"""The joint stream fit (dipcal.solver.gyro, ``joint=True``): the field frame's rotation
+against the accelerometer's fitted with the gyro, held by the board's bounded path.
+Derivatives against central differences and a known rotation recovered on several seeds."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dipcal.solver import gyro
+
+H_TRUE = np.array([1.2, -2.3, 0.7])     # dps
+
+
+def _rot(e_deg):
+    return gyro.expm(np.radians(np.asarray(e_deg, float))[None])[0]
+
+
+def _stream(seed, moves=20, field_err_deg=(2.0, -1.5, 3.0)):
+    """A synthetic stream whose field is seen in a frame turned by field_err_deg (an R error)."""
+    rng = np.random.default_rng(seed)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    f, b, y, t, q, _ = gyro.simulate_stream(rng, T, H_TRUE, moves=moves, rest_s=2.0, unit="rad/s")
+    E = _rot(field_err_deg)
+    return rng, T, E, f, b @ E.T, y, t, q
+
+
+def test_joint_jacobian_matches_central_differences():
+    rng, T, E, f, b, y, t, q = _stream(5, moves=4)
+    h0, still = gyro.still_rows(y, t, q)
+    means, _, sds = gyro.still_blocks(y, t, still)
+    anchors = gyro.choose_anchors(t, np.linalg.norm(y - h0, axis=1))
+    dt = np.concatenate([[0.0], np.diff(t)])
+    none = np.zeros(0, np.int64)
+    prob = gyro.Problem(y, t, dt, none, none, np.zeros((0, 3)), np.zeros((0, 3)), none, means, sds, np.eye(3))
+    rows = gyro.choose_pairs(t, np.zeros(len(t), int), anchors, prob.integrate(np.r_[np.eye(3).ravel(), h0])[0])
+    prob.i, prob.j, prob.vi, prob.vj, prob.kind = gyro.pair_terms(rows, gyro.unit_rows(f), gyro.unit_rows(b), q)
+    prob.pair_w = rng.uniform(0.5, 1.0, len(prob.i))
+    prob.pair_sd = rng.uniform(0.002, 0.01, len(prob.i))
+    ws, we = gyro.position_windows(t, np.zeros(len(t), int))
+    assert len(ws) >= 2
+    prob.set_windows(f, ws, we)
+    prob.win_w = rng.uniform(0.5, 1.0, len(ws))
+    prob.win_sd = 0.05
+    prob.e_prior_sd, prob.a_prior_sd, prob.c_prior_sd = math.radians(2.0), 0.02, 0.05
+    x = np.r_[np.linalg.inv(T).ravel() + rng.normal(0, 0.01, 9), np.radians(H_TRUE) + rng.normal(0, 0.001, 3),
+              rng.normal(0, 0.03, 3), rng.normal(0, 0.01, 6), rng.normal(0, 0.02, 3)]
+    assert np.any(prob.kind == gyro.GRAVITY) and np.any(prob.kind == gyro.FIELD)
+    _, _, J = prob.residuals(x, with_jacobian=True)
+    Jn = np.zeros_like(J)
+    for k in range(len(x)):
+        d = np.zeros(len(x))
+        d[k] = 1e-6
+        Jn[:, k] = (prob.residuals(x + d)[0] - prob.residuals(x - d)[0]) / 2e-6
+    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
+    assert err.max() < 1e-5, err
+    # the position rows alone, which the field rotation does not move
+    n3 = 3 * len(prob.i)
+    npos = sum(3 * len(L) for _, _, L in prob.windows)
+    Jpos, Jnpos = J[n3:n3 + npos], Jn[n3:n3 + npos]
+    assert np.abs(Jpos - Jnpos).max() < 1e-5 * np.abs(Jnpos).max()
+    assert np.abs(Jpos[:, 12:15]).max() == 0.0 and np.abs(Jpos[:, 15:]).max() > 0.0
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_field_frame_rotation_recovered(seed):
+    rng, T, E, f, b, y, t, q = _stream(seed, moves=30)
+    res = gyro.fit_gyro(f, b, y, t, q, unit="rad/s", joint=True, r_sd_deg=10.0)
+    assert res.success, res.reason
+    # D undoes the field's turn: D E = I within 4 standard errors (+ a floor)
+    err = np.degrees(gyro.logm((res.R_correction @ E)[None])[0])
+    assert np.all(np.abs(err) < 4 * res.R_correction_se_deg + 0.05), (err, res.R_correction_se_deg)
+    assert np.abs(res.T - T).max() < 0.002
+    # without the joint fit the gyro follows the field's frame: T carries E's rotation
+    plain = gyro.fit_gyro(f, b, y, t, q, unit="rad/s")
+    assert np.abs(plain.T - T).max() > 0.02
