@@ -5,7 +5,8 @@
    ``NN.truth.json`` and ``score.py``; not part of the project).  For each trial the
    accelerometer/magnetometer calibration is either the trial's truth (isolates the gyro
    estimator) or dipcal's own (``dipcal fit NN.full.csv -o CAL --dip 68.1``, the real
-   pipeline).  f, b from it, quiet rows as score.py counts them slow (|y_g - median| < 1
+   pipeline), with the plain gyro fit and with the joint fit (``joint=True``: R and the
+   accelerometer refined with the gyro, what ``dipcal fit --gyro`` writes).  f, b from it, quiet rows as score.py counts them slow (|y_g - median| < 1
    rad/s, |f| within 3 % of 1), ``fit_gyro``; the gyro entry goes into a copy of the
    calibration (``gyro`` {T, h}, ``units.gyro``, ``quality.std_errors.gyro_T/gyro_h``), which the
    data's own ``score.py`` scores: ``gyro_err_pct`` (rotation over 1 s windows against the optical
@@ -15,8 +16,11 @@
    truth accel/mag, and on synthetic streams (``gyro.simulate_stream``, 5 seeds, known T, h,
    the turning axis wobbling within each move) at those rates: how fast a log must be.
 
+3. Heading (``--heading``): every trial's score.py heading with ``dipcal fit NN.full.csv``
+   before and after ``--gyro`` (the joint fit corrects R and the accelerometer).
+
 Usage:  .venv/bin/python tools/bench_gyro.py --data DIR [--trials 24,30] [--no-dipcal]
-                                             [--rates 1,2,3,6,10,14] [--no-rates]
+                                             [--rates 1,2,3,6,10,14] [--no-rates] [--heading]
 """
 
 import argparse
@@ -36,7 +40,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(ROOT, "host"))
 from bench_io import DIPCAL, machine     # noqa: E402
 from dipcal import model_np, poses       # noqa: E402
-from dipcal.solver import gyro           # noqa: E402
+from dipcal.solver import gyro, stream   # noqa: E402
 
 DIP = "68.1"
 QUIET_RATE_RAD_S = 1.0        # score.py's slow samples: |gyro| < 1 rad/s ...
@@ -56,16 +60,21 @@ def load(data, tid):
     return P.accel, P.mag, np.degrees(P.gyro_rad_s), P.t_s
 
 
-def fit_on(cal, Ya, Ym, yg, t, step=1):
+def fit_on(cal, Ya, Ym, yg, t, step=1, joint=False):
     f, b = model_np.apply(cal, Ya, Ym)
     sl = slice(None, None, step)
-    return gyro.fit_gyro(f[sl], b[sl], yg[sl], t[sl], quiet_rows(f[sl], yg[sl]), unit="dps")
+    kw = dict(joint=True, r_sd_deg=stream.PRIOR_R_SD_DEG, accel_sd=(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD)) \
+        if joint else {}
+    return gyro.fit_gyro(f[sl], b[sl], yg[sl], t[sl], quiet_rows(f[sl], yg[sl]), unit="dps", **kw)
 
 
 def with_gyro(cal, res):
     out = json.loads(json.dumps(cal))
     out.pop("gyro", None)
-    ent = gyro.calibration_entries(res)
+    if getattr(res, "R_correction", None) is not None:
+        out, ent = gyro.apply_joint(out, res)
+    else:
+        ent = gyro.calibration_entries(res)
     out["gyro"] = ent["gyro"]
     out.setdefault("units", {})["gyro"] = ent["units_gyro"]
     out.setdefault("quality", {}).setdefault("std_errors", {}).update(ent["std_errors"])
@@ -111,8 +120,8 @@ def vs_truth(res, true_g):
 def real_table(data, trials, use_dipcal, work):
     print("## Real streams (%s)" % ", ".join(t + ".full.csv" for t in trials))
     print("| trial | accel/mag | pairs | out | resid deg | fit s | max|T-T_true| % | max|h-h_true| dps "
-          "| gyro_err_pct | floor | ratio | still dps | floor | ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| gyro_err_pct | floor | ratio | still dps | floor | ratio | heading slow | mocap-tilt | R err deg |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ok = True
     for tid in trials:
         Ya, Ym, yg, t = load(data, tid)
@@ -123,26 +132,55 @@ def real_table(data, trials, use_dipcal, work):
             if dcal is None:
                 print("| %s | dipcal fit failed (%.0f s): %s |" % (tid, wall, err))
             else:
-                cals.append(("dipcal", dcal))
+                cals += [("dipcal", dcal), ("dipcal joint", dcal)]
         for name, cal in cals:
             t0 = time.perf_counter()
-            res = fit_on(cal, Ya, Ym, yg, t)
+            res = fit_on(cal, Ya, Ym, yg, t, joint=name.endswith("joint"))
             dt = time.perf_counter() - t0
             if not res.success:
                 ok = False
                 print("| %s | %s | %d | - | - | %.2f | not fitted: %s |" % (tid, name, res.n_pairs, dt, res.reason))
                 continue
-            eT, eh = vs_truth(res, true_g)
-            c, fl = score(data, with_gyro(cal, res), tid, work, name)
+            out = with_gyro(cal, res)
+            eT, eh = vs_truth(res, true_g) if name == "truth" else vs_truth_gauged(out, tcal, true_g)
+            c, fl = score(data, out, tid, work, name.replace(" ", "-"))
             r1 = c["gyro_err_pct"] / fl["gyro_err_pct"]
             r2 = c["gyro_still_rate_dps"] / fl["gyro_still_rate_dps"]
-            ok = ok and r1 <= TARGET_ERR and r2 <= TARGET_STILL
-            print("| %s | %s | %d | %d | %.2f | %.2f | %.2f | %.3f | %.2f | %.2f | %.2f | %.3f | %.3f | %.2f |" % (
-                tid, name, res.n_pairs, res.n_outliers, res.residual_rms_deg, dt, eT, eh,
-                c["gyro_err_pct"], fl["gyro_err_pct"], r1, c["gyro_still_rate_dps"],
-                fl["gyro_still_rate_dps"], r2))
-    print("targets: gyro_err_pct <= %.2fx and still rate <= %.1fx the floor: %s"
+            if name != "dipcal":            # the plain fit on dipcal's calibration is the before
+                ok = ok and r1 <= TARGET_ERR and r2 <= TARGET_STILL
+            print("| %s | %s | %d | %d | %.2f | %.2f | %.2f | %.3f | %.2f | %.2f | %.2f | %.3f | %.3f | %.2f "
+                  "| %.2f (%.2f) | %.2f (%.2f) | %.2f |" % (
+                      tid, name, res.n_pairs, res.n_outliers, res.residual_rms_deg, dt, eT, eh,
+                      c["gyro_err_pct"], fl["gyro_err_pct"], r1, c["gyro_still_rate_dps"],
+                      fl["gyro_still_rate_dps"], r2, c["slow"], fl["slow"], c["slow_mocap_tilt"],
+                      fl["slow_mocap_tilt"], frame_error_deg(out, tcal)))
+    print("targets (truth and dipcal joint rows): gyro_err_pct <= %.2fx and still rate <= %.1fx the floor: %s"
           % (TARGET_ERR, TARGET_STILL, "met" if ok else "NOT met"))
+    print("heading slow / mocap-tilt: score.py's heading RMS (deg) of the calibration (the floor's); R err: the angle "
+          "between the field's frame and the accelerometer's against the truth's (deg)")
+
+
+def _rot_part(M):
+    U, _, Vt = np.linalg.svd(M)
+    return U @ Vt
+
+
+def frame_error_deg(cal, tcal):
+    """The angle (deg) by which the calibration's field frame is turned against its accelerometer
+    frame, relative to the truth's: rotation parts of f_cal = A f_true and b_cal = B b_true."""
+    A = np.linalg.solve(np.array(cal["accel"]["T"]), np.array(tcal["accel"]["T"]))
+    B = np.array(cal["R"]) @ np.linalg.solve(np.array(cal["mag"]["T"]), np.array(tcal["mag"]["T"])) \
+        @ np.array(tcal["R"]).T
+    E = _rot_part(B) @ _rot_part(A).T
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(E) - 1.0) / 2.0))))
+
+
+def vs_truth_gauged(cal, tcal, true_g):
+    """vs_truth of a calibration's gyro entry in the truth's accelerometer frame (T_g W for f = W f_true)."""
+    W = _rot_part(np.linalg.solve(np.array(cal["accel"]["T"]), np.array(tcal["accel"]["T"])))
+    T = np.array(cal["gyro"]["T"]) @ W
+    return 100 * float(np.max(np.abs(T - np.array(true_g["T"])))), \
+        float(np.max(np.abs(np.array(cal["gyro"]["h"]) - np.array(true_g["h"]))))
 
 
 def rate_table(data, trials, steps):
@@ -189,6 +227,39 @@ def rate_table(data, trials, steps):
             print("| %.1f | 0/%d fitted | | | | |" % (hz, SEEDS))
 
 
+def heading_table(data, work):
+    """Every trial's score.py heading before (``dipcal fit NN.full.csv``) and after (``--gyro``:
+    the joint fit's R and accelerometer) -- the correction must not make any trial worse."""
+    trials = sorted(os.path.basename(p)[:2] for p in os.listdir(data) if p.endswith(".full.csv"))
+    print("\n## Heading on every trial: dipcal fit NN.full.csv, without and with --gyro")
+    print("| trial | heading slow before | after | floor | mocap-tilt before | after | floor | R err deg before "
+          "| after | gyro_err_pct / floor | fit --gyro s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for tid in trials:
+        before, _, err = dipcal_cal(data, tid, work)
+        if before is None:
+            print("| %s | dipcal fit refused: %s |" % (tid, " ".join(err)[:150].replace("|", "/")))
+            continue
+        cb, fl = score(data, before, tid, work, "before")
+        out = os.path.join(work, tid + "-gyro.json")
+        t0 = time.perf_counter()
+        p = subprocess.run([DIPCAL, "fit", os.path.join(data, tid + ".full.csv"), "-o", out, "--dip", DIP, "--gyro"],
+                           capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        tcal, _ = truth_cal(data, tid)
+        if p.returncode or not os.path.exists(out):
+            print("| %s | %.2f | --gyro refused | %.2f | %.2f | | %.2f | %.2f | | %s |" % (
+                tid, cb["slow"], fl["slow"], cb["slow_mocap_tilt"], fl["slow_mocap_tilt"], frame_error_deg(before, tcal),
+                (p.stdout + p.stderr).strip().splitlines()[-1][:150].replace("|", "/")))
+            continue
+        with open(out, encoding="utf-8") as fh:
+            after = json.load(fh)
+        ca, flg = score(data, after, tid, work, "after")
+        print("| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.0f |" % (
+            tid, cb["slow"], ca["slow"], fl["slow"], cb["slow_mocap_tilt"], ca["slow_mocap_tilt"], fl["slow_mocap_tilt"],
+            frame_error_deg(before, tcal), frame_error_deg(after, tcal), ca["gyro_err_pct"] / flg["gyro_err_pct"], wall))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", required=True, metavar="DIR",
@@ -197,6 +268,8 @@ def main(argv=None):
     p.add_argument("--no-dipcal", action="store_true", help="only the truth accel/mag calibration")
     p.add_argument("--rates", default="1,2,3,6,10,14", help="thinning steps k (285.7/k Hz)")
     p.add_argument("--no-rates", action="store_true")
+    p.add_argument("--heading", action="store_true",
+                   help="only the heading of every trial before/after dipcal fit --gyro (the joint fit)")
     a = p.parse_args(argv)
     trials = [x.strip() for x in a.trials.split(",") if x.strip()]
     for tid in trials:
@@ -204,6 +277,10 @@ def main(argv=None):
             p.error("--data %s has no %s.full.csv" % (a.data, tid))
     steps = [int(x) for x in a.rates.split(",")]
     print("machine:", machine())
+    if a.heading:
+        with tempfile.TemporaryDirectory() as work:
+            heading_table(a.data, work)
+        return
     with tempfile.TemporaryDirectory() as work:
         real_table(a.data, trials, not a.no_dipcal, work)
     if not a.no_rates:

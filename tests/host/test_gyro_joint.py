@@ -16,13 +16,17 @@ def _rot(e_deg):
     return gyro.expm(np.radians(np.asarray(e_deg, float))[None])[0]
 
 
+C_TRUE = np.array([0.03, -0.02, 0.01])      # g: an accelerometer offset the calibration left
+
+
 def _stream(seed, moves=20, field_err_deg=(2.0, -1.5, 3.0)):
-    """A synthetic stream whose field is seen in a frame turned by field_err_deg (an R error)."""
+    """A synthetic stream whose field is seen in a frame turned by field_err_deg (an R error)
+    and whose gravity carries the offset C_TRUE."""
     rng = np.random.default_rng(seed)
     T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
     f, b, y, t, q, _ = gyro.simulate_stream(rng, T, H_TRUE, moves=moves, rest_s=2.0, unit="rad/s")
     E = _rot(field_err_deg)
-    return rng, T, E, f, b @ E.T, y, t, q
+    return rng, T, E, f + C_TRUE, b @ E.T, y, t, q
 
 
 def test_joint_jacobian_matches_central_differences():
@@ -65,12 +69,17 @@ def test_joint_jacobian_matches_central_differences():
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_field_frame_rotation_recovered(seed):
     rng, T, E, f, b, y, t, q = _stream(seed, moves=30)
-    res = gyro.fit_gyro(f, b, y, t, q, unit="rad/s", joint=True, r_sd_deg=10.0)
+    res = gyro.fit_gyro(f, b, y, t, q, unit="rad/s", joint=True, r_sd_deg=10.0, accel_sd=(0.02, 0.1))
     assert res.success, res.reason
     # D undoes the field's turn: D E = I within 4 standard errors (+ a floor)
     err = np.degrees(gyro.logm((res.R_correction @ E)[None])[0])
     assert np.all(np.abs(err) < 4 * res.R_correction_se_deg + 0.05), (err, res.R_correction_se_deg)
     assert np.abs(res.T - T).max() < 0.002
+    # the offset is found (f' = f - c), and nothing that was not wrong moved beyond its errors
+    assert not any(n.startswith("accel_c") or n.startswith("R_") for n in res.joint_held), res.joint_held
+    c_se = res.accel_se[6:]
+    assert np.all(np.abs(res.accel_c - C_TRUE) < 4 * c_se + 0.002), (res.accel_c, c_se)
+    assert np.all(np.abs(res.accel_M - np.eye(3)) < 4 * np.max(res.accel_se[:6]) + 0.002)
     # without the joint fit the gyro follows the field's frame: T carries E's rotation
     plain = gyro.fit_gyro(f, b, y, t, q, unit="rad/s")
     assert np.abs(plain.T - T).max() > 0.02

@@ -217,20 +217,37 @@ def _gyro(cal, P):
     # rows the accelerometer can be trusted on: turning under 1 rad/s, |f| within 3 % of g
     w = np.linalg.norm(P.gyro_rad_s - np.median(P.gyro_rad_s, 0), axis=1)
     quiet = (w < 1.0) & (np.abs(np.linalg.norm(f, axis=1) - 1.0) < 0.03)
-    r = gyro.fit_gyro(f, b, y, P.t_s, quiet, unit=unit)
+    # the joint fit: the gyro also refines the field's alignment R and the accelerometer
+    # (docs/gyro.md), held near this fit by the stream's own priors
+    from dipcal.solver import stream
+    r = gyro.fit_gyro(f, b, y, P.t_s, quiet, unit=unit, joint=True, r_sd_deg=stream.PRIOR_R_SD_DEG,
+                      accel_sd=(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD))
     if not r.success:
         raise DipcalError("%s: the gyroscope cannot be calibrated from this log: %s" % (", ".join(P.names), r.reason))
-    ent = gyro.calibration_entries(r)
+    new, ent = gyro.apply_joint(cal, r)
+    for k in ("accel", "R", "gravity"):
+        cal[k] = new[k]
+    cal["mag"] = new["mag"]
     cal["gyro"] = ent["gyro"]
     cal["units"]["gyro"] = ent["units_gyro"]
     cal["quality"].setdefault("std_errors", {})
     if cal["quality"]["std_errors"] is not None:
         cal["quality"]["std_errors"].update(ent["std_errors"])
     cal["quality"]["gyro"] = {"residual_rms_deg": float(r.residual_rms_deg), "pairs": int(r.n_pairs),
-                              "message": str(r.message)}
+                              "message": str(r.message),
+                              "joint": {"R_correction_deg": float(r.R_correction_deg),
+                                        "R_correction_se_deg": [float(v) for v in r.R_correction_se_deg],
+                                        "accel_scale_pct": float(100 * np.max(np.abs(r.accel_M - np.eye(3)))),
+                                        "accel_offset_g": [float(v) for v in r.accel_c],
+                                        "position_windows": int(r.n_position_windows)}}
     print("gyro: T_g %s, h_g %s %s (residual %.2f deg over %d pairs)"
           % (_fmt_mat(np.asarray(ent["gyro"]["T"])), " ".join("%.3f" % x for x in ent["gyro"]["h"]), unit,
              r.residual_rms_deg, r.n_pairs))
+    print("gyro: R turned by %.2f deg (+- %s), the accelerometer's scale by up to %.2f %% and its offsets by %s mg "
+          "(the board's path over %d windows)"
+          % (r.R_correction_deg, "/".join("%.2f" % v for v in r.R_correction_se_deg),
+             100 * np.max(np.abs(r.accel_M - np.eye(3))), " ".join("%.0f" % (1000 * v) for v in r.accel_c),
+             r.n_position_windows))
 
 
 def _fmt_mat(M):

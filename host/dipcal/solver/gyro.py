@@ -34,6 +34,7 @@ follows the field's frame: an error of the given R (or of mag.T's shape) passes 
     res.success, res.reason, res.T, res.h, res.T_se, res.h_se, res.residual_rms_deg
 """
 
+import json
 import math
 import time
 
@@ -135,6 +136,10 @@ def prefix_products(E):
 
 
 # ---------------------------------------------------------------- the problem
+
+JOINT_NAMES = ("R_x", "R_y", "R_z", "accel_M00", "accel_M11", "accel_M22", "accel_M01", "accel_M02",
+               "accel_M12", "accel_c_x", "accel_c_y", "accel_c_z")
+
 
 def accel_correction(x):
     """(M, c) of the joint fit's x[15:24]: f' = M f - c, M = I + the symmetric matrix of
@@ -368,8 +373,9 @@ class Problem:
 class _LMModel:
     """The interface ``lm.levenberg_marquardt`` drives (see lm.py)."""
 
-    def __init__(self, prob):
+    def __init__(self, prob, free=None):
         self.prob = prob
+        self.free = free                  # the parameters that move (None: all)
 
     def evaluate(self, x):
         res, _ = self.prob.residuals(x)
@@ -384,8 +390,11 @@ class _LMModel:
 
     def step(self, sysd, mu):
         H, g = sysd
-        d = np.maximum(np.diag(H), 1e-12)
-        step = -np.linalg.solve(H + mu * np.diag(d), g)
+        f = np.arange(len(g)) if self.free is None else np.flatnonzero(self.free)
+        Hf, gf = H[np.ix_(f, f)], g[f]
+        d = np.maximum(np.diag(Hf), 1e-12)
+        step = np.zeros(len(g))
+        step[f] = -np.linalg.solve(Hf + mu * np.diag(d), gf)
         return step, float(-(g @ step) - 0.5 * step @ H @ step)
 
     def apply(self, x, step):
@@ -597,12 +606,21 @@ def _fail(reason, unit, **extra):
     return out
 
 
-def covariance(prob, x):
+def covariance(prob, x, free=None):
     """Sandwich covariance of x: the pair terms' scores summed per CLUSTER_S block of their
     first row (terms that share a row share its errors), still blocks and the prior as
-    independent observations."""
+    independent observations; parameters not ``free`` are held (zero rows and columns)."""
     res, _, J = prob.residuals(x, with_jacobian=True)
-    nx = len(x)
+    if free is not None:
+        full = np.zeros((len(x), len(x)))
+        fi = np.flatnonzero(free)
+        full[np.ix_(fi, fi)] = _sandwich(prob, res, J[:, fi])
+        return full
+    return _sandwich(prob, res, J)
+
+
+def _sandwich(prob, res, J):
+    nx = J.shape[1]
     n3 = 3 * len(prob.i)
     Hinv = np.linalg.pinv(J.T @ J)
     gp = (J[:n3] * res[:n3, None]).reshape(len(prob.i), 3, nx).sum(1)
@@ -712,11 +730,25 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps", joint=False, r_sd_deg=2.0, accel
             _reweight(prob, x)
         x, info = lm.levenberg_marquardt(_LMModel(prob), x, max_iter=50, ftol=1e-10, xtol=1e-10)
         nit += info["nit"]
+    free = None
+    cov = covariance(prob, x) * SE_FACTOR ** 2
+    if joint:
+        # a joint term the data do not determine better than its prior (standard error above
+        # prior / sqrt 2: less information than the prior's own) is held at the given
+        # calibration, and the rest refitted
+        prior = np.r_[np.full(3, prob.e_prior_sd), np.full(6, prob.a_prior_sd), np.full(3, prob.c_prior_sd)]
+        held = np.sqrt(np.maximum(np.diag(cov)[12:], 0.0)) >= prior / math.sqrt(2.0)
+        if held.any():
+            free = np.r_[np.ones(12, bool), ~held]
+            x = np.where(free, x, 0.0)
+            x, info = lm.levenberg_marquardt(_LMModel(prob, free), x, max_iter=50, ftol=1e-10, xtol=1e-10)
+            nit += info["nit"]
+            cov = covariance(prob, x, free) * SE_FACTOR ** 2
+        common.update(joint_held=[n for n, hd in zip(JOINT_NAMES, held) if hd])
     Q, _ = prob.integrate(x)
     e = np.linalg.norm(prob.pair_residuals(x, Q), axis=1)
     P, h = prob.unpack(x)
     T = np.linalg.inv(P)
-    cov = covariance(prob, x) * SE_FACTOR ** 2
     if joint:
         Mc, cc = accel_correction(x)
         common.update(accel_M=Mc, accel_c=cc, R_correction=prob.field_rotation(x), R_correction_deg=math.degrees(float(np.linalg.norm(x[12:]))),
@@ -780,6 +812,30 @@ def axes_text(axes):
         return ("the pairs turned about two axes only (%.1f %% about [%.2f, %.2f, %.2f]); turn the board "
                 "about that axis too" % (100 * val[2], *vec[:, 2]))
     return "the turning is spread over the axes %.2f/%.2f/%.2f: too few or too noisy pairs" % tuple(val)
+
+
+def apply_joint(cal, res):
+    """A copy of the calibration dict ``cal`` with a joint fit's corrections (``fit_gyro(...,
+    joint=True)``): R -> D R, the accelerometer f -> M f - c (T_a -> T_a M^-1, h_a -> h_a + T_a
+    M^-1 c g-scaled by T_a), back in dipcal's gauge (accel.T symmetric; ``gauge.canonicalize``)
+    with the gyro entry turned into that gauge's axes (T_g -> T_g W^T for f -> W f).  Returns
+    (cal, entries) with entries as ``calibration_entries``."""
+    if not res.success:
+        raise ValueError("fit_gyro gave no calibration: " + res.reason)
+    out = json.loads(json.dumps(cal))
+    Ta = np.asarray(cal["accel"]["T"], float)
+    TaM = Ta @ np.linalg.inv(res.accel_M)
+    out["accel"]["T"] = TaM.tolist()
+    out["accel"]["h"] = (np.asarray(cal["accel"]["h"], float) + TaM @ res.accel_c).tolist()
+    out["R"] = gauge.project_so3(res.R_correction @ np.asarray(cal["R"], float)).tolist()
+    P = gauge.axis_map_from_T(np.asarray(cal["mag"]["T"], float))
+    can = gauge.canonicalize(out, P)
+    W = gauge.gauge_rotation(can, out)              # f_canonical = W f
+    ent = calibration_entries(res)
+    ent["gyro"]["T"] = (res.T @ W.T).tolist()
+    ent["std_errors"]["gyro_T"] = np.sqrt((res.T_se ** 2) @ (W.T ** 2)).tolist()
+    can["gravity"] = float(np.cbrt(abs(np.linalg.det(np.asarray(can["accel"]["T"], float)))))
+    return can, ent
 
 
 def calibration_entries(res):
