@@ -227,6 +227,33 @@ def rate_table(data, trials, steps):
             print("| %.1f | 0/%d fitted | | | | |" % (hz, SEEDS))
 
 
+def joint_synthetic_table(seeds=3):
+    """The joint fit on synthetic streams with known errors: the field's frame turned by
+    (2, -1.5, 3) deg and the accelerometer offset by (30, -20, 10) mg (as tests/host/test_gyro_joint.py)."""
+    print("\n## Joint fit, synthetic streams (30 moves, field frame turned by (2, -1.5, 3) deg, "
+          "accelerometer offset (30, -20, 10) mg)")
+    print("| seed | R error deg (x y z) | R se deg | offset error mg | offset se mg | max|T-T_true| % | held | fit s |")
+    print("|---|---|---|---|---|---|---|---|")
+    E = gyro.expm(np.radians([[2.0, -1.5, 3.0]]))[0]
+    c0 = np.array([0.03, -0.02, 0.01])
+    for seed in range(11, 11 + seeds):
+        rng = np.random.default_rng(seed)
+        T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+        f, b, y, t, q, _ = gyro.simulate_stream(rng, T, np.array([1.2, -2.3, 0.7]), moves=30, rest_s=2.0,
+                                                unit="rad/s")
+        t0 = time.perf_counter()
+        res = gyro.fit_gyro(f + c0, b @ E.T, y, t, q, unit="rad/s", joint=True, r_sd_deg=10.0, accel_sd=(0.02, 0.1))
+        dt = time.perf_counter() - t0
+        if not res.success:
+            print("| %d | not fitted: %s |" % (seed, res.reason))
+            continue
+        err = np.degrees(gyro.logm((res.R_correction @ E)[None])[0])
+        print("| %d | %s | %s | %s | %s | %.3f | %s | %.1f |" % (
+            seed, " ".join("%+.3f" % v for v in err), " ".join("%.3f" % v for v in res.R_correction_se_deg),
+            " ".join("%+.1f" % v for v in 1000 * (res.accel_c - c0)), " ".join("%.1f" % v for v in 1000 * res.accel_se[6:]),
+            100 * np.max(np.abs(res.T - T)), ",".join(res.joint_held) or "-", dt))
+
+
 def heading_table(data, work):
     """Every trial's score.py heading before (``dipcal fit NN.full.csv``) and after (``--gyro``:
     the joint fit's R and accelerometer) -- the correction must not make any trial worse."""
@@ -283,6 +310,7 @@ def main(argv=None):
         return
     with tempfile.TemporaryDirectory() as work:
         real_table(a.data, trials, not a.no_dipcal, work)
+    joint_synthetic_table()
     if not a.no_rates:
         rate_table(a.data, trials, steps)
 
