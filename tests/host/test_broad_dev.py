@@ -20,6 +20,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import run_dipcal
@@ -125,15 +126,20 @@ def test_bench_broad_runs_on_one_trial():
 
 
 def test_gyro_from_a_full_rate_stream_is_written_and_scored(tmp_path):
-    # issue 15 from a stream (dipcal fit --gyro): the gyro entry is written, validated, and
-    # the rate left on still samples is within the issue's 1.5x of the truth's (the rotation
-    # error, 1.25x, is not met yet with dipcal's own alignment: docs/gyro.md)
+    # issue 15 from a stream (dipcal fit --gyro, the joint fit): the gyro entry is written,
+    # validated, R and the accelerometer corrected; the rotation error within the issue's 1.25x
+    # and the rate left on still samples within 1.5x of the truth's
     r, out = _fit(tmp_path, "24.full.csv", "--gyro")
     assert r.returncode == 0, r.stderr
-    assert "gyro: T_g [" in r.stdout
+    assert "gyro: T_g [" in r.stdout and "gyro: R turned by " in r.stdout
     cal = json.loads(out.read_text())
     assert cal["units"]["gyro"] == "dps" and len(cal["gyro"]["T"]) == 3
     assert len(cal["quality"]["std_errors"]["gyro_h"]) == 3
+    joint = cal["quality"]["gyro"]["joint"]
+    assert joint["R_correction_deg"] > 3 * max(joint["R_correction_se_deg"]) and joint["position_windows"] > 10
+    T = np.array(cal["accel"]["T"])
+    assert np.allclose(T, T.T)                              # dipcal's gauge kept
     s = _score(out, "24")
+    assert s["calib"]["gyro_err_pct"] <= 1.25 * s["floor"]["gyro_err_pct"], s
     assert s["calib"]["gyro_still_rate_dps"] <= 1.5 * s["floor"]["gyro_still_rate_dps"], s
 

@@ -412,7 +412,8 @@ from dipcal.solver import gyro as gyro_fit  # noqa: E402
 GY = "docs/gyro.md"
 QUOTES += [(GY, r"`%s` = ([\d.,]+)" % name, (lambda n=name: getattr(gyro_fit, n)), num) for name in (
     "GAP_FACTOR", "STILL_RATE_DPS", "STILL_K", "STILL_BLOCK_S", "MAX_PARTNERS", "MAX_SPAN_S", "MIN_TURN_DEG",
-    "PASSES", "CLUSTER_S", "SE_FACTOR")] + [
+    "PASSES", "CLUSTER_S", "SE_FACTOR", "POSITION_WINDOW_S")] + [
+    (GY, r"`POSITION_SUB_S` = (\d+) ms", lambda: gyro_fit.POSITION_SUB_S * 1000, num),
     (GY, r"`STILL_MARGIN_S` = (\d+) ms", lambda: gyro_fit.STILL_MARGIN_S * 1000, num),
     (GY, r"`ANCHOR_SPACING_S` = (\d+) ms", lambda: gyro_fit.ANCHOR_SPACING_S * 1000, num),
     (GY, r"`ANCHOR_RATE_DPS` = (\d+) dps", lambda: gyro_fit.ANCHOR_RATE_DPS, num),

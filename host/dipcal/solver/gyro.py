@@ -30,8 +30,17 @@ sandwich with the terms clustered in time blocks of ``CLUSTER_S`` (terms that sh
 share its errors).  The field terms dominate on hand-held streams, so T_g's rotation part
 follows the field's frame: an error of the given R (or of mag.T's shape) passes into T_g.
 
+The joint fit (``joint=True``) also fits the field frame's rotation (R -> D R) and a
+correction of the accelerometer (f -> M f - c): position terms -- the specific force carried
+by the gyro into one frame and integrated twice over ``POSITION_WINDOW_S`` is the board's
+path, which stays within a hand's reach, plus gravity's t^2/2 -- tie T_g to the
+accelerometer's frame; terms the data determine no better than their priors are held
+(docs/gyro.md).  ``apply_joint`` writes the corrections into a calibration.
+
     res = fit_gyro(f, b, y_g, t_s, quiet, unit="dps")
     res.success, res.reason, res.T, res.h, res.T_se, res.h_se, res.residual_rms_deg
+    res = fit_gyro(f, b, y_g, t_s, quiet, joint=True)
+    cal2, entries = apply_joint(cal, res)
 """
 
 import json
