@@ -6,7 +6,8 @@
    accelerometer/magnetometer calibration is either the trial's truth (isolates the gyro
    estimator) or dipcal's own (``dipcal fit NN.full.csv -o CAL --dip 68.1``, the real
    pipeline), with the plain gyro fit and with the joint fit (``joint=True``: R and the
-   accelerometer refined with the gyro, what ``dipcal fit --gyro`` writes).  f, b from it, quiet rows as score.py counts them slow (|y_g - median| < 1
+   accelerometer refined with the gyro, what ``dipcal fit --gyro`` writes).  f, b from it,
+   quiet rows as score.py counts them slow (|y_g - median| < 1
    rad/s, |f| within 3 % of 1), ``fit_gyro``; the gyro entry goes into a copy of the
    calibration (``gyro`` {T, h}, ``units.gyro``, ``quality.std_errors.gyro_T/gyro_h``), which the
    data's own ``score.py`` scores: ``gyro_err_pct`` (rotation over 1 s windows against the optical
@@ -250,7 +251,8 @@ def joint_synthetic_table(seeds=3):
         err = np.degrees(gyro.logm((res.R_correction @ E)[None])[0])
         print("| %d | %s | %s | %s | %s | %.3f | %s | %.1f |" % (
             seed, " ".join("%+.3f" % v for v in err), " ".join("%.3f" % v for v in res.R_correction_se_deg),
-            " ".join("%+.1f" % v for v in 1000 * (res.accel_c - c0)), " ".join("%.1f" % v for v in 1000 * res.accel_se[6:]),
+            " ".join("%+.1f" % v for v in 1000 * (res.accel_c - c0)),
+            " ".join("%.1f" % v for v in 1000 * res.accel_se[6:]),
             100 * np.max(np.abs(res.T - T)), ",".join(res.joint_held) or "-", dt))
 
 
@@ -276,15 +278,16 @@ def heading_table(data, work):
         tcal, _ = truth_cal(data, tid)
         if p.returncode or not os.path.exists(out):
             print("| %s | %.2f | --gyro refused | %.2f | %.2f | | %.2f | %.2f | | %s |" % (
-                tid, cb["slow"], fl["slow"], cb["slow_mocap_tilt"], fl["slow_mocap_tilt"], frame_error_deg(before, tcal),
-                (p.stdout + p.stderr).strip().splitlines()[-1][:150].replace("|", "/")))
+                tid, cb["slow"], fl["slow"], cb["slow_mocap_tilt"], fl["slow_mocap_tilt"],
+                frame_error_deg(before, tcal), (p.stdout + p.stderr).strip().splitlines()[-1][:150].replace("|", "/")))
             continue
         with open(out, encoding="utf-8") as fh:
             after = json.load(fh)
         ca, flg = score(data, after, tid, work, "after")
         print("| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.0f |" % (
-            tid, cb["slow"], ca["slow"], fl["slow"], cb["slow_mocap_tilt"], ca["slow_mocap_tilt"], fl["slow_mocap_tilt"],
-            frame_error_deg(before, tcal), frame_error_deg(after, tcal), ca["gyro_err_pct"] / flg["gyro_err_pct"], wall))
+            tid, cb["slow"], ca["slow"], fl["slow"], cb["slow_mocap_tilt"], ca["slow_mocap_tilt"],
+            fl["slow_mocap_tilt"], frame_error_deg(before, tcal), frame_error_deg(after, tcal),
+            ca["gyro_err_pct"] / flg["gyro_err_pct"], wall))
 
 
 def main(argv=None):

@@ -760,7 +760,8 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps", joint=False, r_sd_deg=2.0, accel
     T = np.linalg.inv(P)
     if joint:
         Mc, cc = accel_correction(x)
-        common.update(accel_M=Mc, accel_c=cc, R_correction=prob.field_rotation(x), R_correction_deg=math.degrees(float(np.linalg.norm(x[12:]))),
+        common.update(accel_M=Mc, accel_c=cc, R_correction=prob.field_rotation(x),
+                      R_correction_deg=math.degrees(float(np.linalg.norm(x[12:15]))),
                       R_correction_se_deg=np.degrees(np.sqrt(np.maximum(np.diag(cov[12:15, 12:15]), 0.0))),
                       accel_se=np.sqrt(np.maximum(np.diag(cov[15:, 15:]), 0.0)),
                       n_position_windows=len(prob.windows), position_rms_m=prob.win_sd)
