@@ -224,7 +224,11 @@ def _gyro(cal, P):
                       accel_sd=(stream.PRIOR_SCALE_SD, stream.PRIOR_OFFSET_SD))
     if not r.success:
         raise DipcalError("%s: the gyroscope cannot be calibrated from this log: %s" % (", ".join(P.names), r.reason))
-    new, ent = gyro.apply_joint(cal, r)
+    try:
+        new, ent = gyro.apply_joint(cal, r)
+    except ValueError as e:
+        raise DipcalError("%s: the gyroscope's correction of the calibration failed (%s); fit without --gyro"
+                          % (", ".join(P.names), e))
     for k in ("accel", "R", "gravity"):
         cal[k] = new[k]
     cal["mag"] = new["mag"]
