@@ -83,3 +83,34 @@ def test_field_frame_rotation_recovered(seed):
     # without the joint fit the gyro follows the field's frame: T carries E's rotation
     plain = gyro.fit_gyro(f, b, y, t, q, unit="rad/s")
     assert np.abs(plain.T - T).max() > 0.02
+
+
+def test_apply_joint_writes_the_corrections_in_dipcals_gauge():
+    """f -> W (M f - c), b -> W D b and T_g in the new axes (f -> W f), accel.T symmetric."""
+    from dipcal import model_np
+    from dipcal.solver.result import FitResult
+    rng = np.random.default_rng(7)
+    Ta = 9.81 * (np.eye(3) + 0.01 * (lambda A: A + A.T)(rng.normal(size=(3, 3))))
+    Tm = 45.0 * (np.eye(3) + 0.02 * rng.normal(size=(3, 3))) @ np.diag([-1.0, 1.0, 1.0])
+    cal = {"format": "dipcal-calibration", "version": 1, "units": {"accel": "m/s2", "mag": "uT"},
+           "accel": {"T": Ta.tolist(), "h": [0.1, -0.2, 0.3]}, "mag": {"T": Tm.tolist(), "h": [5.0, -3.0, 2.0]},
+           "R": _rot([1.0, 0.5, -0.3]).tolist(), "inclination_deg": 60.0, "gravity": 9.81, "field": 45.0}
+    M = np.eye(3) + np.array([[0.01, 0.004, 0.0], [0.004, -0.005, 0.002], [0.0, 0.002, 0.003]])
+    c = np.array([0.02, -0.01, 0.03])
+    D = _rot([2.0, -1.0, 3.0])
+    Tg = np.eye(3) + 0.01 * rng.normal(size=(3, 3))
+    res = FitResult(success=True, reason=None, unit="dps", T=Tg, h=np.array([1.0, 2.0, 3.0]),
+                    T_se=np.full((3, 3), 1e-3),
+                    h_se=np.full(3, 0.01), R_correction=D, accel_M=M, accel_c=c)
+    new, ent = gyro.apply_joint(cal, res)
+    Ta2 = np.array(new["accel"]["T"])
+    assert np.allclose(Ta2, Ta2.T, atol=1e-9)
+    Ya, Ym = rng.normal(0, 10, (20, 3)), rng.normal(0, 50, (20, 3))
+    f, b = model_np.apply(cal, Ya, Ym)
+    f2, b2 = model_np.apply(new, Ya, Ym)
+    W = gyro.gauge.gauge_rotation(new, {"accel": {"T": (Ta @ np.linalg.inv(M)).tolist()}})
+    assert np.allclose(W @ W.T, np.eye(3), atol=1e-9)
+    assert np.allclose(f2, (f @ M.T - c) @ W.T, atol=1e-9)
+    assert np.allclose(b2, b @ D.T @ W.T, atol=1e-9)
+    w = rng.normal(size=(5, 3))                       # a rate in the corrected frame, and in the new axes
+    assert np.allclose(w @ Tg.T, (w @ W.T) @ np.array(ent["gyro"]["T"]).T, atol=1e-12)
