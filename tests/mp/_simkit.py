@@ -7,6 +7,8 @@ The simulator itself (host/dipcal/simboard/sensor, on sys.path) is ``sim_clock``
 ``import _simkit as sim`` and use ``sim.make_board``, ``sim.Motion``, ``sim.Capture``, ...
 """
 
+import math
+
 from sim_bus import SimBus  # noqa: F401
 from sim_clock import SimClock  # noqa: F401
 from sim_errors import EXAMPLE, FIGURE1_AXES, ErrorModel, Rng, die_map  # noqa: F401
@@ -54,13 +56,29 @@ def tmp_dir(prefix="dipcal"):
     return tmpdir(prefix)
 
 
+SETTLED_DEG = 0.1       # a hand's move has settled: within this of the pose ...
+SETTLED_DPS = 5.0       # ... and turning slower than this
+
+
+def _settled(motion, t_ms, R):
+    # the tail of a hand's move (sim_motion: minimum-jerk) is as still as a pose: the last
+    # ~4 % of its time moves the board by less than 0.1 deg
+    Rt, w, extra, _ = motion.state(t_ms)
+    if extra[0] or extra[1] or extra[2] or w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > SETTLED_DPS ** 2:
+        return False
+    c = sum(Rt[i][j] * R[i][j] for i in range(3) for j in range(3))   # trace(Rt^T R)
+    c = max(-1.0, min(1.0, (c - 1.0) / 2.0))
+    return math.degrees(math.acos(c)) < SETTLED_DEG
+
+
 def window_inside_still(motion, t_end_abs_ms, window_ms, allow_disturbed=False):
-    """The still segment (t0, t1, R, disturbed) that wholly contains [t_end - window, t_end],
-    or None when the window touches a rotation or a bump."""
+    """The still segment (t0, t1, R, disturbed) that contains [t_end - window, t_end], or
+    None when the window touches a rotation (before its settled tail, ``_settled``) or a bump."""
     t_start = t_end_abs_ms - window_ms
     for seg in motion.stills:
         t0, t1, R, disturbed = seg
-        if (t0 <= t_start or t0 == 0) and t_end_abs_ms <= t1 + 1:
+        if (t0 <= t_start or t0 == 0 or (t_end_abs_ms > t0 and _settled(motion, t_start, R))) \
+                and t_end_abs_ms <= t1 + 1:
             if disturbed and not allow_disturbed:
                 return None
             return seg

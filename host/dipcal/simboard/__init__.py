@@ -38,6 +38,11 @@ FIRMWARE_DIR = os.path.join(HERE, "firmware")
 SENSOR_DIR = os.path.join(HERE, "sensor")
 SIM_TIME = "time.py"              # in FIRMWARE_DIR: the board's simulated clock, copied when speed != 1
 SPEED_ENV = "DIPCAL_SIM_SPEED"    # the speed when none is given: a number >= 1, or "max"
+# The board's heap: 512K for the board, plus 64K for the simulator itself, whose modules and
+# scripted hand live in the same interpreter but on no real board (the hand's moves of issue
+# 15 and the FIFO grew them by a few KB, and the Rev2's self-check after a 12-pose session
+# then ran out of 8 KB for the BMI270 driver's configuration blob).
+HEAP = "576K"
 
 
 def board_speed(speed=None):
@@ -103,7 +108,7 @@ def write_firmware(dest, truth, plan="12", seed=1, hold_ms=1600, move_ms=500, fi
 class SimBoard:
     """Flash folder + firmware folder + the pty server; ``port`` once started."""
 
-    def __init__(self, workdir, truth, heap="512K", log=None, **scenario):
+    def __init__(self, workdir, truth, heap=HEAP, log=None, **scenario):
         self.workdir = os.path.abspath(workdir)
         self.flash = os.path.join(self.workdir, "board-flash")
         self.firmware = write_firmware(os.path.join(self.workdir, "board-firmware"), truth, **scenario)

@@ -14,10 +14,9 @@ import time
 import sim_errors
 import sim_motion
 from dipcal_device import plans as _plans
-from dipcal_model.linalg3 import matmul3
+from dipcal_model.linalg3 import matmul3, transpose3
 from sim_bus import SimBus
 from sim_clock import BoardClock
-from sim_lsm9ds1 import SimLSM9DS1
 
 _here = __file__.rsplit("/", 1)[0] if "/" in __file__ else "."
 with open(_here + "/scenario.json") as _fh:
@@ -40,7 +39,11 @@ def _motion(sc):
     if n > 0:
         m.still(sc.get("first_hold_ms", hold + 1000))
     for i in range(1, n):
-        m.rotate_to(_orient(plan.targets[i], tilt, i), move)
+        # a hand's move (smooth rates, a wobble): move_ms, or longer for a large turn, so
+        # that its rate stays within about 200 dps (sim_motion.hand_ms)
+        R = _orient(plan.targets[i], tilt, i)
+        ang = sim_motion.axis_angle(matmul3(transpose3(m.R), R))[1]
+        m.rotate_to(R, max(move, sim_motion.hand_ms(ang)), hand=True)
         m.still(hold)
     rest = sc.get("rest_ms", 600000)
     if n < len(plan.targets):
@@ -69,6 +72,7 @@ def _make_bus():
     if sc.get("board") == "nano33-rev2":  # BMI270 0x68 + BMM150 0x10 (sim_bmi270, sim_bmm150)
         import sim_bmi270
         return sim_bmi270.Rev2Bus(sim_bmi270.SimRev2(_motion(sc), model, clock, hall=sc.get("hall")), clock)
+    from sim_lsm9ds1 import SimLSM9DS1   # imported only for this board: the Rev2 needs the heap
     chip = SimLSM9DS1(_motion(sc), model, clock)
     return SimBus(chip.devices(), clock)
 

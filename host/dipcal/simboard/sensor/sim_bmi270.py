@@ -87,7 +87,7 @@ class SimBMI270:
             if self.r[0x7C] & 1 or at != self._next or at + len(data) > CONFIG_BYTES:
                 self._upload_ok = False
             else:
-                self.config[at:at + len(data)] = bytes(data)
+                self.config[at:at + len(data)] = data     # no copy (see Rev2Bus)
                 self._next = at + len(data)
                 self._loaded = max(self._loaded, self._next)
             return
@@ -197,10 +197,12 @@ class Rev2Bus(SimBus):
 
     def writeto_mem(self, addr, reg, buf, addrsize=8):
         if addr == self.chip.xg_address and reg in (0x5B, 0x5C, 0x5E):
+            # the driver's buffer as it is: a copy of an 8 KB burst would need 8 KB of heap in
+            # one piece, which a long session's fragmented heap may not have
             self._dev(addr)
-            data = bytes(buf)
-            self._cost(len(data) + 2)
-            self.chip.write(addr, reg, data)
+            n = len(buf)
+            self._cost(n + 2)
+            self.chip.write(addr, reg, buf)
             return
         SimBus.writeto_mem(self, addr, reg, buf, addrsize)
 

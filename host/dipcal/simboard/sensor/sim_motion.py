@@ -3,8 +3,10 @@
 * ``orientation(up, ref_axis, heading)``: the body-to-world rotation R_bw of a pose (world:
   x east, y north, z up); ``target_orientation(plans.Target)`` the same for a plan's target.
 * ``Motion``: still poses (optionally with a changing magnetic disturbance), rotations
-  between orientations at a constant body rate, bumps; ``state(t_ms)`` is what every
-  simulated chip samples.
+  between orientations (a hand's: a minimum-jerk angle profile with a wobble about the other
+  axes, the duration from the angle; or at a constant body rate), bumps; ``state(t_ms)`` is
+  what every simulated chip samples.  During a rotation the orientation is the exact
+  integral of the body rate ``state`` gives (tests/mp/test_sim_motion.py integrates it).
 * ``guided_motion(targets)``: a hand visiting a plan's targets in order.
 
 Example::
@@ -53,6 +55,12 @@ def axis_angle(Q):
     return [col[0] / n, col[1] / n, col[2] / n], ang
 
 
+def hand_ms(angle_rad, peak_dps=None):
+    """A hand's move duration (ms) for a turn of angle_rad (sim_hand.hand_ms)."""
+    import sim_hand
+    return sim_hand.hand_ms(angle_rad) if peak_dps is None else sim_hand.hand_ms(angle_rad, peak_dps)
+
+
 def orientation(up, ref_axis="X", heading=0):
     """Body-to-world rotation R_bw for a board whose accel reads ``up`` (board axes) at rest,
     with board axis ``ref_axis`` (horizontal) pointing to HEADING_DIRS[heading]
@@ -83,7 +91,16 @@ class Motion:
 
     still(ms, disturb=None)      hold the current orientation; disturb=(amplitude_gauss, period_ms)
                                  adds a changing field (a magnet or tool moved nearby)
-    rotate_to(R, ms)             turn at a constant body rate to orientation R (R_bw)
+    rotate_to(R, ms=None, hand=None, wobble_deg=None)
+                                 turn to orientation R (R_bw).  A hand's move (hand=True; the
+                                 default when ms is None): the angle about the turn's axis
+                                 follows a minimum-jerk profile from rest (peak 1.78x the
+                                 mean) that is cut where the board is set down (at 3.6 % of
+                                 the peak rate, _LAND), times a wobble rotation
+                                 exp(u(s)) about the two other axes, u = sin^2(pi s) (A1 e1 +
+                                 A2 sin(2 pi s) e2), identity at both ends; its duration is
+                                 ms, or when None hand_ms(angle) (peak HAND_PEAK_DPS).
+                                 hand=False: a constant body rate for ms.
     bump(ms, accel_g, rate_dps)  a knock: extra specific force and rate (body axes)
     ``stills`` lists (t0, t1, R, disturbed) of the still segments, for the assertions.
     """
@@ -102,9 +119,18 @@ class Motion:
         self.t += ms
         return self
 
-    def rotate_to(self, R1, ms):
+    def rotate_to(self, R1, ms=None, hand=None, wobble_deg=None):
         axis, ang = axis_angle(matmul3(transpose3(self.R), R1))
-        self.segs.append((self.t, self.t + ms, "rotate", self.R, (axis, ang)))
+        if hand is None:
+            hand = ms is None
+        if ms is None:
+            ms = hand_ms(ang)
+        if hand:
+            import sim_hand      # its own module: only a motion with hand moves loads it
+            data = sim_hand.move_data(axis, ang, len(self.moves) + 1, wobble_deg)
+        else:
+            data = (axis, ang)
+        self.segs.append((self.t, self.t + ms, "rotate", self.R, data))
         self.moves.append((self.t, self.t + ms))
         self.R = R1
         self.t += ms
@@ -141,6 +167,9 @@ class Motion:
                 ph = 2.0 * math.pi * (t_ms - t0) / period
                 dist = (amp * math.sin(ph), amp * math.cos(1.3 * ph), 0.5 * amp * math.sin(0.7 * ph))
             return R, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), dist
+        if kind == "rotate" and len(data) > 2:
+            import sim_hand
+            return sim_hand.state(t_ms, t0, t1, R, data)
         if kind == "rotate":
             axis, ang = data
             s = (t_ms - t0) / float(t1 - t0)
@@ -150,12 +179,13 @@ class Motion:
         acc, rate = data
         return R, rate, acc, None
 
-
 def guided_motion(targets, hold_ms=2500, move_ms=1500, first_hold_ms=None):
-    """Motion visiting each target (plans.Target) in order, still for hold_ms at each."""
+    """Motion visiting each target (plans.Target) in order, still for hold_ms at each; the
+    moves are a hand's (``Motion.rotate_to`` hand=True) of move_ms each, or when None of
+    ``hand_ms`` of their angle."""
     m = Motion(target_orientation(targets[0]))
     m.still(first_hold_ms or hold_ms)
     for t in targets[1:]:
-        m.rotate_to(target_orientation(t), move_ms)
+        m.rotate_to(target_orientation(t), move_ms, hand=True)
         m.still(hold_ms)
     return m
