@@ -44,6 +44,8 @@ Example::
 """
 
 import datetime
+import hashlib
+import json
 import math
 
 import numpy as np
@@ -134,12 +136,27 @@ def _rot_small(rng, deg):
     return gauge.expm_so3(w)
 
 
+def gyro_truth(rng):
+    """A true gyro ``{"T", "h"}`` (dps; ``y_g = T w + h``, w in the accelerometer's axes):
+    per-axis scale errors of sd 2 %, every off-diagonal term (cross-axis and the gyro die's
+    misalignment) of sd 0.8 deg, a zero-rate level uniform in +-2.5 dps.  Drawn from a
+    generator seeded by ``rng``'s state, which it does not advance (the accel/mag truth and
+    whatever the caller draws next stay those of the same seed before the gyro was added)."""
+    state = json.dumps(rng.bit_generator.state, sort_keys=True, default=str)
+    g = np.random.default_rng(int(hashlib.sha256(state.encode()).hexdigest()[:16], 16))
+    T = np.eye(3) + np.diag(g.normal(0, 0.02, 3))
+    off = g.normal(0, math.radians(0.8), (3, 3))
+    np.fill_diagonal(off, 0)
+    return {"T": (T + off).tolist(), "h": g.uniform(-2.5, 2.5, 3).tolist()}
+
+
 def make_truth(rng, sensor="LSM9DS1", accel_range_g=16, mag_range_gauss=16, dip_deg=DEFAULT_DIP,
                field_gauss=DEFAULT_FIELD, misalignment_deg=None, axis_map=None, mount=None):
-    """Random LSM9DS1-like true calibration (dict, format v1, units g and gauss, gauge
-    canonical).  ``rng`` may be a seed.  ``axis_map`` (3x3) overrides the sensor's map;
-    ``mount`` (3x3 rotation) turns the magnetometer die relative to the accelerometer
-    (e.g. a 180-degree mount)."""
+    """Random LSM9DS1-like true calibration (dict, format v1, units g, gauss and dps, gauge
+    canonical), with the gyro's truth (``gyro_truth``; in the axes of the truth's accel.T, as
+    the simulated chips apply it).  ``rng`` may be a seed.  ``axis_map`` (3x3) overrides the
+    sensor's map; ``mount`` (3x3 rotation) turns the magnetometer die relative to the
+    accelerometer (e.g. a 180-degree mount)."""
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(rng)
     P = np.asarray(axis_map if axis_map is not None else axes.axis_map(sensor), float)
@@ -174,7 +191,12 @@ def make_truth(rng, sensor="LSM9DS1", accel_range_g=16, mag_range_gauss=16, dip_
         "field": float(field_gauss),
         "solver": {"method": "truth", "message": "simulation truth"},
     }
-    return gauge.canonicalize(cal, P)
+    cal = gauge.canonicalize(cal, P)
+    # after the gauge is fixed: the gyro's w is in the canonical accelerometer axes, the
+    # frame the simulator's body rate is in (y_a = T_a f, f in body axes)
+    cal["gyro"] = gyro_truth(rng)
+    cal["units"]["gyro"] = "dps"
+    return cal
 
 
 def paper_truth():
@@ -323,6 +345,8 @@ def scale_truth(truth, sa, sm, accel_unit, mag_unit):
                   "h": (np.asarray(truth["accel"]["h"]) * sa).tolist()}
     t["mag"] = {"T": (np.asarray(truth["mag"]["T"]) * sm).tolist(), "h": (np.asarray(truth["mag"]["h"]) * sm).tolist()}
     t["units"] = {"accel": accel_unit, "mag": mag_unit}
+    if "gyro" in truth:     # the gyro keeps its unit (dps): only accel and mag are rescaled
+        t["units"]["gyro"] = truth["units"]["gyro"]
     t["gravity"] = float(truth.get("gravity", 1.0)) * sa
     t["field"] = float(truth.get("field", 1.0)) * sm
     return t

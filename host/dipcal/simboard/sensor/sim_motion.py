@@ -4,8 +4,8 @@
   x east, y north, z up); ``target_orientation(plans.Target)`` the same for a plan's target.
 * ``Motion``: still poses (optionally with a changing magnetic disturbance), rotations
   between orientations (a hand's: a minimum-jerk angle profile with a wobble about the other
-  axes, the duration from the angle; or at a constant body rate), bumps; ``state(t_ms)`` is
-  what every simulated chip samples.  During a rotation the orientation is the exact
+  axes, the duration from the angle, in ``sim_hand``; or at a constant body rate), bumps;
+  ``state(t_ms)`` is what every simulated chip samples.  During a rotation the orientation is the exact
   integral of the body rate ``state`` gives (tests/mp/test_sim_motion.py integrates it).
 * ``guided_motion(targets)``: a hand visiting a plan's targets in order.
 
@@ -96,10 +96,10 @@ class Motion:
                                  default when ms is None): the angle about the turn's axis
                                  follows a minimum-jerk profile from rest (peak 1.78x the
                                  mean) that is cut where the board is set down (at 3.6 % of
-                                 the peak rate, _LAND), times a wobble rotation
+                                 the peak rate; sim_hand), times a wobble rotation
                                  exp(u(s)) about the two other axes, u = sin^2(pi s) (A1 e1 +
                                  A2 sin(2 pi s) e2), identity at both ends; its duration is
-                                 ms, or when None hand_ms(angle) (peak HAND_PEAK_DPS).
+                                 ms, or when None hand_ms(angle) (peak sim_hand.HAND_PEAK_DPS).
                                  hand=False: a constant body rate for ms.
     bump(ms, accel_g, rate_dps)  a knock: extra specific force and rate (body axes)
     ``stills`` lists (t0, t1, R, disturbed) of the still segments, for the assertions.
