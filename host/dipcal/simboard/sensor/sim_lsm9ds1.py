@@ -247,6 +247,14 @@ class SimLSM9DS1:
         self.xg_samples += 1
         return ([_clamp16(gyr[i] * kg) for i in range(3)], [_clamp16(acc[i] * ka) for i in range(3)])
 
+    def _sample_out(self, idx, odr):
+        # bypass: the OUT registers hold the newest sample
+        self._xg_idx = idx
+        g, a = self._sample_counts(idx, odr)
+        for i in range(3):
+            _put16(self.xg, _OUT_XL + 2 * i, a[i])
+            _put16(self.xg, _OUT_G + 2 * i, g[i])
+
     def _update(self):
         self._reset_clock()
         t_ms = self.clock.t_us / 1000.0
@@ -281,11 +289,7 @@ class SimLSM9DS1:
                     if self.fifo_level:
                         self._show_head()
                 else:
-                    self._xg_idx = idx
-                    g, a = self._sample_counts(idx, odr)
-                    for i in range(3):
-                        _put16(self.xg, _OUT_XL + 2 * i, a[i])
-                        _put16(self.xg, _OUT_G + 2 * i, g[i])
+                    self._sample_out(idx, odr)
                 self.xg[_STATUS_REG_G] = self.xg[_STATUS_REG] = 0x03   # XLDA | GDA
         if self.mag_on():
             odr = self.mag_odr()
@@ -326,8 +330,10 @@ class SimLSM9DS1:
             elif not self._fifo_was_on:
                 self._fifo_reset()
                 odr = self.xg_odr()
-                if odr:                 # the FIFO fills from the next tick on
-                    self._xg_idx = int(self.clock.t_us / 1000.0 * odr / 1000.0)
+                if odr:                 # the FIFO fills from the next tick on; the OUT
+                    idx = int(self.clock.t_us / 1000.0 * odr / 1000.0)   # registers keep the newest
+                    if idx != self._xg_idx:
+                        self._sample_out(idx, odr)
             self._fifo_was_on = bool(mode)
         else:
             for b in data:
