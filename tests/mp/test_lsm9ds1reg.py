@@ -1,5 +1,7 @@
 """dipcal's own LSM9DS1 reader on the register-level simulator (pytest and MicroPython unix port)."""
 
+from array import array
+
 import _simkit as sim
 from dipcal_device import lsm9ds1reg, sensors
 from dipcal_device.lsm9ds1reg import LSM9DS1
@@ -296,20 +298,37 @@ def _fifo_board(noise_gyro=0.0):
     return sim.make_board(motion, params=params)
 
 
-def _drain_for(clock, s, ms, step_ms):
-    """Read every step_ms for ms (simulated); the drained gyro samples, oldest first."""
-    got = []
+class _Samples:
+    """The drained gyro samples, oldest first, in one preallocated array (small heaps)."""
+
+    def __init__(self, n_max):
+        self.a = array("f", bytes(12 * n_max))
+        self.n = 0
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, k):
+        return (self.a[3 * k], self.a[3 * k + 1], self.a[3 * k + 2])
+
+
+def _drain_for(clock, s, ms, step_ms, keep=True):
+    """Read every step_ms for ms (simulated); the drained gyro samples (or only their count)."""
+    got = _Samples(int(ms * 0.119) + 40 if keep else 0)
     out = [0.0] * 9
     t_end = clock.ticks_ms() + ms
     while clock.ticks_ms() < t_end:
         clock.sleep_ms(step_ms)
         s.read(out)
-        check(0 <= s.gyro_n <= 32, "gyro_n %r", s.gyro_n)
-        for i in range(s.gyro_n):
-            got.append((s.gyro_buf[3 * i], s.gyro_buf[3 * i + 1], s.gyro_buf[3 * i + 2]))
-        if s.gyro_n:   # out holds the newest drained sample's gyro
-            check(out[6:9] == [s.gyro_buf[3 * s.gyro_n - 3], s.gyro_buf[3 * s.gyro_n - 2],
-                               s.gyro_buf[3 * s.gyro_n - 1]], "out %r", out[6:9])
+        n = s.gyro_n
+        check(0 <= n <= 32, "gyro_n %r", n)
+        if keep:
+            for i in range(3 * n):
+                got.a[3 * got.n + i] = s.gyro_buf[i]
+        got.n += n
+        if n:   # out holds the newest drained sample's gyro
+            for i in range(3):
+                check(out[6 + i] == s.gyro_buf[3 * n - 3 + i], "out %r", out[6:9])
     return got
 
 
@@ -336,7 +355,7 @@ def test_fifo_delivers_every_sample_at_the_odr():
     clock, chip, bus = _fifo_board()
     s = LSM9DS1(bus, fifo=True)
     t0_us = clock.t_us
-    got = _drain_for(clock, s, 4500, 40)
+    got = _drain_for(clock, s, 4500, 40, keep=False)
     t1_us = clock.t_us
     # every sample the chip put in the FIFO was drained, none twice, none lost
     check(s.gyro_overruns == 0 and chip.fifo_overwritten == 0, "overruns %r", s.gyro_overruns)

@@ -78,17 +78,21 @@ def _still_sd(odr_code, n=1500, seed=3):
     clock, chip, bus = sim.make_board(motion, seed=seed)
     bus.writeto_mem(0x6B, 0x10, bytes([odr_code << 5]))   # gyro ODR, 245 dps
     odr = chip.xg_odr()
-    xs = [[], [], []]
+    # running sums about the first sample (no lists of samples: small heaps)
+    ref = None
+    s1 = [0.0, 0.0, 0.0]
+    s2 = [0.0, 0.0, 0.0]
     for _ in range(n):
         clock.advance_us(int(1e6 / odr) + 1)
         raw = bus.readfrom_mem(0x6B, 0x18, 6)
+        x = [_c16(raw, 2 * i) * 0.00875 for i in range(3)]
+        if ref is None:
+            ref = x
         for i in range(3):
-            xs[i].append(_c16(raw, 2 * i) * 0.00875)
-    sds = []
-    for i in range(3):
-        m = sum(xs[i]) / n
-        sds.append(math.sqrt(sum((x - m) ** 2 for x in xs[i]) / (n - 1)))
-    return odr, sds
+            d = x[i] - ref[i]
+            s1[i] += d
+            s2[i] += d * d
+    return odr, [math.sqrt((s2[i] - s1[i] * s1[i] / n) / (n - 1)) for i in range(3)]
 
 
 def test_gyro_noise_is_the_rate_noise_density_over_the_nyquist_band():
