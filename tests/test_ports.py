@@ -79,7 +79,9 @@ def _mpy_tree(dest):
                 continue
             out = dest / src.relative_to(ROOT).with_suffix(".mpy")
             out.parent.mkdir(parents=True, exist_ok=True)
-            r = subprocess.run([str(c) for c in cmd + ["-O3", "-o", out, src]],
+            # -s: the source name relative to the checkout, so the heap a module takes does
+            # not depend on where the checkout lives (a board's files have short names too)
+            r = subprocess.run([str(c) for c in cmd + ["-O3", "-s", src.relative_to(ROOT).as_posix(), "-o", out, src]],
                                capture_output=True, text=True, timeout=TIMEOUT)
             assert r.returncode == 0, "mpy-cross failed for %s: %s" % (src, r.stderr)
             n += 1

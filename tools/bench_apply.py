@@ -72,7 +72,7 @@ def _cpython_main(argv):
             os.makedirs(os.path.join(code_root, top, pkg))
             for name in os.listdir(os.path.join(root, top, pkg)):
                 if name.endswith(".py"):
-                    subprocess.check_call([cross, "-O3", "-o",
+                    subprocess.check_call([cross, "-O3", "-s", pkg + "/" + name, "-o",
                                            os.path.join(code_root, top, pkg, name[:-3] + ".mpy"),
                                            os.path.join(root, top, pkg, name)], timeout=120)
     cmd = [exe, "-X", "heapsize=" + args.heap, os.path.abspath(__file__), "--root", code_root,

@@ -229,7 +229,7 @@ def _compile(dest, root):
             continue
         for name in sorted(os.listdir(os.path.join(root, top, pkg))):
             if name.endswith(".py"):
-                subprocess.run([exe, "-O3", "-o", os.path.join(out, name[:-3] + ".mpy"),
+                subprocess.run([exe, "-O3", "-s", pkg + "/" + name, "-o", os.path.join(out, name[:-3] + ".mpy"),
                                 os.path.join(root, top, pkg, name)], check=True)
 
 

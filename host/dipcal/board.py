@@ -89,6 +89,17 @@ class Board:
                               % (self.port, _last_line(str(e)) or type(e).__name__), EXIT_NO_BOARD)
         return self
 
+    def reset(self, what="a soft reset"):
+        """Soft-reset the board and go on in a fresh raw REPL: what runs next has the whole heap,
+        as the board's own program has after a reset (no fragments of file transfers)."""
+        if not self.soft_reset:
+            return
+        try:
+            self.t.exit_raw_repl()
+            self.t.enter_raw_repl(soft_reset=True, timeout_overall=self.timeout)
+        except Exception as e:
+            raise self._transport_error(what, e)
+
     def close(self):
         if self.t is None:
             return

@@ -1,5 +1,7 @@
-"""Nothing in the suite but tests/host/test_real_driver.py (the real driver), tests/host/test_broad_dev.py
-and tools/bench_broad.py (the BROAD development trials) reads the shared folder beside the
+"""Nothing in the suite but tests/host/test_real_driver.py (the real driver),
+tests/host/test_record_moves.py (its polled case: micropython-lib's lsm9ds1 driver, skipped
+without it), tests/host/test_broad_dev.py and tools/bench_broad.py (the BROAD development
+trials) reads the shared folder beside the
 repository (``../shared``, ``/work/shared``, ``thirdparty``).  This file has no skip: it runs
 whether or not that folder exists."""
 
@@ -9,6 +11,7 @@ import re
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ALLOWED = {os.path.join("tests", "host", "test_real_driver.py"),
            os.path.join("tests", "host", "test_broad_dev.py"),
+           os.path.join("tests", "host", "test_record_moves.py"),
            os.path.join("tools", "bench_broad.py"),
            os.path.join("tests", "host", "test_no_shared_reads.py")}
 _SHARED = re.compile(r"thirdparty|\.\./shared\b|[\"']shared[\"']|/work/shared\b|\\\\shared\b", re.I)

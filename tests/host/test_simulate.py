@@ -116,7 +116,7 @@ def test_log_round_trip():
 def test_session_helper_units_groups_and_random_plans():
     truth, sim = S.session(3, "random:12", raw=True, units=("m/s2", "uT"), per_pose=10)
     assert sim["Ya"].shape == (120, 3) and list(sim["groups"][:11]) == [0] * 10 + [1]
-    assert truth["units"] == {"accel": "m/s2", "mag": "uT"}
+    assert truth["units"] == {"accel": "m/s2", "mag": "uT", "gyro": "dps"} and "gyro" in truth
     assert abs(np.median(np.linalg.norm(sim["Ya"], axis=1)) - 9.80665) < 0.8
     assert S.plan_orientations("random:7", np.random.default_rng(0)).shape == (7, 3, 3)
     truth, sim = S.session(3, n_random=50, moving=0.2)

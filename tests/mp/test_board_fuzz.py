@@ -36,10 +36,11 @@ def _mpy_tree(dest, root):
         os.makedirs(os.path.join(dest, pkg))
         for name in sorted(os.listdir(os.path.join(root, top, pkg))):
             if name.endswith(".py"):
-                subprocess.run([exe, "-O3", "-o", os.path.join(dest, pkg, name[:-3] + ".mpy"),
+                # -s: the name as on a board (the heap does not depend on the checkout's path)
+                subprocess.run([exe, "-O3", "-s", pkg + "/" + name, "-o", os.path.join(dest, pkg, name[:-3] + ".mpy"),
                                 os.path.join(root, top, pkg, name)], check=True)
     for name in ("_fuzzcal",):
-        subprocess.run([exe, "-O3", "-o", os.path.join(dest, name + ".mpy"),
+        subprocess.run([exe, "-O3", "-s", name + ".py", "-o", os.path.join(dest, name + ".mpy"),
                         os.path.join(root, "tests", "mp", name + ".py")], check=True)
 
 

@@ -219,7 +219,10 @@ def compile_mpy(files, exe, dest):
     out = []
     for rel, src in files:
         target = os.path.join(dest, rel.replace("/", "_")[:-3] + ".mpy")
-        r = subprocess.run([exe, "-O3", "-o", target, src], capture_output=True, text=True, timeout=120)
+        # -s: the board's own path as the source name (tracebacks name lib/..., and the
+        # board's heap does not hold the host's folder in every module's name)
+        r = subprocess.run([exe, "-O3", "-s", "lib/" + rel, "-o", target, src], capture_output=True,
+                           text=True, timeout=120)
         if r.returncode != 0:
             raise DipcalError("mpy-cross failed on %s: %s" % (src, (r.stderr or r.stdout).strip()))
         with open(target, "rb") as fh:

@@ -164,6 +164,9 @@ def push_board(b, cal, text, remote, source, check=True, say=print):
     say("pushed %s to %s:%s (%d bytes, read back and verified)" % (source, b.port, remote, len(text)))
     if not check:
         return None
+    # the check runs after a soft reset, as the user's program will: on a fresh heap (the file
+    # transfers above fragment it; a Rev2 board's unfrozen bmi270 wants one 8 KB block)
+    b.reset("the soft reset before the on-board self-check")
     out = b.exec("from dipcal_device import selfcheck\nselfcheck.run_board(%r)" % remote,
                  timeout=30, what="the on-board self-check")
     recs = _check_lines(out)

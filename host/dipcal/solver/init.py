@@ -91,9 +91,11 @@ def ellipsoid_fit(Y, what="sensor", w=None):
     b = 2.0 * th[6:9]
     c = th[9]
     ev = np.linalg.eigvalsh(A)
-    if ev[0] < 0 < ev[-1] or np.all(ev == 0):
+    # mixed signs, or a zero eigenvalue (a cylinder: e.g. one axis reads 0 in every row, which
+    # hypothesis found) -- no ellipsoid, and no centre to solve for
+    if ev[0] < 0 < ev[-1] or np.min(np.abs(ev)) <= 1e-12 * np.max(np.abs(ev)):
         raise FitError("the %s readings do not determine an ellipsoid (the fitted quadric has "
-                          "eigenvalues of mixed sign): record the 12-pose plan, or all six faces with four "
+                          "eigenvalues of mixed sign or zero): record the 12-pose plan, or all six faces with four "
                           "headings each; keep the board still and away from magnets" % what)
     if ev[-1] < 0:
         A, b, c = -A, -b, -c
