@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from dipcal.solver import gauge, lm
-from dipcal.solver.gyro import UNITS, expm, jac_right, logm, prefix_products
+from dipcal.solver.gyro import UNITS, _LMModel, expm, jac_right, logm, prefix_products
 from dipcal.solver.result import FitResult
 
 EARTH_RATE_DPS = 0.0042   # the Earth's rotation, at most (in the still means, not modelled)
@@ -201,34 +201,6 @@ class Problem:
             Sm = self.S[6 * m:6 * m + 6, 6 * m:6 * m + 6]
             out[m] = float(r[m] @ np.linalg.pinv(Sm, rcond=1e-9, hermitian=True) @ r[m])
         return out
-
-
-class _LMModel:
-    def __init__(self, prob):
-        self.prob = prob
-
-    def evaluate(self, x):
-        res, _ = self.prob.residuals(x)
-        return 0.5 * float(res @ res), res
-
-    def linearize(self, x, r):
-        res, _, J = self.prob.residuals(x, with_jacobian=True)
-        return J.T @ J, J.T @ res
-
-    def gradient_norm(self, sysd):
-        return float(np.max(np.abs(sysd[1])))
-
-    def step(self, sysd, mu):
-        H, g = sysd
-        d = np.maximum(np.diag(H), 1e-12)
-        step = -np.linalg.solve(H + mu * np.diag(d), g)
-        return step, float(-(g @ step) - 0.5 * step @ H @ step)
-
-    def apply(self, x, step):
-        return x + step
-
-    def step_norm(self, step):
-        return float(np.max(np.abs(step)))
 
 
 # ---------------------------------------------------------------- building the problem
