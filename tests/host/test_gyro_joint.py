@@ -66,6 +66,29 @@ def test_joint_jacobian_matches_central_differences():
     assert np.abs(Jpos[:, 12:15]).max() == 0.0 and np.abs(Jpos[:, 15:]).max() > 0.0
 
 
+def test_path_map_is_the_dense_double_trapezoid_minus_a_quadratic():
+    """The position window's map, applied by running sums, equals L = Pr A A written out:
+    A the trapezoid's running integral, Pr the sub-sampled residual of the best quadratic."""
+    rng = np.random.default_rng(3)
+    tt = np.concatenate([[0.0], np.cumsum(rng.uniform(0.003, 0.004, 400))])
+    n = len(tt)
+    A = np.zeros((n, n))
+    for k in range(1, n):
+        A[k] = A[k - 1]
+        A[k, k - 1] += (tt[k] - tt[k - 1]) / 2.0
+        A[k, k] += (tt[k] - tt[k - 1]) / 2.0
+    L = gyro._PathMap(tt)
+    X = np.stack([np.ones(n), tt, tt * tt / 2.0], 1)
+    Pr = (np.eye(n) - X @ np.linalg.pinv(X))[L.sub]
+    assert len(L) == len(L.sub) and 0 < len(L) < n
+    dense = Pr @ A @ A
+    assert np.abs(L.matrix() - dense).max() < 1e-12 * np.abs(dense).max() + 1e-15
+    F = rng.normal(size=(n, 5))
+    assert np.allclose(L @ F, dense @ F, rtol=0, atol=1e-12 * np.abs(dense @ F).max())
+    # a constant force (gravity) and a start velocity leave no path
+    assert np.abs(L @ np.ones((n, 3))).max() < 1e-12
+
+
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_field_frame_rotation_recovered(seed):
     rng, T, E, f, b, y, t, q = _stream(seed, moves=30)

@@ -87,6 +87,7 @@ OUTLIER_WEIGHT = 0.5      # a pair with a robust weight below 0.5 counts as an o
 # that see 1 deg above the hand's path (longer ones add the gyro's own integration error).
 POSITION_WINDOW_S = 4.0   # ... windows of 4 s, every half window
 POSITION_SUB_S = 0.02     # ... the path compared every 20 ms (its residual is smooth)
+POSITION_LEVER = False    # ... minus a turn about a point fixed in the world, per window
 G0 = 9.80665              # m/s^2 per g: the calibrated f is in units of g
 
 
@@ -168,14 +169,38 @@ def _sym_basis(v):
                      np.stack([z, z, v[:, 2], z, v[:, 0], v[:, 1]], -1)], 1)
 
 
-def _times_trapezoid(M, d):
-    """M @ A, A the trapezoid's running integral over steps d (v_k = sum_{m<=k} (F_m + F_m-1)
-    d_m-1 / 2, v_0 = 0), without forming A: F_m enters the steps into m and into m + 1."""
-    Rc = np.cumsum(M[:, ::-1], 1)[:, ::-1]             # sum over k >= m of M[:, k]
-    out = np.zeros_like(M)
-    out[:, 1:] += Rc[:, 1:] * (d / 2.0)
-    out[:, :-1] += Rc[:, 1:] * (d / 2.0)
-    return out
+class _PathMap:
+    """``L @ F`` of a position window without forming L (n_sub x n): F (n, k), the specific
+    force per row, integrated twice (trapezoid, running sums: O(n k)), sampled every
+    ``POSITION_SUB_S``, minus the best quadratic in time fitted to all n rows.  len() is the
+    number of path samples."""
+
+    def __init__(self, tt):
+        self.d = np.diff(tt)[:, None]
+        n = len(tt)
+        step = max(1, int(round(POSITION_SUB_S / np.median(self.d))))
+        self.sub = np.arange(0, n, step)
+        X = np.stack([np.ones(n), tt, tt * tt / 2.0], 1)
+        self.Xs, self.Xp = X[self.sub], np.linalg.pinv(X)
+
+    def __len__(self):
+        return len(self.sub)
+
+    def _integral(self, F):
+        out = np.zeros_like(F)
+        np.cumsum((F[1:] + F[:-1]) * (self.d / 2.0), 0, out=out[1:])
+        return out
+
+    def project(self, p):
+        """A path p (n, k) sampled every POSITION_SUB_S, minus its best quadratic in time."""
+        return p[self.sub] - self.Xs @ (self.Xp @ p)
+
+    def __matmul__(self, F):
+        return self.project(self._integral(self._integral(F)))
+
+    def matrix(self):
+        """L itself (n_sub, n), for checks."""
+        return self @ np.eye(len(self.d) + 1)
 
 
 FIELD, GRAVITY = 0, 1     # the two kinds of pair term
@@ -226,20 +251,11 @@ class Problem:
         """Position windows over rows [s, e) (consecutive rows, no gap inside): per window the
         linear map L (3 sub-sampled path residuals per row kept) from the specific force in the
         window's first frame to the path, twice integrated (trapezoid), minus its best
-        quadratic in time (the unknown start velocity and gravity)."""
+        quadratic in time (the unknown start velocity and gravity); ``_PathMap`` applies it."""
         self.f = f
         self.windows = []
         for a, e in zip(starts, ends):
-            tt = self.t[a:e] - self.t[a]
-            d = np.diff(tt)
-            n = e - a
-            step = max(1, int(round(POSITION_SUB_S / np.median(d))))
-            sub = np.arange(0, n, step)
-            X = np.stack([np.ones(n), tt, tt * tt / 2.0], 1)
-            Pr = -(X[sub] @ np.linalg.pinv(X))               # removes the best quadratic
-            Pr[np.arange(len(sub)), sub] += 1.0
-            L = _times_trapezoid(_times_trapezoid(Pr, d), d)   # v = A F, p = A v
-            self.windows.append((a, e, L))
+            self.windows.append((a, e, _PathMap(self.t[a:e] - self.t[a])))
         self.win_w = np.ones(len(self.windows))
 
     def integrate(self, x):
@@ -326,7 +342,7 @@ class Problem:
                 Qc = (-Q * G0).reshape(len(u), -1)                      # d u / dc
         for a, e, L in self.windows:
             Qs = Q[a]
-            out.append(L @ (u[a:e] @ Qs))
+            r = L @ (u[a:e] @ Qs)
             if with_jacobian:
                 n = len(L)
                 A1 = (L @ M1[a:e]).reshape(n, 3, 12) - (L @ Su2[a:e]).reshape(n, 3, 3) @ C[a]
@@ -335,6 +351,18 @@ class Problem:
                     Ja = np.einsum("ba,sbc->sac", Qs, (L @ QB[a:e]).reshape(n, 3, 6))
                     Jc = np.einsum("ba,sbc->sac", Qs, (L @ Qc[a:e]).reshape(n, 3, 3))
                     J = np.concatenate([J, np.zeros((n, 3, 3)), Ja, Jc], 2)
+            if POSITION_LEVER:
+                # the board turned about a point fixed in the world (the wrist): its path has a part
+                # Q_s^T Q_k r, r (3, body) fitted per window and removed (variable projection; the
+                # Jacobian holds the columns fixed -- Kaufman's: the gradient stays exact)
+                B = L.project((Qs.T @ Q[a:e]).reshape(e - a, 9)).reshape(-1, 3)    # (3 n_sub, 3)
+                Bp = np.linalg.pinv(B)
+                r = (r.reshape(-1) - B @ (Bp @ r.reshape(-1))).reshape(-1, 3)
+                if with_jacobian:
+                    Jf = J.reshape(-1, J.shape[2])
+                    J = (Jf - B @ (Bp @ Jf)).reshape(J.shape)
+            out.append(r)
+            if with_jacobian:
                 jac.append(J)
         return (out, jac) if with_jacobian else out
 
