@@ -22,6 +22,12 @@ import os
 import sys
 import warnings
 
+# numpy's BLAS on one thread (before numpy is imported; the user's setting wins): the fits multiply
+# tall, narrow matrices (24 columns), which threads do not speed up, and on a machine shared with
+# other jobs the waiting threads made the joint gyro fit 4x slower (docs/gyro.md, "Time")
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
 from dipcal import __version__
 from dipcal.errors import DipcalError
 

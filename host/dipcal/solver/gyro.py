@@ -259,10 +259,16 @@ class Problem:
         self.win_w = np.ones(len(self.windows))
 
     def integrate(self, x):
-        """(Q, phi): the gyro's prefix rotations and each row's increment."""
+        """(Q, phi): the gyro's prefix rotations and each row's increment (the last x's kept:
+        the LM evaluates and then linearizes at the same x)."""
         P, h = self.unpack(x)
+        key = (x[:12].tobytes(), self.dt, self.ybar)
+        old = getattr(self, "_int_key", None)
+        if old is not None and old[0] == key[0] and old[1] is key[1] and old[2] is key[2]:
+            return self._int_val
         phi = ((self.ybar - h) @ P.T) * self.dt[:, None]
-        return prefix_products(expm(phi)), phi
+        self._int_key, self._int_val = key, (prefix_products(expm(phi)), phi)
+        return self._int_val
 
     def rotations(self, Q):
         """G_ij = Q_i^T Q_j of every pair."""
