@@ -29,7 +29,11 @@ def _stream(seed, moves=20, field_err_deg=(2.0, -1.5, 3.0)):
     return rng, T, E, f + C_TRUE, b @ E.T, y, t, q
 
 
-def test_joint_jacobian_matches_central_differences():
+@pytest.mark.parametrize("lever", [False, True])
+def test_joint_jacobian_matches_central_differences(lever, monkeypatch):
+    """Without the lever the Jacobian is exact; with it (variable projection, Kaufman's
+    Jacobian) the gradient J^T r is, and the Jacobian is within the lever's small term."""
+    monkeypatch.setattr(gyro, "POSITION_LEVER", lever)
     rng, T, E, f, b, y, t, q = _stream(5, moves=4)
     h0, still = gyro.still_rows(y, t, q)
     means, _, sds = gyro.still_blocks(y, t, still)
@@ -56,14 +60,20 @@ def test_joint_jacobian_matches_central_differences():
         d = np.zeros(len(x))
         d[k] = 1e-6
         Jn[:, k] = (prob.residuals(x + d)[0] - prob.residuals(x - d)[0]) / 2e-6
-    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
-    assert err.max() < 1e-5, err
-    # the position rows alone, which the field rotation does not move
+    res = prob.residuals(x)[0]
     n3 = 3 * len(prob.i)
     npos = sum(3 * len(L) for _, _, L in prob.windows)
     Jpos, Jnpos = J[n3:n3 + npos], Jn[n3:n3 + npos]
-    assert np.abs(Jpos - Jnpos).max() < 1e-5 * np.abs(Jnpos).max()
     assert np.abs(Jpos[:, 12:15]).max() == 0.0 and np.abs(Jpos[:, 15:]).max() > 0.0
+    gn = Jn.T @ res
+    assert np.abs(J.T @ res - gn).max() < 1e-5 * np.abs(gn).max()
+    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
+    if lever:
+        assert err.max() < 0.1, err
+        return
+    assert err.max() < 1e-5, err
+    # the position rows alone, which the field rotation does not move
+    assert np.abs(Jpos - Jnpos).max() < 1e-5 * np.abs(Jnpos).max()
 
 
 def test_path_map_is_the_dense_double_trapezoid_minus_a_quadratic():

@@ -87,7 +87,7 @@ OUTLIER_WEIGHT = 0.5      # a pair with a robust weight below 0.5 counts as an o
 # that see 1 deg above the hand's path (longer ones add the gyro's own integration error).
 POSITION_WINDOW_S = 4.0   # ... windows of 4 s, every half window
 POSITION_SUB_S = 0.02     # ... the path compared every 20 ms (its residual is smooth)
-POSITION_LEVER = False    # ... minus a turn about a point fixed in the world, per window
+POSITION_LEVER = True     # ... minus a turn about a point fixed in the world (a wrist), per window
 G0 = 9.80665              # m/s^2 per g: the calibrated f is in units of g
 
 
@@ -358,13 +358,19 @@ class Problem:
                     Jc = np.einsum("ba,sbc->sac", Qs, (L @ Qc[a:e]).reshape(n, 3, 3))
                     J = np.concatenate([J, np.zeros((n, 3, 3)), Ja, Jc], 2)
             if POSITION_LEVER:
-                # the board turned about a point fixed in the world (the wrist): its path has a part
-                # Q_s^T Q_k r, r (3, body) fitted per window and removed (variable projection; the
-                # Jacobian holds the columns fixed -- Kaufman's: the gradient stays exact)
+                # the board turned about a point fixed in the world (a wrist): its path has a part
+                # Q_s^T Q_k rho, rho (3, body) fitted per window and removed.  Variable projection
+                # with Kaufman's Jacobian, P (dy - dB rho) (the gradient is exact); dB rho as dF
+                # above with w_k = Q_k rho in place of u_k, not integrated
                 B = L.project((Qs.T @ Q[a:e]).reshape(e - a, 9)).reshape(-1, 3)    # (3 n_sub, 3)
                 Bp = np.linalg.pinv(B)
-                r = (r.reshape(-1) - B @ (Bp @ r.reshape(-1))).reshape(-1, 3)
+                rho = Bp @ r.reshape(-1)
+                r = r - (B @ rho).reshape(-1, 3)
                 if with_jacobian:
+                    Sw = _skew(Q[a:e] @ rho)
+                    Aw = (L.project((Sw @ C[a:e]).reshape(e - a, -1)).reshape(n, 3, 12)
+                          - L.project(Sw.reshape(e - a, 9)).reshape(n, 3, 3) @ C[a])
+                    J[:, :, :12] += np.einsum("ba,sbc->sac", Qs, Aw)
                     Jf = J.reshape(-1, J.shape[2])
                     J = (Jf - B @ (Bp @ Jf)).reshape(J.shape)
             out.append(r)
