@@ -147,3 +147,29 @@ def test_apply_joint_writes_the_corrections_in_dipcals_gauge():
     assert np.allclose(b2, b @ D.T @ W.T, atol=1e-9)
     w = rng.normal(size=(5, 3))                       # a rate in the corrected frame, and in the new axes
     assert np.allclose(w @ Tg.T, (w @ W.T) @ np.array(ent["gyro"]["T"]).T, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [11, 13])
+def test_a_turn_about_a_wrist_is_not_read_as_an_offset(seed, monkeypatch):
+    """The board 16 cm from a wrist fixed in the world, no gravity pairs (no quiet rows, as on a
+    violent stream): the centripetal force looks like an accelerometer offset unless the path's
+    turn about a fixed point is removed (POSITION_LEVER)."""
+    rng = np.random.default_rng(seed)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    f, b, y, t, q, C = gyro.simulate_stream(rng, T, H_TRUE, moves=30, rest_s=2.0, unit="rad/s", peak_dps=400.0)
+    p = C @ np.array([0.15, 0.05, 0.02])                     # the board's path about the wrist (m)
+    a = np.gradient(np.gradient(p, t, axis=0), t, axis=0)
+    f = f + np.einsum("kba,kb->ka", C, a) / gyro.G0 + C_TRUE
+    E = _rot((2.0, -1.5, 3.0))
+    none = np.zeros(len(t), bool)
+    errs = {}
+    for lever in (False, True):
+        monkeypatch.setattr(gyro, "POSITION_LEVER", lever)
+        res = gyro.fit_gyro(f, b @ E.T, y, t, none, unit="rad/s", joint=True, r_sd_deg=10.0, accel_sd=(0.02, 0.1))
+        assert res.success, res.reason
+        errs[lever] = (np.abs(res.accel_c - C_TRUE), res.accel_se[6:],
+                       np.abs(np.degrees(gyro.logm((res.R_correction @ E)[None])[0])), res.R_correction_se_deg)
+    c_err, c_se, r_err, r_se = errs[True]
+    assert np.all(c_err < 4 * c_se + 0.003), (c_err, c_se)
+    assert np.all(r_err < 4 * r_se + 0.05), (r_err, r_se)
+    assert errs[False][0].max() > 0.02          # without it: tens of mg of offset error
