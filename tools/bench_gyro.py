@@ -19,9 +19,11 @@
 
 3. Heading (``--heading``): every trial's score.py heading with ``dipcal fit NN.full.csv``
    before and after ``--gyro`` (the joint fit corrects R and the accelerometer).
+4. Wrist (``--wrist``): the joint fit with and without its lever term (``gyro.POSITION_LEVER``) on
+   synthetic streams turned about a point fixed in the world, without gravity pairs.
 
 Usage:  .venv/bin/python tools/bench_gyro.py --data DIR [--trials 24,30] [--no-dipcal]
-                                             [--rates 1,2,3,6,10,14] [--no-rates] [--heading]
+                                             [--rates 1,2,3,6,10,14] [--no-rates] [--heading] [--wrist]
 """
 
 import argparse
@@ -258,6 +260,38 @@ def joint_synthetic_table(seeds=3):
             100 * np.max(np.abs(res.T - T)), ",".join(res.joint_held) or "-", dt))
 
 
+def wrist_table(seeds=3):
+    """The joint fit with and without POSITION_LEVER on synthetic streams turned about a wrist
+    fixed in the world (the board 16 cm from it, up to 400 dps) without quiet rows (no gravity
+    pairs, as on a violent stream); field frame and offset as joint_synthetic_table."""
+    print("\n## Joint fit, synthetic streams turned about a wrist (board at (15, 5, 2) cm, 400 dps, no quiet rows)")
+    print("| seed | lever term | R error deg (x y z) | R se deg | offset error mg | offset se mg | max|T-T_true| % | fit s |")
+    print("|---|---|---|---|---|---|---|---|")
+    E = gyro.expm(np.radians([[2.0, -1.5, 3.0]]))[0]
+    c0 = np.array([0.03, -0.02, 0.01])
+    keep = gyro.POSITION_LEVER
+    for seed in range(11, 11 + seeds):
+        rng = np.random.default_rng(seed)
+        T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+        f, b, y, t, q, C = gyro.simulate_stream(rng, T, np.array([1.2, -2.3, 0.7]), moves=30, rest_s=2.0,
+                                                unit="rad/s", peak_dps=400.0)
+        a = np.gradient(np.gradient(C @ np.array([0.15, 0.05, 0.02]), t, axis=0), t, axis=0)
+        f = f + np.einsum("kba,kb->ka", C, a) / gyro.G0 + c0
+        for lever in (False, True):
+            gyro.POSITION_LEVER = lever
+            t0 = time.perf_counter()
+            res = gyro.fit_gyro(f, b @ E.T, y, t, np.zeros(len(t), bool), unit="rad/s", joint=True,
+                                r_sd_deg=10.0, accel_sd=(0.02, 0.1))
+            dt = time.perf_counter() - t0
+            err = np.degrees(gyro.logm((res.R_correction @ E)[None])[0])
+            print("| %d | %s | %s | %s | %s | %s | %.3f | %.1f |" % (
+                seed, "yes" if lever else "no", " ".join("%+.3f" % v for v in err),
+                " ".join("%.3f" % v for v in res.R_correction_se_deg),
+                " ".join("%+.1f" % v for v in 1000 * (res.accel_c - c0)),
+                " ".join("%.1f" % v for v in 1000 * res.accel_se[6:]), 100 * np.max(np.abs(res.T - T)), dt))
+    gyro.POSITION_LEVER = keep
+
+
 def heading_table(data, work):
     """Every trial's score.py heading before (``dipcal fit NN.full.csv``) and after (``--gyro``:
     the joint fit's R and accelerometer) -- the correction must not make any trial worse."""
@@ -302,6 +336,8 @@ def main(argv=None):
     p.add_argument("--no-rates", action="store_true")
     p.add_argument("--heading", action="store_true",
                    help="only the heading of every trial before/after dipcal fit --gyro (the joint fit)")
+    p.add_argument("--wrist", action="store_true",
+                   help="only the joint fit on synthetic streams turned about a wrist, with and without the lever term")
     a = p.parse_args(argv)
     trials = [x.strip() for x in a.trials.split(",") if x.strip()]
     for tid in trials:
@@ -309,6 +345,9 @@ def main(argv=None):
             p.error("--data %s has no %s.full.csv" % (a.data, tid))
     steps = [int(x) for x in a.rates.split(",")]
     print("machine:", machine())
+    if a.wrist:
+        wrist_table()
+        return
     if a.heading:
         with tempfile.TemporaryDirectory() as work:
             heading_table(a.data, work)
