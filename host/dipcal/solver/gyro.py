@@ -33,8 +33,8 @@ follows the field's frame: an error of the given R (or of mag.T's shape) passes 
 The joint fit (``joint=True``) also fits the field frame's rotation (R -> D R) and a
 correction of the accelerometer (f -> M f - c): position terms -- the specific force carried
 by the gyro into one frame and integrated twice over ``POSITION_WINDOW_S`` is the board's
-path, which stays within a hand's reach, plus gravity's t^2/2 -- tie T_g to the
-accelerometer's frame; terms the data determine no better than their priors are held
+path, which stays within a hand's reach, plus gravity's t^2/2, less a turn about a point fixed
+in the world (a wrist; ``POSITION_LEVER``) -- tie T_g to the accelerometer's frame; terms the data determine no better than their priors are held
 (docs/gyro.md).  ``apply_joint`` writes the corrections into a calibration.
 
     res = fit_gyro(f, b, y_g, t_s, quiet, unit="dps")
