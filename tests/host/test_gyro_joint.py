@@ -29,7 +29,11 @@ def _stream(seed, moves=20, field_err_deg=(2.0, -1.5, 3.0)):
     return rng, T, E, f + C_TRUE, b @ E.T, y, t, q
 
 
-def test_joint_jacobian_matches_central_differences():
+@pytest.mark.parametrize("lever", [False, True])
+def test_joint_jacobian_matches_central_differences(lever, monkeypatch):
+    """Without the lever the Jacobian is exact; with it (variable projection, Kaufman's
+    Jacobian) the gradient J^T r is, and the Jacobian is within the lever's small term."""
+    monkeypatch.setattr(gyro, "POSITION_LEVER", lever)
     rng, T, E, f, b, y, t, q = _stream(5, moves=4)
     h0, still = gyro.still_rows(y, t, q)
     means, _, sds = gyro.still_blocks(y, t, still)
@@ -56,14 +60,43 @@ def test_joint_jacobian_matches_central_differences():
         d = np.zeros(len(x))
         d[k] = 1e-6
         Jn[:, k] = (prob.residuals(x + d)[0] - prob.residuals(x - d)[0]) / 2e-6
-    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
-    assert err.max() < 1e-5, err
-    # the position rows alone, which the field rotation does not move
+    res = prob.residuals(x)[0]
     n3 = 3 * len(prob.i)
     npos = sum(3 * len(L) for _, _, L in prob.windows)
     Jpos, Jnpos = J[n3:n3 + npos], Jn[n3:n3 + npos]
-    assert np.abs(Jpos - Jnpos).max() < 1e-5 * np.abs(Jnpos).max()
     assert np.abs(Jpos[:, 12:15]).max() == 0.0 and np.abs(Jpos[:, 15:]).max() > 0.0
+    gn = Jn.T @ res
+    assert np.abs(J.T @ res - gn).max() < 1e-5 * np.abs(gn).max()
+    err = np.abs(J - Jn).max(0) / np.abs(Jn).max(0)
+    if lever:
+        assert err.max() < 0.1, err
+        return
+    assert err.max() < 1e-5, err
+    # the position rows alone, which the field rotation does not move
+    assert np.abs(Jpos - Jnpos).max() < 1e-5 * np.abs(Jnpos).max()
+
+
+def test_path_map_is_the_dense_double_trapezoid_minus_a_quadratic():
+    """The position window's map, applied by running sums, equals L = Pr A A written out:
+    A the trapezoid's running integral, Pr the sub-sampled residual of the best quadratic."""
+    rng = np.random.default_rng(3)
+    tt = np.concatenate([[0.0], np.cumsum(rng.uniform(0.003, 0.004, 400))])
+    n = len(tt)
+    A = np.zeros((n, n))
+    for k in range(1, n):
+        A[k] = A[k - 1]
+        A[k, k - 1] += (tt[k] - tt[k - 1]) / 2.0
+        A[k, k] += (tt[k] - tt[k - 1]) / 2.0
+    L = gyro._PathMap(tt)
+    X = np.stack([np.ones(n), tt, tt * tt / 2.0], 1)
+    Pr = (np.eye(n) - X @ np.linalg.pinv(X))[L.sub]
+    assert len(L) == len(L.sub) and 0 < len(L) < n
+    dense = Pr @ A @ A
+    assert np.abs(L.matrix() - dense).max() < 1e-12 * np.abs(dense).max() + 1e-15
+    F = rng.normal(size=(n, 5))
+    assert np.allclose(L @ F, dense @ F, rtol=0, atol=1e-12 * np.abs(dense @ F).max())
+    # a constant force (gravity) and a start velocity leave no path
+    assert np.abs(L @ np.ones((n, 3))).max() < 1e-12
 
 
 @pytest.mark.parametrize("seed", [11, 12, 13])
@@ -114,3 +147,29 @@ def test_apply_joint_writes_the_corrections_in_dipcals_gauge():
     assert np.allclose(b2, b @ D.T @ W.T, atol=1e-9)
     w = rng.normal(size=(5, 3))                       # a rate in the corrected frame, and in the new axes
     assert np.allclose(w @ Tg.T, (w @ W.T) @ np.array(ent["gyro"]["T"]).T, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [11, 13])
+def test_a_turn_about_a_wrist_is_not_read_as_an_offset(seed, monkeypatch):
+    """The board 16 cm from a wrist fixed in the world, no gravity pairs (no quiet rows, as on a
+    violent stream): the centripetal force looks like an accelerometer offset unless the path's
+    turn about a fixed point is removed (POSITION_LEVER)."""
+    rng = np.random.default_rng(seed)
+    T = np.eye(3) + rng.normal(0.0, 0.02, (3, 3))
+    f, b, y, t, q, C = gyro.simulate_stream(rng, T, H_TRUE, moves=30, rest_s=2.0, unit="rad/s", peak_dps=400.0)
+    p = C @ np.array([0.15, 0.05, 0.02])                     # the board's path about the wrist (m)
+    a = np.gradient(np.gradient(p, t, axis=0), t, axis=0)
+    f = f + np.einsum("kba,kb->ka", C, a) / gyro.G0 + C_TRUE
+    E = _rot((2.0, -1.5, 3.0))
+    none = np.zeros(len(t), bool)
+    errs = {}
+    for lever in (False, True):
+        monkeypatch.setattr(gyro, "POSITION_LEVER", lever)
+        res = gyro.fit_gyro(f, b @ E.T, y, t, none, unit="rad/s", joint=True, r_sd_deg=10.0, accel_sd=(0.02, 0.1))
+        assert res.success, res.reason
+        errs[lever] = (np.abs(res.accel_c - C_TRUE), res.accel_se[6:],
+                       np.abs(np.degrees(gyro.logm((res.R_correction @ E)[None])[0])), res.R_correction_se_deg)
+    c_err, c_se, r_err, r_se = errs[True]
+    assert np.all(c_err < 4 * c_se + 0.003), (c_err, c_se)
+    assert np.all(r_err < 4 * r_se + 0.05), (r_err, r_se)
+    assert errs[False][0].max() > 0.02          # without it: tens of mg of offset error
