@@ -116,6 +116,11 @@ class BMI270BMM150:
     has_gyro = True
     driver = "micropython-lib bmi270 + bmm150"
     mag_per_gauss = 1.0
+    # The logger's default still window for this board: the BMM150 gives 30 samples a second
+    # with ~6 mgauss of noise (the LSM9DS1's magnetometer 80, ~3 mgauss), so 1 s windows leave
+    # each pose's field mean 3x noisier; 2 s halves its variance (the 12-pose demo's heading
+    # error after calibration scattered 0.10-0.42 deg over seeds with 1 s, Cramer-Rao 0.22).
+    still_ms = 2000
 
     def __init__(self, i2c=None, imu=None, mag=None, xg_address=None, mag_address=None,
                  accel_range_g=4, gyro_range_dps=500, mag_range_gauss=None, xg_odr_hz=100.0,

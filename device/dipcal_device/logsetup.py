@@ -30,6 +30,8 @@ def setup(s, sensor, plan, out, path, options):
             raise ValueError("unknown logger option %r; known: %s" % (k, ", ".join(sorted(OPTIONS))))
     for k in OPTIONS:
         setattr(s, k, options.get(k, OPTIONS[k]))
+    if "still_ms" not in options:   # a sensor may ask for a longer window (bosch: the BMM150)
+        s.still_ms = max(s.still_ms, getattr(sensor, "still_ms", 0))
     if out not in ("file", "serial", "both", "auto"):
         raise ValueError("out must be 'file', 'serial', 'both' or 'auto', got %r" % (out,))
     sample_ms = s.sample_ms

@@ -92,8 +92,8 @@ def run(args: argparse.Namespace) -> None:
     log = os.path.join(folder, "poses.csv")
     cal = os.path.join(folder, "calibration.json")
     report = os.path.join(folder, "report")
-    board = SimBoard(folder, truth, plan=args.plan, seed=args.seed, hold_ms=1500, move_ms=400,
-                     **boards.scenario(board_name))
+    board = SimBoard(folder, truth, plan=args.plan, seed=args.seed, move_ms=400,
+                     **boards.scenario(board_name, hold_ms=1500))
     note = boards.add_drivers(board, board_name, drivers)
     with board:
         print("board: MicroPython unix port on %s (flash in %s)" % (board.port, board.flash))

@@ -27,7 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scl", type=int, help="I2C SCL pin (default: the board's I2C bus 0 pins)")
     p.add_argument("--sda", type=int, help="I2C SDA pin")
     p.add_argument("--i2c-id", type=int, default=0, help="I2C bus number (default 0)")
-    p.add_argument("--still-ms", type=int, default=1000, help="how long a pose must be still (ms)")
+    p.add_argument("--still-ms", type=int, default=None,
+                   help="how long a pose must be still (ms; default: the logger's, 1000, or 2000 on the "
+                        "Rev2, whose BMM150 is slower and noisier)")
     p.add_argument("--driver", choices=("dipcal", "bmi270", "lsm9ds1", "adafruit_lsm9ds1"), default=None,
                    help="default: the chip found (a BMI270 at 0x68: the Nano 33 BLE Sense Rev2, read with "
                         "micropython-lib's bmi270 + bmm150; else the LSM9DS1 with dipcal's own reader); "
@@ -139,7 +141,9 @@ def stop_session(b, rec):
 
 
 def _session_code(args):
-    kw = ["plan=%r" % args.plan, "out='both'", "still_ms=%d" % args.still_ms, "i2c_id=%d" % args.i2c_id]
+    kw = ["plan=%r" % args.plan, "out='both'", "i2c_id=%d" % args.i2c_id]
+    if args.still_ms is not None:     # else the logger's default for the sensor it finds
+        kw.append("still_ms=%d" % args.still_ms)
     if args.scl is not None or args.sda is not None:
         if args.scl is None or args.sda is None:
             raise DipcalError("give both --scl and --sda, or neither")

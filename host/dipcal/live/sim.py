@@ -30,7 +30,7 @@ def calibrate(folder, seed=2026, say=print, board="nano33", drivers=None):
     truth, _ = steps.make_truth(folder, seed, today, board)
     log = os.path.join(folder, "poses.csv")
     cal = os.path.join(folder, "calibration.json")
-    sb = SimBoard(folder, truth, plan="12", seed=seed, hold_ms=1500, move_ms=400, **boards.scenario(board))
+    sb = SimBoard(folder, truth, plan="12", seed=seed, move_ms=400, **boards.scenario(board, hold_ms=1500))
     boards.add_drivers(sb, board, drivers)
     with sb as board_obj:
         boards.mip_install(board_obj.port, board, drivers)

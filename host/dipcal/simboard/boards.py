@@ -47,11 +47,23 @@ def truth_kwargs(board):
 REV2_OPEN_MS = 2500
 
 
-def scenario(board, first_hold_ms=2000):
-    """SimBoard keywords of the board (the chip set, its noise, the first hold)."""
+# The logger's still window on the Rev2 is 2 s (bosch.BMI270BMM150.still_ms), 1 s longer than
+# on the LSM9DS1: the scripted hand holds each pose that much longer.
+REV2_HOLD_EXTRA_MS = 1000
+
+
+def scenario(board, first_hold_ms=2000, hold_ms=None):
+    """SimBoard keywords of the board (the chip set, its noise, the first and later holds)."""
     if board == "nano33-rev2":
-        return {"board": "nano33-rev2", "noise": dict(REV2_NOISE), "first_hold_ms": first_hold_ms + REV2_OPEN_MS}
-    return {"first_hold_ms": first_hold_ms}
+        out = {"board": "nano33-rev2", "noise": dict(REV2_NOISE),
+               "first_hold_ms": first_hold_ms + REV2_OPEN_MS + REV2_HOLD_EXTRA_MS}
+        if hold_ms is not None:
+            out["hold_ms"] = hold_ms + REV2_HOLD_EXTRA_MS
+        return out
+    out = {"first_hold_ms": first_hold_ms}
+    if hold_ms is not None:
+        out["hold_ms"] = hold_ms
+    return out
 
 
 def _find(folder, name):
