@@ -13,6 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from dipcal.solver import gyro
 
+from _gyrokit import pair_problem
+
 H_TRUE = np.array([1.2, -2.3, 0.7])     # dps, the demo's bias
 
 
@@ -25,16 +27,7 @@ def _problem(seed, moves=4):
     """A small Problem built the way fit_gyro builds it, and a point near the truth."""
     rng, T = _truth(seed)
     f, b, y, t, q, _ = gyro.simulate_stream(rng, T, H_TRUE, moves=moves, rest_s=1.0, unit="rad/s")
-    h0, still = gyro.still_rows(y, t, q)
-    means, _, sds = gyro.still_blocks(y, t, still)
-    anchors = gyro.choose_anchors(t, np.linalg.norm(y - h0, axis=1))
-    dt = np.concatenate([[0.0], np.diff(t)])
-    none = np.zeros(0, np.int64)
-    prob = gyro.Problem(y, t, dt, none, none, np.zeros((0, 3)), np.zeros((0, 3)), none, means, sds, np.eye(3))
-    rows = gyro.choose_pairs(t, np.zeros(len(t), int), anchors, prob.integrate(np.r_[np.eye(3).ravel(), h0])[0])
-    prob.i, prob.j, prob.vi, prob.vj, prob.kind = gyro.pair_terms(rows, gyro.unit_rows(f), gyro.unit_rows(b), q)
-    prob.pair_w = rng.uniform(0.5, 1.0, len(prob.i))
-    prob.pair_sd = rng.uniform(0.002, 0.01, len(prob.i))
+    prob, _ = pair_problem(rng, f, b, y, t, q)
     x = np.r_[np.linalg.inv(T).ravel() + rng.normal(0, 0.01, 9), np.radians(H_TRUE) + rng.normal(0, 0.001, 3)]
     return prob, x
 

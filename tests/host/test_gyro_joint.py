@@ -9,6 +9,8 @@ import pytest
 
 from dipcal.solver import gyro
 
+from _gyrokit import pair_problem
+
 H_TRUE = np.array([1.2, -2.3, 0.7])     # dps
 
 
@@ -35,16 +37,7 @@ def test_joint_jacobian_matches_central_differences(lever, monkeypatch):
     Jacobian) the gradient J^T r is, and the Jacobian is within the lever's small term."""
     monkeypatch.setattr(gyro, "POSITION_LEVER", lever)
     rng, T, E, f, b, y, t, q = _stream(5, moves=4)
-    h0, still = gyro.still_rows(y, t, q)
-    means, _, sds = gyro.still_blocks(y, t, still)
-    anchors = gyro.choose_anchors(t, np.linalg.norm(y - h0, axis=1))
-    dt = np.concatenate([[0.0], np.diff(t)])
-    none = np.zeros(0, np.int64)
-    prob = gyro.Problem(y, t, dt, none, none, np.zeros((0, 3)), np.zeros((0, 3)), none, means, sds, np.eye(3))
-    rows = gyro.choose_pairs(t, np.zeros(len(t), int), anchors, prob.integrate(np.r_[np.eye(3).ravel(), h0])[0])
-    prob.i, prob.j, prob.vi, prob.vj, prob.kind = gyro.pair_terms(rows, gyro.unit_rows(f), gyro.unit_rows(b), q)
-    prob.pair_w = rng.uniform(0.5, 1.0, len(prob.i))
-    prob.pair_sd = rng.uniform(0.002, 0.01, len(prob.i))
+    prob, _ = pair_problem(rng, f, b, y, t, q)
     ws, we = gyro.position_windows(t, np.zeros(len(t), int))
     assert len(ws) >= 2
     prob.set_windows(f, ws, we)

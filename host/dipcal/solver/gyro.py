@@ -419,7 +419,7 @@ class Problem:
         return res, r, np.concatenate(blocks)
 
 
-class _LMModel:
+class LMModel:
     """The interface ``lm.levenberg_marquardt`` drives (see lm.py)."""
 
     def __init__(self, prob, free=None):
@@ -777,7 +777,7 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps", joint=False, r_sd_deg=2.0, accel
         if k:
             lags = [_lag(prob, x, kd, v, t, i, j, 0.0) for kd, v in ((FIELD, b), (GRAVITY, f))]
             _reweight(prob, x)
-        x, info = lm.levenberg_marquardt(_LMModel(prob), x, max_iter=50, ftol=1e-10, xtol=1e-10)
+        x, info = lm.levenberg_marquardt(LMModel(prob), x, max_iter=50, ftol=1e-10, xtol=1e-10)
         nit += info["nit"]
     free = None
     cov = covariance(prob, x) * SE_FACTOR ** 2
@@ -790,7 +790,7 @@ def fit_gyro(f, b, y_g, t_s, quiet, unit="dps", joint=False, r_sd_deg=2.0, accel
         if held.any():
             free = np.r_[np.ones(12, bool), ~held]
             x = np.where(free, x, 0.0)
-            x, info = lm.levenberg_marquardt(_LMModel(prob, free), x, max_iter=50, ftol=1e-10, xtol=1e-10)
+            x, info = lm.levenberg_marquardt(LMModel(prob, free), x, max_iter=50, ftol=1e-10, xtol=1e-10)
             nit += info["nit"]
             cov = covariance(prob, x, free) * SE_FACTOR ** 2
         common.update(joint_held=[n for n, hd in zip(JOINT_NAMES, held) if hd])

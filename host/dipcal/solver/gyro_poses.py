@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from dipcal.solver import gauge, lm
-from dipcal.solver.gyro import UNITS, _LMModel, expm, jac_right, logm, prefix_products
+from dipcal.solver.gyro import UNITS, LMModel, expm, jac_right, logm, prefix_products
 from dipcal.solver.result import FitResult
 
 EARTH_RATE_DPS = 0.0042   # the Earth's rotation, at most (in the still means, not modelled)
@@ -336,7 +336,7 @@ def _solve(prob, x):
     nit = 0
     for _ in range(PASSES):
         prob.set_weights(x)
-        x, info = lm.levenberg_marquardt(_LMModel(prob), x, max_iter=50, ftol=1e-12, xtol=1e-12)
+        x, info = lm.levenberg_marquardt(LMModel(prob), x, max_iter=50, ftol=1e-12, xtol=1e-12)
         nit += info["nit"]
     info["nit"] = nit
     return x, info
